@@ -1,0 +1,174 @@
+"""Lights, materials and the lights file format.
+
+A ``LIGHTS.json`` file (the format of ``data/james_flash/lights/*.json``)::
+
+    {"lights": [{"position": [x, y, z], "direction": [dx, dy, dz],
+                 "color": [r, g, b], "power": 1.0}, ...],
+     "ambient": [r, g, b]}          # optional
+
+A light with a ``position`` is a point light there (its ``direction``, towards
+the light, is then only informative); one with only a ``direction`` is
+directional. Intensities are ``color * power`` in flash units: the flash of
+the acquisition has intensity 1. ``ambient``, when present, replaces the
+room's ambient light measured at acquisition; ``"ambient": null`` or ``[0,0,0]``
+removes it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError
+
+__all__ = ["Light", "Material", "load_lights", "lights_array", "MAX_LIGHTS"]
+
+MAX_LIGHTS = 8
+
+
+def _vec3(value: Any, what: str, nonneg: bool = False) -> tuple[float, float, float]:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{what}: expected 3 numbers, got {value!r}") from e
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise InputError(f"{what}: expected 3 finite numbers, got {value!r}")
+    if nonneg and np.any(a < 0):
+        raise InputError(f"{what}: expected values >= 0, got {value!r}")
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+@dataclass(frozen=True)
+class Light:
+    """A point or directional light of RGB intensity ``color * power``."""
+
+    position: tuple[float, float, float] | None = None
+    direction: tuple[float, float, float] | None = None
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    power: float = 1.0
+    ambient: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    casts_shadow: bool = True
+
+    def __post_init__(self) -> None:
+        if self.position is None and self.direction is None:
+            raise InputError("light: needs a position (point light) or a direction")
+        if self.position is not None:
+            object.__setattr__(self, "position", _vec3(self.position, "light.position"))
+        if self.direction is not None:
+            d = _vec3(self.direction, "light.direction")
+            if np.linalg.norm(d) == 0:
+                raise InputError("light.direction: must be non-zero")
+            object.__setattr__(self, "direction", d)
+        object.__setattr__(self, "color", _vec3(self.color, "light.color", nonneg=True))
+        object.__setattr__(self, "ambient", _vec3(self.ambient, "light.ambient", nonneg=True))
+        if not np.isfinite(self.power) or self.power < 0:
+            raise InputError(f"light.power: expected a finite value >= 0, got {self.power}")
+
+    @property
+    def is_point(self) -> bool:
+        return self.position is not None
+
+    @property
+    def intensity(self) -> NDArray[np.float64]:
+        return np.asarray(self.color, dtype=np.float64) * float(self.power)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], what: str = "light") -> Light:
+        if not isinstance(d, dict):
+            raise InputError(f"{what}: expected an object, got {d!r}")
+        unknown = set(d) - {"position", "direction", "color", "power", "ambient", "casts_shadow"}
+        if unknown:
+            raise InputError(f"{what}: unknown field(s) {sorted(unknown)}")
+        try:
+            return cls(
+                position=d.get("position"),
+                direction=d.get("direction"),
+                color=d.get("color", (1.0, 1.0, 1.0)),
+                power=float(d.get("power", 1.0)),
+                ambient=d.get("ambient", (0.0, 0.0, 0.0)),
+                casts_shadow=bool(d.get("casts_shadow", True)),
+            )
+        except InputError as e:
+            raise InputError(f"{what}: {e}") from e
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"color": list(self.color), "power": self.power}
+        if self.position is not None:
+            d["position"] = list(self.position)
+        if self.direction is not None:
+            d["direction"] = list(self.direction)
+        if any(self.ambient):
+            d["ambient"] = list(self.ambient)
+        return d
+
+
+@dataclass(frozen=True)
+class Material:
+    """Phong material (section 4): RGB ambient, diffuse, specular, shininess s."""
+
+    ambient: tuple[float, float, float] = (0.8, 0.8, 0.8)
+    diffuse: tuple[float, float, float] = (0.8, 0.8, 0.8)
+    specular: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    shininess: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("ambient", "diffuse", "specular"):
+            object.__setattr__(self, name, _vec3(getattr(self, name), f"material.{name}", True))
+        if not np.isfinite(self.shininess) or self.shininess < 0:
+            raise InputError(f"material.shininess: expected a finite value >= 0, got {self.shininess}")
+
+    @classmethod
+    def skin(cls, rgb: Any, specular_intensity: float, shininess: float) -> Material:
+        """The skin model of section 4.2: ambient = diffuse = rgb, specular grey."""
+        s = float(specular_intensity)
+        return cls(ambient=rgb, diffuse=rgb, specular=(s, s, s), shininess=float(shininess))
+
+    def as_array(self) -> NDArray[np.float32]:
+        return np.array(
+            [*self.ambient, *self.diffuse, *self.specular, self.shininess], dtype=np.float32
+        )
+
+
+def lights_array(lights: list[Light]) -> NDArray[np.float32]:
+    """Rows of 13 floats for the core: kind, xyz, ambient, diffuse, specular."""
+    if len(lights) > MAX_LIGHTS:
+        raise InputError(f"lights: at most {MAX_LIGHTS} lights, got {len(lights)}")
+    rows = []
+    for light in lights:
+        if not isinstance(light, Light):
+            raise InputError(f"lights: expected Light objects, got {type(light).__name__}")
+        i = light.intensity
+        if light.position is not None:
+            head = [0.0, *light.position]
+        else:
+            assert light.direction is not None
+            head = [1.0, *light.direction]
+        rows.append([*head, *light.ambient, *i, *i])
+    return np.asarray(rows, dtype=np.float32).reshape(len(rows), 13)
+
+
+def load_lights(path: str | os.PathLike[str]) -> tuple[list[Light], Any]:
+    """Reads a LIGHTS.json; returns the lights and the ``ambient`` entry
+    (``...`` when the file does not mention it, meaning "keep the measured one")."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"lights: no such file: {p}")
+    try:
+        d = json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        raise InputError(f"lights: {p} is not valid JSON: {e}") from e
+    if not isinstance(d, dict) or not isinstance(d.get("lights"), list):
+        raise InputError(f"lights: {p} must hold an object with a \"lights\" list")
+    lights = [Light.from_dict(x, f"{p}: lights[{i}]") for i, x in enumerate(d["lights"])]
+    if len(lights) > MAX_LIGHTS:
+        raise InputError(f"lights: {p} has {len(lights)} lights; at most {MAX_LIGHTS}")
+    ambient: Any = ...
+    if "ambient" in d:
+        ambient = None if d["ambient"] is None else _vec3(d["ambient"], f"{p}: ambient", True)
+    return lights, ambient

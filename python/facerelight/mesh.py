@@ -1,0 +1,145 @@
+"""Triangle meshes and their validation.
+
+Arrays follow the project's conventions: positions ``(N, 3) float32``,
+normals ``(N, 3) float32``, uvs ``(N, 2) float32`` with (0, 0) the top-left
+corner of the texture and v growing downwards, indices ``(M, 3) uint32``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import InputError
+
+__all__ = ["Mesh", "as_float_array", "as_index_array"]
+
+
+def as_float_array(value: Any, cols: int, what: str, allow_empty: bool = False) -> NDArray[np.float32]:
+    """`value` as a C-contiguous ``(N, cols) float32`` array, or an InputError naming `what`."""
+    a = np.asarray(value)
+    if a.dtype.kind not in "fiu":
+        raise InputError(f"{what}: expected real numbers, got dtype {a.dtype}")
+    if a.ndim != 2 or a.shape[1] != cols:
+        raise InputError(f"{what}: expected shape (N, {cols}), got {a.shape}")
+    if a.shape[0] == 0 and not allow_empty:
+        raise InputError(f"{what}: is empty")
+    out = np.ascontiguousarray(a, dtype=np.float32)
+    bad = ~np.isfinite(out).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(f"{what}: row {i} is not finite: {a[i].tolist()} ({int(bad.sum())} rows)")
+    return out
+
+
+def as_index_array(value: Any, n_vertices: int, what: str = "indices") -> NDArray[np.uint32]:
+    """`value` as ``(M, 3) uint32`` triangle indices, each below `n_vertices`."""
+    a = np.asarray(value)
+    if a.dtype.kind not in "iu":
+        raise InputError(f"{what}: expected an integer array, got dtype {a.dtype}")
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise InputError(f"{what}: expected shape (M, 3), got {a.shape}")
+    if a.shape[0] == 0:
+        raise InputError(f"{what}: the mesh has no triangles")
+    lo, hi = int(a.min()), int(a.max())
+    if lo < 0 or hi >= n_vertices:
+        raise InputError(
+            f"{what}: indices must lie in [0, {n_vertices - 1}] (the vertex count is "
+            f"{n_vertices}); found values in [{lo}, {hi}]"
+        )
+    return np.ascontiguousarray(a, dtype=np.uint32)
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """An indexed triangle mesh; normals are computed when not given."""
+
+    positions: NDArray[np.float32]
+    indices: NDArray[np.uint32]
+    normals: NDArray[np.float32] | None = None
+    uvs: NDArray[np.float32] | None = None
+
+    def __post_init__(self) -> None:
+        pos = as_float_array(self.positions, 3, "positions")
+        object.__setattr__(self, "positions", pos)
+        object.__setattr__(self, "indices", as_index_array(self.indices, len(pos)))
+        if self.normals is None:
+            from . import _core
+
+            object.__setattr__(self, "normals", _core.vertex_normals(pos, self.indices))
+        else:
+            normals = as_float_array(self.normals, 3, "normals")
+            if len(normals) != len(pos):
+                raise InputError(
+                    f"normals: expected {len(pos)} rows (one per vertex), got {len(normals)}"
+                )
+            object.__setattr__(self, "normals", normals)
+        if self.uvs is not None:
+            uvs = as_float_array(self.uvs, 2, "uvs")
+            if len(uvs) != len(pos):
+                raise InputError(f"uvs: expected {len(pos)} rows (one per vertex), got {len(uvs)}")
+            object.__setattr__(self, "uvs", uvs)
+
+    @property
+    def vertex_count(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def triangle_count(self) -> int:
+        return int(self.indices.shape[0])
+
+    def with_uvs(self, uvs: ArrayLike) -> Mesh:
+        return Mesh(self.positions, self.indices, self.normals, np.asarray(uvs))
+
+    @property
+    def bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        return self.positions.min(axis=0), self.positions.max(axis=0)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Mesh:
+        """Loads OBJ (in Rust) or any format trimesh reads (PLY, STL, OFF, GLB...)."""
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"mesh: no such file: {p}")
+        if p.suffix.lower() == ".obj":
+            from . import _core
+
+            d = _core.load_obj(str(p))
+            uvs = d["uvs"] if np.any(d["uvs"]) else None
+            return cls(d["positions"], d["indices"], d["normals"], uvs)
+        import trimesh
+
+        try:
+            loaded = trimesh.load(str(p), force="mesh", process=False)
+        except Exception as e:  # trimesh raises many kinds on bad files
+            raise InputError(f"mesh: could not read {p}: {e}") from e
+        if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+            raise InputError(f"mesh: {p} holds no triangles")
+        uvs = None
+        visual = getattr(loaded, "visual", None)
+        if visual is not None and getattr(visual, "uv", None) is not None:
+            uv = np.asarray(visual.uv, dtype=np.float32)
+            uvs = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
+        return cls(np.asarray(loaded.vertices), np.asarray(loaded.faces), None, uvs)
+
+    def save_obj(self, path: str | os.PathLike[str], mtl_name: str | None = None) -> None:
+        """Writes an OBJ with normals and (v-up) texture coordinates."""
+        p = Path(path)
+        lines = ["# facerelight mesh"]
+        if mtl_name:
+            lines += [f"mtllib {mtl_name}", "usemtl detail"]
+        lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in self.positions]
+        assert self.normals is not None
+        lines += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in self.normals]
+        idx = self.indices.astype(np.int64) + 1
+        if self.uvs is not None:
+            lines += [f"vt {u:.7f} {1.0 - v:.7f}" for u, v in self.uvs]
+            lines += [f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}" for a, b, c in idx]
+        else:
+            lines += [f"f {a}//{a} {b}//{b} {c}//{c}" for a, b, c in idx]
+        p.write_text("\n".join(lines) + "\n")

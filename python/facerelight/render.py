@@ -1,0 +1,212 @@
+"""The GPU renderer: Phong lighting, detail texture, doubling passes, G-buffer.
+
+One GPU device is opened per process and shared by every :class:`Renderer`.
+The adapter is a hardware GPU when there is one and Mesa lavapipe otherwise;
+``FACERELIGHT_ADAPTER=auto|hardware|software`` or the ``adapter`` argument
+forces the choice.
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _core
+from .camera import Camera
+from .errors import InputError
+from .lights import MAX_LIGHTS, Light, Material, lights_array
+from .mesh import Mesh
+
+__all__ = ["Renderer", "GBuffer", "gpu", "TARGETS", "MAX_DOUBLING_PASSES"]
+
+TARGETS = ("rgba8", "rgba16f")
+MAX_DOUBLING_PASSES = int(_core.MAX_DOUBLING_PASSES)
+DEFAULT_SIZE = (512, 512)
+
+_gpus: dict[str, Any] = {}
+_gpu_lock = threading.Lock()
+
+
+def gpu(adapter: str | None = None) -> Any:
+    """The process-wide GPU device for `adapter` (None: from FACERELIGHT_ADAPTER)."""
+    key = adapter or ""
+    with _gpu_lock:
+        if key not in _gpus:
+            _gpus[key] = _core.Gpu(adapter)
+        return _gpus[key]
+
+
+@dataclass(frozen=True)
+class GBuffer:
+    """Per-pixel geometry of a mesh seen by a camera.
+
+    ``normal`` (H, W, 3) unit world normals, ``position`` (H, W, 3) world
+    points, ``depth`` (H, W) camera-frame z, ``triangle`` (H, W) uint32
+    triangle index (``NO_TRIANGLE`` on the background), ``coverage`` (H, W) bool.
+    """
+
+    normal: NDArray[np.float32]
+    position: NDArray[np.float32]
+    depth: NDArray[np.float32]
+    triangle: NDArray[np.uint32]
+    coverage: NDArray[np.bool_]
+
+    NO_TRIANGLE = 0xFFFFFFFF
+
+
+def _size(size: Any) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in size)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"size: expected (width, height), got {size!r}") from e
+    if w <= 0 or h <= 0:
+        raise InputError(f"size: width and height must be positive, got {w}x{h}")
+    return w, h
+
+
+class DetailHandle:
+    """A detail texture uploaded to the GPU (see :meth:`Renderer.upload_detail`)."""
+
+    def __init__(self, inner: Any) -> None:
+        self._inner = inner
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return tuple(self._inner.size)  # type: ignore[return-value]
+
+
+def check_detail(texture: ArrayLike) -> NDArray[np.float32]:
+    a = np.asarray(texture)
+    if a.dtype.kind not in "fiu":
+        raise InputError(f"detail: expected real numbers, got dtype {a.dtype}")
+    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] == 0 or a.shape[1] == 0:
+        raise InputError(f"detail: expected shape (H, W, 3) with H, W > 0, got {a.shape}")
+    out = np.ascontiguousarray(a, dtype=np.float32)
+    if not np.all(np.isfinite(out)) or np.any(out < 0):
+        raise InputError("detail: multipliers must be finite and >= 0")
+    return out
+
+
+class Renderer:
+    """Draws meshes offscreen at `size` = (width, height) into `target`.
+
+    ``target="rgba8"`` is the 8-bit frame buffer of the paper, where each
+    doubling pass costs one bit; ``"rgba16f"`` gives the same image without
+    that loss.
+    """
+
+    def __init__(
+        self,
+        size: tuple[int, int] = DEFAULT_SIZE,
+        target: str = "rgba8",
+        adapter: str | None = None,
+    ) -> None:
+        if target not in TARGETS:
+            raise InputError(f"target: expected one of {TARGETS}, got {target!r}")
+        self._size = _size(size)
+        self._gpu = gpu(adapter)
+        self._inner = _core.Renderer(self._gpu, self._size[0], self._size[1], target)
+        self._meshes: weakref.WeakKeyDictionary[Mesh, Any] = weakref.WeakKeyDictionary()
+        self.target = target
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self._size
+
+    @property
+    def adapter(self) -> dict[str, str]:
+        """The adapter in use: name, backend, device_type, driver."""
+        return dict(self._gpu.summary())
+
+    def upload(self, mesh: Mesh) -> Any:
+        """Uploads `mesh` once; later renders of the same object reuse it."""
+        if not isinstance(mesh, Mesh):
+            raise InputError(f"mesh: expected a facerelight.Mesh, got {type(mesh).__name__}")
+        handle = self._meshes.get(mesh)
+        if handle is None:
+            handle = self._inner.upload_mesh(mesh.positions, mesh.normals, mesh.uvs, mesh.indices)
+            self._meshes[mesh] = handle
+        return handle
+
+    def upload_detail(self, texture: ArrayLike) -> DetailHandle:
+        """Uploads a detail texture (H, W, 3) of linear RGB multipliers."""
+        return DetailHandle(self._inner.upload_detail(check_detail(texture)))
+
+    def render(
+        self,
+        mesh: Mesh,
+        camera: Camera,
+        lights: list[Light],
+        material: Material | None = None,
+        ambient: ArrayLike = (0.0, 0.0, 0.0),
+        detail: ArrayLike | DetailHandle | None = None,
+        doubling_passes: int = 0,
+        readback: bool = True,
+    ) -> NDArray[np.float32] | None:
+        """Draws one frame; returns the (H, W, 4) float32 linear RGBA image.
+
+        The lighting pass is scaled by 2^-n and n = `doubling_passes` doubling
+        passes follow (section 5), so light intensities and detail multipliers
+        up to 2^n are not clamped before the passes combine.
+        """
+        if not isinstance(camera, Camera):
+            raise InputError(f"camera: expected a facerelight.Camera, got {type(camera).__name__}")
+        if camera.size != self._size:
+            camera = camera.resized(*self._size)
+        lights = list(lights)
+        if len(lights) > MAX_LIGHTS:
+            raise InputError(f"lights: at most {MAX_LIGHTS} lights, got {len(lights)}")
+        n = int(doubling_passes)
+        if n < 0 or n > MAX_DOUBLING_PASSES or n != doubling_passes:
+            raise InputError(
+                f"doubling_passes: expected an integer in [0, {MAX_DOUBLING_PASSES}], "
+                f"got {doubling_passes!r}"
+            )
+        amb = np.asarray(ambient, dtype=np.float32)
+        if amb.shape != (3,) or not np.all(np.isfinite(amb)) or np.any(amb < 0):
+            raise InputError(f"ambient: expected 3 finite values >= 0, got {ambient!r}")
+        handle = None
+        if isinstance(detail, DetailHandle):
+            handle = detail._inner
+        elif detail is not None:
+            handle = self._inner.upload_detail(check_detail(detail))
+        out = self._inner.render(
+            self.upload(mesh),
+            handle,
+            camera.K,
+            camera.R,
+            camera.t,
+            lights_array(lights),
+            amb,
+            (material or Material()).as_array(),
+            n,
+            readback,
+        )
+        return None if out is None else np.asarray(out)
+
+    def gbuffer(self, mesh: Mesh, camera: Camera) -> GBuffer:
+        """The G-buffer of `mesh` in `camera`'s pose, at the camera's image size."""
+        if not isinstance(mesh, Mesh):
+            raise InputError(f"mesh: expected a facerelight.Mesh, got {type(mesh).__name__}")
+        d = self._inner.gbuffer(
+            mesh.positions,
+            mesh.normals,
+            mesh.indices,
+            camera.K,
+            camera.R,
+            camera.t,
+            camera.width,
+            camera.height,
+        )
+        return GBuffer(
+            normal=d["normal"],
+            position=d["position"],
+            depth=d["depth"],
+            triangle=d["triangle"],
+            coverage=d["coverage"] > 0.5,
+        )

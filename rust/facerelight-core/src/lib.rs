@@ -1,0 +1,19 @@
+//! facerelight core: the wgpu renderer of the lightweight face-relighting
+//! method (Paris, Sillion & Quan 2003) and its Gaussian-sphere reflectance
+//! maps. No Python here; `facerelight-py` binds it.
+
+pub mod camera;
+pub mod error;
+pub mod gpu;
+pub mod image_io;
+pub mod mesh;
+pub mod render;
+pub mod scene;
+pub mod sphere;
+
+pub use camera::Camera;
+pub use error::{Error, GpuError, InputError, IoError, Result};
+pub use gpu::{AdapterChoice, GpuContext};
+pub use mesh::Mesh;
+pub use render::{FrameOptions, GBuffer, Image, Renderer, TargetFormat};
+pub use scene::{Light, LightKind, Material, Scene, MAX_LIGHTS};

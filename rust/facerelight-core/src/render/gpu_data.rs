@@ -1,0 +1,58 @@
+//! `#[repr(C)]` uniform layouts, mirrored field by field in the WGSL files.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::scene::MAX_LIGHTS;
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct LightUniform {
+    pub position: [f32; 4],
+    pub ambient: [f32; 4],
+    pub diffuse: [f32; 4],
+    pub specular: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct PhongFrame {
+    pub clip_from_world: [[f32; 4]; 4],
+    pub camera_centre_in_world: [f32; 4],
+    pub material_ambient: [f32; 4],
+    pub material_diffuse: [f32; 4],
+    pub material_specular: [f32; 4],
+    pub scene_ambient: [f32; 4],
+    pub params: [f32; 4],
+    pub counts: [u32; 4],
+    pub lights: [LightUniform; MAX_LIGHTS],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct GBufferFrame {
+    pub clip_from_world: [[f32; 4]; 4],
+    pub depth_from_world: [f32; 4],
+}
+
+/// Interleaved vertex of the lighting passes: position, normal, uv.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct Vertex {
+    pub position: [f32; 3],
+    pub normal: [f32; 3],
+    pub uv: [f32; 2],
+}
+
+/// Vertex of the G-buffer pass: triangles are drawn unindexed so each
+/// vertex can carry its triangle's id.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct GBufferVertex {
+    pub position: [f32; 3],
+    pub normal: [f32; 3],
+    pub triangle: u32,
+}
+
+pub fn pad3(v: [f32; 3], w: f32) -> [f32; 4] {
+    [v[0], v[1], v[2], w]
+}

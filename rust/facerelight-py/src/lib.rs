@@ -1,0 +1,446 @@
+//! `facerelight._core`: the Python binding of facerelight-core.
+//!
+//! Conversions and error mapping only; the logic lives in the core. Arrays
+//! arrive C-contiguous with the dtypes the Python side has already checked;
+//! long calls release the GIL.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use numpy::ndarray::{Array2, Array3};
+use numpy::{IntoPyArray, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::exceptions::{PyFileNotFoundError, PyOSError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use facerelight_core as core;
+use facerelight_core::error::{Error, GpuError, InputError, IoError};
+
+
+/// Raises the package's own exception class `name` from `facerelight.errors`.
+fn package_error(py: Python<'_>, name: &str, message: String) -> PyErr {
+    match py
+        .import("facerelight.errors")
+        .and_then(|m| m.getattr(name))
+    {
+        Ok(class) => PyErr::from_type(class.cast_into().unwrap_or_else(|e| e.into_inner().get_type()), message),
+        Err(e) => e,
+    }
+}
+
+fn to_py(err: Error) -> PyErr {
+    Python::attach(|py| match err {
+        Error::Input(e) => package_error(py, "InputError", e.to_string()),
+        Error::Gpu(GpuError::NoAdapter(_)) => package_error(py, "AdapterError", err.to_string()),
+        Error::Gpu(e) => package_error(py, "DeviceError", e.to_string()),
+        Error::Io(IoError::NotFound { path }) => {
+            PyFileNotFoundError::new_err(format!("{path}: no such file"))
+        }
+        Error::Io(e @ IoError::Format { .. }) => package_error(py, "InputError", e.to_string()),
+        Error::Io(e @ IoError::Io { .. }) => PyOSError::new_err(e.to_string()),
+    })
+}
+
+fn input(arg: &str, message: impl Into<String>) -> PyErr {
+    to_py(InputError::new(arg, message).into())
+}
+
+fn rows3(a: &PyReadonlyArray2<'_, f32>, arg: &str) -> PyResult<Vec<[f32; 3]>> {
+    let v = a.as_array();
+    if v.ncols() != 3 {
+        return Err(input(arg, format!("expected shape (N, 3), got {:?}", v.shape())));
+    }
+    Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
+}
+
+fn mat3(a: &PyReadonlyArray2<'_, f64>, arg: &str) -> PyResult<[[f64; 3]; 3]> {
+    let v = a.as_array();
+    if v.shape() != [3, 3] {
+        return Err(input(arg, format!("expected shape (3, 3), got {:?}", v.shape())));
+    }
+    Ok([0, 1, 2].map(|i| [v[[i, 0]], v[[i, 1]], v[[i, 2]]]))
+}
+
+fn camera(
+    k: &PyReadonlyArray2<'_, f64>,
+    r: &PyReadonlyArray2<'_, f64>,
+    t: &PyReadonlyArray1<'_, f64>,
+    width: u32,
+    height: u32,
+) -> PyResult<core::Camera> {
+    let t = t.as_array();
+    if t.len() != 3 {
+        return Err(input("camera.t", format!("expected 3 values, got {}", t.len())));
+    }
+    let cam = core::Camera {
+        k: mat3(k, "camera.K")?,
+        r: mat3(r, "camera.R")?,
+        t: [t[0], t[1], t[2]],
+        width,
+        height,
+    };
+    cam.validate().map_err(|e| to_py(e.into()))?;
+    Ok(cam)
+}
+
+fn mesh_from_arrays(
+    positions: &PyReadonlyArray2<'_, f32>,
+    normals: Option<&PyReadonlyArray2<'_, f32>>,
+    uvs: Option<&PyReadonlyArray2<'_, f32>>,
+    indices: &PyReadonlyArray2<'_, u32>,
+) -> PyResult<core::Mesh> {
+    let p = rows3(positions, "positions")?;
+    let n = normals.map(|a| rows3(a, "normals")).transpose()?;
+    let uv = match uvs {
+        Some(a) => {
+            let v = a.as_array();
+            if v.ncols() != 2 {
+                return Err(input("uvs", format!("expected shape (N, 2), got {:?}", v.shape())));
+            }
+            Some(v.rows().into_iter().map(|r| [r[0], r[1]]).collect())
+        }
+        None => None,
+    };
+    let iv = indices.as_array();
+    if iv.ncols() != 3 {
+        return Err(input("indices", format!("expected shape (M, 3), got {:?}", iv.shape())));
+    }
+    let idx = iv.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
+    core::Mesh::new(p, n, uv, idx).map_err(|e| to_py(e.into()))
+}
+
+/// Lights as rows of 13 floats: kind (0 point, 1 directional), xyz, ambient
+/// rgb, diffuse rgb, specular rgb.
+fn scene_from_arrays(
+    lights: &PyReadonlyArray2<'_, f32>,
+    ambient: &PyReadonlyArray1<'_, f32>,
+    material: &PyReadonlyArray1<'_, f32>,
+) -> PyResult<core::Scene> {
+    let l = lights.as_array();
+    if l.nrows() > 0 && l.ncols() != 13 {
+        return Err(input("lights", format!("expected shape (L, 13), got {:?}", l.shape())));
+    }
+    let lights = l
+        .rows()
+        .into_iter()
+        .map(|r| {
+            let xyz = [r[1], r[2], r[3]];
+            core::Light {
+                kind: if r[0] > 0.5 {
+                    core::LightKind::Directional { direction: xyz }
+                } else {
+                    core::LightKind::Point { position: xyz }
+                },
+                ambient: [r[4], r[5], r[6]],
+                diffuse: [r[7], r[8], r[9]],
+                specular: [r[10], r[11], r[12]],
+            }
+        })
+        .collect();
+    let a = ambient.as_array();
+    let m = material.as_array();
+    if a.len() != 3 {
+        return Err(input("ambient", format!("expected 3 values, got {}", a.len())));
+    }
+    if m.len() != 10 {
+        return Err(input("material", format!("expected 10 values, got {}", m.len())));
+    }
+    let scene = core::Scene {
+        lights,
+        ambient: [a[0], a[1], a[2]],
+        material: core::Material {
+            ambient: [m[0], m[1], m[2]],
+            diffuse: [m[3], m[4], m[5]],
+            specular: [m[6], m[7], m[8]],
+            shininess: m[9],
+        },
+    };
+    scene.validate().map_err(|e| to_py(e.into()))?;
+    Ok(scene)
+}
+
+fn image_array<'py>(py: Python<'py>, img: core::Image) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let shape = (img.height as usize, img.width as usize, img.channels as usize);
+    let a = Array3::from_shape_vec(shape, img.data)
+        .map_err(|e| input("image", format!("internal shape mismatch: {e}")))?;
+    Ok(a.into_pyarray(py))
+}
+
+/// One GPU device and queue.
+#[pyclass(module = "facerelight._core", frozen)]
+struct Gpu {
+    ctx: Arc<core::GpuContext>,
+}
+
+#[pymethods]
+impl Gpu {
+    #[new]
+    #[pyo3(signature = (adapter=None))]
+    fn new(py: Python<'_>, adapter: Option<&str>) -> PyResult<Self> {
+        let choice = match adapter {
+            Some(s) => core::AdapterChoice::parse(s).ok_or_else(|| {
+                input("adapter", format!("expected \"auto\", \"hardware\" or \"software\", got {s:?}"))
+            })?,
+            None => core::AdapterChoice::from_env().map_err(|e| to_py(e.into()))?,
+        };
+        let ctx = py
+            .detach(|| core::GpuContext::new(choice))
+            .map_err(|e| to_py(e.into()))?;
+        Ok(Gpu { ctx: Arc::new(ctx) })
+    }
+
+    /// The adapter: name, backend, device_type, driver.
+    fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let s = &self.ctx.summary;
+        d.set_item("name", &s.name)?;
+        d.set_item("backend", &s.backend)?;
+        d.set_item("device_type", &s.device_type)?;
+        d.set_item("driver", &s.driver)?;
+        Ok(d)
+    }
+}
+
+#[pyclass(module = "facerelight._core", frozen)]
+struct GpuMesh {
+    inner: core::render::GpuMesh,
+}
+
+#[pymethods]
+impl GpuMesh {
+    #[getter]
+    fn triangle_count(&self) -> usize {
+        self.inner.triangle_count
+    }
+}
+
+#[pyclass(module = "facerelight._core", frozen)]
+struct DetailTexture {
+    inner: core::render::DetailTexture,
+}
+
+#[pymethods]
+impl DetailTexture {
+    #[getter]
+    fn size(&self) -> (u32, u32) {
+        (self.inner.width, self.inner.height)
+    }
+}
+
+/// An offscreen renderer of a fixed size and target format.
+#[pyclass(module = "facerelight._core")]
+struct Renderer {
+    inner: core::Renderer,
+}
+
+#[pymethods]
+impl Renderer {
+    #[new]
+    fn new(py: Python<'_>, gpu: &Gpu, width: u32, height: u32, target: &str) -> PyResult<Self> {
+        let format = core::TargetFormat::parse(target).map_err(|e| to_py(e.into()))?;
+        let ctx = Arc::clone(&gpu.ctx);
+        let inner = py
+            .detach(|| core::Renderer::new(ctx, width, height, format))
+            .map_err(to_py)?;
+        Ok(Renderer { inner })
+    }
+
+    #[getter]
+    fn size(&self) -> (u32, u32) {
+        self.inner.size()
+    }
+
+    #[getter]
+    fn target(&self) -> &'static str {
+        self.inner.format().name()
+    }
+
+    #[pyo3(signature = (positions, normals, uvs, indices))]
+    fn upload_mesh(
+        &self,
+        py: Python<'_>,
+        positions: PyReadonlyArray2<'_, f32>,
+        normals: Option<PyReadonlyArray2<'_, f32>>,
+        uvs: Option<PyReadonlyArray2<'_, f32>>,
+        indices: PyReadonlyArray2<'_, u32>,
+    ) -> PyResult<GpuMesh> {
+        let mesh = mesh_from_arrays(&positions, normals.as_ref(), uvs.as_ref(), &indices)?;
+        let inner = py.detach(|| self.inner.upload_mesh(&mesh)).map_err(to_py)?;
+        Ok(GpuMesh { inner })
+    }
+
+    fn upload_detail(&self, py: Python<'_>, texture: PyReadonlyArray3<'_, f32>) -> PyResult<DetailTexture> {
+        let v = texture.as_array();
+        let shape = v.shape().to_vec();
+        if shape[2] != 3 {
+            return Err(input("detail", format!("expected shape (H, W, 3), got {shape:?}")));
+        }
+        let data: Vec<f32> = v.iter().copied().collect();
+        let (h, w) = (shape[0] as u32, shape[1] as u32);
+        let inner = py
+            .detach(|| self.inner.upload_detail(w, h, &data))
+            .map_err(to_py)?;
+        Ok(DetailTexture { inner })
+    }
+
+    /// Draws one frame; returns the (H, W, 4) float32 image when `readback`.
+    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes, readback=true))]
+    fn render<'py>(
+        &mut self,
+        py: Python<'py>,
+        mesh: &GpuMesh,
+        detail: Option<&DetailTexture>,
+        k: PyReadonlyArray2<'py, f64>,
+        r: PyReadonlyArray2<'py, f64>,
+        t: PyReadonlyArray1<'py, f64>,
+        lights: PyReadonlyArray2<'py, f32>,
+        ambient: PyReadonlyArray1<'py, f32>,
+        material: PyReadonlyArray1<'py, f32>,
+        doubling_passes: u32,
+        readback: bool,
+    ) -> PyResult<Option<Bound<'py, PyArray3<f32>>>> {
+        let (w, h) = self.inner.size();
+        let cam = camera(&k, &r, &t, w, h)?;
+        let scene = scene_from_arrays(&lights, &ambient, &material)?;
+        let options = core::FrameOptions { doubling_passes };
+        let inner = &mut self.inner;
+        let image = py
+            .detach(|| -> Result<Option<core::Image>, Error> {
+                inner.render(&mesh.inner, detail.map(|d| &d.inner), &cam, &scene, &options)?;
+                if readback {
+                    inner.read_back().map(Some)
+                } else {
+                    inner.finish().map(|_| None)
+                }
+            })
+            .map_err(to_py)?;
+        image.map(|img| image_array(py, img)).transpose()
+    }
+
+    /// Per-pixel normal, position, depth, triangle id and coverage in the
+    /// camera's pose, at the camera's size.
+    #[allow(clippy::too_many_arguments)]
+    fn gbuffer<'py>(
+        &mut self,
+        py: Python<'py>,
+        positions: PyReadonlyArray2<'py, f32>,
+        normals: Option<PyReadonlyArray2<'py, f32>>,
+        indices: PyReadonlyArray2<'py, u32>,
+        k: PyReadonlyArray2<'py, f64>,
+        r: PyReadonlyArray2<'py, f64>,
+        t: PyReadonlyArray1<'py, f64>,
+        width: u32,
+        height: u32,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let cam = camera(&k, &r, &t, width, height)?;
+        let mesh = mesh_from_arrays(&positions, normals.as_ref(), None, &indices)?;
+        let inner = &mut self.inner;
+        let g = py.detach(|| inner.gbuffer(&mesh, &cam)).map_err(to_py)?;
+        let (h, w) = (g.height as usize, g.width as usize);
+        let vec4 = |v: &[[f32; 4]], lo: usize, hi: usize| -> Vec<f32> {
+            v.iter().flat_map(|p| p[lo..hi].to_vec()).collect()
+        };
+        let shape_err = |e: numpy::ndarray::ShapeError| input("gbuffer", e.to_string());
+        let d = PyDict::new(py);
+        d.set_item(
+            "normal",
+            Array3::from_shape_vec((h, w, 3), vec4(&g.normal, 0, 3)).map_err(shape_err)?.into_pyarray(py),
+        )?;
+        d.set_item(
+            "position",
+            Array3::from_shape_vec((h, w, 3), vec4(&g.position, 0, 3)).map_err(shape_err)?.into_pyarray(py),
+        )?;
+        d.set_item(
+            "depth",
+            Array2::from_shape_vec((h, w), vec4(&g.position, 3, 4)).map_err(shape_err)?.into_pyarray(py),
+        )?;
+        d.set_item(
+            "coverage",
+            Array2::from_shape_vec((h, w), vec4(&g.normal, 3, 4)).map_err(shape_err)?.into_pyarray(py),
+        )?;
+        d.set_item(
+            "triangle",
+            Array2::from_shape_vec((h, w), g.triangle).map_err(shape_err)?.into_pyarray(py),
+        )?;
+        Ok(d)
+    }
+}
+
+/// Loads an OBJ: dict of positions (N,3) f32, normals (N,3) f32, uvs (N,2)
+/// f32 in the image convention, indices (M,3) u32.
+#[pyfunction]
+fn load_obj<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let mesh = py.detach(|| core::Mesh::load_obj(&path)).map_err(to_py)?;
+    let d = PyDict::new(py);
+    let flat3 = |v: &[[f32; 3]]| -> Vec<f32> { v.iter().flatten().copied().collect() };
+    let n = mesh.positions.len();
+    let m = mesh.indices.len();
+    let shape_err = |e: numpy::ndarray::ShapeError| input("mesh", e.to_string());
+    d.set_item("positions", Array2::from_shape_vec((n, 3), flat3(&mesh.positions)).map_err(shape_err)?.into_pyarray(py))?;
+    d.set_item("normals", Array2::from_shape_vec((n, 3), flat3(&mesh.normals)).map_err(shape_err)?.into_pyarray(py))?;
+    let uv: Vec<f32> = mesh.uvs.iter().flatten().copied().collect();
+    d.set_item("uvs", Array2::from_shape_vec((n, 2), uv).map_err(shape_err)?.into_pyarray(py))?;
+    let idx: Vec<u32> = mesh.indices.iter().flatten().copied().collect();
+    d.set_item("indices", Array2::from_shape_vec((m, 3), idx).map_err(shape_err)?.into_pyarray(py))?;
+    Ok(d)
+}
+
+/// Area-weighted vertex normals of a triangle mesh.
+#[pyfunction]
+fn vertex_normals<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f32>,
+    indices: PyReadonlyArray2<'py, u32>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let mesh = mesh_from_arrays(&positions, None, None, &indices)?;
+    let n = mesh.normals.len();
+    let flat: Vec<f32> = mesh.normals.iter().flatten().copied().collect();
+    Ok(Array2::from_shape_vec((n, 3), flat)
+        .map_err(|e| input("normals", e.to_string()))?
+        .into_pyarray(py))
+}
+
+fn image_arg(a: &PyReadonlyArray3<'_, f32>) -> PyResult<(u32, u32, u32, Vec<f32>)> {
+    let v = a.as_array();
+    let s = v.shape();
+    Ok((s[1] as u32, s[0] as u32, s[2] as u32, v.iter().copied().collect()))
+}
+
+/// Writes a linear RGB(A) float image as an 8-bit sRGB PNG.
+#[pyfunction]
+fn write_png(py: Python<'_>, path: PathBuf, image: PyReadonlyArray3<'_, f32>) -> PyResult<()> {
+    let (w, h, c, data) = image_arg(&image)?;
+    py.detach(|| core::image_io::write_png(&path, w, h, c, &data)).map_err(to_py)
+}
+
+/// Writes a linear RGB(A) float image as a 32-bit float EXR.
+#[pyfunction]
+fn write_exr(py: Python<'_>, path: PathBuf, image: PyReadonlyArray3<'_, f32>) -> PyResult<()> {
+    let (w, h, c, data) = image_arg(&image)?;
+    py.detach(|| core::image_io::write_exr(&path, w, h, c, &data)).map_err(to_py)
+}
+
+/// Reads an EXR as (H, W, 4) linear float32.
+#[pyfunction]
+fn read_exr<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let (w, h, data) = py.detach(|| core::image_io::read_exr(&path)).map_err(to_py)?;
+    image_array(py, core::Image { width: w, height: h, channels: 4, data })
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Gpu>()?;
+    m.add_class::<Renderer>()?;
+    m.add_class::<GpuMesh>()?;
+    m.add_class::<DetailTexture>()?;
+    m.add_function(wrap_pyfunction!(load_obj, m)?)?;
+    m.add_function(wrap_pyfunction!(vertex_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(write_png, m)?)?;
+    m.add_function(wrap_pyfunction!(write_exr, m)?)?;
+    m.add_function(wrap_pyfunction!(read_exr, m)?)?;
+    m.add("MAX_LIGHTS", core::MAX_LIGHTS)?;
+    m.add("MAX_DOUBLING_PASSES", core::render::MAX_DOUBLING_PASSES)?;
+
+    Ok(())
+}
