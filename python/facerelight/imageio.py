@@ -16,7 +16,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from .colorspace import linear_to_srgb, srgb_to_linear  # noqa: E402
+from .colorspace import srgb_to_linear  # noqa: E402
 from .errors import InputError  # noqa: E402
 
 __all__ = ["read_linear", "read_mask", "write_png", "write_exr"]
@@ -40,6 +40,15 @@ def read_linear(path: str | os.PathLike[str], what: str = "image") -> NDArray[np
     8- and 16-bit files are taken as sRGB-encoded and decoded; EXR and HDR
     files are taken as linear already. An alpha channel is dropped.
     """
+    if Path(path).suffix.lower() == ".exr":
+        from . import _core
+
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"{what}: no such file: {path}")
+        out = np.ascontiguousarray(_core.read_exr(str(path))[:, :, :3])
+        if not np.all(np.isfinite(out)):
+            raise InputError(f"{what}: {path} holds NaN or infinite values")
+        return out
     img = _read_raw(path, what)
     if img.ndim == 2:
         img = np.repeat(img[:, :, None], 3, axis=2)
@@ -63,44 +72,26 @@ def read_mask(path: str | os.PathLike[str], what: str = "mask") -> NDArray[np.bo
     return np.asarray(img > np.iinfo(img.dtype).max // 2)
 
 
-def _atomic_write(path: Path, ext: str, data: NDArray[np.generic], params: list[int]) -> None:
-    ok, buf = cv2.imencode(ext, data, params)
-    if not ok:
-        raise InputError(f"could not encode {path} as {ext}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, path)
-
-
 def _as_rgb(image: NDArray[np.floating], what: str) -> NDArray[np.float32]:
     a = np.asarray(image, dtype=np.float32)
     if a.ndim == 2:
         a = np.repeat(a[:, :, None], 3, axis=2)
     if a.ndim != 3 or a.shape[2] not in (3, 4) or a.shape[0] == 0 or a.shape[1] == 0:
         raise InputError(f"{what}: expected an (H, W, 3) or (H, W, 4) image, got shape {a.shape}")
-    return a
+    return np.ascontiguousarray(a)
 
 
 def write_png(path: str | os.PathLike[str], image: NDArray[np.floating]) -> None:
     """Write a linear RGB(A) float image as an 8-bit sRGB PNG (alpha kept linear)."""
-    a = _as_rgb(image, "image")
-    rgb = np.round(linear_to_srgb(a[:, :, :3]) * 255.0).astype(np.uint8)
-    if a.shape[2] == 4:
-        alpha = np.round(np.clip(a[:, :, 3:4], 0.0, 1.0) * 255.0).astype(np.uint8)
-        out = np.concatenate([rgb[:, :, ::-1], alpha], axis=2)
-    else:
-        out = rgb[:, :, ::-1]
-    _atomic_write(Path(path), ".png", np.ascontiguousarray(out), [])
+    from . import _core
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    _core.write_png(str(path), _as_rgb(image, "image"))
 
 
 def write_exr(path: str | os.PathLike[str], image: NDArray[np.floating]) -> None:
     """Write a linear RGB(A) float image as a 32-bit float EXR."""
-    a = _as_rgb(image, "image")
-    order = [2, 1, 0, 3][: a.shape[2]]
-    _atomic_write(
-        Path(path),
-        ".exr",
-        np.ascontiguousarray(a[:, :, order]),
-        [cv2.IMWRITE_EXR_TYPE, cv2.IMWRITE_EXR_TYPE_FLOAT],
-    )
+    from . import _core
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    _core.write_exr(str(path), _as_rgb(image, "image"))

@@ -1,0 +1,125 @@
+"""Independent numpy references for the renderer tests: a ray caster that
+finds, for every pixel centre, the triangle point it sees, and the Phong
+equation of section 4 evaluated there."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from facerelight import Camera, Light, Material, Mesh
+
+
+def pixel_rays(camera: Camera) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Camera centre (3,) and unit world ray directions (H, W, 3) through pixel centres."""
+    h, w = camera.height, camera.width
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    pix = np.stack([u, v, np.ones_like(u)], axis=-1)
+    d_cam = pix @ np.linalg.inv(camera.K).T
+    d = d_cam @ camera.R  # R^T d for row vectors
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    return camera.centre, d
+
+
+def raycast(mesh: Mesh, camera: Camera) -> dict[str, NDArray]:
+    """Nearest hit per pixel centre: position, interpolated normal, uv, triangle (-1 none)."""
+    origin, dirs = pixel_rays(camera)
+    h, w = camera.height, camera.width
+    depth = np.full((h, w), np.inf)
+    tri_id = np.full((h, w), -1, dtype=np.int64)
+    bary = np.zeros((h, w, 3))
+    P = mesh.positions.astype(np.float64)
+    uv = camera.project(P)
+    for t, (a, b, c) in enumerate(mesh.indices.astype(np.int64)):
+        corners = uv[[a, b, c]]
+        if np.isnan(corners).any():
+            continue
+        x0, y0 = np.floor(corners.min(axis=0)).astype(int) - 1
+        x1, y1 = np.ceil(corners.max(axis=0)).astype(int) + 1
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w - 1), min(y1, h - 1)
+        if x0 > x1 or y0 > y1:
+            continue
+        d = dirs[y0 : y1 + 1, x0 : x1 + 1]
+        e1, e2 = P[b] - P[a], P[c] - P[a]
+        pvec = np.cross(d, e2)
+        det = pvec @ e1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            s = origin - P[a]
+            bu = (pvec @ s) * inv
+            q = np.cross(s, e1)
+            bv = (d @ q) * inv
+            dist = (q @ e2) * inv
+        inside = (bu >= 0) & (bv >= 0) & (bu + bv <= 1) & (dist > 0) & (np.abs(det) > 1e-12)
+        closer = inside & (dist < depth[y0 : y1 + 1, x0 : x1 + 1])
+        if not closer.any():
+            continue
+        sub = (slice(y0, y1 + 1), slice(x0, x1 + 1))
+        depth[sub] = np.where(closer, dist, depth[sub])
+        tri_id[sub] = np.where(closer, t, tri_id[sub])
+        bw = np.stack([1 - bu - bv, bu, bv], axis=-1)
+        bary[sub] = np.where(closer[..., None], bw, bary[sub])
+    hit = tri_id >= 0
+    idx = mesh.indices.astype(np.int64)[np.where(hit, tri_id, 0)]
+    position = origin + dirs * np.where(hit, depth, 0.0)[..., None]
+    assert mesh.normals is not None
+    N = mesh.normals.astype(np.float64)
+    normal = np.einsum("hwk,hwkc->hwc", bary, N[idx])
+    out = {"hit": hit, "triangle": tri_id, "position": position, "normal": normal}
+    if mesh.uvs is not None:
+        out["uv"] = np.einsum("hwk,hwkc->hwc", bary, mesh.uvs.astype(np.float64)[idx])
+    return out
+
+
+def phong(
+    position: NDArray[np.float64],
+    normal: NDArray[np.float64],
+    eye: NDArray[np.float64],
+    lights: list[Light],
+    material: Material,
+    ambient: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> NDArray[np.float64]:
+    """I = A_l A_m + sum over lights of A_l A_m + D_l D_m (l.n) + S_l S_m (r.v)^s.
+
+    Zero-length normals (pixels that hit nothing) give the ambient term only.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = np.nan_to_num(normal / np.linalg.norm(normal, axis=-1, keepdims=True))
+        v = eye - position
+        v = np.nan_to_num(v / np.linalg.norm(v, axis=-1, keepdims=True))
+    am, dm, sm = (np.asarray(x, dtype=np.float64) for x in (material.ambient, material.diffuse, material.specular))
+    out = np.broadcast_to(np.asarray(ambient) * am, position.shape).copy()
+    for light in lights:
+        if light.position is not None:
+            l_vec = np.asarray(light.position) - position
+        else:
+            l_vec = np.broadcast_to(np.asarray(light.direction, dtype=np.float64), position.shape)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            l_vec = np.nan_to_num(l_vec / np.linalg.norm(l_vec, axis=-1, keepdims=True))
+        ndl = np.sum(n * l_vec, axis=-1, keepdims=True)
+        r = 2 * ndl * n - l_vec
+        rdv = np.clip(np.sum(r * v, axis=-1, keepdims=True), 0.0, None)
+        spec = np.where(rdv > 0, rdv, 0.0) ** material.shininess if material.shininess > 0 else 1.0
+        lit = ndl > 0
+        i = light.intensity
+        out += np.asarray(light.ambient) * am
+        out += np.where(lit, i * dm * ndl + i * sm * spec, 0.0)
+    return out
+
+
+def uv_sphere(radius: float, centre: tuple[float, float, float], rings: int, segments: int) -> Mesh:
+    """A sphere mesh with exact radial normals."""
+    theta = np.linspace(0, np.pi, rings + 1)
+    phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    n = np.stack([np.sin(t) * np.cos(p), np.cos(t), np.sin(t) * np.sin(p)], axis=-1).reshape(-1, 3)
+    pos = np.asarray(centre) + radius * n
+    faces = []
+    for i in range(rings):
+        for j in range(segments):
+            a = i * segments + j
+            b = i * segments + (j + 1) % segments
+            c = (i + 1) * segments + j
+            d = (i + 1) * segments + (j + 1) % segments
+            faces += [[a, c, b], [b, c, d]]
+    return Mesh(pos, np.asarray(faces, dtype=np.uint32), normals=n)

@@ -1,0 +1,106 @@
+"""Bad input gets a clear ValueError naming the argument, never a crash."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import facerelight as fr
+
+TRI = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float32)
+IDX = np.array([[0, 1, 2]], dtype=np.uint32)
+
+
+@pytest.mark.parametrize(
+    ("positions", "indices", "arg"),
+    [
+        (np.array([[0, 0, 0], [np.nan, 0, 0], [0, 1, 0]], dtype=np.float32), IDX, "positions"),
+        (TRI, np.array([[0, 1, 3]], dtype=np.uint32), "indices"),
+        (TRI, np.array([[0, -1, 2]]), "indices"),
+        (np.zeros((0, 3), dtype=np.float32), IDX, "positions"),
+        (TRI, np.zeros((0, 3), dtype=np.uint32), "indices"),
+        (TRI[:, :2], IDX, "positions"),
+        (TRI.astype(np.complex64), IDX, "positions"),
+        (TRI, IDX.astype(np.float32), "indices"),
+        (np.array([["a", "b", "c"]] * 3), IDX, "positions"),
+    ],
+)
+def test_bad_meshes(positions, indices, arg):
+    with pytest.raises(ValueError, match=arg) as e:
+        fr.Mesh(positions, indices)
+    assert isinstance(e.value, fr.FaceRelightError)
+
+
+def test_wrong_normals_and_uvs():
+    with pytest.raises(ValueError, match="normals"):
+        fr.Mesh(TRI, IDX, normals=np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="uvs"):
+        fr.Mesh(TRI, IDX, uvs=np.zeros((3, 3)))
+
+
+def test_too_many_lights(renderer, face, photo_camera):
+    lights = [fr.Light(direction=(0, 0, 1))] * (fr.MAX_LIGHTS + 1)
+    with pytest.raises(ValueError, match="lights"):
+        renderer.render(face, photo_camera, lights)
+
+
+def test_zero_size_image():
+    with pytest.raises(ValueError, match="size"):
+        fr.Renderer(size=(0, 512))
+    with pytest.raises(ValueError, match="camera"):
+        fr.Camera(K=np.eye(3), R=np.eye(3), t=np.zeros(3), width=0, height=10)
+
+
+def test_bad_detail_and_doubling(renderer, face, photo_camera):
+    light = [fr.Light(direction=(0, 0, 1))]
+    with pytest.raises(ValueError, match="detail"):
+        renderer.render(face, photo_camera, light, detail=np.ones((4, 4)))
+    with pytest.raises(ValueError, match="detail"):
+        renderer.render(face, photo_camera, light, detail=np.full((4, 4, 3), np.nan))
+    with pytest.raises(ValueError, match="detail"):
+        renderer.render(face, photo_camera, light, detail=np.ones((0, 4, 3)))
+    with pytest.raises(ValueError, match="doubling_passes"):
+        renderer.render(face, photo_camera, light, doubling_passes=9)
+
+
+def test_bad_camera_and_lights():
+    with pytest.raises(ValueError, match="camera.K"):
+        fr.Camera(K=np.full((3, 3), np.nan), R=np.eye(3), t=np.zeros(3), width=4, height=4)
+    with pytest.raises(ValueError, match="camera.R"):
+        fr.Camera(K=np.eye(3), R=2 * np.eye(3), t=np.zeros(3), width=4, height=4)
+    with pytest.raises(ValueError, match="light.power"):
+        fr.Light(direction=(0, 0, 1), power=-1)
+    with pytest.raises(ValueError, match="light"):
+        fr.Light()
+    with pytest.raises(ValueError, match="material.shininess"):
+        fr.Material(shininess=float("nan"))
+
+
+def test_missing_files(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        fr.Mesh.load(tmp_path / "none.obj")
+    bad = tmp_path / "bad.obj"
+    bad.write_text("f 1 2 3\n")
+    with pytest.raises(ValueError):
+        fr.Mesh.load(bad)
+
+
+def test_no_adapter_error_says_how_to_install():
+    """Forcing a hardware adapter on a machine with none fails cleanly."""
+    code = (
+        "import facerelight as fr\n"
+        "try:\n"
+        "    fr.Renderer(adapter='hardware')\n"
+        "except fr.AdapterError as e:\n"
+        "    print('ADAPTER-ERROR', e)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ), timeout=120
+    )
+    if "ADAPTER-ERROR" not in out.stdout:
+        pytest.skip(f"this machine has a hardware adapter: {out.stdout} {out.stderr[-300:]}")
+    assert "mesa-vulkan-drivers" in out.stdout

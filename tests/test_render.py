@@ -1,0 +1,168 @@
+"""Renderer tests on lavapipe: golden Phong images against an independent
+numpy ray caster, the detail texture, doubling-pass precision, G-buffer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from reference import phong, raycast, uv_sphere
+
+import facerelight as fr
+
+SPHERE_CENTRE = (0.0, 0.0, 0.0)
+SPHERE_RADIUS = 50.0
+
+
+def _interior(hit: np.ndarray, margin: int = 2) -> np.ndarray:
+    """Pixels whose whole (2·margin+1)² neighbourhood is covered: away from silhouettes."""
+    from scipy.ndimage import binary_erosion
+
+    return binary_erosion(hit, iterations=margin)
+
+
+@pytest.fixture(scope="module")
+def sphere_setup():
+    mesh = uv_sphere(SPHERE_RADIUS, SPHERE_CENTRE, rings=96, segments=192)
+    cam = fr.Camera.look_at(eye=(40, 60, 300), target=SPHERE_CENTRE, fov_y_deg=25, size=(160, 128))
+    lights = [
+        fr.Light(position=(200.0, 150.0, 250.0), color=(0.9, 0.8, 0.7), power=1.0),
+        fr.Light(direction=(-1.0, 0.3, 0.5), color=(0.2, 0.3, 0.5), power=0.8),
+    ]
+    material = fr.Material(
+        ambient=(0.3, 0.2, 0.1), diffuse=(0.6, 0.5, 0.4), specular=(0.3, 0.3, 0.3), shininess=12.0
+    )
+    return mesh, cam, lights, material
+
+
+def test_sphere_matches_numpy_phong(sphere_setup):
+    mesh, cam, lights, material = sphere_setup
+    ambient = (0.05, 0.04, 0.03)
+    r = fr.Renderer(size=cam.size, target="rgba16f")
+    img = r.render(mesh, cam, lights, material, ambient=ambient)
+    ref = raycast(mesh, cam)
+    expected = phong(ref["position"], ref["normal"], cam.centre, lights, material, ambient)
+    inside = _interior(ref["hit"])
+    # Coverage agrees with the ray caster except on silhouette pixels.
+    assert np.mean((img[..., 3] > 0.5) != ref["hit"]) < 0.01
+    err = np.abs(img[..., :3][inside] - expected[inside])
+    # Half-float output (11-bit mantissa) and interpolation of normals on a
+    # 36k-triangle sphere: errors well under one 8-bit step.
+    assert np.median(err) < 1e-3
+    assert np.percentile(err, 99.5) < 4e-3
+
+
+def test_sample_face_matches_numpy_phong(face, photo_camera, float_renderer):
+    cam = photo_camera.resized(256, 256)
+    lights = [fr.Light(position=(600.0, 300.0, 2400.0), color=(1.0, 0.95, 0.9))]
+    material = fr.Material.skin((0.7, 0.5, 0.4), specular_intensity=0.2, shininess=6.0)
+    r = fr.Renderer(size=cam.size, target="rgba16f")
+    img = r.render(face, cam, lights, material, ambient=(0.02, 0.02, 0.02))
+    ref = raycast(face, cam)
+    expected = phong(ref["position"], ref["normal"], cam.centre, lights, material, (0.02,) * 3)
+    inside = _interior(ref["hit"])
+    err = np.abs(img[..., :3][inside] - expected[inside])
+    assert inside.sum() > 10000
+    assert np.median(err) < 1e-3
+    # A few pixels straddle creases where the two rasterizers pick different triangles.
+    assert np.percentile(err, 99) < 1e-2
+
+
+def test_detail_texture_multiplies(sphere_setup):
+    mesh, cam, lights, material = sphere_setup
+    h, w = 64, 64
+    # A texture that varies along u only; the sphere's uvs are set to its image projection.
+    uv = cam.project(mesh.positions) / np.array([cam.width, cam.height])
+    textured = mesh.with_uvs(uv)
+    detail = np.ones((h, w, 3), dtype=np.float32)
+    detail[..., 0] = 1.5
+    detail[..., 2] = 0.25
+    r = fr.Renderer(size=cam.size, target="rgba16f")
+    plain = r.render(textured, cam, lights, material)
+    mod = r.render(textured, cam, lights, material, detail=detail)
+    lit = plain[..., 3] > 0.5
+    for c, k in enumerate((1.5, 1.0, 0.25)):
+        np.testing.assert_allclose(mod[..., c][lit], k * plain[..., c][lit], rtol=2e-3, atol=2e-3)
+
+
+def test_doubling_restores_range_and_halves_precision(face, photo_camera, renderer, float_renderer):
+    """Section 5: a texture of value/2^n and n doubling passes give
+    multipliers up to 2^n; on an 8-bit target each pass costs one bit."""
+    lights = [fr.Light(position=(-24.1, 49.3, 2478.4), color=(1.0, 1.0, 1.0))]
+    material = fr.Material.skin((0.45, 0.35, 0.3), specular_intensity=0.05, shininess=4.0)
+    reference = float_renderer.render(face, photo_camera, lights, material, doubling_passes=0)
+    covered = reference[..., 3] > 0.5
+    ref = reference[..., :3][covered]
+    rms = []
+    for n in range(4):
+        exact = float_renderer.render(face, photo_camera, lights, material, doubling_passes=n)
+        # The float target gives the same image whatever n is.
+        np.testing.assert_allclose(exact[..., :3][covered], ref, atol=2e-3)
+        img = renderer.render(face, photo_camera, lights, material, doubling_passes=n)
+        got = img[..., :3][covered]
+        # Every value is a multiple of the 8-bit step times 2^n ...
+        steps = got * 255.0 / 2**n
+        assert np.abs(steps - np.round(steps)).max() < 1e-3
+        # ... and lies within half such a step of the exact image.
+        assert np.abs(got - ref).max() <= 2**n / 255.0 / 2 + 2e-3
+        rms.append(float(np.sqrt(np.mean((got - ref) ** 2))))
+    bits_lost = np.log2(np.array(rms[1:]) / rms[0])
+    # The paper: "each of these doubling passes divides the colour precision by two".
+    np.testing.assert_allclose(bits_lost, [1, 2, 3], atol=0.35)
+
+
+def test_overexposure_clamps_once_at_the_end(face, photo_camera, float_renderer):
+    """A light of intensity 3 with n = 2: values above 1 clamp only after the passes."""
+    lights = [fr.Light(position=(-24.1, 49.3, 2478.4), power=3.0)]
+    material = fr.Material.skin((0.3, 0.3, 0.3), 0.0, 1.0)
+    once = float_renderer.render(face, photo_camera, lights, material, doubling_passes=2)
+    lights1 = [fr.Light(position=(-24.1, 49.3, 2478.4), power=1.0)]
+    base = float_renderer.render(face, photo_camera, lights1, material, doubling_passes=0)
+    covered = base[..., 3] > 0.5
+    np.testing.assert_allclose(once[..., :3][covered], 3 * base[..., :3][covered], rtol=3e-3, atol=2e-3)
+
+
+def test_gbuffer_reprojects_onto_pixel_centres(face, photo_camera, renderer):
+    g = renderer.gbuffer(face, photo_camera)
+    ys, xs = np.nonzero(g.coverage)
+    assert len(ys) > 50000
+    uv = photo_camera.project(g.position[ys, xs].astype(np.float64))
+    err = np.abs(uv - np.stack([xs, ys], axis=1))
+    assert err.max() < 0.01
+    depth = photo_camera.to_camera_frame(g.position[ys, xs].astype(np.float64))[:, 2]
+    np.testing.assert_allclose(g.depth[ys, xs], depth, rtol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(g.normal[ys, xs], axis=1), 1.0, atol=1e-5)
+    assert (g.triangle[~g.coverage] == fr.GBuffer.NO_TRIANGLE).all()
+    assert g.triangle[g.coverage].max() < face.triangle_count
+    # Visible normals face the camera.
+    n_cam = g.normal[ys, xs] @ photo_camera.R.T
+    assert np.mean(n_cam[:, 2] < 0) > 0.97
+
+
+def test_gbuffer_agrees_with_ray_caster(face, photo_camera, renderer):
+    cam = photo_camera.resized(128, 128)
+    g = renderer.gbuffer(face, cam)
+    ref = raycast(face, cam)
+    inside = _interior(ref["hit"], 1)
+    same = g.triangle[inside].astype(np.int64) == ref["triangle"][inside]
+    assert same.mean() > 0.99
+    np.testing.assert_allclose(g.position[inside], ref["position"][inside], atol=0.05)
+
+
+def test_png_and_exr_round_trip(tmp_path, face, photo_camera, float_renderer):
+    from facerelight.imageio import read_linear, write_exr, write_png
+
+    img = float_renderer.render(face, photo_camera, [fr.Light(direction=(0, 0, 1))])
+    write_exr(tmp_path / "a.exr", img)
+    write_png(tmp_path / "a.png", img)
+    back = read_linear(tmp_path / "a.exr")
+    np.testing.assert_array_equal(back, img[..., :3])
+    png = read_linear(tmp_path / "a.png")
+    # 8-bit sRGB: within half a code value after decoding.
+    assert np.abs(png - np.clip(img[..., :3], 0, 1)).max() < 0.01
+    assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_adapter_summary(renderer):
+    a = renderer.adapter
+    assert a["backend"] == "Vulkan"
+    assert a["name"]
