@@ -64,6 +64,8 @@ pub enum Error {
     Gpu(#[from] GpuError),
     #[error(transparent)]
     Io(#[from] IoError),
+    #[error(transparent)]
+    Sphere(#[from] crate::sphere::SphereError),
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -15,6 +15,7 @@ use pyo3::types::PyDict;
 
 use facerelight_core as core;
 use facerelight_core::error::{Error, GpuError, InputError, IoError};
+use facerelight_core::sphere;
 
 
 /// Raises the package's own exception class `name` from `facerelight.errors`.
@@ -38,6 +39,7 @@ fn to_py(err: Error) -> PyErr {
         }
         Error::Io(e @ IoError::Format { .. }) => package_error(py, "InputError", e.to_string()),
         Error::Io(e @ IoError::Io { .. }) => PyOSError::new_err(e.to_string()),
+        Error::Sphere(e) => package_error(py, "InputError", e.to_string()),
     })
 }
 
@@ -428,6 +430,72 @@ fn read_exr<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyArray3
     image_array(py, core::Image { width: w, height: h, channels: 4, data })
 }
 
+/// The Gaussian-sphere reflectance map (section 3) of colour samples at
+/// camera-frame normals: clusters with robust means, then the dense fill.
+/// Returns a dict: map (n_lat, n_lon, 3) f32, cluster_mean (n_lat, n_lon, 3)
+/// f32, count and kept (n_lat, n_lon) u32, res_deg.
+#[pyfunction]
+fn reflectance_map<'py>(
+    py: Python<'py>,
+    normals: PyReadonlyArray2<'py, f32>,
+    colors: PyReadonlyArray2<'py, f32>,
+    res_deg: f32,
+) -> PyResult<Bound<'py, PyDict>> {
+    let n = rows3(&normals, "normals")?;
+    let c = rows3(&colors, "colors")?;
+    let (clusters, map) = py
+        .detach(|| -> Result<_, Error> {
+            let grid = sphere::SphereGrid::new(res_deg)?;
+            let clusters = sphere::cluster(&grid, &n, &c)?;
+            let map = sphere::fill(&grid, &clusters)?;
+            Ok((clusters, map))
+        })
+        .map_err(to_py)?;
+    let grid = map.grid();
+    let (rows, cols) = (grid.n_lat(), grid.n_lon());
+    let shape_err = |e: numpy::ndarray::ShapeError| input("reflectance_map", e.to_string());
+    let flat = |v: &[[f32; 3]]| -> Vec<f32> { v.iter().flatten().copied().collect() };
+    let d = PyDict::new(py);
+    d.set_item("res_deg", grid.res_deg())?;
+    d.set_item("map", Array3::from_shape_vec((rows, cols, 3), flat(map.rgb())).map_err(shape_err)?.into_pyarray(py))?;
+    d.set_item(
+        "cluster_mean",
+        Array3::from_shape_vec((rows, cols, 3), flat(clusters.means())).map_err(shape_err)?.into_pyarray(py),
+    )?;
+    d.set_item("count", Array2::from_shape_vec((rows, cols), clusters.counts().to_vec()).map_err(shape_err)?.into_pyarray(py))?;
+    d.set_item("kept", Array2::from_shape_vec((rows, cols), clusters.kept_counts().to_vec()).map_err(shape_err)?.into_pyarray(py))?;
+    Ok(d)
+}
+
+/// Reads a dense reflectance map (n_lat, n_lon, 3) at camera-frame normals
+/// (bilinear), giving (N, 3).
+#[pyfunction]
+fn sample_reflectance_map<'py>(
+    py: Python<'py>,
+    map: PyReadonlyArray3<'py, f32>,
+    res_deg: f32,
+    normals: PyReadonlyArray2<'py, f32>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let m = map.as_array();
+    let rgb: Vec<[f32; 3]> = m
+        .as_standard_layout()
+        .as_slice()
+        .map(|s| s.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+        .unwrap_or_default();
+    let n = rows3(&normals, "normals")?;
+    let out = py
+        .detach(|| -> Result<Vec<[f32; 3]>, Error> {
+            let grid = sphere::SphereGrid::new(res_deg)?;
+            let map = sphere::ReflectanceMap::from_rgb(grid, rgb)?;
+            Ok(map.sample_many(&n))
+        })
+        .map_err(to_py)?;
+    let len = out.len();
+    Ok(Array2::from_shape_vec((len, 3), out.into_iter().flatten().collect())
+        .map_err(|e| input("normals", e.to_string()))?
+        .into_pyarray(py))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Gpu>()?;
@@ -439,6 +507,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write_png, m)?)?;
     m.add_function(wrap_pyfunction!(write_exr, m)?)?;
     m.add_function(wrap_pyfunction!(read_exr, m)?)?;
+    m.add_function(wrap_pyfunction!(reflectance_map, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_reflectance_map, m)?)?;
     m.add("MAX_LIGHTS", core::MAX_LIGHTS)?;
     m.add("MAX_DOUBLING_PASSES", core::render::MAX_DOUBLING_PASSES)?;
 

@@ -72,6 +72,12 @@ fn to_f64(c: [f32; 3]) -> [f64; 3] {
     [f64::from(c[0]), f64::from(c[1]), f64::from(c[2])]
 }
 
+fn add3(sum: &mut [f64; 3], c: [f64; 3]) {
+    sum[0] += c[0];
+    sum[1] += c[1];
+    sum[2] += c[2];
+}
+
 fn dist_sq(a: [f64; 3], b: [f64; 3]) -> f64 {
     let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
     d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
@@ -155,10 +161,7 @@ pub fn cluster(
         let cell = cell as usize;
         counts[cell] += 1;
         let c = to_f64(color);
-        let a = &mut acc[cell];
-        for k in 0..3 {
-            a.sum[k] += c[k];
-        }
+        add3(&mut acc[cell].sum, c);
     }
     let classical: Vec<[f64; 3]> = acc
         .iter()
@@ -189,9 +192,7 @@ pub fn cluster(
         let c = to_f64(color);
         if dist_sq(c, classical[cell]) <= inlier_limit_sq[cell] {
             kept[cell] += 1;
-            for k in 0..3 {
-                inlier_sum[cell][k] += c[k];
-            }
+            add3(&mut inlier_sum[cell], c);
         }
     }
 

@@ -6,9 +6,7 @@ use thiserror::Error;
 /// what was expected and what was found.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum SphereError {
-    #[error(
-        "res_deg: expected a finite grid resolution in [{min}, {max}] degrees, found {found}"
-    )]
+    #[error("res_deg: expected a finite grid resolution in [{min}, {max}] degrees, found {found}")]
     InvalidResolution { found: f32, min: f32, max: f32 },
 
     #[error(
@@ -34,9 +32,7 @@ pub enum SphereError {
     #[error("colors[{index}]: expected finite RGB components, found {found:?}")]
     NonFiniteColor { index: usize, found: [f32; 3] },
 
-    #[error(
-        "normals: expected at most {max} samples (cell counts are 32-bit), found {found}"
-    )]
+    #[error("normals: expected at most {max} samples (cell counts are 32-bit), found {found}")]
     TooManySamples { found: usize, max: usize },
 
     #[error(

@@ -18,9 +18,11 @@
 //! Speed: the distance between cells depends only on their two rows and on their column
 //! difference (rotating about the polar axis only shifts longitude), and for two given
 //! rows it grows with the column difference. Each row of cells therefore builds, once,
-//! a table `ring[row2][Δcol]` with no trigonometry per entry, and each cell only visits
-//! the clusters of each row whose column is inside the ring radius (found by binary
-//! search), so empty regions cost nothing.
+//! a table `ring[row2][Δcol]` and the column at which each ring starts, with no
+//! trigonometry per entry. A cell then gathers, row by row, either the clusters inside
+//! the ring radius one by one (sparse rows) or whole ring segments from running sums
+//! over the row (dense rows), whichever is fewer steps: the cost per cell grows with the
+//! square of the radius in rings, not with the number of clusters.
 
 use super::parallel::{map_indexed, worker_count};
 use super::{Clusters, ReflectanceMap, SphereError, SphereGrid};
@@ -31,6 +33,9 @@ pub const RING_WEIGHT_CUTOFF: f64 = 1e-6;
 
 /// Rows of cells per thread below which another thread costs more than it saves.
 const MIN_ROWS_PER_WORKER: usize = 8;
+
+/// Rings beyond the last cell's stopping ring at which the next cell starts gathering.
+const RADIUS_HINT_MARGIN: usize = 2;
 
 /// Great-circle geometry of the grid shared by all cells.
 struct Geometry {
@@ -103,12 +108,20 @@ fn hav(theta: f64) -> f64 {
     s * s
 }
 
-/// The clusters of each row, sorted by column (compressed rows).
+/// One accumulator: linear RGB sum and number of clusters.
+type Acc = [f64; 4];
+
+/// The clusters of each row, both sorted by column (sparse form) and as running sums
+/// over the columns (dense form).
 struct RowClusters {
-    /// Clusters of row `r` are at `start[r]..start[r + 1]`.
+    n: usize,
+    /// Clusters of row `r` are at `start[r]..start[r + 1]` of `col` and `value`.
     start: Vec<usize>,
     col: Vec<usize>,
-    rgb: Vec<[f64; 3]>,
+    /// Cluster colour, with 1 as the count.
+    value: Vec<Acc>,
+    /// `prefix[r * (n + 1) + c]`: sum of the clusters of row `r` in columns `0..c`.
+    prefix: Vec<Acc>,
 }
 
 impl RowClusters {
@@ -117,156 +130,253 @@ impl RowClusters {
         let n = grid.n_lon();
         let mut start = Vec::with_capacity(grid.n_lat() + 1);
         let mut col = Vec::with_capacity(clusters.n_with_data());
-        let mut rgb = Vec::with_capacity(clusters.n_with_data());
+        let mut value = Vec::with_capacity(clusters.n_with_data());
+        let mut prefix = Vec::with_capacity(grid.n_lat() * (n + 1));
         start.push(0);
-        for (row, (counts, means)) in clusters
-            .counts()
-            .chunks(n)
-            .zip(clusters.means().chunks(n))
-            .enumerate()
-        {
+        for (counts, means) in clusters.counts().chunks(n).zip(clusters.means().chunks(n)) {
+            let mut running = [0.0; 4];
+            prefix.push(running);
             for (c, (&count, mean)) in counts.iter().zip(means).enumerate() {
                 if count > 0 {
-                    col.push(c);
-                    rgb.push([
+                    let v = [
                         f64::from(mean[0]),
                         f64::from(mean[1]),
                         f64::from(mean[2]),
-                    ]);
+                        1.0,
+                    ];
+                    col.push(c);
+                    value.push(v);
+                    add(&mut running, v);
                 }
+                prefix.push(running);
             }
-            debug_assert_eq!(start.len(), row + 1);
             start.push(col.len());
         }
-        Self { start, col, rgb }
+        Self {
+            n,
+            start,
+            col,
+            value,
+            prefix,
+        }
+    }
+
+    /// Sum of the clusters of `row` in columns `lo..=hi`.
+    fn segment(&self, row: usize, lo: usize, hi: usize) -> Acc {
+        let base = row * (self.n + 1);
+        let (a, b) = (self.prefix[base + lo], self.prefix[base + hi + 1]);
+        [b[0] - a[0], b[1] - a[1], b[2] - a[2], b[3] - a[3]]
     }
 }
 
-/// Ring tables of one row of cells, built lazily.
+fn add(acc: &mut Acc, v: Acc) {
+    acc[0] += v[0];
+    acc[1] += v[1];
+    acc[2] += v[2];
+    acc[3] += v[3];
+}
+
+/// Ring tables from one row of cells to every row, built lazily.
 struct RingTables {
     /// Row of cells the tables were built for.
     for_row: Option<usize>,
-    /// `table[r2 * n + Δcol]`: ring of the cell `Δcol` columns away in row `r2`.
-    table: Vec<u16>,
+    n: usize,
+    /// `ring[r2 * n + Δcol]`: ring of the cell `Δcol` columns away in row `r2`.
+    ring: Vec<u16>,
+    /// `ring_start[r2 * (max_ring + 2) + d]`: first `Δcol` in row `r2` whose ring is at
+    /// least `d` (`n` when none is).
+    ring_start: Vec<u16>,
+    stride: usize,
     ready: Vec<bool>,
 }
 
 impl RingTables {
-    /// The ring table from row `r1` to row `r2`, built on first use.
-    fn table_to(&mut self, geo: &Geometry, r1: usize, r2: usize) -> &[u16] {
+    fn new(geo: &Geometry) -> Self {
+        let stride = geo.max_ring + 2;
+        Self {
+            for_row: None,
+            n: geo.n,
+            ring: vec![0; geo.n * geo.n],
+            ring_start: vec![0; geo.n * stride],
+            stride,
+            ready: vec![false; geo.n],
+        }
+    }
+
+    /// Makes the tables from row `r1` to row `r2` available.
+    fn prepare(&mut self, geo: &Geometry, r1: usize, r2: usize) {
         if self.for_row != Some(r1) {
             self.ready.fill(false);
             self.for_row = Some(r1);
         }
-        let n = geo.n;
-        let row = &mut self.table[r2 * n..(r2 + 1) * n];
-        if !self.ready[r2] {
-            let hav_dlat = hav(geo.lat[r1] - geo.lat[r2]);
-            let cos_cos = geo.cos_lat[r1] * geo.cos_lat[r2];
-            // Haversine formula; the angle grows with Δcol, so the ring index only ever
-            // moves forward along the row (and the table is sorted).
-            let mut ring = 0;
-            for (entry, &hav_dlon) in row.iter_mut().zip(&geo.hav_dlon) {
-                let h = hav_dlat + cos_cos * hav_dlon;
-                while ring < geo.max_ring && h >= geo.ring_limit_hav[ring] {
-                    ring += 1;
-                }
-                // Fits: max_ring <= 180 / MIN_RES_DEG.
-                *entry = ring as u16;
-            }
-            self.ready[r2] = true;
+        if self.ready[r2] {
+            return;
         }
-        row
+        let n = self.n;
+        let ring_row = &mut self.ring[r2 * n..(r2 + 1) * n];
+        let start_row = &mut self.ring_start[r2 * self.stride..(r2 + 1) * self.stride];
+        let hav_dlat = hav(geo.lat[r1] - geo.lat[r2]);
+        let cos_cos = geo.cos_lat[r1] * geo.cos_lat[r2];
+        // Haversine formula; the angle grows with Δcol, so the ring only ever moves
+        // forward along the row and both tables come out sorted. All values fit in u16:
+        // n and max_ring are at most 180 / MIN_RES_DEG.
+        let mut ring = 0;
+        let mut next_start = 0;
+        for (dc, (entry, &hav_dlon)) in ring_row.iter_mut().zip(&geo.hav_dlon).enumerate() {
+            let h = hav_dlat + cos_cos * hav_dlon;
+            while ring < geo.max_ring && h >= geo.ring_limit_hav[ring] {
+                ring += 1;
+            }
+            while next_start <= ring {
+                start_row[next_start] = dc as u16;
+                next_start += 1;
+            }
+            *entry = ring as u16;
+        }
+        start_row[next_start..].fill(n as u16);
+        self.ready[r2] = true;
+    }
+
+    fn ring_row(&self, r2: usize) -> &[u16] {
+        &self.ring[r2 * self.n..(r2 + 1) * self.n]
+    }
+
+    fn ring_start_row(&self, r2: usize) -> &[u16] {
+        &self.ring_start[r2 * self.stride..(r2 + 1) * self.stride]
     }
 }
 
 /// Per-thread scratch space.
 struct Scratch {
     tables: RingTables,
-    ring_sum: Vec<[f64; 3]>,
-    ring_count: Vec<u32>,
+    /// Sum and count of the clusters of each ring around the current cell.
+    rings: Vec<Acc>,
 }
 
 impl Scratch {
     fn new(geo: &Geometry) -> Self {
         Self {
-            tables: RingTables {
-                for_row: None,
-                table: vec![0; geo.n * geo.n],
-                ready: vec![false; geo.n],
-            },
-            ring_sum: vec![[0.0; 3]; geo.max_ring + 1],
-            ring_count: vec![0; geo.max_ring + 1],
+            tables: RingTables::new(geo),
+            rings: vec![[0.0; 4]; geo.max_ring + 1],
         }
     }
 }
 
-/// Value of cell `(r1, c1)`.
-fn fill_cell(geo: &Geometry, rows: &RowClusters, scratch: &mut Scratch, r1: usize, c1: usize) -> [f32; 3] {
+/// Adds the clusters of row `r2` within `radius` rings of cell `(r1, c1)` to `rings`.
+fn gather_row(
+    rows: &RowClusters,
+    tables: &RingTables,
+    rings: &mut [Acc],
+    r2: usize,
+    c1: usize,
+    radius: usize,
+) {
+    let n = rows.n;
+    let ring_of = tables.ring_row(r2);
+    let ring_start = tables.ring_start_row(r2);
+    let first_ring = usize::from(ring_of[0]);
+    if first_ring > radius {
+        return;
+    }
+    // Columns less than `reach` away are within the radius.
+    let reach = usize::from(ring_start[radius + 1]);
+    let lo = c1.saturating_sub(reach - 1);
+    let hi = (c1 + reach - 1).min(n - 1);
+    let in_window = rows.segment(r2, lo, hi)[3];
+    if in_window < 0.5 {
+        return;
+    }
+    let last_ring = usize::from(ring_of[reach - 1]);
+    // Each ring segment costs two range sums, each cluster one visit.
+    let segment_steps = 2.0 * (last_ring - first_ring + 1) as f64;
+    if in_window <= segment_steps {
+        let (row_start, row_end) = (rows.start[r2], rows.start[r2 + 1]);
+        let cols = &rows.col[row_start..row_end];
+        let begin = cols.partition_point(|&c| c < lo);
+        let end = cols.partition_point(|&c| c <= hi);
+        for (&c, &v) in cols[begin..end]
+            .iter()
+            .zip(&rows.value[row_start + begin..row_start + end])
+        {
+            add(&mut rings[usize::from(ring_of[c.abs_diff(c1)])], v);
+        }
+    } else {
+        for ring in first_ring..=last_ring {
+            let (s, e) = (
+                usize::from(ring_start[ring]),
+                usize::from(ring_start[ring + 1]),
+            );
+            if s >= e {
+                continue;
+            }
+            // Right of the cell: columns c1 + s ..= c1 + e − 1.
+            if c1 + s < n {
+                let v = rows.segment(r2, c1 + s, (c1 + e - 1).min(n - 1));
+                add(&mut rings[ring], v);
+            }
+            // Left of the cell: columns c1 − (e − 1) ..= c1 − max(s, 1).
+            let near = s.max(1);
+            if near <= c1 && near < e {
+                let v = rows.segment(r2, c1.saturating_sub(e - 1), c1 - near);
+                add(&mut rings[ring], v);
+            }
+        }
+    }
+}
+
+/// Value of cell `(r1, c1)` from the rings up to where the cutoff is met, and the last
+/// ring used. `radius_hint` is where to start looking; it changes only the work done.
+fn fill_cell(
+    geo: &Geometry,
+    rows: &RowClusters,
+    scratch: &mut Scratch,
+    r1: usize,
+    c1: usize,
+    radius_hint: usize,
+) -> ([f32; 3], usize) {
     let n = geo.n;
-    let mut radius = (geo.stop_rings + 1).min(geo.max_ring);
+    let mut radius = radius_hint.clamp(1, geo.max_ring);
     loop {
-        scratch.ring_sum[..=radius].fill([0.0; 3]);
-        scratch.ring_count[..=radius].fill(0);
+        scratch.rings[..=radius].fill([0.0; 4]);
         // Latitude differences are whole multiples of the cell size, so row r2 is in
         // ring |r2 − r1| at least.
         let first = r1.saturating_sub(radius);
         let last = (r1 + radius).min(n - 1);
         for r2 in first..=last {
-            let (row_start, row_end) = (rows.start[r2], rows.start[r2 + 1]);
-            if row_start == row_end {
+            if rows.start[r2] == rows.start[r2 + 1] {
                 continue;
             }
-            let table = scratch.tables.table_to(geo, r1, r2);
-            // Column differences below `reach` are within the radius.
-            let reach = table.partition_point(|&ring| usize::from(ring) <= radius);
-            if reach == 0 {
-                continue;
-            }
-            let lo = c1.saturating_sub(reach - 1);
-            let hi = c1 + (reach - 1);
-            let cols = &rows.col[row_start..row_end];
-            let begin = row_start + cols.partition_point(|&c| c < lo);
-            let mut i = begin;
-            while i < row_end && rows.col[i] <= hi {
-                let ring = usize::from(table[rows.col[i].abs_diff(c1)]);
-                let sum = &mut scratch.ring_sum[ring];
-                let v = rows.rgb[i];
-                sum[0] += v[0];
-                sum[1] += v[1];
-                sum[2] += v[2];
-                scratch.ring_count[ring] += 1;
-                i += 1;
-            }
+            scratch.tables.prepare(geo, r1, r2);
+            gather_row(rows, &scratch.tables, &mut scratch.rings, r2, c1, radius);
         }
 
         let mut weight_sum = 0.0;
         let mut value = [0.0f64; 3];
         let mut first_ring = None;
-        for ring in 0..=radius {
-            let count = scratch.ring_count[ring];
-            if count > 0 {
+        for (ring, acc) in scratch.rings[..=radius].iter().enumerate() {
+            // Counts are whole numbers, exact in f64 even as differences of running sums.
+            if acc[3] > 0.5 {
                 first_ring.get_or_insert(ring);
-                let w = geo.weight[ring] / f64::from(count);
-                let sum = scratch.ring_sum[ring];
+                let w = geo.weight[ring] / acc[3];
                 weight_sum += geo.weight[ring];
-                value[0] += w * sum[0];
-                value[1] += w * sum[1];
-                value[2] += w * sum[2];
+                value[0] += w * acc[0];
+                value[1] += w * acc[1];
+                value[2] += w * acc[2];
             }
             // tail[max_ring + 1] = 0, so a scan of the whole hemisphere always ends here.
             if weight_sum > 0.0 && geo.tail[ring + 1] < RING_WEIGHT_CUTOFF * weight_sum {
                 let inv = 1.0 / weight_sum;
-                return [
+                let rgb = [
                     (value[0] * inv) as f32,
                     (value[1] * inv) as f32,
                     (value[2] * inv) as f32,
                 ];
+                return (rgb, ring);
             }
         }
         if radius == geo.max_ring {
             // Only reachable without any cluster, which `fill` rules out beforehand.
-            return [0.0; 3];
+            return ([0.0; 3], radius);
         }
         let wanted = match first_ring {
             Some(d0) => d0 + geo.stop_rings,
@@ -299,8 +409,16 @@ pub fn fill(grid: &SphereGrid, clusters: &Clusters) -> Result<ReflectanceMap, Sp
         workers,
         || Scratch::new(&geo),
         |scratch, r1| {
+            // Neighbouring cells stop at nearly the same ring; starting from the last
+            // cell's saves rescans. The hint resets per row, so results do not depend
+            // on which thread took which row.
+            let mut hint = geo.stop_rings + 1;
             (0..n)
-                .map(|c1| fill_cell(&geo, &rows, scratch, r1, c1))
+                .map(|c1| {
+                    let (rgb, used) = fill_cell(&geo, &rows, scratch, r1, c1, hint);
+                    hint = used + RADIUS_HINT_MARGIN;
+                    rgb
+                })
                 .collect::<Vec<_>>()
         },
     );

@@ -1,0 +1,315 @@
+"""Acquisition (sections 3 and 4): from a scan, a flash photograph and a
+light probe to a :class:`~facerelight.asset.RelightableFace`.
+
+Stages, each timed and reported through ``progress``:
+
+1. probe: flash direction and hue, ambient light (4.1);
+2. gbuffer: the scan rasterized in the photo's pose;
+3. skin: the user's mask, or an automatic one;
+4. reflectance map: skin pixels clustered on the Gaussian sphere, robust
+   means, dense fill (3, in Rust);
+5. shininess: the highlight's width on the map and relation (3) (4.2);
+6. fit: skin colour and specular intensity, then the ambient intensity,
+   by varying-step descent in CIE Luv (4.2);
+7. detail: the ratio image photo / shaded face (3), with saturated pixels
+   filled from their neighbours.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _core
+from .asset import RelightableFace
+from .camera import Camera
+from .errors import InputError
+from .fit import FitSamples, fit_skin, phong_flash
+from .imageio import read_linear, read_mask
+from .landmarks import Landmarks
+from .lights import Material
+from .mesh import Mesh
+from .probe import ProbeWarning, analyse_probe, probe_figure
+from .render import Renderer
+from .shininess import estimate_shininess
+from .skin import auto_skin_mask
+
+__all__ = ["AcquireOptions", "Acquisition", "acquire", "DETAIL_REFERENCES"]
+
+# "shaded" divides by the reflectance-map render, as the paper; "phong" by
+# the fitted Phong render of the flash photo.
+DETAIL_REFERENCES = ("map", "phong")
+# In the shaded face, 0 is replaced by a small value (the paper's footnote 1).
+_SHADED_EPSILON = 1e-4
+# Photo values at or above this (linear) are taken as clipped by the sensor.
+_SATURATION_LEVEL = 0.98
+# Fewer covered pixels than this and the mesh is said to miss the photo.
+_MIN_FACE_PIXELS = 500
+_MIN_SKIN_PIXELS = 200
+# A mask covering more of the image than this is "all white".
+_MAX_MASK_FRACTION = 0.98
+# Pixels the detail texture is grown by around the face (bilinear lookups at
+# the silhouette must not reach the background).
+_DETAIL_MARGIN_PX = 6
+
+Progress = Callable[[str, float, str], None]
+
+
+@dataclass(frozen=True)
+class AcquireOptions:
+    """Knobs of acquisition; the defaults follow the paper."""
+
+    map_res_deg: float = 1.0
+    detail_reference: str = "phong"
+    fit_max_iter: int = 2000
+    fit_tol: float = 1e-6
+    fit_pixels: int | None = None
+    inpaint_saturated: bool = True
+
+    def __post_init__(self) -> None:
+        if self.detail_reference not in DETAIL_REFERENCES:
+            raise InputError(
+                f"detail_reference: expected one of {DETAIL_REFERENCES}, got {self.detail_reference!r}"
+            )
+        if not (0.1 <= self.map_res_deg <= 10):
+            raise InputError(f"map_res_deg: expected a value in [0.1, 10], got {self.map_res_deg}")
+
+
+@dataclass
+class Acquisition:
+    """What acquisition returns: the face, the intermediate images and the timings."""
+
+    face: RelightableFace
+    photo: NDArray[np.float32]
+    shaded: NDArray[np.float32]
+    skin_mask: NDArray[np.bool_]
+    coverage: NDArray[np.bool_]
+    figures: dict[str, NDArray[np.float32]]
+    timings: dict[str, float]
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+def _load_photo(photo: Any, camera: Camera) -> NDArray[np.float32]:
+    img = read_linear(photo, "photo") if isinstance(photo, (str, os.PathLike)) else np.asarray(photo, np.float32)
+    if img.ndim != 3 or img.shape[2] < 3:
+        raise InputError(f"photo: expected an (H, W, 3) colour image, got shape {img.shape}")
+    img = np.ascontiguousarray(img[:, :, :3], dtype=np.float32)
+    if img.shape[:2] != (camera.height, camera.width):
+        raise InputError(
+            f"photo: is {img.shape[1]}x{img.shape[0]} but the camera's image_size is "
+            f"{camera.width}x{camera.height}"
+        )
+    if not np.all(np.isfinite(img)) or np.any(img < 0):
+        raise InputError("photo: holds NaN, infinite or negative values")
+    return img
+
+
+def _grow(image: NDArray[np.float32], known: NDArray[np.bool_], pixels: int) -> NDArray[np.float32]:
+    """Extends `image` from `known` pixels outwards by `pixels`, each new ring the
+    mean of its known neighbours; the rest becomes 1 (a neutral multiplier)."""
+    out = np.where(known[..., None], image, 0.0).astype(np.float32)
+    have = known.astype(np.float32)
+    kernel = np.ones((3, 3), np.float32)
+    for _ in range(pixels):
+        total = cv2.filter2D(out * have[..., None], -1, kernel, borderType=cv2.BORDER_CONSTANT)
+        count = cv2.filter2D(have, -1, kernel, borderType=cv2.BORDER_CONSTANT)
+        new = (count > 0) & (have == 0)
+        out[new] = total[new] / count[new][:, None]
+        have[new] = 1.0
+    out[have == 0] = 1.0
+    return out
+
+
+def _inpaint(image: NDArray[np.float32], holes: NDArray[np.bool_]) -> NDArray[np.float32]:
+    if not holes.any():
+        return image
+    m = holes.astype(np.uint8)
+    out = np.empty_like(image)
+    for c in range(image.shape[2]):
+        out[..., c] = cv2.inpaint(image[..., c], m, 3, cv2.INPAINT_TELEA)
+    return out
+
+
+def _highlight_lat_lon(direction_cam: NDArray[np.float64], view_cam: NDArray[np.float64]) -> tuple[float, float]:
+    h = direction_cam + view_cam
+    h /= np.linalg.norm(h)
+    return math.degrees(math.asin(-h[1])), math.degrees(math.atan2(h[0], -h[2]))
+
+
+def acquire(
+    mesh: Mesh | str | os.PathLike[str],
+    photo: Any,
+    camera: Camera | str | os.PathLike[str],
+    probe: Any,
+    mask: Any = None,
+    landmarks: Landmarks | str | os.PathLike[str] | None = None,
+    options: AcquireOptions | None = None,
+    progress: Progress | None = None,
+    renderer: Renderer | None = None,
+) -> Acquisition:
+    """Builds a relightable face from a capture. Nothing is written to disk."""
+    opts = options or AcquireOptions()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    last = [t0]
+
+    def done(stage: str, note: str = "") -> None:
+        now = time.perf_counter()
+        timings[stage] = now - last[0]
+        last[0] = now
+        if progress:
+            progress(stage, timings[stage], note)
+
+    cam = camera if isinstance(camera, Camera) else Camera.load(camera)
+    face_mesh = mesh if isinstance(mesh, Mesh) else Mesh.load(mesh)
+    img = _load_photo(photo, cam)
+    probe_img = read_linear(probe, "probe") if isinstance(probe, (str, os.PathLike)) else np.asarray(probe, np.float32)
+    marks = Landmarks.load(landmarks) if isinstance(landmarks, (str, os.PathLike)) else landmarks
+    done("load")
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ProbeWarning)
+        pa = analyse_probe(probe_img, camera_R=cam.R)
+    probe_notes = [str(w.message) for w in caught]
+    done("probe", f"flash {np.round(pa.flash_rgb, 3).tolist()}, {pa.light_angle_deg:.2f} deg off the view")
+
+    r = renderer or Renderer(size=cam.size)
+    g = r.gbuffer(face_mesh, cam)
+    coverage = g.coverage
+    if coverage.sum() < _MIN_FACE_PIXELS:
+        raise InputError(
+            f"mesh: misses the photo: it covers {int(coverage.sum())} pixels of the "
+            f"{cam.width}x{cam.height} image (check the camera and the mesh's units)"
+        )
+    done("gbuffer", f"{int(coverage.sum())} face pixels")
+
+    if mask is None:
+        skin = auto_skin_mask(img, coverage, cam, marks)
+        mask_source = "automatic"
+    else:
+        m = read_mask(mask, "mask") if isinstance(mask, (str, os.PathLike)) else np.asarray(mask, bool)
+        if m.shape != coverage.shape:
+            raise InputError(
+                f"mask: is {m.shape[1]}x{m.shape[0]} but the photo is {cam.width}x{cam.height}"
+            )
+        if not m.any():
+            raise InputError("mask: is empty (no skin painted)")
+        if m.mean() > _MAX_MASK_FRACTION:
+            raise InputError("mask: covers the whole image (all white?); paint only the skin")
+        skin = m & coverage
+        mask_source = "given"
+    if skin.sum() < _MIN_SKIN_PIXELS:
+        raise InputError(f"mask: only {int(skin.sum())} skin pixels fall on the mesh")
+    saturated = img.max(axis=2) >= _SATURATION_LEVEL
+    samples = skin & ~saturated
+    done("skin", f"{int(skin.sum())} skin pixels ({mask_source}), {int((skin & saturated).sum())} saturated")
+
+    # The flash is a point light: on the probe's direction, as far from the
+    # face as the camera is (section 6: the flash sits by the lens).
+    face_centre = g.position[coverage].astype(np.float64).mean(axis=0)
+    distance = float(np.linalg.norm(cam.centre - face_centre))
+    assert pa.direction_world is not None
+    flash_dir = np.asarray(pa.direction_world, dtype=np.float64)
+    flash_pos = face_centre + distance * flash_dir
+    flash_rgb = np.asarray(pa.flash_rgb, dtype=np.float64)
+    ambient_probe = np.asarray(pa.ambient_rgb, dtype=np.float64)
+
+    n_cam_all = (g.normal[coverage] @ cam.R.T.astype(np.float32)).astype(np.float32)
+    n_cam = (g.normal[samples] @ cam.R.T.astype(np.float32)).astype(np.float32)
+    rm = _core.reflectance_map(np.ascontiguousarray(n_cam), np.ascontiguousarray(img[samples]), opts.map_res_deg)
+    shaded = np.zeros_like(img)
+    shaded[coverage] = _core.sample_reflectance_map(rm["map"], opts.map_res_deg, np.ascontiguousarray(n_cam_all))
+    done("reflectance_map", f"{int((rm['count'] > 0).sum())} clusters at {opts.map_res_deg} deg")
+
+    view_cam = -(cam.R @ face_centre + cam.t)
+    view_cam /= np.linalg.norm(view_cam)
+    lat, lon = _highlight_lat_lon(np.asarray(pa.direction_cam), view_cam)
+    est = estimate_shininess(rm["map"], opts.map_res_deg, lat, lon, light_rgb=flash_rgb)
+    done("shininess", f"s = {est.shininess:.2f} (alpha = {est.alpha_deg:.2f} deg)")
+
+    fs = FitSamples(
+        normals=g.normal[samples].astype(np.float64),
+        positions=g.position[samples].astype(np.float64),
+        photo=img[samples].astype(np.float64),
+        camera_centre=cam.centre,
+        light_position=flash_pos,
+        light_rgb=flash_rgb,
+        ambient_rgb=ambient_probe,
+    )
+    fit = fit_skin(fs, est.shininess, max_iter=opts.fit_max_iter, tol=opts.fit_tol, max_pixels=opts.fit_pixels)
+    ambient = fit.ambient_scale * ambient_probe
+    material = Material.skin(tuple(fit.skin_rgb), fit.specular_intensity, est.shininess)
+    done("fit", f"skin {np.round(fit.skin_rgb, 3).tolist()}, i_s {fit.specular_intensity:.3f}, "
+         f"ambient x{fit.ambient_scale:.2f}, loss {fit.loss:.2f}")
+
+    if opts.detail_reference == "map":
+        reference = shaded
+    else:
+        reference = np.zeros_like(img)
+        reference[coverage] = phong_flash(
+            g.normal[coverage].astype(np.float64), g.position[coverage].astype(np.float64),
+            cam.centre, flash_pos, flash_rgb, ambient, fit.skin_rgb, fit.specular_intensity,
+            est.shininess,
+        )
+    detail = img / np.maximum(reference, _SHADED_EPSILON)
+    holes = coverage & saturated
+    if opts.inpaint_saturated:
+        # A clipped pixel carries no detail: its ratio would be a blotch.
+        detail = _inpaint(np.where(coverage[..., None], detail, 1.0).astype(np.float32),
+                          cv2.dilate(holes.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool))
+    detail = np.maximum(_grow(detail.astype(np.float32), coverage, _DETAIL_MARGIN_PX), 0.0)
+    uv = (cam.project(face_mesh.positions) + 0.5) / np.array([cam.width, cam.height])
+    uv = np.nan_to_num(uv, nan=0.0)
+    textured = face_mesh.with_uvs(uv.astype(np.float32))
+    done("detail", f"multipliers {np.percentile(detail[coverage], 1):.2f}..{np.percentile(detail[coverage], 99):.2f}")
+
+    eyes = [e.tolist() for e in marks.eye_centres()] if marks is not None else []
+    face = RelightableFace(
+        mesh=textured,
+        detail=detail,
+        material=material,
+        flash_position=flash_pos,
+        flash_direction=flash_dir,
+        flash_rgb=flash_rgb,
+        ambient_rgb=ambient,
+        camera=cam,
+        eyes=eyes,
+        reflectance_map=rm["map"],
+        map_res_deg=opts.map_res_deg,
+        extra={
+            "acquisition": {
+                "probe": pa.to_dict(),
+                "probe_warnings": probe_notes,
+                "shininess": {"s": est.shininess, "alpha_deg": est.alpha_deg,
+                              "alpha_left_deg": est.alpha_left_deg, "alpha_right_deg": est.alpha_right_deg},
+                "fit": {"skin_rgb": fit.skin_rgb.tolist(), "specular_intensity": fit.specular_intensity,
+                        "ambient_scale": fit.ambient_scale, "loss_luv": fit.loss,
+                        "iterations": fit.iterations, "converged": fit.converged},
+                "skin_mask": mask_source,
+                "detail_reference": opts.detail_reference,
+                "map_res_deg": opts.map_res_deg,
+            }
+        },
+    )
+    rm_img = rm["map"]
+    figures = {
+        "probe_classification": probe_figure(probe_img, pa),
+        "reflectance_map": rm_img / max(float(rm_img.max()), 1e-6),
+        "shaded_face": shaded,
+        "detail_texture": np.clip(detail / 2.0, 0, 1),
+    }
+    timings["total"] = time.perf_counter() - t0
+    return Acquisition(
+        face=face, photo=img, shaded=shaded, skin_mask=skin, coverage=coverage,
+        figures=figures, timings=timings, report=face.extra["acquisition"],
+    )

@@ -1,0 +1,232 @@
+"""The relightable face: a versioned folder written atomically, validated on load.
+
+Layout of an asset folder::
+
+    params.json          format_version, material, flash, ambient_rgb, eyes, camera, ...
+    mesh.obj             the scan with texture coordinates into the detail texture
+    detail.exr           the detail texture (linear RGB multipliers, section 3)
+    reflectance_map.exr  the Gaussian-sphere reflectance map of the flash photo
+    figures/             pictures of each stage, for people
+
+The folder is assembled under a temporary name beside the target and renamed
+in one step, so a failed run leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .camera import Camera
+from .errors import AssetError, InputError
+from .imageio import read_linear, write_exr
+from .lights import Material
+from .mesh import Mesh
+
+__all__ = ["FORMAT_VERSION", "RelightableFace", "write_atomically"]
+
+FORMAT_VERSION = 1
+PARAMS = "params.json"
+MESH = "mesh.obj"
+DETAIL = "detail.exr"
+REFLECTANCE_MAP = "reflectance_map.exr"
+
+
+@dataclass
+class RelightableFace:
+    """Everything needed to relight a face: mesh with UVs, detail texture and
+    the Phong parameters of section 4, in flash units."""
+
+    mesh: Mesh
+    detail: NDArray[np.float32]
+    material: Material
+    flash_position: NDArray[np.float64]
+    flash_direction: NDArray[np.float64]
+    flash_rgb: NDArray[np.float64]
+    ambient_rgb: NDArray[np.float64]
+    camera: Camera
+    eyes: list[list[float]] = field(default_factory=list)
+    reflectance_map: NDArray[np.float32] | None = None
+    map_res_deg: float = 1.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def params(self) -> dict[str, Any]:
+        m = self.material
+        return {
+            "format_version": FORMAT_VERSION,
+            "material": {
+                "diffuse_rgb": list(m.diffuse),
+                "ambient_rgb": list(m.ambient),
+                "specular_intensity": m.specular[0],
+                "shininess": m.shininess,
+            },
+            "flash": {
+                "position": self.flash_position.tolist(),
+                "direction": self.flash_direction.tolist(),
+                "color": self.flash_rgb.tolist(),
+                "power": 1.0,
+            },
+            "ambient_rgb": self.ambient_rgb.tolist(),
+            "eyes": self.eyes,
+            "camera": self.camera.to_dict(),
+            "reflectance_map": {"file": REFLECTANCE_MAP, "res_deg": self.map_res_deg},
+            "files": {"mesh": MESH, "detail": DETAIL},
+            **self.extra,
+        }
+
+    def save(self, path: str | os.PathLike[str], figures: dict[str, NDArray] | None = None) -> Path:
+        def fill(tmp: Path) -> None:
+            self.mesh.save_obj(tmp / MESH)
+            write_exr(tmp / DETAIL, self.detail)
+            if self.reflectance_map is not None:
+                write_exr(tmp / REFLECTANCE_MAP, self.reflectance_map)
+            if figures:
+                from .imageio import write_png
+
+                (tmp / "figures").mkdir()
+                for name, img in figures.items():
+                    write_png(tmp / "figures" / f"{name}.png", img)
+            (tmp / PARAMS).write_text(json.dumps(_jsonable(self.params()), indent=1))
+
+        return write_atomically(Path(path), fill)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> RelightableFace:
+        """Loads and checks an asset; anything missing or inconsistent is an AssetError."""
+        root = Path(path)
+        if not root.is_dir():
+            raise AssetError(f"asset: {root} is not a folder (expected a relightable-face asset)")
+        pfile = root / PARAMS
+        if not pfile.is_file():
+            raise AssetError(f"asset: {root} has no {PARAMS}")
+        try:
+            p = json.loads(pfile.read_text())
+        except json.JSONDecodeError as e:
+            raise AssetError(f"asset: {pfile} is not valid JSON: {e}") from e
+        if not isinstance(p, dict):
+            raise AssetError(f"asset: {pfile} must hold a JSON object")
+        version = p.get("format_version")
+        if version != FORMAT_VERSION:
+            raise AssetError(
+                f"asset: {pfile} has format_version {version!r}; this facerelight reads "
+                f"version {FORMAT_VERSION}"
+            )
+
+        def get(*keys: str) -> Any:
+            d: Any = p
+            for k in keys:
+                if not isinstance(d, dict) or k not in d:
+                    raise AssetError(f"asset: {pfile} lacks {'.'.join(keys)}")
+                d = d[k]
+            return d
+
+        def vec(*keys: str, n: int = 3, nonneg: bool = False) -> NDArray[np.float64]:
+            v = get(*keys)
+            try:
+                a = np.asarray(v, dtype=np.float64)
+            except (TypeError, ValueError) as e:
+                raise AssetError(f"asset: {'.'.join(keys)} must be {n} numbers, got {v!r}") from e
+            if a.shape != (n,) or not np.all(np.isfinite(a)) or (nonneg and np.any(a < 0)):
+                raise AssetError(f"asset: {'.'.join(keys)} must be {n} finite numbers, got {v!r}")
+            return a
+
+        def number(*keys: str) -> float:
+            v = get(*keys)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise AssetError(f"asset: {'.'.join(keys)} must be a number >= 0, got {v!r}")
+            return float(v)
+
+        diffuse = vec("material", "diffuse_rgb", nonneg=True)
+        ambient_m = p["material"].get("ambient_rgb", diffuse.tolist())
+        try:
+            material = Material(
+                ambient=ambient_m,
+                diffuse=tuple(diffuse),
+                specular=(number("material", "specular_intensity"),) * 3,
+                shininess=number("material", "shininess"),
+            )
+            camera = Camera.from_dict(get("camera"))
+        except InputError as e:
+            raise AssetError(f"asset: {pfile}: {e}") from e
+        for name in (MESH, DETAIL):
+            if not (root / name).is_file():
+                raise AssetError(f"asset: {root} is missing {name}")
+        try:
+            mesh = Mesh.load(root / MESH)
+            detail = read_linear(root / DETAIL, "detail")
+        except (InputError, OSError) as e:
+            raise AssetError(f"asset: {root}: {e}") from e
+        if mesh.uvs is None:
+            raise AssetError(f"asset: {root / MESH} has no texture coordinates")
+        if np.any(detail < 0):
+            raise AssetError(f"asset: {root / DETAIL} holds negative multipliers")
+        rmap = None
+        rm = p.get("reflectance_map") or {}
+        if (root / REFLECTANCE_MAP).is_file():
+            rmap = read_linear(root / REFLECTANCE_MAP, "reflectance map")
+        eyes = p.get("eyes") or []
+        if not isinstance(eyes, list) or any(np.asarray(e, dtype=float).shape != (3,) for e in eyes):
+            raise AssetError(f"asset: eyes must be a list of [x, y, z] centres, got {eyes!r}")
+        known = {"format_version", "material", "flash", "ambient_rgb", "eyes", "camera",
+                 "reflectance_map", "files"}
+        return cls(
+            mesh=mesh,
+            detail=detail,
+            material=material,
+            flash_position=vec("flash", "position"),
+            flash_direction=vec("flash", "direction"),
+            flash_rgb=vec("flash", "color", nonneg=True),
+            ambient_rgb=vec("ambient_rgb", nonneg=True),
+            camera=camera,
+            eyes=[list(map(float, e)) for e in eyes],
+            reflectance_map=rmap,
+            map_res_deg=float(rm.get("res_deg", 1.0)),
+            extra={k: v for k, v in p.items() if k not in known},
+        )
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def write_atomically(target: Path, fill: Callable[[Path], None]) -> Path:
+    """Runs `fill(tmp_dir)` and then puts tmp_dir at `target` in one rename.
+
+    An existing `target` folder is replaced only after `fill` succeeded;
+    on any failure the temporary folder is removed and `target` is untouched.
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        fill(tmp)
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+            old.rmdir()
+            os.replace(target, old)
+            os.replace(tmp, target)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target

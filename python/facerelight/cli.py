@@ -1,0 +1,146 @@
+"""The ``facerelight`` command line: acquire, render, evaluate, demo."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import FaceRelightError
+
+__all__ = ["main"]
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _stage(stage: str, seconds: float, note: str) -> None:
+    _say(f"  {stage:<16} {seconds:6.2f} s  {note}")
+
+
+def _size(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"--size: expected WxH, got {text!r}") from e
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"--size: width and height must be positive, got {text!r}")
+    return w, h
+
+
+def cmd_acquire(args: argparse.Namespace) -> int:
+    from .acquire import AcquireOptions, acquire
+
+    _say("acquiring")
+    a = acquire(
+        args.mesh, args.photo, args.camera, args.probe, mask=args.mask, landmarks=args.landmarks,
+        options=AcquireOptions(map_res_deg=args.map_res, detail_reference=args.detail_reference),
+        progress=_stage,
+    )
+    out = a.face.save(args.output, a.figures)
+    _say(f"  total            {a.timings['total']:6.2f} s")
+    _say(f"wrote {out}")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from .asset import RelightableFace
+    from .camera import Camera
+    from .imageio import write_exr, write_png
+    from .lights import load_lights
+    from .relight import relight
+
+    t = time.perf_counter()
+    face = RelightableFace.load(args.asset)
+    lights, ambient = load_lights(args.lights)
+    cam = Camera.load(args.camera) if args.camera else None
+    img = relight(face, lights, ambient=ambient, camera=cam, size=args.size, target=args.target)
+    write_png(args.output, img)
+    if args.exr:
+        write_exr(args.exr, img)
+    _say(f"rendered {len(lights)} light(s) in {time.perf_counter() - t:.2f} s -> {args.output}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluate import compare
+    from .imageio import read_linear, read_mask
+
+    pred = read_linear(args.pred, "pred")
+    ref = read_linear(args.ref, "ref")
+    out: dict[str, Any] = {}
+    if args.mask:
+        out["skin"] = compare(pred, ref, read_mask(args.mask, "mask"))
+    face = read_mask(args.face_mask, "face mask") if args.face_mask else None
+    out["face" if face is not None else "image"] = compare(pred, ref, face)
+    print(json.dumps(out, indent=1))
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    run_demo(Path(args.out), progress=_stage, say=_say)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="facerelight", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    a = sub.add_parser("acquire", help="build a relightable face from a capture")
+    a.add_argument("--mesh", required=True, help="scan: OBJ or PLY (any unit)")
+    a.add_argument("--photo", required=True, help="flash photograph: 8-bit sRGB PNG/JPEG or linear EXR")
+    a.add_argument("--camera", required=True, help="camera JSON (OpenCV convention)")
+    a.add_argument("--probe", required=True, help="mirror-ball photograph, same camera orientation")
+    a.add_argument("--mask", help="skin mask PNG (white = skin); automatic when absent")
+    a.add_argument("--landmarks", help="menpo LJSON 3D landmarks (eyes, brows, lips)")
+    a.add_argument("--map-res", type=float, default=1.0, help="reflectance-map resolution, degrees")
+    a.add_argument("--detail-reference", choices=("map", "phong"), default="phong",
+                   help="divide the photo by the reflectance-map render (the paper) or by the fitted Phong render")
+    a.add_argument("-o", "--output", required=True, help="asset folder to write")
+    a.set_defaults(func=cmd_acquire)
+
+    r = sub.add_parser("render", help="relight an asset")
+    r.add_argument("asset")
+    r.add_argument("--lights", required=True, help="LIGHTS.json")
+    r.add_argument("-o", "--output", required=True, help="PNG (8-bit sRGB)")
+    r.add_argument("--exr", help="also write linear float EXR here")
+    r.add_argument("--camera", help="camera JSON (default: the photo's)")
+    r.add_argument("--size", type=_size, help="WxH (default: the camera's)")
+    r.add_argument("--target", choices=("rgba8", "rgba16f"), default="rgba16f",
+                   help="frame buffer: 8-bit as the paper, or half float (no doubling loss)")
+    r.set_defaults(func=cmd_render)
+
+    e = sub.add_parser("evaluate", help="PSNR, SSIM, CIEDE2000 of a render against a photograph")
+    e.add_argument("pred")
+    e.add_argument("ref")
+    e.add_argument("--mask", help="skin mask")
+    e.add_argument("--face-mask", help="face mask (default: the whole image)")
+    e.set_defaults(func=cmd_evaluate)
+
+    d = sub.add_parser("demo", help="the whole pipeline on the bundled sample capture")
+    d.add_argument("--out", default="out", help="output folder")
+    d.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (FaceRelightError, FileNotFoundError) as e:
+        _say(f"facerelight {args.command}: error: {e}")
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

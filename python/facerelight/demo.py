@@ -1,0 +1,81 @@
+"""The main job: the whole pipeline on the bundled sample capture.
+
+Acquires the sample face, relights it under the capture's three validation
+lights, and writes the renders, a side-by-side picture (photo / shaded face /
+detail texture / relit / reference) and the scores against the reference
+photographs.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .acquire import acquire
+from .colorspace import linear_to_srgb
+from .data import sample_capture_dir, sample_face_dir
+from .evaluate import evaluate_images
+from .imageio import read_linear, read_mask, write_png
+from .lights import load_lights
+from .relight import flash_light, relight
+from .render import Renderer
+
+__all__ = ["run_demo", "VALIDATION_LIGHTS"]
+
+VALIDATION_LIGHTS = ("side30", "below20", "two_lights")
+
+
+def _tile(img: NDArray[np.floating], label: str, encode: bool = True) -> NDArray[np.uint8]:
+    rgb = np.asarray(img, dtype=np.float32)[..., :3]
+    srgb = linear_to_srgb(rgb) if encode else np.clip(rgb, 0, 1)
+    out = np.ascontiguousarray((srgb * 255).round().astype(np.uint8))
+    cv2.putText(out, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def run_demo(
+    out: Path,
+    progress: Callable[[str, float, str], None] | None = None,
+    say: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    cap = sample_capture_dir()
+    face_dir = sample_face_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    say("acquiring the sample capture")
+    a = acquire(
+        face_dir / "james.obj", cap / "flash.png", cap / "camera.json", cap / "probe.png",
+        mask=cap / "skin_mask.png", landmarks=face_dir / "james.ljson", progress=progress,
+    )
+    a.face.save(out / "asset", a.figures)
+    say(f"  total            {a.timings['total']:6.2f} s -> {out / 'asset'}")
+    skin = read_mask(cap / "skin_mask.png")
+    r = Renderer(size=a.face.camera.size, target="rgba16f")
+    scores: dict[str, Any] = {"acquisition_seconds": a.timings, "lights": {}}
+    flash = relight(a.face, [flash_light(a.face)], renderer=r)
+    scores["lights"]["flash"] = evaluate_images(flash[..., :3], a.photo, skin, flash[..., 3] > 0.5)
+    rows = []
+    for name in VALIDATION_LIGHTS:
+        lights, ambient = load_lights(cap / "lights" / f"{name}.json")
+        img = relight(a.face, lights, ambient=ambient, renderer=r)
+        write_png(out / f"relit_{name}.png", img)
+        ref = read_linear(cap / f"{name}.png", "reference")
+        s = evaluate_images(img[..., :3], ref, skin, img[..., 3] > 0.5)
+        scores["lights"][name] = s
+        say(f"  {name:<12} skin PSNR {s['skin']['psnr']:5.2f} dB  SSIM {s['skin']['ssim']:.3f}  "
+            f"dE2000 {s['skin']['delta_e']:.2f}")
+        rows.append(np.concatenate([
+            _tile(a.photo, "photo"), _tile(a.shaded, "shaded face"),
+            _tile(np.clip(a.face.detail / 2, 0, 1), "detail / 2", encode=False),
+            _tile(img, f"relit {name}"), _tile(ref, "reference"),
+        ], axis=1))
+    sheet = np.concatenate(rows, axis=0)
+    cv2.imwrite(str(out / "side_by_side.png"), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    (out / "scores.json").write_text(json.dumps(scores, indent=1, default=float))
+    say(f"wrote {out / 'side_by_side.png'} and {out / 'scores.json'}")
+    return scores

@@ -1,0 +1,125 @@
+//! Renders on whatever adapter is there (lavapipe in CI). Without any
+//! Vulkan adapter the tests print why and pass, as the Python suite is the
+//! one that must run the GPU.
+
+use std::sync::Arc;
+
+use facerelight_core::{
+    AdapterChoice, Camera, FrameOptions, GpuContext, Light, Material, Mesh, Renderer, Scene,
+    TargetFormat,
+};
+
+fn context() -> Option<Arc<GpuContext>> {
+    match GpuContext::new(AdapterChoice::Auto) {
+        Ok(ctx) => Some(Arc::new(ctx)),
+        Err(e) => {
+            eprintln!("skipping GPU test: {e}");
+            None
+        }
+    }
+}
+
+fn quad() -> Mesh {
+    // A square at z = 0 facing +z, seen from z = 10.
+    let p = vec![
+        [-1.0, -1.0, 0.0],
+        [1.0, -1.0, 0.0],
+        [1.0, 1.0, 0.0],
+        [-1.0, 1.0, 0.0],
+    ];
+    Mesh::new(p, None, None, vec![[0, 1, 2], [0, 2, 3]]).expect("valid quad")
+}
+
+fn camera(size: u32) -> Camera {
+    let f = 4.0 * f64::from(size);
+    let c = (f64::from(size) - 1.0) / 2.0;
+    Camera {
+        k: [[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]],
+        // Looking down −z: x right, y down in the image.
+        r: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]],
+        t: [0.0, 0.0, 10.0],
+        width: size,
+        height: size,
+    }
+}
+
+#[test]
+fn flat_quad_under_a_frontal_light_is_uniform() {
+    let Some(ctx) = context() else { return };
+    let mut r = Renderer::new(ctx, 32, 32, TargetFormat::Rgba16Float).expect("renderer");
+    let mesh = r.upload_mesh(&quad()).expect("upload");
+    let scene = Scene {
+        lights: vec![Light::directional([0.0, 0.0, 1.0], [0.5, 0.25, 1.0])],
+        ambient: [0.1, 0.1, 0.1],
+        material: Material {
+            ambient: [1.0; 3],
+            diffuse: [0.8; 3],
+            specular: [0.0; 3],
+            shininess: 1.0,
+        },
+    };
+    r.render(&mesh, None, &camera(32), &scene, &FrameOptions::default())
+        .expect("render");
+    let img = r.read_back().expect("readback");
+    // Centre pixel: 0.1 + 0.8 * colour * (n·l = 1).
+    let px = &img.data[(16 * 32 + 16) * 4..(16 * 32 + 16) * 4 + 4];
+    let expected = [0.1 + 0.4, 0.1 + 0.2, 0.1 + 0.8, 1.0];
+    for (got, want) in px.iter().zip(expected) {
+        assert!((got - want).abs() < 2e-3, "{px:?} vs {expected:?}");
+    }
+    // A corner pixel is background.
+    assert_eq!(img.data[3], 0.0);
+}
+
+#[test]
+fn doubling_passes_double_on_8_bit_targets() {
+    let Some(ctx) = context() else { return };
+    let mut r = Renderer::new(ctx, 16, 16, TargetFormat::Rgba8).expect("renderer");
+    let mesh = r.upload_mesh(&quad()).expect("upload");
+    let scene = Scene {
+        lights: vec![Light::directional([0.0, 0.0, 1.0], [3.0, 1.0, 0.3])],
+        ambient: [0.0; 3],
+        material: Material {
+            ambient: [0.0; 3],
+            diffuse: [0.25; 3],
+            specular: [0.0; 3],
+            shininess: 1.0,
+        },
+    };
+    for n in 0..=3u32 {
+        r.render(
+            &mesh,
+            None,
+            &camera(16),
+            &scene,
+            &FrameOptions { doubling_passes: n },
+        )
+        .expect("render");
+        let img = r.read_back().expect("readback");
+        let px = &img.data[(8 * 16 + 8) * 4..(8 * 16 + 8) * 4 + 3];
+        // 0.75, 0.25, 0.075: exact up to one step of 2^n / 255.
+        for (got, want) in px.iter().zip([0.75_f32, 0.25, 0.075]) {
+            assert!(
+                (got - want).abs() <= (1u32 << n) as f32 / 255.0,
+                "n={n}: {px:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_camera_size_is_an_input_error() {
+    let Some(ctx) = context() else { return };
+    let mut r = Renderer::new(ctx, 16, 16, TargetFormat::Rgba8).expect("renderer");
+    let mesh = r.upload_mesh(&quad()).expect("upload");
+    let err = r
+        .render(
+            &mesh,
+            None,
+            &camera(32),
+            &Scene::default(),
+            &FrameOptions::default(),
+        )
+        .expect_err("size mismatch");
+    assert!(err.to_string().contains("camera"), "{err}");
+}

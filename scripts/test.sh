@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Sets up and runs the whole test suite: lints, the Rust core's tests
+# (shader validation, kernels, GPU renders on lavapipe) and pytest against
+# the installed wheel.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+source scripts/env.sh
+command -v vulkaninfo >/dev/null && vulkaninfo --summary 2>/dev/null | grep -E "deviceName|driverName" || true
+
+echo "== cargo test"
+cargo test --release -p facerelight-core
+cargo bench --no-run -p facerelight-bench 2>&1 | tail -n 2
+
+echo "== pytest (installed wheel, not the source tree)"
+cd tests
+../.venv/bin/python -m pytest -c ../pyproject.toml --rootdir=.. -q -p no:cacheprovider .

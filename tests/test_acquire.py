@@ -1,0 +1,184 @@
+"""Acquisition on the bundled capture, the asset format, relighting, the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+import facerelight as fr
+from facerelight.acquire import AcquireOptions, acquire
+from facerelight.asset import RelightableFace
+from facerelight.data import sample_capture_dir, sample_face_dir
+from facerelight.evaluate import evaluate_images
+from facerelight.imageio import read_linear, read_mask
+from facerelight.lights import load_lights
+from facerelight.relight import flash_light, relight
+
+CAP = sample_capture_dir()
+FACE = sample_face_dir()
+
+
+def _acquire(**kw):
+    args = dict(
+        mesh=FACE / "james.obj",
+        photo=CAP / "flash.png",
+        camera=CAP / "camera.json",
+        probe=CAP / "probe.png",
+        mask=CAP / "skin_mask.png",
+        landmarks=FACE / "james.ljson",
+    )
+    args.update(kw)
+    return acquire(**args)
+
+
+@pytest.fixture(scope="module")
+def acquisition():
+    return _acquire()
+
+
+def test_flash_matches_ground_truth(acquisition):
+    truth = json.loads((CAP / "truth.json").read_text())
+    centre = np.array(truth["face_centre"])
+    want = np.array(truth["flash"]["position"]) - centre
+    want /= np.linalg.norm(want)
+    got = acquisition.face.flash_direction
+    angle = math.degrees(math.acos(np.clip(got @ want, -1, 1)))
+    assert angle < 1.0
+    rg = lambda c: np.asarray(c)[:2] / np.sum(c)  # noqa: E731
+    assert np.abs(rg(acquisition.face.flash_rgb) - rg(truth["flash"]["color"])).max() < 0.01
+
+
+def test_parameters_are_sane(acquisition):
+    m = acquisition.face.material
+    assert all(0 < c < 1.5 for c in m.diffuse)
+    # Skin is redder than it is blue.
+    assert m.diffuse[0] > m.diffuse[2]
+    assert m.shininess >= 1.0
+    assert 0 <= m.specular[0] < 1
+    assert acquisition.report["fit"]["converged"]
+    assert len(acquisition.face.eyes) == 2
+
+
+def test_asset_round_trip_and_flash_rerender(acquisition, tmp_path):
+    path = acquisition.face.save(tmp_path / "asset", acquisition.figures)
+    face = RelightableFace.load(path)
+    assert face.material == acquisition.face.material
+    img = relight(face, [flash_light(face)])
+    skin = read_mask(CAP / "skin_mask.png")
+    s = evaluate_images(img[..., :3], acquisition.photo, skin, img[..., 3] > 0.5)
+    # Measured 33.3 dB with the Phong-referenced detail texture.
+    assert s["skin"]["psnr"] > 32.0
+
+
+@pytest.mark.parametrize("name", ["side30", "below20", "two_lights"])
+def test_relit_against_validation_photos(acquisition, name):
+    lights, ambient = load_lights(CAP / "lights" / f"{name}.json")
+    img = relight(acquisition.face, lights, ambient=ambient)
+    ref = read_linear(CAP / f"{name}.png")
+    skin = read_mask(CAP / "skin_mask.png")
+    s = evaluate_images(img[..., :3], ref, skin, img[..., 3] > 0.5)
+    # Regression guard below the measured 26.8 / 29.7 / 28.0 dB.
+    assert s["skin"]["psnr"] > 25.5
+
+
+def test_both_detail_references_run():
+    a = _acquire(options=AcquireOptions(detail_reference="map", map_res_deg=2.0))
+    assert np.isfinite(a.face.detail).all()
+    assert a.face.map_res_deg == 2.0
+
+
+def test_automatic_skin_mask():
+    a = _acquire(mask=None)
+    painted = read_mask(CAP / "skin_mask.png")
+    auto = a.skin_mask
+    iou = (auto & painted).sum() / (auto | painted).sum()
+    assert iou > 0.5
+
+
+def test_bad_inputs_name_the_input(tmp_path):
+    from facerelight.imageio import write_png
+
+    with pytest.raises(fr.InputError, match="photo"):
+        _acquire(photo=np.zeros((100, 100, 3), np.float32))
+    white = np.ones((512, 512), bool)
+    with pytest.raises(fr.InputError, match="mask"):
+        _acquire(mask=white)
+    with pytest.raises(fr.InputError, match="mask"):
+        _acquire(mask=np.zeros((512, 512), bool))
+    with pytest.raises(fr.InputError, match="probe"):
+        _acquire(probe=np.full((64, 64, 3), 0.01, np.float32))
+    with pytest.raises(fr.InputError, match="probe"):
+        _acquire(probe=np.ones((64, 64, 3), np.float32))
+    far = fr.Mesh.load(FACE / "james.obj")
+    far = fr.Mesh(far.positions + np.float32(5000.0), far.indices, far.normals)
+    with pytest.raises(fr.InputError, match="mesh"):
+        _acquire(mesh=far)
+    cam = json.loads((CAP / "camera.json").read_text())
+    cam["t"][0] = float("nan")
+    bad = tmp_path / "cam.json"
+    bad.write_text(json.dumps(cam).replace("NaN", "NaN"))
+    with pytest.raises(fr.InputError, match="camera"):
+        _acquire(camera=bad)
+    write_png(tmp_path / "x.png", np.zeros((8, 8, 3), np.float32))
+
+
+def test_cli_leaves_nothing_on_failure(tmp_path, capsys):
+    from facerelight.cli import main
+
+    out = tmp_path / "asset"
+    rc = main([
+        "acquire", "--mesh", str(FACE / "james.obj"), "--photo", str(CAP / "probe.png"),
+        "--camera", str(CAP / "camera.json"), "--probe", str(CAP / "probe.png"), "-o", str(out),
+    ])
+    assert rc == 2
+    assert "photo" in capsys.readouterr().err
+    assert not out.exists()
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_acquire_render_evaluate(tmp_path, capsys):
+    from facerelight.cli import main
+
+    asset = tmp_path / "asset"
+    assert main([
+        "acquire", "--mesh", str(FACE / "james.obj"), "--photo", str(CAP / "flash.png"),
+        "--camera", str(CAP / "camera.json"), "--probe", str(CAP / "probe.png"),
+        "--mask", str(CAP / "skin_mask.png"), "-o", str(asset),
+    ]) == 0
+    err = capsys.readouterr().err
+    for stage in ("probe", "gbuffer", "reflectance_map", "shininess", "fit", "detail", "total"):
+        assert stage in err
+    png = tmp_path / "side30.png"
+    assert main([
+        "render", str(asset), "--lights", str(CAP / "lights" / "side30.json"), "-o", str(png),
+        "--exr", str(tmp_path / "side30.exr"), "--size", "256x256",
+    ]) == 0
+    assert read_linear(png).shape == (256, 256, 3)
+    assert read_linear(tmp_path / "side30.exr").shape == (256, 256, 3)
+    capsys.readouterr()
+    assert main(["evaluate", str(png), str(png)]) == 0
+    scores = json.loads(capsys.readouterr().out)
+    assert scores["image"]["ssim"] == pytest.approx(1.0)
+
+
+def test_corrupt_assets_are_refused(acquisition, tmp_path):
+    good = acquisition.face.save(tmp_path / "good")
+    for damage, pattern in [
+        (lambda p: (p / "mesh.obj").unlink(), "mesh.obj"),
+        (lambda p: (p / "params.json").write_text("{"), "JSON"),
+        (lambda p: (p / "params.json").write_text(
+            (p / "params.json").read_text().replace('"format_version": 1', '"format_version": 99')),
+         "format_version"),
+        (lambda p: (p / "params.json").write_text(
+            json.dumps({**json.loads((p / "params.json").read_text()), "ambient_rgb": [1, "x"]})),
+         "ambient_rgb"),
+    ]:
+        bad = tmp_path / f"bad{len(list(tmp_path.iterdir()))}"
+        shutil.copytree(good, bad)
+        damage(bad)
+        with pytest.raises(fr.AssetError, match=pattern):
+            RelightableFace.load(bad)
