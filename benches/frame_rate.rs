@@ -76,14 +76,15 @@ fn bench(c: &mut Criterion) {
             material,
         };
         let options = FrameOptions {
-            doubling_passes: doubling,
+            doubling_passes: Some(doubling),
+            ..Default::default()
         };
         group.bench_function(format!("{name}, no readback"), |b| {
             b.iter(|| {
                 renderer
                     .render(&mesh, None, &camera, &scene, &options)
                     .expect("render");
-                renderer.finish().expect("finish");
+                renderer.finish().expect("finish")
             })
         });
         group.bench_function(format!("{name}, readback"), |b| {

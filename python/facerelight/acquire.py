@@ -75,6 +75,10 @@ class AcquireOptions:
     fit_tol: float = 1e-6
     fit_pixels: int | None = None
     inpaint_saturated: bool = True
+    # Point lights fall off as (d0 / d)^2 with d0 the flash's distance to the
+    # face (the light of a real flash does); False: constant intensity, as
+    # GL's default attenuation.
+    inverse_square: bool = True
 
     def __post_init__(self) -> None:
         if self.detail_reference not in DETAIL_REFERENCES:
@@ -245,6 +249,7 @@ def acquire(
         light_position=flash_pos,
         light_rgb=flash_rgb,
         ambient_rgb=ambient_probe,
+        attenuation_distance=distance if opts.inverse_square else 0.0,
     )
     fit = fit_skin(fs, est.shininess, max_iter=opts.fit_max_iter, tol=opts.fit_tol, max_pixels=opts.fit_pixels)
     ambient = fit.ambient_scale * ambient_probe
@@ -259,7 +264,7 @@ def acquire(
         reference[coverage] = phong_flash(
             g.normal[coverage].astype(np.float64), g.position[coverage].astype(np.float64),
             cam.centre, flash_pos, flash_rgb, ambient, fit.skin_rgb, fit.specular_intensity,
-            est.shininess,
+            est.shininess, distance if opts.inverse_square else 0.0,
         )
     detail = img / np.maximum(reference, _SHADED_EPSILON)
     holes = coverage & saturated
@@ -298,8 +303,9 @@ def acquire(
                 "skin_mask": mask_source,
                 "detail_reference": opts.detail_reference,
                 "map_res_deg": opts.map_res_deg,
-            }
+            },
         },
+        attenuation_distance=distance if opts.inverse_square else 0.0,
     )
     rm_img = rm["map"]
     figures = {

@@ -59,6 +59,9 @@ class RelightableFace:
     reflectance_map: NDArray[np.float32] | None = None
     map_res_deg: float = 1.0
     extra: dict[str, Any] = field(default_factory=dict)
+    # Point lights' intensities hold at this distance (the flash's, in mesh
+    # units) and fall off as (d0 / d)^2; 0: no fall-off.
+    attenuation_distance: float = 0.0
 
     def params(self) -> dict[str, Any]:
         m = self.material
@@ -75,6 +78,7 @@ class RelightableFace:
                 "direction": self.flash_direction.tolist(),
                 "color": self.flash_rgb.tolist(),
                 "power": 1.0,
+                "attenuation_distance": self.attenuation_distance,
             },
             "ambient_rgb": self.ambient_rgb.tolist(),
             "eyes": self.eyes,
@@ -192,6 +196,7 @@ class RelightableFace:
             reflectance_map=rmap,
             map_res_deg=float(rm.get("res_deg", 1.0)),
             extra={k: v for k, v in p.items() if k not in known},
+            attenuation_distance=float(p["flash"].get("attenuation_distance", 0.0)),
         )
 
 

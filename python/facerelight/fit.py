@@ -170,6 +170,9 @@ class FitSamples:
     light_position: NDArray[np.float64]
     light_rgb: NDArray[np.float64]
     ambient_rgb: NDArray[np.float64]
+    # The flash's intensity holds at this distance and falls off as
+    # (d0 / d)^2 across the face; 0 for no fall-off.
+    attenuation_distance: float = 0.0
 
     def __post_init__(self) -> None:
         normals = _as_points(self.normals, "normals", None)
@@ -192,6 +195,10 @@ class FitSamples:
         )
         object.__setattr__(self, "light_rgb", _as_vector(self.light_rgb, "light_rgb", True))
         object.__setattr__(self, "ambient_rgb", _as_vector(self.ambient_rgb, "ambient_rgb", True))
+        d0 = float(self.attenuation_distance)
+        if not math.isfinite(d0) or d0 < 0.0:
+            raise InputError(f"attenuation_distance: expected a finite value >= 0, got {d0!r}")
+        object.__setattr__(self, "attenuation_distance", d0)
 
     @property
     def count(self) -> int:
@@ -208,6 +215,7 @@ class FitSamples:
             self.light_position,
             self.light_rgb,
             self.ambient_rgb,
+            self.attenuation_distance,
         )
 
 
@@ -246,8 +254,10 @@ def _flash_terms(
     camera_centre: NDArray[np.float64],
     light_position: NDArray[np.float64],
     shininess: float,
+    attenuation_distance: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """max(n.l, 0) and the specular factor max(r.v, 0)^s (zero where n.l <= 0)."""
+    """max(n.l, 0) and the specular factor max(r.v, 0)^s (zero where n.l <= 0),
+    both times (d0 / d)^2 when an attenuation distance d0 > 0 is given."""
     to_light = light_position[None, :] - positions
     to_light_len = np.linalg.norm(to_light, axis=1, keepdims=True)
     l_dir = to_light / np.maximum(to_light_len, _MIN_LENGTH)
@@ -260,7 +270,12 @@ def _flash_terms(
     # 0^0 = 1 keeps s = 0 meaning "constant specular"; huge s underflows to 0 quietly.
     with np.errstate(under="ignore"):
         specular = np.where(lit, np.power(r_dot_v, shininess), 0.0)
-    return np.maximum(n_dot_l, 0.0), specular
+    diffuse = np.maximum(n_dot_l, 0.0)
+    if attenuation_distance > 0.0:
+        falloff = (attenuation_distance / np.maximum(to_light_len[:, 0], _MIN_LENGTH)) ** 2
+        diffuse = diffuse * falloff
+        specular = specular * falloff
+    return diffuse, specular
 
 
 def phong_flash(
@@ -273,6 +288,7 @@ def phong_flash(
     skin_rgb: NDArray[np.floating] | Sequence[float],
     specular_intensity: float,
     shininess: float,
+    attenuation_distance: float = 0.0,
 ) -> NDArray[np.float64]:
     """The Phong model of Sec. 4 under the flash, per point: linear RGB (N, 3).
 
@@ -299,6 +315,7 @@ def phong_flash(
         _as_vector(camera_centre, "camera_centre", False),
         _as_vector(light_position, "light_position", False),
         _check_shininess(shininess),
+        float(attenuation_distance),
     )
     return skin * (a + c * diffuse[:, None]) + i_s * c * specular[:, None]
 
@@ -352,6 +369,7 @@ class _Problem:
             samples.camera_centre,
             samples.light_position,
             shininess,
+            samples.attenuation_distance,
         )
         self.ambient = samples.ambient_rgb
         self.diffuse = samples.light_rgb[None, :] * diffuse[:, None]

@@ -54,6 +54,9 @@ class Light:
     power: float = 1.0
     ambient: tuple[float, float, float] = (0.0, 0.0, 0.0)
     casts_shadow: bool = True
+    # Point lights: intensities hold at this distance and fall off as
+    # (d0 / d)^2; 0 means no fall-off (GL's default constant attenuation).
+    attenuation_distance: float = 0.0
 
     def __post_init__(self) -> None:
         if self.position is None and self.direction is None:
@@ -67,6 +70,11 @@ class Light:
             object.__setattr__(self, "direction", d)
         object.__setattr__(self, "color", _vec3(self.color, "light.color", nonneg=True))
         object.__setattr__(self, "ambient", _vec3(self.ambient, "light.ambient", nonneg=True))
+        if not np.isfinite(self.attenuation_distance) or self.attenuation_distance < 0:
+            raise InputError(
+                f"light.attenuation_distance: expected a finite value >= 0, "
+                f"got {self.attenuation_distance}"
+            )
         if not np.isfinite(self.power) or self.power < 0:
             raise InputError(f"light.power: expected a finite value >= 0, got {self.power}")
 
@@ -136,7 +144,8 @@ class Material:
 
 
 def lights_array(lights: list[Light]) -> NDArray[np.float32]:
-    """Rows of 13 floats for the core: kind, xyz, ambient, diffuse, specular."""
+    """Rows of 15 floats for the core: kind, xyz, ambient, diffuse, specular,
+    casts_shadow, attenuation distance."""
     if len(lights) > MAX_LIGHTS:
         raise InputError(f"lights: at most {MAX_LIGHTS} lights, got {len(lights)}")
     rows = []
@@ -149,8 +158,9 @@ def lights_array(lights: list[Light]) -> NDArray[np.float32]:
         else:
             assert light.direction is not None
             head = [1.0, *light.direction]
-        rows.append([*head, *light.ambient, *i, *i])
-    return np.asarray(rows, dtype=np.float32).reshape(len(rows), 13)
+        d0 = light.attenuation_distance if light.position is not None else 0.0
+        rows.append([*head, *light.ambient, *i, *i, 1.0 if light.casts_shadow else 0.0, d0])
+    return np.asarray(rows, dtype=np.float32).reshape(len(rows), 15)
 
 
 def load_lights(path: str | os.PathLike[str]) -> tuple[list[Light], Any]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -11,7 +12,7 @@ from numpy.typing import NDArray
 from .asset import RelightableFace
 from .camera import Camera
 from .lights import Light
-from .render import MAX_DOUBLING_PASSES, Renderer
+from .render import CORNEA_RADIUS_MM, MAX_DOUBLING_PASSES, Renderer
 
 __all__ = ["relight", "doubling_passes_for", "flash_light"]
 
@@ -23,7 +24,19 @@ def flash_light(face: RelightableFace) -> Light:
         direction=tuple(face.flash_direction),
         color=tuple(face.flash_rgb),
         power=1.0,
+        attenuation_distance=face.attenuation_distance,
     )
+
+
+def in_face_units(face: RelightableFace, lights: list[Light]) -> list[Light]:
+    """Point lights without a fall-off distance of their own get the face's:
+    their power is then the intensity at the flash's distance."""
+    return [
+        replace(light, attenuation_distance=face.attenuation_distance)
+        if light.is_point and light.attenuation_distance == 0.0
+        else light
+        for light in lights
+    ]
 
 
 def doubling_passes_for(face: RelightableFace, lights: list[Light], ambient: Any) -> int:
@@ -39,6 +52,20 @@ def doubling_passes_for(face: RelightableFace, lights: list[Light], ambient: Any
     return min(MAX_DOUBLING_PASSES, math.ceil(math.log2(brightest)))
 
 
+# The cornea's apex is put this far in front of the eye landmarks' centre.
+EYE_APEX_OFFSET_MM = 2.0
+
+
+def eye_centres(face: RelightableFace, radius: float = CORNEA_RADIUS_MM) -> tuple[NDArray, NDArray]:
+    """Hemisphere centres behind the eye landmarks, and the face's forward
+    direction (towards the photo's camera)."""
+    eyes = np.asarray(face.eyes, dtype=np.float64).reshape(-1, 3)
+    mid = eyes.mean(axis=0) if len(eyes) else face.mesh.positions.mean(axis=0)
+    forward = face.camera.centre - mid
+    forward /= np.linalg.norm(forward)
+    return eyes - forward * (radius - EYE_APEX_OFFSET_MM), forward
+
+
 def relight(
     face: RelightableFace,
     lights: list[Light],
@@ -48,20 +75,34 @@ def relight(
     target: str = "rgba16f",
     renderer: Renderer | None = None,
     doubling_passes: int | None = None,
+    shadows: bool = True,
+    pcf_radius: int = 1,
+    eyes: bool = True,
+    lighting: str = "pixel",
 ) -> NDArray[np.float32]:
     """Renders `face` under `lights` (flash units). `ambient` defaults to the
-    room's ambient light measured at acquisition; ``None`` removes it."""
+    room's ambient light measured at acquisition; ``None`` removes it.
+    Cast shadows, eye highlights (when the face has eyes) and the fewest
+    doubling passes are on unless turned off."""
     cam = camera or face.camera
     if size is not None:
         cam = cam.resized(*size)
     amb = face.ambient_rgb if ambient is ... else (np.zeros(3) if ambient is None else np.asarray(ambient))
     r = renderer or Renderer(size=cam.size, target=target)
-    n = doubling_passes if doubling_passes is not None else doubling_passes_for(face, lights, amb)
-    detail = getattr(face, "_detail_handle", None)
-    if detail is None or getattr(face, "_detail_renderer", None) is not r:
-        detail = r.upload_detail(face.detail)
-        face._detail_handle = detail  # type: ignore[attr-defined]
+    lights = in_face_units(face, lights)
+    if getattr(face, "_detail_renderer", None) is not r:
+        face._detail_handle = r.upload_detail(face.detail)  # type: ignore[attr-defined]
         face._detail_renderer = r  # type: ignore[attr-defined]
-    out = r.render(face.mesh, cam, lights, face.material, ambient=amb, detail=detail, doubling_passes=n)
+        if face.eyes:
+            centres, forward = eye_centres(face)
+            r.set_eyes(centres, forward)
+        else:
+            r.set_eyes(np.zeros((0, 3)), (0.0, 0.0, 1.0))
+    out = r.render(
+        face.mesh, cam, lights, face.material, ambient=amb,
+        detail=face._detail_handle,  # type: ignore[attr-defined]
+        doubling_passes=doubling_passes, shadows=shadows, pcf_radius=pcf_radius,
+        eyes=eyes and bool(face.eyes), lighting=lighting,
+    )
     assert out is not None
     return out

@@ -22,9 +22,11 @@ from .errors import InputError
 from .lights import MAX_LIGHTS, Light, Material, lights_array
 from .mesh import Mesh
 
-__all__ = ["Renderer", "GBuffer", "gpu", "TARGETS", "MAX_DOUBLING_PASSES"]
+__all__ = ["Renderer", "GBuffer", "gpu", "TARGETS", "LIGHTING", "MAX_DOUBLING_PASSES"]
 
 TARGETS = ("rgba8", "rgba16f")
+LIGHTING = ("pixel", "vertex")
+CORNEA_RADIUS_MM = 7.8
 MAX_DOUBLING_PASSES = int(_core.MAX_DOUBLING_PASSES)
 DEFAULT_SIZE = (512, 512)
 
@@ -105,12 +107,16 @@ class Renderer:
         size: tuple[int, int] = DEFAULT_SIZE,
         target: str = "rgba8",
         adapter: str | None = None,
+        shadow_map_size: int = 1024,
     ) -> None:
         if target not in TARGETS:
             raise InputError(f"target: expected one of {TARGETS}, got {target!r}")
         self._size = _size(size)
         self._gpu = gpu(adapter)
-        self._inner = _core.Renderer(self._gpu, self._size[0], self._size[1], target)
+        self._inner = _core.Renderer(
+            self._gpu, self._size[0], self._size[1], target, int(shadow_map_size)
+        )
+        self.last_plan: dict[str, Any] | None = None
         self._meshes: weakref.WeakKeyDictionary[Mesh, Any] = weakref.WeakKeyDictionary()
         self.target = target
 
@@ -137,36 +143,45 @@ class Renderer:
         """Uploads a detail texture (H, W, 3) of linear RGB multipliers."""
         return DetailHandle(self._inner.upload_detail(check_detail(texture)))
 
-    def render(
+    def set_eyes(
+        self,
+        centres: ArrayLike,
+        forward: ArrayLike,
+        radius: float = CORNEA_RADIUS_MM,
+    ) -> None:
+        """Eye highlights (section 5): a specular hemisphere of `radius` per
+        centre (world), facing `forward`. An empty list removes them."""
+        c = np.asarray(centres, dtype=np.float32).reshape(-1, 3)
+        f = np.asarray(forward, dtype=np.float64)
+        if f.shape != (3,) or not np.all(np.isfinite(f)) or not np.any(f):
+            raise InputError(f"forward: expected a non-zero 3-vector, got {forward!r}")
+        self._inner.set_eyes(np.ascontiguousarray(c), [float(v) for v in f], float(radius))
+
+    def _args(
         self,
         mesh: Mesh,
-        camera: Camera,
         lights: list[Light],
-        material: Material | None = None,
-        ambient: ArrayLike = (0.0, 0.0, 0.0),
-        detail: ArrayLike | DetailHandle | None = None,
-        doubling_passes: int = 0,
-        readback: bool = True,
-    ) -> NDArray[np.float32] | None:
-        """Draws one frame; returns the (H, W, 4) float32 linear RGBA image.
-
-        The lighting pass is scaled by 2^-n and n = `doubling_passes` doubling
-        passes follow (section 5), so light intensities and detail multipliers
-        up to 2^n are not clamped before the passes combine.
-        """
-        if not isinstance(camera, Camera):
-            raise InputError(f"camera: expected a facerelight.Camera, got {type(camera).__name__}")
-        if camera.size != self._size:
-            camera = camera.resized(*self._size)
+        material: Material | None,
+        ambient: ArrayLike,
+        detail: ArrayLike | DetailHandle | None,
+        doubling_passes: int | None,
+        lighting: str,
+        pcf_radius: int,
+    ) -> tuple[Any, ...]:
         lights = list(lights)
         if len(lights) > MAX_LIGHTS:
             raise InputError(f"lights: at most {MAX_LIGHTS} lights, got {len(lights)}")
-        n = int(doubling_passes)
-        if n < 0 or n > MAX_DOUBLING_PASSES or n != doubling_passes:
-            raise InputError(
-                f"doubling_passes: expected an integer in [0, {MAX_DOUBLING_PASSES}], "
-                f"got {doubling_passes!r}"
-            )
+        if doubling_passes is not None:
+            n = int(doubling_passes)
+            if n < 0 or n > MAX_DOUBLING_PASSES or n != doubling_passes:
+                raise InputError(
+                    f"doubling_passes: expected an integer in [0, {MAX_DOUBLING_PASSES}], "
+                    f"got {doubling_passes!r}"
+                )
+        if lighting not in LIGHTING:
+            raise InputError(f"lighting: expected one of {LIGHTING}, got {lighting!r}")
+        if int(pcf_radius) != pcf_radius or not 0 <= pcf_radius <= 4:
+            raise InputError(f"pcf_radius: expected an integer in [0, 4], got {pcf_radius!r}")
         amb = np.asarray(ambient, dtype=np.float32)
         if amb.shape != (3,) or not np.all(np.isfinite(amb)) or np.any(amb < 0):
             raise InputError(f"ambient: expected 3 finite values >= 0, got {ambient!r}")
@@ -175,19 +190,80 @@ class Renderer:
             handle = detail._inner
         elif detail is not None:
             handle = self._inner.upload_detail(check_detail(detail))
-        out = self._inner.render(
+        return (
             self.upload(mesh),
             handle,
-            camera.K,
-            camera.R,
-            camera.t,
             lights_array(lights),
             amb,
             (material or Material()).as_array(),
-            n,
-            readback,
         )
+
+    def render(
+        self,
+        mesh: Mesh,
+        camera: Camera,
+        lights: list[Light],
+        material: Material | None = None,
+        ambient: ArrayLike = (0.0, 0.0, 0.0),
+        detail: ArrayLike | DetailHandle | None = None,
+        doubling_passes: int | None = None,
+        readback: bool = True,
+        lighting: str = "pixel",
+        shadows: bool = False,
+        pcf_radius: int = 0,
+        eyes: bool = False,
+        force_all_passes: bool = False,
+    ) -> NDArray[np.float32] | None:
+        """Draws one frame; returns the (H, W, 4) float32 linear RGBA image.
+
+        The lighting pass is scaled by 2^-n and n = `doubling_passes` doubling
+        passes follow (section 5), so light intensities and detail multipliers
+        up to 2^n are not clamped before the passes combine. ``None`` lets the
+        frame planner pick the fewest that suffice (none on float targets).
+        :attr:`last_plan` tells which passes ran and why.
+        """
+        if not isinstance(camera, Camera):
+            raise InputError(f"camera: expected a facerelight.Camera, got {type(camera).__name__}")
+        if camera.size != self._size:
+            camera = camera.resized(*self._size)
+        gm, handle, la, amb, mat = self._args(
+            mesh, lights, material, ambient, detail, doubling_passes, lighting, pcf_radius
+        )
+        out, plan = self._inner.render(
+            gm, handle, camera.K, camera.R, camera.t, la, amb, mat,
+            doubling_passes, lighting, bool(shadows), int(pcf_radius), bool(eyes),
+            bool(force_all_passes), readback,
+        )
+        self.last_plan = dict(plan)
         return None if out is None else np.asarray(out)
+
+    def plan(
+        self,
+        mesh: Mesh,
+        lights: list[Light],
+        material: Material | None = None,
+        ambient: ArrayLike = (0.0, 0.0, 0.0),
+        detail: ArrayLike | DetailHandle | None = None,
+        doubling_passes: int | None = None,
+        lighting: str = "pixel",
+        shadows: bool = False,
+        pcf_radius: int = 0,
+        eyes: bool = False,
+        force_all_passes: bool = False,
+    ) -> dict[str, Any]:
+        """The passes a frame would run and why, without drawing it.
+
+        Keys: ``doubling_passes``, ``lights`` (indices drawn), ``shadow_layers``
+        ((light, layer, redrawn) triples), ``eyes``, ``passes`` ((name, runs,
+        reason) triples) and ``explain`` (the same as text).
+        """
+        gm, handle, la, amb, mat = self._args(
+            mesh, lights, material, ambient, detail, doubling_passes, lighting, pcf_radius
+        )
+        return dict(self._inner.plan(
+            gm, handle, la, amb, mat, doubling_passes, lighting, bool(shadows), int(pcf_radius),
+            bool(eyes), bool(force_all_passes),
+        ))
 
     def gbuffer(self, mesh: Mesh, camera: Camera) -> GBuffer:
         """The G-buffer of `mesh` in `camera`'s pose, at the camera's image size."""

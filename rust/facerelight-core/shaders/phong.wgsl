@@ -1,5 +1,6 @@
 // Phong lighting of section 4 with the multiplicative detail texture of
-// section 3 (GL_MODULATE), evaluated per pixel.
+// section 3 (GL_MODULATE), per pixel or per vertex, with optional shadow
+// maps (section 5).
 //
 // The colour written is shade * detail * exposure, where exposure = 2^-n
 // and n doubling passes follow (section 5): nothing is clamped before the
@@ -12,9 +13,15 @@ const MIN_COSINE: f32 = 1e-30;
 struct Light {
     // xyz: world position (w = 1) or direction towards the light (w = 0).
     position: vec4<f32>,
+    // w: point lights' attenuation distance d0, intensity x (d0/d)^2; 0: none.
     ambient: vec4<f32>,
     diffuse: vec4<f32>,
     specular: vec4<f32>,
+    shadow_from_world: mat4x4<f32>,
+    // x: shadow-map layer, or -1 for an unshadowed light; y: normal offset
+    // in world units; z: PCF radius in texels (0 = one filtered tap);
+    // w: one texel in shadow-map uv.
+    shadow: vec4<f32>,
 }
 
 struct Frame {
@@ -35,6 +42,8 @@ struct Frame {
 @group(0) @binding(0) var<uniform> frame: Frame;
 @group(0) @binding(1) var detail_texture: texture_2d<f32>;
 @group(0) @binding(2) var detail_sampler: sampler;
+@group(0) @binding(3) var shadow_maps: texture_depth_2d_array;
+@group(0) @binding(4) var shadow_sampler: sampler_comparison;
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
@@ -47,21 +56,43 @@ struct VertexOut {
     @location(0) position_in_world: vec3<f32>,
     @location(1) normal_in_world: vec3<f32>,
     @location(2) uv: vec2<f32>,
-}
-
-@vertex
-fn vs_main(v: VertexIn) -> VertexOut {
-    var out: VertexOut;
-    out.clip = frame.clip_from_world * vec4<f32>(v.position, 1.0);
-    out.position_in_world = v.position;
-    out.normal_in_world = v.normal;
-    out.uv = v.uv;
-    return out;
+    // Per-vertex lighting only: the shade computed at the vertex.
+    @location(3) shade: vec3<f32>,
 }
 
 // (r.v)^s with 0^0 = 1 and no NaN or infinity for s in [0, 1e6+].
 fn specular_power(r_dot_v: f32, shininess: f32) -> f32 {
     return exp2(shininess * log2(max(r_dot_v, MIN_COSINE)));
+}
+
+// 1 where the light reaches p, 0 in its shadow; fractional on PCF edges.
+fn visibility(light: Light, p: vec3<f32>, n: vec3<f32>) -> f32 {
+    if (light.shadow.x < 0.0) {
+        return 1.0;
+    }
+    // Offsetting along the normal keeps lit surfaces off their own
+    // shadow-map texels (no acne) without detaching shadows from casters.
+    let q = light.shadow_from_world * vec4<f32>(p + n * light.shadow.y, 1.0);
+    let ndc = q.xyz / q.w;
+    let uv = vec2<f32>(ndc.x * 0.5 + 0.5, 0.5 - ndc.y * 0.5);
+    if (q.w <= 0.0 || any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0)) || ndc.z > 1.0) {
+        return 1.0;
+    }
+    let layer = i32(light.shadow.x);
+    let radius = i32(light.shadow.z);
+    if (radius <= 0) {
+        return textureSampleCompareLevel(shadow_maps, shadow_sampler, uv, layer, ndc.z);
+    }
+    var lit = 0.0;
+    var taps = 0.0;
+    for (var dy = -radius; dy <= radius; dy = dy + 1) {
+        for (var dx = -radius; dx <= radius; dx = dx + 1) {
+            let o = vec2<f32>(f32(dx), f32(dy)) * light.shadow.w;
+            lit += textureSampleCompareLevel(shadow_maps, shadow_sampler, uv + o, layer, ndc.z);
+            taps += 1.0;
+        }
+    }
+    return lit / taps;
 }
 
 fn phong(p: vec3<f32>, normal: vec3<f32>) -> vec3<f32> {
@@ -72,27 +103,65 @@ fn phong(p: vec3<f32>, normal: vec3<f32>) -> vec3<f32> {
     for (var i = 0u; i < min(frame.counts.x, MAX_LIGHTS); i = i + 1u) {
         let light = frame.lights[i];
         var l = normalize(light.position.xyz);
+        var falloff = 1.0;
         if (light.position.w > 0.5) {
-            l = normalize(light.position.xyz - p);
+            let to_light = light.position.xyz - p;
+            l = normalize(to_light);
+            if (light.ambient.w > 0.0) {
+                falloff = light.ambient.w * light.ambient.w / max(dot(to_light, to_light), MIN_COSINE);
+            }
         }
         colour += light.ambient.rgb * frame.material_ambient.rgb;
         let n_dot_l = dot(n, l);
         if (n_dot_l > 0.0) {
             let r = 2.0 * n_dot_l * n - l;
-            colour += light.diffuse.rgb * frame.material_diffuse.rgb * n_dot_l;
-            colour += light.specular.rgb * frame.material_specular.rgb
+            let lit = light.diffuse.rgb * frame.material_diffuse.rgb * n_dot_l
+                + light.specular.rgb * frame.material_specular.rgb
                 * specular_power(dot(r, v), shininess);
+            colour += lit * falloff * visibility(light, p, n);
         }
     }
     return colour;
 }
 
-@fragment
-fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
+fn transform(v: VertexIn) -> VertexOut {
+    var out: VertexOut;
+    out.clip = frame.clip_from_world * vec4<f32>(v.position, 1.0);
+    out.position_in_world = v.position;
+    out.normal_in_world = v.normal;
+    out.uv = v.uv;
+    out.shade = vec3<f32>(0.0);
+    return out;
+}
+
+fn modulate(shade: vec3<f32>, uv: vec2<f32>) -> vec4<f32> {
     var detail = vec3<f32>(1.0);
     if (frame.params.y > 0.5) {
-        detail = textureSample(detail_texture, detail_sampler, in.uv).rgb;
+        detail = textureSampleLevel(detail_texture, detail_sampler, uv, 0.0).rgb;
     }
-    let colour = phong(in.position_in_world, in.normal_in_world) * detail * frame.params.x;
-    return vec4<f32>(colour, 1.0);
+    return vec4<f32>(shade * detail * frame.params.x, 1.0);
+}
+
+// Per-pixel lighting.
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
+    return transform(v);
+}
+
+@fragment
+fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
+    return modulate(phong(in.position_in_world, in.normal_in_world), in.uv);
+}
+
+// Per-vertex lighting (Gouraud), as fixed-function GL_LIGHTING.
+@vertex
+fn vs_vertex(v: VertexIn) -> VertexOut {
+    var out = transform(v);
+    out.shade = phong(v.position, v.normal);
+    return out;
+}
+
+@fragment
+fn fs_vertex(in: VertexOut) -> @location(0) vec4<f32> {
+    return modulate(in.shade, in.uv);
 }

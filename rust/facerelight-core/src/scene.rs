@@ -20,6 +20,11 @@ pub struct Light {
     pub ambient: [f32; 3],
     pub diffuse: [f32; 3],
     pub specular: [f32; 3],
+    /// Whether the light casts shadows when the frame asks for them.
+    pub casts_shadow: bool,
+    /// Point lights only: the distance d0 at which the intensities hold;
+    /// they fall off as (d0 / d)² (GL's quadratic attenuation). 0: none.
+    pub attenuation_distance: f32,
 }
 
 impl Light {
@@ -30,6 +35,8 @@ impl Light {
             ambient: [0.0; 3],
             diffuse: color,
             specular: color,
+            casts_shadow: true,
+            attenuation_distance: 0.0,
         }
     }
     pub fn directional(direction: [f32; 3], color: [f32; 3]) -> Self {
@@ -38,7 +45,13 @@ impl Light {
             ambient: [0.0; 3],
             diffuse: color,
             specular: color,
+            casts_shadow: true,
+            attenuation_distance: 0.0,
         }
+    }
+    /// True when the light adds nothing at all.
+    pub fn is_dark(&self) -> bool {
+        self.peak() <= 0.0
     }
     /// The largest intensity the light contributes in any channel.
     pub fn peak(&self) -> f32 {

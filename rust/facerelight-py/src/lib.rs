@@ -111,16 +111,17 @@ fn mesh_from_arrays(
     core::Mesh::new(p, n, uv, idx).map_err(|e| to_py(e.into()))
 }
 
-/// Lights as rows of 13 floats: kind (0 point, 1 directional), xyz, ambient
-/// rgb, diffuse rgb, specular rgb.
+/// Lights as rows of 15 floats: kind (0 point, 1 directional), xyz, ambient
+/// rgb, diffuse rgb, specular rgb, casts_shadow (0 or 1), attenuation
+/// distance (0: none).
 fn scene_from_arrays(
     lights: &PyReadonlyArray2<'_, f32>,
     ambient: &PyReadonlyArray1<'_, f32>,
     material: &PyReadonlyArray1<'_, f32>,
 ) -> PyResult<core::Scene> {
     let l = lights.as_array();
-    if l.nrows() > 0 && l.ncols() != 13 {
-        return Err(input("lights", format!("expected shape (L, 13), got {:?}", l.shape())));
+    if l.nrows() > 0 && l.ncols() != 15 {
+        return Err(input("lights", format!("expected shape (L, 15), got {:?}", l.shape())));
     }
     let lights = l
         .rows()
@@ -136,6 +137,8 @@ fn scene_from_arrays(
                 ambient: [r[4], r[5], r[6]],
                 diffuse: [r[7], r[8], r[9]],
                 specular: [r[10], r[11], r[12]],
+                casts_shadow: r[13] > 0.5,
+                attenuation_distance: r[14],
             }
         })
         .collect();
@@ -159,6 +162,42 @@ fn scene_from_arrays(
     };
     scene.validate().map_err(|e| to_py(e.into()))?;
     Ok(scene)
+}
+
+fn frame_options(
+    doubling_passes: Option<u32>,
+    lighting: &str,
+    shadows: bool,
+    pcf_radius: u32,
+    eyes: bool,
+    force_all_passes: bool,
+) -> PyResult<core::FrameOptions> {
+    let lighting = match lighting {
+        "pixel" => core::render::Lighting::PerPixel,
+        "vertex" => core::render::Lighting::PerVertex,
+        other => return Err(input("lighting", format!("expected \"pixel\" or \"vertex\", got {other:?}"))),
+    };
+    const MAX_PCF_RADIUS: u32 = 4;
+    if pcf_radius > MAX_PCF_RADIUS {
+        return Err(input("pcf_radius", format!("expected 0..={MAX_PCF_RADIUS}, got {pcf_radius}")));
+    }
+    Ok(core::FrameOptions { doubling_passes, lighting, shadows, pcf_radius, eyes, force_all_passes })
+}
+
+fn plan_dict<'py>(py: Python<'py>, plan: &core::render::plan::FramePlan) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("doubling_passes", plan.doubling_passes)?;
+    d.set_item("lights", plan.lights.clone())?;
+    d.set_item("shadow_layers", plan.shadows.iter().map(|s| (s.light, s.layer, s.redraw)).collect::<Vec<_>>())?;
+    d.set_item("eyes", plan.eyes)?;
+    let passes: Vec<(String, bool, String)> = plan
+        .passes
+        .iter()
+        .map(|p| (p.pass.clone(), p.runs, p.reason.clone()))
+        .collect();
+    d.set_item("passes", passes)?;
+    d.set_item("explain", plan.explain())?;
+    Ok(d)
 }
 
 fn image_array<'py>(py: Python<'py>, img: core::Image) -> PyResult<Bound<'py, PyArray3<f32>>> {
@@ -238,11 +277,12 @@ struct Renderer {
 #[pymethods]
 impl Renderer {
     #[new]
-    fn new(py: Python<'_>, gpu: &Gpu, width: u32, height: u32, target: &str) -> PyResult<Self> {
+    #[pyo3(signature = (gpu, width, height, target, shadow_map_size=core::render::DEFAULT_SHADOW_MAP_SIZE))]
+    fn new(py: Python<'_>, gpu: &Gpu, width: u32, height: u32, target: &str, shadow_map_size: u32) -> PyResult<Self> {
         let format = core::TargetFormat::parse(target).map_err(|e| to_py(e.into()))?;
         let ctx = Arc::clone(&gpu.ctx);
         let inner = py
-            .detach(|| core::Renderer::new(ctx, width, height, format))
+            .detach(|| core::Renderer::with_shadow_map_size(ctx, width, height, format, shadow_map_size))
             .map_err(to_py)?;
         Ok(Renderer { inner })
     }
@@ -285,9 +325,10 @@ impl Renderer {
         Ok(DetailTexture { inner })
     }
 
-    /// Draws one frame; returns the (H, W, 4) float32 image when `readback`.
+    /// Draws one frame; returns (image or None, plan). The image is
+    /// (H, W, 4) float32 when `readback`.
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes, readback=true))]
+    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false, readback=true))]
     fn render<'py>(
         &mut self,
         py: Python<'py>,
@@ -299,25 +340,68 @@ impl Renderer {
         lights: PyReadonlyArray2<'py, f32>,
         ambient: PyReadonlyArray1<'py, f32>,
         material: PyReadonlyArray1<'py, f32>,
-        doubling_passes: u32,
+        doubling_passes: Option<u32>,
+        lighting: &str,
+        shadows: bool,
+        pcf_radius: u32,
+        eyes: bool,
+        force_all_passes: bool,
         readback: bool,
-    ) -> PyResult<Option<Bound<'py, PyArray3<f32>>>> {
+    ) -> PyResult<(Option<Bound<'py, PyArray3<f32>>>, Bound<'py, PyDict>)> {
         let (w, h) = self.inner.size();
         let cam = camera(&k, &r, &t, w, h)?;
         let scene = scene_from_arrays(&lights, &ambient, &material)?;
-        let options = core::FrameOptions { doubling_passes };
+        let options = frame_options(doubling_passes, lighting, shadows, pcf_radius, eyes, force_all_passes)?;
         let inner = &mut self.inner;
-        let image = py
-            .detach(|| -> Result<Option<core::Image>, Error> {
-                inner.render(&mesh.inner, detail.map(|d| &d.inner), &cam, &scene, &options)?;
-                if readback {
-                    inner.read_back().map(Some)
+        let (image, plan) = py
+            .detach(|| -> Result<_, Error> {
+                let plan = inner.render(&mesh.inner, detail.map(|d| &d.inner), &cam, &scene, &options)?;
+                let image = if readback {
+                    Some(inner.read_back()?)
                 } else {
-                    inner.finish().map(|_| None)
-                }
+                    inner.finish()?;
+                    None
+                };
+                Ok((image, plan))
             })
             .map_err(to_py)?;
-        image.map(|img| image_array(py, img)).transpose()
+        let image = image.map(|img| image_array(py, img)).transpose()?;
+        Ok((image, plan_dict(py, &plan)?))
+    }
+
+    /// The passes a frame would run, and why (nothing is drawn).
+    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (mesh, detail, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false))]
+    fn plan<'py>(
+        &self,
+        py: Python<'py>,
+        mesh: &GpuMesh,
+        detail: Option<&DetailTexture>,
+        lights: PyReadonlyArray2<'py, f32>,
+        ambient: PyReadonlyArray1<'py, f32>,
+        material: PyReadonlyArray1<'py, f32>,
+        doubling_passes: Option<u32>,
+        lighting: &str,
+        shadows: bool,
+        pcf_radius: u32,
+        eyes: bool,
+        force_all_passes: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let scene = scene_from_arrays(&lights, &ambient, &material)?;
+        let options = frame_options(doubling_passes, lighting, shadows, pcf_radius, eyes, force_all_passes)?;
+        let plan = self.inner.plan(&mesh.inner, detail.map(|d| &d.inner), &scene, &options).map_err(to_py)?;
+        plan_dict(py, &plan)
+    }
+
+    /// Places the eye highlights (hemisphere centres, world forward, radius).
+    fn set_eyes(&mut self, centres: PyReadonlyArray2<'_, f32>, forward: [f32; 3], radius: f32) -> PyResult<()> {
+        let c = rows3(&centres, "eyes")?;
+        self.inner.set_eyes(&c, forward, radius).map_err(to_py)
+    }
+
+    #[getter]
+    fn shadow_map_size(&self) -> u32 {
+        self.inner.shadow_map_size()
     }
 
     /// Per-pixel normal, position, depth, triangle id and coverage in the

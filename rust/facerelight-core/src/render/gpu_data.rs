@@ -8,9 +8,13 @@ use crate::scene::MAX_LIGHTS;
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub struct LightUniform {
     pub position: [f32; 4],
+    /// w: attenuation distance d0 (0: none).
     pub ambient: [f32; 4],
     pub diffuse: [f32; 4],
     pub specular: [f32; 4],
+    pub shadow_from_world: [[f32; 4]; 4],
+    /// layer (or −1), normal offset (world), PCF radius (texels), texel size (uv).
+    pub shadow: [f32; 4],
 }
 
 #[repr(C)]
@@ -25,6 +29,12 @@ pub struct PhongFrame {
     pub params: [f32; 4],
     pub counts: [u32; 4],
     pub lights: [LightUniform; MAX_LIGHTS],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct ShadowFrame {
+    pub clip_from_world: [[f32; 4]; 4],
 }
 
 #[repr(C)]

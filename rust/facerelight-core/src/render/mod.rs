@@ -2,9 +2,13 @@
 
 pub mod gpu_data;
 pub mod passes;
+pub mod plan;
 pub mod readback;
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
+
+use glam::Vec3;
 
 
 use wgpu::util::DeviceExt;
@@ -13,12 +17,14 @@ use crate::camera::Camera;
 use crate::error::{Error, InputError};
 use crate::gpu::GpuContext;
 use crate::mesh::{Bounds, Mesh};
-use crate::scene::{LightKind, Scene, MAX_LIGHTS};
+use crate::scene::{Light, LightKind, Material, Scene, MAX_LIGHTS};
 use bytemuck::Zeroable;
 use gpu_data::{pad3, GBufferFrame, GBufferVertex, LightUniform, PhongFrame, Vertex};
 use passes::doubling::DoublingPass;
 use passes::gbuffer::{GBufferPass, MAX_GBUFFER_TRIANGLES, NORMAL_FORMAT, POSITION_FORMAT};
 use passes::phong::PhongPass;
+use passes::shadow::ShadowPass;
+use plan::{FramePlan, PlannedPass, ShadowPlan};
 use passes::DEPTH_FORMAT;
 use readback::Staging;
 
@@ -79,22 +85,62 @@ pub struct GpuMesh {
     vertex_buf: wgpu::Buffer,
     index_buf: wgpu::Buffer,
     index_count: u32,
+    /// Unique per upload: shadow maps are valid while it and the light stay.
+    id: u64,
+    /// A subset of (position, normal), to tell which lights reach the mesh.
+    samples: Vec<([f32; 3], [f32; 3])>,
     pub bounds: Bounds,
     pub triangle_count: usize,
 }
+
+static NEXT_MESH_ID: AtomicU64 = AtomicU64::new(1);
+
+/// At most this many vertices are kept to test whether a light reaches the mesh.
+const LIGHT_TEST_SAMPLES: usize = 4096;
+
+/// The cornea's radius (section 5, 7.8 mm) and the highlights' material.
+pub const CORNEA_RADIUS_MM: f32 = 7.8;
+pub const EYE_SHININESS: f32 = 2000.0;
+pub const EYE_SPECULAR: f32 = 1.0;
+/// Vertices of each eye hemisphere (section 5: 256).
+pub const EYE_VERTICES: usize = 256;
 
 /// A detail texture on the GPU, bound for the lighting pass.
 pub struct DetailTexture {
     bind_group: wgpu::BindGroup,
     pub width: u32,
     pub height: u32,
+    /// The largest multiplier in the texture (for the doubling planner).
+    pub max_value: f32,
+}
+
+/// Where lighting is evaluated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Lighting {
+    /// Per pixel (interpolated normals).
+    #[default]
+    PerPixel,
+    /// Per vertex, as the fixed-function GL_LIGHTING the paper used.
+    PerVertex,
 }
 
 /// Per-frame settings that are not the scene.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FrameOptions {
-    /// n: the lighting pass is scaled by 2^-n and followed by n doubling passes.
-    pub doubling_passes: u32,
+    /// n: the lighting pass is scaled by 2^-n and followed by n doubling
+    /// passes. `None`: the fewest that cover the brightest texel times the
+    /// brightest light on 8-bit targets, none on float targets.
+    pub doubling_passes: Option<u32>,
+    pub lighting: Lighting,
+    /// Shadow maps for the lights that cast shadows.
+    pub shadows: bool,
+    /// PCF radius in texels (0: one bilinear comparison tap).
+    pub pcf_radius: u32,
+    /// Draw the eye highlights when eyes are set.
+    pub eyes: bool,
+    /// Run every pass the options allow even where the planner would skip
+    /// it (to check that skipping changes nothing).
+    pub force_all_passes: bool,
 }
 
 /// Per-pixel geometry in a camera's pose (see `shaders/gbuffer.wgsl`).
@@ -192,8 +238,64 @@ pub struct Renderer {
     phong: PhongPass,
     doubling: DoublingPass,
     gbuffer: Option<GBufferPass>,
+    shadow: ShadowPass,
+    /// What each shadow-map layer holds: (mesh id, light, map size).
+    shadow_keys: [Option<(u64, [u32; 4])>; MAX_LIGHTS],
     sampler: wgpu::Sampler,
     no_detail: DetailTexture,
+    eyes: Option<GpuMesh>,
+    eye_bind_group: wgpu::BindGroup,
+}
+
+/// Default shadow-map size, texels per side.
+pub const DEFAULT_SHADOW_MAP_SIZE: u32 = 1024;
+
+fn light_key(light: &Light) -> [u32; 4] {
+    let (xyz, w) = match light.kind {
+        LightKind::Point { position } => (position, 1u32),
+        LightKind::Directional { direction } => (direction, 0u32),
+    };
+    [xyz[0].to_bits(), xyz[1].to_bits(), xyz[2].to_bits(), w]
+}
+
+/// A hemisphere of `EYE_VERTICES` vertices around `axis`, radial normals.
+fn hemisphere(centre: Vec3, axis: Vec3, radius: f32) -> (Vec<Vertex>, Vec<[u32; 3]>) {
+    const RINGS: usize = 15;
+    const SEGMENTS: usize = (EYE_VERTICES - 1) / RINGS;
+    let z = axis.normalize_or_zero();
+    let x = z.any_orthonormal_vector();
+    let y = z.cross(x);
+    let mut vertices = vec![Vertex {
+        position: (centre + z * radius).to_array(),
+        normal: z.to_array(),
+        uv: [0.0, 0.0],
+    }];
+    for ring in 1..=RINGS {
+        let theta = ring as f32 / RINGS as f32 * std::f32::consts::FRAC_PI_2;
+        for seg in 0..SEGMENTS {
+            let phi = seg as f32 / SEGMENTS as f32 * std::f32::consts::TAU;
+            let n = z * theta.cos() + (x * phi.cos() + y * phi.sin()) * theta.sin();
+            vertices.push(Vertex {
+                position: (centre + n * radius).to_array(),
+                normal: n.to_array(),
+                uv: [0.0, 0.0],
+            });
+        }
+    }
+    let at = |ring: usize, seg: usize| -> u32 { (1 + (ring - 1) * SEGMENTS + seg % SEGMENTS) as u32 };
+    let mut tris = Vec::new();
+    for seg in 0..SEGMENTS {
+        tris.push([0, at(1, seg), at(1, seg + 1)]);
+    }
+    for ring in 1..RINGS {
+        for seg in 0..SEGMENTS {
+            let (a, b) = (at(ring, seg), at(ring, seg + 1));
+            let (c, d) = (at(ring + 1, seg), at(ring + 1, seg + 1));
+            tris.push([a, c, b]);
+            tris.push([b, c, d]);
+        }
+    }
+    (vertices, tris)
 }
 
 impl Renderer {
@@ -203,10 +305,23 @@ impl Renderer {
         height: u32,
         format: TargetFormat,
     ) -> Result<Self, Error> {
+        Self::with_shadow_map_size(ctx, width, height, format, DEFAULT_SHADOW_MAP_SIZE)
+    }
+
+    /// A renderer whose shadow maps have `shadow_map_size`² texels.
+    pub fn with_shadow_map_size(
+        ctx: Arc<GpuContext>,
+        width: u32,
+        height: u32,
+        format: TargetFormat,
+        shadow_map_size: u32,
+    ) -> Result<Self, Error> {
         check_size(&ctx, "size", width, height)?;
+        check_size(&ctx, "shadow_map_size", shadow_map_size, shadow_map_size)?;
         let device = &ctx.device;
         let phong = PhongPass::new(device, format.wgpu());
         let doubling = DoublingPass::new(device, format.wgpu());
+        let shadow = ShadowPass::new(device, shadow_map_size);
         let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
             label: Some("Renderer::detail_sampler"),
             address_mode_u: wgpu::AddressMode::ClampToEdge,
@@ -215,25 +330,29 @@ impl Renderer {
             min_filter: wgpu::FilterMode::Linear,
             ..Default::default()
         });
+        let blank = texture_2d(
+            device,
+            "Renderer::no_detail",
+            1,
+            1,
+            wgpu::TextureFormat::Rgba16Float,
+            wgpu::TextureUsages::TEXTURE_BINDING,
+        )
+        .create_view(&Default::default());
+        let bind = |buf: &wgpu::Buffer| {
+            phong.bind_group(device, buf, &blank, &sampler, &shadow.array_view, &shadow.sampler)
+        };
+        let no_detail = DetailTexture {
+            bind_group: bind(&phong.uniform_buf),
+            width: 1,
+            height: 1,
+            max_value: 1.0,
+        };
+        let eye_bind_group = bind(&phong.eye_uniform_buf);
         let target = Target::new(&ctx, width, height, format);
-        let mut renderer = Renderer {
-            no_detail: DetailTexture {
-                bind_group: phong.bind_group(
-                    device,
-                    &texture_2d(
-                        device,
-                        "Renderer::no_detail",
-                        1,
-                        1,
-                        wgpu::TextureFormat::Rgba16Float,
-                        wgpu::TextureUsages::TEXTURE_BINDING,
-                    )
-                    .create_view(&Default::default()),
-                    &sampler,
-                ),
-                width: 1,
-                height: 1,
-            },
+        let renderer = Renderer {
+            no_detail,
+            eye_bind_group,
             ctx,
             format,
             width,
@@ -242,10 +361,12 @@ impl Renderer {
             phong,
             doubling,
             gbuffer: None,
+            shadow,
+            shadow_keys: [None; MAX_LIGHTS],
             sampler,
+            eyes: None,
         };
         renderer.ctx.wait("pipeline creation")?;
-        renderer.width = width;
         Ok(renderer)
     }
 
@@ -258,6 +379,34 @@ impl Renderer {
     pub fn size(&self) -> (u32, u32) {
         (self.width, self.height)
     }
+    pub fn shadow_map_size(&self) -> u32 {
+        self.shadow.size
+    }
+
+    fn upload_vertices(&self, vertices: &[Vertex], indices: &[[u32; 3]], bounds: Bounds, samples: Vec<([f32; 3], [f32; 3])>) -> Result<GpuMesh, Error> {
+        let device = &self.ctx.device;
+        let vertex_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("GpuMesh::vertex_buf"),
+            contents: bytemuck::cast_slice(vertices),
+            usage: wgpu::BufferUsages::VERTEX,
+        });
+        let index_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("GpuMesh::index_buf"),
+            contents: bytemuck::cast_slice(indices),
+            usage: wgpu::BufferUsages::INDEX,
+        });
+        let index_count = u32::try_from(indices.len() * 3)
+            .map_err(|_| InputError::new("indices", "too many triangles for one draw"))?;
+        Ok(GpuMesh {
+            vertex_buf,
+            index_buf,
+            index_count,
+            id: NEXT_MESH_ID.fetch_add(1, Ordering::Relaxed),
+            samples,
+            bounds,
+            triangle_count: indices.len(),
+        })
+    }
 
     /// Uploads a (validated) mesh.
     pub fn upload_mesh(&self, mesh: &Mesh) -> Result<GpuMesh, Error> {
@@ -269,26 +418,51 @@ impl Renderer {
                 uv: mesh.uvs[i],
             })
             .collect();
-        let device = &self.ctx.device;
-        let vertex_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("GpuMesh::vertex_buf"),
-            contents: bytemuck::cast_slice(&vertices),
-            usage: wgpu::BufferUsages::VERTEX,
-        });
-        let index_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("GpuMesh::index_buf"),
-            contents: bytemuck::cast_slice(&mesh.indices),
-            usage: wgpu::BufferUsages::INDEX,
-        });
-        let index_count = u32::try_from(mesh.indices.len() * 3)
-            .map_err(|_| InputError::new("indices", "too many triangles for one draw"))?;
-        Ok(GpuMesh {
-            vertex_buf,
-            index_buf,
-            index_count,
-            bounds: mesh.bounds(),
-            triangle_count: mesh.triangle_count(),
-        })
+        let step = mesh.positions.len().div_ceil(LIGHT_TEST_SAMPLES).max(1);
+        let samples = (0..mesh.positions.len())
+            .step_by(step)
+            .map(|i| (mesh.positions[i], mesh.normals[i]))
+            .collect();
+        self.upload_vertices(&vertices, &mesh.indices, mesh.bounds(), samples)
+    }
+
+    /// Places the eye highlights: one hemisphere of the cornea's radius per
+    /// centre, facing `forward` (world). An empty list removes them.
+    pub fn set_eyes(&mut self, centres: &[[f32; 3]], forward: [f32; 3], radius: f32) -> Result<(), Error> {
+        if centres.is_empty() {
+            self.eyes = None;
+            return Ok(());
+        }
+        let f = Vec3::from_array(forward);
+        if !f.is_finite() || f.length() == 0.0 {
+            return Err(InputError::new("forward", format!("expected a finite non-zero direction, got {forward:?}")).into());
+        }
+        if !(radius.is_finite() && radius > 0.0) {
+            return Err(InputError::new("radius", format!("expected a positive radius, got {radius}")).into());
+        }
+        let mut vertices = Vec::new();
+        let mut indices = Vec::new();
+        for (k, c) in centres.iter().enumerate() {
+            let c = Vec3::from_array(*c);
+            if !c.is_finite() {
+                return Err(InputError::new("eyes", format!("centre {k} is not finite")).into());
+            }
+            let (v, t) = hemisphere(c, f, radius);
+            let base = vertices.len() as u32;
+            indices.extend(t.into_iter().map(|tri| tri.map(|i| i + base)));
+            vertices.extend(v);
+        }
+        let mut bounds = Bounds { min: Vec3::splat(f32::INFINITY), max: Vec3::splat(f32::NEG_INFINITY) };
+        for v in &vertices {
+            bounds.min = bounds.min.min(Vec3::from_array(v.position));
+            bounds.max = bounds.max.max(Vec3::from_array(v.position));
+        }
+        self.eyes = Some(self.upload_vertices(&vertices, &indices, bounds, Vec::new())?);
+        Ok(())
+    }
+
+    pub fn has_eyes(&self) -> bool {
+        self.eyes.is_some()
     }
 
     /// Uploads a detail texture: `rgb` holds `height` rows of `width` RGB
@@ -310,6 +484,7 @@ impl Renderer {
             )
             .into());
         }
+        let max_value = rgb.iter().fold(0.0_f32, |m, &v| m.max(v));
         let texels: Vec<u16> = rgb
             .chunks_exact(3)
             .flat_map(|c| [c[0], c[1], c[2], 1.0])
@@ -337,9 +512,17 @@ impl Renderer {
         );
         let view = texture.create_view(&Default::default());
         Ok(DetailTexture {
-            bind_group: self.phong.bind_group(device, &view, &self.sampler),
+            bind_group: self.phong.bind_group(
+                device,
+                &self.phong.uniform_buf,
+                &view,
+                &self.sampler,
+                &self.shadow.array_view,
+                &self.shadow.sampler,
+            ),
             width,
             height,
+            max_value,
         })
     }
 
@@ -357,45 +540,175 @@ impl Renderer {
         Ok(())
     }
 
+    /// Which passes a frame of `scene` on `mesh` runs, and why.
+    pub fn plan(
+        &self,
+        mesh: &GpuMesh,
+        detail: Option<&DetailTexture>,
+        scene: &Scene,
+        options: &FrameOptions,
+    ) -> Result<FramePlan, Error> {
+        scene.validate()?;
+        let force = options.force_all_passes;
+        let mut passes = Vec::new();
+        let mut lights = Vec::new();
+        for (i, light) in scene.lights.iter().enumerate() {
+            if light.is_dark() && !force {
+                passes.push(PlannedPass { pass: format!("light {i}"), runs: false, reason: "zero power: dropped".into() });
+            } else {
+                lights.push(i);
+            }
+        }
+        let centre = mesh.bounds.centre();
+        let radius = mesh.bounds.radius();
+        let mut shadows = Vec::new();
+        if options.shadows {
+            let mut layer = 0u32;
+            for &i in &lights {
+                let light = &scene.lights[i];
+                let name = format!("shadow {i}");
+                if !light.casts_shadow && !force {
+                    passes.push(PlannedPass { pass: name, runs: false, reason: "the light casts no shadow".into() });
+                    continue;
+                }
+                let reaches = mesh.samples.is_empty() || plan::lights_mesh(light, &mesh.samples);
+                if !reaches && !force {
+                    passes.push(PlannedPass { pass: name, runs: false, reason: "the light faces away from the mesh".into() });
+                    continue;
+                }
+                let Some(m) = plan::shadow_from_world(light, centre, radius) else {
+                    passes.push(PlannedPass { pass: name, runs: false, reason: "the light is inside the mesh's bounds".into() });
+                    continue;
+                };
+                let key = (mesh.id, light_key(light));
+                let redraw = force || self.shadow_keys[layer as usize] != Some(key);
+                passes.push(PlannedPass {
+                    pass: name,
+                    runs: redraw,
+                    reason: if redraw {
+                        format!("depth from the light into layer {layer} ({}² texels)", self.shadow.size)
+                    } else {
+                        format!("layer {layer} still valid: mesh and light unchanged")
+                    },
+                });
+                shadows.push(ShadowPlan {
+                    light: i,
+                    layer,
+                    redraw,
+                    shadow_from_world: m,
+                    normal_offset: 1.5 * plan::shadow_texel_world(light, centre, radius, self.shadow.size),
+                });
+                layer += 1;
+            }
+        }
+        passes.push(PlannedPass {
+            pass: "lighting".into(),
+            runs: true,
+            reason: format!(
+                "{} Phong, {} light(s){}{}",
+                match options.lighting {
+                    Lighting::PerPixel => "per-pixel",
+                    Lighting::PerVertex => "per-vertex",
+                },
+                lights.len(),
+                if detail.is_some() { " x detail texture" } else { "" },
+                if shadows.is_empty() { String::new() } else { format!(", {} shadowed", shadows.len()) },
+            ),
+        });
+        let eye_light = lights.iter().any(|&i| scene.lights[i].specular.iter().any(|&v| v > 0.0));
+        let eyes = options.eyes && self.eyes.is_some() && (eye_light || force);
+        passes.push(PlannedPass {
+            pass: "eyes".into(),
+            runs: eyes,
+            reason: if eyes {
+                "two specular hemispheres, added".into()
+            } else if !options.eyes {
+                "not asked for".into()
+            } else if self.eyes.is_none() {
+                "no eyes set".into()
+            } else {
+                "no light has a specular part".into()
+            },
+        });
+        let detail_max = detail.map_or(1.0, |d| d.max_value);
+        let mut brightest = detail_max * plan::scene_bound(scene, &lights);
+        if eyes {
+            brightest += lights.iter().map(|&i| scene.lights[i].specular.iter().fold(0.0_f32, |m, &v| m.max(v)) * EYE_SPECULAR).sum::<f32>();
+        }
+        let doubling_passes = match options.doubling_passes {
+            Some(n) => n,
+            None if self.format == TargetFormat::Rgba16Float => 0,
+            None => plan::doubling_passes_for(brightest, MAX_DOUBLING_PASSES),
+        };
+        if doubling_passes > MAX_DOUBLING_PASSES {
+            return Err(InputError::new(
+                "doubling_passes",
+                format!("at most {MAX_DOUBLING_PASSES}, got {doubling_passes}"),
+            )
+            .into());
+        }
+        passes.push(PlannedPass {
+            pass: "doubling".into(),
+            runs: doubling_passes > 0,
+            reason: match options.doubling_passes {
+                Some(n) => format!("{n} pass(es) as asked"),
+                None if self.format == TargetFormat::Rgba16Float => "float target: nothing clamps before the end".into(),
+                None => format!("{doubling_passes} pass(es): brightest texel x light = {brightest:.3} <= 2^{doubling_passes}"),
+            },
+        });
+        Ok(FramePlan { doubling_passes, lights, shadows, eyes, passes })
+    }
+
     fn phong_frame(
         &self,
         mesh: &GpuMesh,
         camera: &Camera,
         scene: &Scene,
-        options: &FrameOptions,
+        plan: &FramePlan,
+        material: &Material,
+        ambient: [f32; 3],
         has_detail: bool,
+        pcf_radius: u32,
     ) -> PhongFrame {
         let depth = camera.depth_range_for(mesh.bounds.centre(), mesh.bounds.radius());
-        let m = &scene.material;
+        let m = material;
         let mut lights = [LightUniform::zeroed(); MAX_LIGHTS];
-        for (slot, light) in lights.iter_mut().zip(&scene.lights) {
+        for (slot, &i) in lights.iter_mut().zip(&plan.lights) {
+            let light = &scene.lights[i];
             let position = match light.kind {
                 LightKind::Point { position } => pad3(position, 1.0),
                 LightKind::Directional { direction } => pad3(direction, 0.0),
             };
+            let shadow = plan.shadows.iter().find(|s| s.light == i);
             *slot = LightUniform {
                 position,
-                ambient: pad3(light.ambient, 0.0),
+                ambient: pad3(light.ambient, light.attenuation_distance.max(0.0)),
                 diffuse: pad3(light.diffuse, 0.0),
                 specular: pad3(light.specular, 0.0),
+                shadow_from_world: shadow.map_or([[0.0; 4]; 4], |s| s.shadow_from_world.to_cols_array_2d()),
+                shadow: match shadow {
+                    Some(s) => [s.layer as f32, s.normal_offset, pcf_radius as f32, 1.0 / self.shadow.size as f32],
+                    None => [-1.0, 0.0, 0.0, 0.0],
+                },
             };
         }
-        let exposure = (-(options.doubling_passes as f32)).exp2();
+        let exposure = (-(plan.doubling_passes as f32)).exp2();
         PhongFrame {
             clip_from_world: camera.clip_from_world(depth).to_cols_array_2d(),
             camera_centre_in_world: pad3(camera.centre().as_vec3().to_array(), 1.0),
             material_ambient: pad3(m.ambient, 0.0),
             material_diffuse: pad3(m.diffuse, 0.0),
             material_specular: pad3(m.specular, m.shininess),
-            scene_ambient: pad3(scene.ambient, 0.0),
+            scene_ambient: pad3(ambient, 0.0),
             params: [exposure, if has_detail { 1.0 } else { 0.0 }, 0.0, 0.0],
-            counts: [scene.lights.len() as u32, 0, 0, 0],
+            counts: [plan.lights.len() as u32, 0, 0, 0],
             lights,
         }
     }
 
-    /// Draws one frame into the target (no readback). Returns once the work
-    /// is submitted; [`Renderer::finish`] or [`Renderer::read_back`] wait.
+    /// Draws one frame into the target (no readback) and returns its plan.
+    /// Returns once the work is submitted; [`Renderer::finish`] or
+    /// [`Renderer::read_back`] wait.
     pub fn render(
         &mut self,
         mesh: &GpuMesh,
@@ -403,21 +716,27 @@ impl Renderer {
         camera: &Camera,
         scene: &Scene,
         options: &FrameOptions,
-    ) -> Result<(), Error> {
+    ) -> Result<FramePlan, Error> {
         self.check_camera(camera)?;
-        scene.validate()?;
-        if options.doubling_passes > MAX_DOUBLING_PASSES {
-            return Err(InputError::new(
-                "doubling_passes",
-                format!("at most {MAX_DOUBLING_PASSES}, got {}", options.doubling_passes),
-            )
-            .into());
-        }
+        let plan = self.plan(mesh, detail, scene, options)?;
         self.ctx.check_lost()?;
-        let frame = self.phong_frame(mesh, camera, scene, options, detail.is_some());
+        let frame = self.phong_frame(mesh, camera, scene, &plan, &scene.material, scene.ambient, detail.is_some(), options.pcf_radius);
         self.ctx
             .queue
             .write_buffer(&self.phong.uniform_buf, 0, bytemuck::bytes_of(&frame));
+        if plan.eyes {
+            let eye_material = Material { ambient: [0.0; 3], diffuse: [0.0; 3], specular: [EYE_SPECULAR; 3], shininess: EYE_SHININESS };
+            if let Some(eyes) = &self.eyes {
+                let eye_frame = self.phong_frame(eyes, camera, scene, &plan, &eye_material, [0.0; 3], false, options.pcf_radius);
+                // The eyes use the face's depth range: both are in one depth buffer.
+                let eye_frame = PhongFrame { clip_from_world: frame.clip_from_world, ..eye_frame };
+                self.ctx.queue.write_buffer(&self.phong.eye_uniform_buf, 0, bytemuck::bytes_of(&eye_frame));
+            }
+        }
+        for s in plan.shadows.iter().filter(|s| s.redraw) {
+            let sf = gpu_data::ShadowFrame { clip_from_world: s.shadow_from_world.to_cols_array_2d() };
+            self.ctx.queue.write_buffer(&self.shadow.uniform_bufs[s.layer as usize], 0, bytemuck::bytes_of(&sf));
+        }
         let bind_group = &detail.unwrap_or(&self.no_detail).bind_group;
         let mut encoder = self
             .ctx
@@ -425,6 +744,28 @@ impl Renderer {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("Renderer::frame"),
             });
+        for s in plan.shadows.iter().filter(|s| s.redraw) {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("ShadowPass"),
+                color_attachments: &[],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &self.shadow.layer_views[s.layer as usize],
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.shadow.pipeline);
+            pass.set_bind_group(0, &self.shadow.bind_groups[s.layer as usize], &[]);
+            pass.set_vertex_buffer(0, mesh.vertex_buf.slice(..));
+            pass.set_index_buffer(mesh.index_buf.slice(..), wgpu::IndexFormat::Uint32);
+            pass.draw_indexed(0..mesh.index_count, 0, 0..1);
+        }
         {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("PhongPass"),
@@ -449,13 +790,23 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(&self.phong.pipeline);
+            pass.set_pipeline(match options.lighting {
+                Lighting::PerPixel => &self.phong.pipeline,
+                Lighting::PerVertex => &self.phong.pipeline_per_vertex,
+            });
             pass.set_bind_group(0, bind_group, &[]);
             pass.set_vertex_buffer(0, mesh.vertex_buf.slice(..));
             pass.set_index_buffer(mesh.index_buf.slice(..), wgpu::IndexFormat::Uint32);
             pass.draw_indexed(0..mesh.index_count, 0, 0..1);
+            if let (true, Some(eyes)) = (plan.eyes, &self.eyes) {
+                pass.set_pipeline(&self.phong.pipeline_additive);
+                pass.set_bind_group(0, &self.eye_bind_group, &[]);
+                pass.set_vertex_buffer(0, eyes.vertex_buf.slice(..));
+                pass.set_index_buffer(eyes.index_buf.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..eyes.index_count, 0, 0..1);
+            }
         }
-        for _ in 0..options.doubling_passes {
+        for _ in 0..plan.doubling_passes {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("DoublingPass"),
                 color_attachments: &[Some(wgpu::RenderPassColorAttachment {
@@ -476,7 +827,10 @@ impl Renderer {
             pass.draw(0..3, 0..1);
         }
         self.ctx.queue.submit([encoder.finish()]);
-        Ok(())
+        for s in &plan.shadows {
+            self.shadow_keys[s.layer as usize] = Some((mesh.id, light_key(&scene.lights[s.light])));
+        }
+        Ok(plan)
     }
 
     /// Waits for the frames submitted so far.

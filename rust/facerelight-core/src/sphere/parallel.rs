@@ -9,11 +9,13 @@ const MAX_WORKERS: usize = 8;
 /// Threads to use for `items` items when each thread should get at least
 /// `min_items_per_worker` of them.
 pub(crate) fn worker_count(items: usize, min_items_per_worker: usize) -> usize {
+    let wanted = items / min_items_per_worker.max(1);
+    if wanted < 2 {
+        // Small jobs skip the query, which can read cgroup files on Linux.
+        return 1;
+    }
     let available = std::thread::available_parallelism().map_or(1, |n| n.get());
-    available
-        .min(MAX_WORKERS)
-        .min(items / min_items_per_worker.max(1))
-        .max(1)
+    available.min(MAX_WORKERS).min(wanted).max(1)
 }
 
 /// `job(state, i)` for every `i` in `0..n`, in index order. Threads take indices one at a

@@ -1,0 +1,143 @@
+//! The frame planner: which passes a frame runs, and why (section 5).
+//!
+//! Only what the scene needs: the fewest doubling passes that cover the
+//! brightest texel times the brightest the lights can make the skin; no
+//! shadow pass for a light that casts none, lights nothing of the mesh or
+//! already has a valid map; no eye pass without eyes or specular light;
+//! dark lights dropped.
+
+use glam::{Mat4, Vec3};
+
+use crate::scene::{Light, LightKind, Material, Scene};
+
+/// Why a pass runs or is skipped, for `plan()` and `--explain`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedPass {
+    pub pass: String,
+    pub runs: bool,
+    pub reason: String,
+}
+
+/// One shadow map the frame reads.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShadowPlan {
+    /// Index of the light in the scene.
+    pub light: usize,
+    /// Layer of the shadow-map array.
+    pub layer: u32,
+    /// False when the map from an earlier frame is still valid.
+    pub redraw: bool,
+    pub shadow_from_world: Mat4,
+    /// Normal offset in world units (1.5 texels at the mesh).
+    pub normal_offset: f32,
+}
+
+/// What a frame will do.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FramePlan {
+    pub doubling_passes: u32,
+    /// Indices of the lights drawn (the others add nothing).
+    pub lights: Vec<usize>,
+    pub shadows: Vec<ShadowPlan>,
+    pub eyes: bool,
+    pub passes: Vec<PlannedPass>,
+}
+
+impl FramePlan {
+    /// A human-readable list of the passes.
+    pub fn explain(&self) -> String {
+        self.passes
+            .iter()
+            .map(|p| {
+                format!(
+                    "{} {:<14} {}",
+                    if p.runs { "run " } else { "skip" },
+                    p.pass,
+                    p.reason
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+fn max3(v: &[f32; 3]) -> f32 {
+    v[0].max(v[1]).max(v[2])
+}
+
+/// The brightest Phong value a light can give the material (n·l ≤ 1, (r·v)^s ≤ 1).
+pub fn light_bound(light: &Light, m: &Material) -> f32 {
+    max3(&light.ambient) * max3(&m.ambient)
+        + max3(&light.diffuse) * max3(&m.diffuse)
+        + max3(&light.specular) * max3(&m.specular)
+}
+
+/// The brightest the whole scene can make a pixel before the detail texture.
+pub fn scene_bound(scene: &Scene, lights: &[usize]) -> f32 {
+    max3(&scene.ambient) * max3(&scene.material.ambient)
+        + lights
+            .iter()
+            .map(|&i| light_bound(&scene.lights[i], &scene.material))
+            .sum::<f32>()
+}
+
+/// Fewest n with `brightest <= 2^n`, at most `max`.
+pub fn doubling_passes_for(brightest: f32, max: u32) -> u32 {
+    if !(brightest > 1.0) {
+        return 0;
+    }
+    (brightest.log2().ceil() as u32).min(max)
+}
+
+/// True when the light reaches the front of at least one sampled vertex.
+pub fn lights_mesh(light: &Light, samples: &[([f32; 3], [f32; 3])]) -> bool {
+    samples.iter().any(|(p, n)| {
+        let n = Vec3::from_array(*n);
+        let l = match light.kind {
+            LightKind::Point { position } => Vec3::from_array(position) - Vec3::from_array(*p),
+            LightKind::Directional { direction } => Vec3::from_array(direction),
+        };
+        n.dot(l) > 0.0
+    })
+}
+
+/// The light's view of a bounding sphere, as a wgpu clip transform.
+pub fn shadow_from_world(light: &Light, centre: Vec3, radius: f32) -> Option<Mat4> {
+    let radius = radius.max(1e-6);
+    match light.kind {
+        LightKind::Point { position } => {
+            let eye = Vec3::from_array(position);
+            let d = (eye - centre).length();
+            // A light inside the bounds sees the mesh all around: no single map.
+            if d <= radius * 1.01 {
+                return None;
+            }
+            let half = (radius / d).asin() * 1.05;
+            let up = pick_up(centre - eye);
+            let view = Mat4::look_at_rh(eye, centre, up);
+            let near = (d - radius).max(d * 1e-3);
+            Some(Mat4::perspective_rh(2.0 * half, 1.0, near, d + radius) * view)
+        }
+        LightKind::Directional { direction } => {
+            let dir = Vec3::from_array(direction).try_normalize()?;
+            let eye = centre + dir * radius * 2.0;
+            let view = Mat4::look_at_rh(eye, centre, pick_up(-dir));
+            Some(Mat4::orthographic_rh(-radius, radius, -radius, radius, radius * 0.5, radius * 3.5) * view)
+        }
+    }
+}
+
+fn pick_up(forward: Vec3) -> Vec3 {
+    let f = forward.normalize_or_zero();
+    if f.dot(Vec3::Y).abs() > 0.95 {
+        Vec3::Z
+    } else {
+        Vec3::Y
+    }
+}
+
+/// World size of one shadow-map texel at the mesh.
+pub fn shadow_texel_world(light: &Light, centre: Vec3, radius: f32, size: u32) -> f32 {
+    let _ = (light, centre);
+    2.0 * radius / size.max(1) as f32
+}
