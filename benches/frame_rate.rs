@@ -21,11 +21,11 @@ fn sample_face() -> Mesh {
 
 /// The camera of the sample capture (data/james_flash/camera.json).
 fn photo_camera() -> Camera {
-    let f = 3660.970_561_718_253_5;
+    let f = 3_660.970_561_718_253_5;
     Camera {
         k: [[f, 0.0, 255.5], [0.0, f, 255.5], [0.0, 0.0, 1.0]],
         r: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]],
-        t: [24.106_243, -10.721_435_5, 2478.413_048],
+        t: [24.106_243, -10.721_435_5, 2_478.413_048],
         width: SIZE,
         height: SIZE,
     }
@@ -63,10 +63,7 @@ fn bench(c: &mut Criterion) {
         specular: [0.15; 3],
         shininess: 6.0,
     };
-    let cases = [
-        ("1 light", 1, 0),
-        ("8 lights + 2 doubling", 8, 2),
-    ];
+    let cases = [("1 light", 1, 0), ("8 lights + 2 doubling", 8, 2)];
     let mut group = c.benchmark_group(format!("frame_rate_{SIZE}px_{}tris", face.triangle_count()));
     group.throughput(Throughput::Elements(1));
     for (name, n_lights, doubling) in cases {

@@ -8,6 +8,13 @@ bash scripts/setup.sh
 source scripts/env.sh
 command -v vulkaninfo >/dev/null && vulkaninfo --summary 2>/dev/null | grep -E "deviceName|driverName" || true
 
+echo "== lints"
+cargo fmt --all -- --check
+.venv/bin/ruff check python tests benches
+.venv/bin/ruff format --check python tests benches
+.venv/bin/mypy python/facerelight
+cargo clippy --release -p facerelight-core -p facerelight-py -p facerelight-bench --all-targets -- -D warnings
+
 echo "== cargo test"
 cargo test --release -p facerelight-core
 cargo bench --no-run -p facerelight-bench 2>&1 | tail -n 2

@@ -87,7 +87,10 @@ def phong(
         n = np.nan_to_num(normal / np.linalg.norm(normal, axis=-1, keepdims=True))
         v = eye - position
         v = np.nan_to_num(v / np.linalg.norm(v, axis=-1, keepdims=True))
-    am, dm, sm = (np.asarray(x, dtype=np.float64) for x in (material.ambient, material.diffuse, material.specular))
+    am, dm, sm = (
+        np.asarray(x, dtype=np.float64)
+        for x in (material.ambient, material.diffuse, material.specular)
+    )
     out = np.broadcast_to(np.asarray(ambient) * am, position.shape).copy()
     for light in lights:
         if light.position is not None:

@@ -130,10 +130,21 @@ def test_cli_leaves_nothing_on_failure(tmp_path, capsys):
     from facerelight.cli import main
 
     out = tmp_path / "asset"
-    rc = main([
-        "acquire", "--mesh", str(FACE / "james.obj"), "--photo", str(CAP / "probe.png"),
-        "--camera", str(CAP / "camera.json"), "--probe", str(CAP / "probe.png"), "-o", str(out),
-    ])
+    rc = main(
+        [
+            "acquire",
+            "--mesh",
+            str(FACE / "james.obj"),
+            "--photo",
+            str(CAP / "probe.png"),
+            "--camera",
+            str(CAP / "camera.json"),
+            "--probe",
+            str(CAP / "probe.png"),
+            "-o",
+            str(out),
+        ]
+    )
     assert rc == 2
     assert "photo" in capsys.readouterr().err
     assert not out.exists()
@@ -144,19 +155,49 @@ def test_cli_acquire_render_evaluate(tmp_path, capsys):
     from facerelight.cli import main
 
     asset = tmp_path / "asset"
-    assert main([
-        "acquire", "--mesh", str(FACE / "james.obj"), "--photo", str(CAP / "flash.png"),
-        "--camera", str(CAP / "camera.json"), "--probe", str(CAP / "probe.png"),
-        "--mask", str(CAP / "skin_mask.png"), "-o", str(asset),
-    ]) == 0
+    assert (
+        main(
+            [
+                "acquire",
+                "--mesh",
+                str(FACE / "james.obj"),
+                "--photo",
+                str(CAP / "flash.png"),
+                "--camera",
+                str(CAP / "camera.json"),
+                "--probe",
+                str(CAP / "probe.png"),
+                "--mask",
+                str(CAP / "skin_mask.png"),
+                "-o",
+                str(asset),
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     for stage in ("probe", "gbuffer", "reflectance_map", "shininess", "fit", "detail", "total"):
         assert stage in err
     png = tmp_path / "side30.png"
-    assert main([
-        "render", str(asset), "--lights", str(CAP / "lights" / "side30.json"), "-o", str(png),
-        "--exr", str(tmp_path / "side30.exr"), "--size", "256x256",
-    ]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(asset),
+                "--lights",
+                str(CAP / "lights" / "side30.json"),
+                "-o",
+                str(png),
+                "--exr",
+                str(tmp_path / "side30.exr"),
+                "--size",
+                "256x256",
+                "--explain",
+            ]
+        )
+        == 0
+    )
+    assert "shadow 0" in capsys.readouterr().out
     assert read_linear(png).shape == (256, 256, 3)
     assert read_linear(tmp_path / "side30.exr").shape == (256, 256, 3)
     capsys.readouterr()
@@ -170,12 +211,20 @@ def test_corrupt_assets_are_refused(acquisition, tmp_path):
     for damage, pattern in [
         (lambda p: (p / "mesh.obj").unlink(), "mesh.obj"),
         (lambda p: (p / "params.json").write_text("{"), "JSON"),
-        (lambda p: (p / "params.json").write_text(
-            (p / "params.json").read_text().replace('"format_version": 1', '"format_version": 99')),
-         "format_version"),
-        (lambda p: (p / "params.json").write_text(
-            json.dumps({**json.loads((p / "params.json").read_text()), "ambient_rgb": [1, "x"]})),
-         "ambient_rgb"),
+        (
+            lambda p: (p / "params.json").write_text(
+                (p / "params.json")
+                .read_text()
+                .replace('"format_version": 1', '"format_version": 99')
+            ),
+            "format_version",
+        ),
+        (
+            lambda p: (p / "params.json").write_text(
+                json.dumps({**json.loads((p / "params.json").read_text()), "ambient_rgb": [1, "x"]})
+            ),
+            "ambient_rgb",
+        ),
     ]:
         bad = tmp_path / f"bad{len(list(tmp_path.iterdir()))}"
         shutil.copytree(good, bad)

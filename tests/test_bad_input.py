@@ -99,7 +99,11 @@ def test_no_adapter_error_says_how_to_install():
         "    print('ADAPTER-ERROR', e)\n"
     )
     out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ), timeout=120
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ),
+        timeout=120,
     )
     if "ADAPTER-ERROR" not in out.stdout:
         pytest.skip(f"this machine has a hardware adapter: {out.stdout} {out.stderr[-300:]}")

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from reference import phong, raycast, uv_sphere
 
 import facerelight as fr
+from reference import phong, raycast, uv_sphere
 
 SPHERE_CENTRE = (0.0, 0.0, 0.0)
 SPHERE_RADIUS = 50.0
@@ -118,7 +118,9 @@ def test_overexposure_clamps_once_at_the_end(face, photo_camera, float_renderer)
     lights1 = [fr.Light(position=(-24.1, 49.3, 2478.4), power=1.0)]
     base = float_renderer.render(face, photo_camera, lights1, material, doubling_passes=0)
     covered = base[..., 3] > 0.5
-    np.testing.assert_allclose(once[..., :3][covered], 3 * base[..., :3][covered], rtol=3e-3, atol=2e-3)
+    np.testing.assert_allclose(
+        once[..., :3][covered], 3 * base[..., :3][covered], rtol=3e-3, atol=2e-3
+    )
 
 
 def test_gbuffer_reprojects_onto_pixel_centres(face, photo_camera, renderer):

@@ -23,7 +23,6 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import cv2
@@ -61,6 +60,9 @@ _MAX_MASK_FRACTION = 0.98
 # Pixels the detail texture is grown by around the face (bilinear lookups at
 # the silhouette must not reach the background).
 _DETAIL_MARGIN_PX = 6
+# Detail multipliers are clipped at this percentile of the face's, times the margin.
+_DETAIL_CLIP_PERCENTILE = 99.9
+_DETAIL_CLIP_MARGIN = 1.25
 
 Progress = Callable[[str, float, str], None]
 
@@ -83,7 +85,8 @@ class AcquireOptions:
     def __post_init__(self) -> None:
         if self.detail_reference not in DETAIL_REFERENCES:
             raise InputError(
-                f"detail_reference: expected one of {DETAIL_REFERENCES}, got {self.detail_reference!r}"
+                f"detail_reference: expected one of {DETAIL_REFERENCES}, "
+                f"got {self.detail_reference!r}"
             )
         if not (0.1 <= self.map_res_deg <= 10):
             raise InputError(f"map_res_deg: expected a value in [0.1, 10], got {self.map_res_deg}")
@@ -104,7 +107,11 @@ class Acquisition:
 
 
 def _load_photo(photo: Any, camera: Camera) -> NDArray[np.float32]:
-    img = read_linear(photo, "photo") if isinstance(photo, (str, os.PathLike)) else np.asarray(photo, np.float32)
+    img = (
+        read_linear(photo, "photo")
+        if isinstance(photo, (str, os.PathLike))
+        else np.asarray(photo, np.float32)
+    )
     if img.ndim != 3 or img.shape[2] < 3:
         raise InputError(f"photo: expected an (H, W, 3) colour image, got shape {img.shape}")
     img = np.ascontiguousarray(img[:, :, :3], dtype=np.float32)
@@ -144,7 +151,9 @@ def _inpaint(image: NDArray[np.float32], holes: NDArray[np.bool_]) -> NDArray[np
     return out
 
 
-def _highlight_lat_lon(direction_cam: NDArray[np.float64], view_cam: NDArray[np.float64]) -> tuple[float, float]:
+def _highlight_lat_lon(
+    direction_cam: NDArray[np.float64], view_cam: NDArray[np.float64]
+) -> tuple[float, float]:
     h = direction_cam + view_cam
     h /= np.linalg.norm(h)
     return math.degrees(math.asin(-h[1])), math.degrees(math.atan2(h[0], -h[2]))
@@ -177,7 +186,11 @@ def acquire(
     cam = camera if isinstance(camera, Camera) else Camera.load(camera)
     face_mesh = mesh if isinstance(mesh, Mesh) else Mesh.load(mesh)
     img = _load_photo(photo, cam)
-    probe_img = read_linear(probe, "probe") if isinstance(probe, (str, os.PathLike)) else np.asarray(probe, np.float32)
+    probe_img = (
+        read_linear(probe, "probe")
+        if isinstance(probe, (str, os.PathLike))
+        else np.asarray(probe, np.float32)
+    )
     marks = Landmarks.load(landmarks) if isinstance(landmarks, (str, os.PathLike)) else landmarks
     done("load")
 
@@ -185,7 +198,10 @@ def acquire(
         warnings.simplefilter("always", ProbeWarning)
         pa = analyse_probe(probe_img, camera_R=cam.R)
     probe_notes = [str(w.message) for w in caught]
-    done("probe", f"flash {np.round(pa.flash_rgb, 3).tolist()}, {pa.light_angle_deg:.2f} deg off the view")
+    done(
+        "probe",
+        f"flash {np.round(pa.flash_rgb, 3).tolist()}, {pa.light_angle_deg:.2f} deg off the view",
+    )
 
     r = renderer or Renderer(size=cam.size)
     g = r.gbuffer(face_mesh, cam)
@@ -201,7 +217,11 @@ def acquire(
         skin = auto_skin_mask(img, coverage, cam, marks)
         mask_source = "automatic"
     else:
-        m = read_mask(mask, "mask") if isinstance(mask, (str, os.PathLike)) else np.asarray(mask, bool)
+        m = (
+            read_mask(mask, "mask")
+            if isinstance(mask, (str, os.PathLike))
+            else np.asarray(mask, bool)
+        )
         if m.shape != coverage.shape:
             raise InputError(
                 f"mask: is {m.shape[1]}x{m.shape[0]} but the photo is {cam.width}x{cam.height}"
@@ -216,7 +236,10 @@ def acquire(
         raise InputError(f"mask: only {int(skin.sum())} skin pixels fall on the mesh")
     saturated = img.max(axis=2) >= _SATURATION_LEVEL
     samples = skin & ~saturated
-    done("skin", f"{int(skin.sum())} skin pixels ({mask_source}), {int((skin & saturated).sum())} saturated")
+    done(
+        "skin",
+        f"{int(skin.sum())} skin pixels ({mask_source}), {int((skin & saturated).sum())} saturated",
+    )
 
     # The flash is a point light: on the probe's direction, as far from the
     # face as the camera is (section 6: the flash sits by the lens).
@@ -230,9 +253,13 @@ def acquire(
 
     n_cam_all = (g.normal[coverage] @ cam.R.T.astype(np.float32)).astype(np.float32)
     n_cam = (g.normal[samples] @ cam.R.T.astype(np.float32)).astype(np.float32)
-    rm = _core.reflectance_map(np.ascontiguousarray(n_cam), np.ascontiguousarray(img[samples]), opts.map_res_deg)
+    rm = _core.reflectance_map(
+        np.ascontiguousarray(n_cam), np.ascontiguousarray(img[samples]), opts.map_res_deg
+    )
     shaded = np.zeros_like(img)
-    shaded[coverage] = _core.sample_reflectance_map(rm["map"], opts.map_res_deg, np.ascontiguousarray(n_cam_all))
+    shaded[coverage] = _core.sample_reflectance_map(
+        rm["map"], opts.map_res_deg, np.ascontiguousarray(n_cam_all)
+    )
     done("reflectance_map", f"{int((rm['count'] > 0).sum())} clusters at {opts.map_res_deg} deg")
 
     view_cam = -(cam.R @ face_centre + cam.t)
@@ -251,32 +278,53 @@ def acquire(
         ambient_rgb=ambient_probe,
         attenuation_distance=distance if opts.inverse_square else 0.0,
     )
-    fit = fit_skin(fs, est.shininess, max_iter=opts.fit_max_iter, tol=opts.fit_tol, max_pixels=opts.fit_pixels)
+    fit = fit_skin(
+        fs, est.shininess, max_iter=opts.fit_max_iter, tol=opts.fit_tol, max_pixels=opts.fit_pixels
+    )
     ambient = fit.ambient_scale * ambient_probe
     material = Material.skin(tuple(fit.skin_rgb), fit.specular_intensity, est.shininess)
-    done("fit", f"skin {np.round(fit.skin_rgb, 3).tolist()}, i_s {fit.specular_intensity:.3f}, "
-         f"ambient x{fit.ambient_scale:.2f}, loss {fit.loss:.2f}")
+    done(
+        "fit",
+        f"skin {np.round(fit.skin_rgb, 3).tolist()}, i_s {fit.specular_intensity:.3f}, "
+        f"ambient x{fit.ambient_scale:.2f}, loss {fit.loss:.2f}",
+    )
 
     if opts.detail_reference == "map":
         reference = shaded
     else:
         reference = np.zeros_like(img)
         reference[coverage] = phong_flash(
-            g.normal[coverage].astype(np.float64), g.position[coverage].astype(np.float64),
-            cam.centre, flash_pos, flash_rgb, ambient, fit.skin_rgb, fit.specular_intensity,
-            est.shininess, distance if opts.inverse_square else 0.0,
+            g.normal[coverage].astype(np.float64),
+            g.position[coverage].astype(np.float64),
+            cam.centre,
+            flash_pos,
+            flash_rgb,
+            ambient,
+            fit.skin_rgb,
+            fit.specular_intensity,
+            est.shininess,
+            distance if opts.inverse_square else 0.0,
         )
-    detail = img / np.maximum(reference, _SHADED_EPSILON)
+    detail = (img / np.maximum(reference, _SHADED_EPSILON)).astype(np.float32)
     holes = coverage & saturated
     if opts.inpaint_saturated:
         # A clipped pixel carries no detail: its ratio would be a blotch.
-        detail = _inpaint(np.where(coverage[..., None], detail, 1.0).astype(np.float32),
-                          cv2.dilate(holes.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool))
+        detail = _inpaint(
+            np.where(coverage[..., None], detail, 1.0).astype(np.float32),
+            cv2.dilate(holes.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool),
+        )
     detail = np.maximum(_grow(detail.astype(np.float32), coverage, _DETAIL_MARGIN_PX), 0.0)
+    # A handful of texels where the reference is nearly 0 (silhouettes) would
+    # set the doubling passes for the whole face: clip them to the bulk.
+    cap = float(np.percentile(detail[coverage], _DETAIL_CLIP_PERCENTILE)) * _DETAIL_CLIP_MARGIN
+    detail = np.minimum(detail, cap)
     uv = (cam.project(face_mesh.positions) + 0.5) / np.array([cam.width, cam.height])
     uv = np.nan_to_num(uv, nan=0.0)
     textured = face_mesh.with_uvs(uv.astype(np.float32))
-    done("detail", f"multipliers {np.percentile(detail[coverage], 1):.2f}..{np.percentile(detail[coverage], 99):.2f}")
+    done(
+        "detail",
+        "multipliers {:.2f}..{:.2f}".format(*np.percentile(detail[coverage], [1, 99])),
+    )
 
     eyes = [e.tolist() for e in marks.eye_centres()] if marks is not None else []
     face = RelightableFace(
@@ -295,11 +343,20 @@ def acquire(
             "acquisition": {
                 "probe": pa.to_dict(),
                 "probe_warnings": probe_notes,
-                "shininess": {"s": est.shininess, "alpha_deg": est.alpha_deg,
-                              "alpha_left_deg": est.alpha_left_deg, "alpha_right_deg": est.alpha_right_deg},
-                "fit": {"skin_rgb": fit.skin_rgb.tolist(), "specular_intensity": fit.specular_intensity,
-                        "ambient_scale": fit.ambient_scale, "loss_luv": fit.loss,
-                        "iterations": fit.iterations, "converged": fit.converged},
+                "shininess": {
+                    "s": est.shininess,
+                    "alpha_deg": est.alpha_deg,
+                    "alpha_left_deg": est.alpha_left_deg,
+                    "alpha_right_deg": est.alpha_right_deg,
+                },
+                "fit": {
+                    "skin_rgb": fit.skin_rgb.tolist(),
+                    "specular_intensity": fit.specular_intensity,
+                    "ambient_scale": fit.ambient_scale,
+                    "loss_luv": fit.loss,
+                    "iterations": fit.iterations,
+                    "converged": fit.converged,
+                },
                 "skin_mask": mask_source,
                 "detail_reference": opts.detail_reference,
                 "map_res_deg": opts.map_res_deg,
@@ -316,6 +373,12 @@ def acquire(
     }
     timings["total"] = time.perf_counter() - t0
     return Acquisition(
-        face=face, photo=img, shaded=shaded, skin_mask=skin, coverage=coverage,
-        figures=figures, timings=timings, report=face.extra["acquisition"],
+        face=face,
+        photo=img,
+        shaded=shaded,
+        skin_mask=skin,
+        coverage=coverage,
+        figures=figures,
+        timings=timings,
+        report=face.extra["acquisition"],
     )

@@ -179,10 +179,20 @@ class RelightableFace:
         if (root / REFLECTANCE_MAP).is_file():
             rmap = read_linear(root / REFLECTANCE_MAP, "reflectance map")
         eyes = p.get("eyes") or []
-        if not isinstance(eyes, list) or any(np.asarray(e, dtype=float).shape != (3,) for e in eyes):
+        if not isinstance(eyes, list) or any(
+            np.asarray(e, dtype=float).shape != (3,) for e in eyes
+        ):
             raise AssetError(f"asset: eyes must be a list of [x, y, z] centres, got {eyes!r}")
-        known = {"format_version", "material", "flash", "ambient_rgb", "eyes", "camera",
-                 "reflectance_map", "files"}
+        known = {
+            "format_version",
+            "material",
+            "flash",
+            "ambient_rgb",
+            "eyes",
+            "camera",
+            "reflectance_map",
+            "files",
+        }
         return cls(
             mesh=mesh,
             detail=detail,

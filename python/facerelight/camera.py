@@ -21,9 +21,7 @@ from .errors import InputError
 
 __all__ = ["Camera"]
 
-CONVENTION = (
-    "OpenCV: x right, y down, z forward; pixel (0,0) centre at (0,0); x_img ~ K (R X + t)"
-)
+CONVENTION = "OpenCV: x right, y down, z forward; pixel (0,0) centre at (0,0); x_img ~ K (R X + t)"
 
 
 def _matrix(value: Any, shape: tuple[int, ...], what: str) -> NDArray[np.float64]:

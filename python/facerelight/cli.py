@@ -41,7 +41,12 @@ def cmd_acquire(args: argparse.Namespace) -> int:
 
     _say("acquiring")
     a = acquire(
-        args.mesh, args.photo, args.camera, args.probe, mask=args.mask, landmarks=args.landmarks,
+        args.mesh,
+        args.photo,
+        args.camera,
+        args.probe,
+        mask=args.mask,
+        landmarks=args.landmarks,
         options=AcquireOptions(map_res_deg=args.map_res, detail_reference=args.detail_reference),
         progress=_stage,
     )
@@ -61,8 +66,24 @@ def cmd_render(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     face = RelightableFace.load(args.asset)
     lights, ambient = load_lights(args.lights)
-    cam = Camera.load(args.camera) if args.camera else None
-    img = relight(face, lights, ambient=ambient, camera=cam, size=args.size, target=args.target)
+    from .render import Renderer
+
+    cam = Camera.load(args.camera) if args.camera else face.camera
+    if args.size:
+        cam = cam.resized(*args.size)
+    r = Renderer(size=cam.size, target=args.target)
+    img = relight(
+        face,
+        lights,
+        ambient=ambient,
+        camera=cam,
+        renderer=r,
+        shadows=not args.no_shadows,
+        eyes=not args.no_eyes,
+        lighting=args.lighting,
+    )
+    if args.explain and r.last_plan:
+        print(r.last_plan["explain"])
     write_png(args.output, img)
     if args.exr:
         write_exr(args.exr, img)
@@ -85,6 +106,60 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import bench, frontal_camera, load_for_bench, ring_of_lights
+    from .data import sample_face_obj
+
+    if args.asset and args.mesh:
+        raise FaceRelightError("bench: give an ASSET or --mesh, not both")
+    mesh, camera, detail, material, eyes = load_for_bench(
+        args.asset, args.mesh or (None if args.asset else str(sample_face_obj()))
+    )
+    if args.simplify:
+        mesh = mesh.simplified(args.simplify)
+    size = args.size or (512, 512)
+    cam = camera or frontal_camera(mesh, size)
+    lo, hi = mesh.bounds
+    centre = (lo + hi) / 2
+    distance = float(np.linalg.norm(cam.centre - centre))
+    # Over-exposure n: the lights together reach 2^n, so n doubling passes run.
+    power = 2.0**args.overexposure / max(args.lights, 1)
+    lights = ring_of_lights(args.lights, centre, distance, power, args.shadows)
+    if not args.eyes:
+        eyes = None
+    elif eyes is None:
+        raise FaceRelightError("bench: --eyes needs an asset with eye centres")
+    result = bench(
+        mesh,
+        cam,
+        lights,
+        material,
+        detail=detail,
+        eyes=eyes,
+        frames=args.frames,
+        size=size,
+        target=args.target,
+        shadows=args.shadows,
+        moving_lights=args.moving_lights,
+        lighting=args.lighting,
+        pcf_radius=args.pcf,
+    )
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(
+            f"{result['adapter']}: {result['triangles']} triangles, {args.lights} light(s), "
+            f"{size[0]}x{size[1]} {args.target}"
+        )
+        print(
+            f"  {result['hz']:.1f} Hz ({result['ms_median']:.2f} ms), with readback "
+            f"{result['hz_readback']:.1f} Hz"
+        )
+        for name, runs, why in result["plan"]:
+            print(f"  {'run ' if runs else 'skip'} {name:<12} {why}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -98,14 +173,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     a = sub.add_parser("acquire", help="build a relightable face from a capture")
     a.add_argument("--mesh", required=True, help="scan: OBJ or PLY (any unit)")
-    a.add_argument("--photo", required=True, help="flash photograph: 8-bit sRGB PNG/JPEG or linear EXR")
+    a.add_argument(
+        "--photo", required=True, help="flash photograph: 8-bit sRGB PNG/JPEG or linear EXR"
+    )
     a.add_argument("--camera", required=True, help="camera JSON (OpenCV convention)")
     a.add_argument("--probe", required=True, help="mirror-ball photograph, same camera orientation")
     a.add_argument("--mask", help="skin mask PNG (white = skin); automatic when absent")
     a.add_argument("--landmarks", help="menpo LJSON 3D landmarks (eyes, brows, lips)")
     a.add_argument("--map-res", type=float, default=1.0, help="reflectance-map resolution, degrees")
-    a.add_argument("--detail-reference", choices=("map", "phong"), default="phong",
-                   help="divide the photo by the reflectance-map render (the paper) or by the fitted Phong render")
+    a.add_argument(
+        "--detail-reference",
+        choices=("map", "phong"),
+        default="phong",
+        help="divide the photo by the fitted Phong render, or by the reflectance-map "
+        "render (the paper)",
+    )
     a.add_argument("-o", "--output", required=True, help="asset folder to write")
     a.set_defaults(func=cmd_acquire)
 
@@ -116,8 +198,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--exr", help="also write linear float EXR here")
     r.add_argument("--camera", help="camera JSON (default: the photo's)")
     r.add_argument("--size", type=_size, help="WxH (default: the camera's)")
-    r.add_argument("--target", choices=("rgba8", "rgba16f"), default="rgba16f",
-                   help="frame buffer: 8-bit as the paper, or half float (no doubling loss)")
+    r.add_argument("--no-shadows", action="store_true", help="no cast shadows")
+    r.add_argument("--no-eyes", action="store_true", help="no eye highlights")
+    r.add_argument("--lighting", choices=("pixel", "vertex"), default="pixel")
+    r.add_argument("--explain", action="store_true", help="print the passes the frame ran and why")
+    r.add_argument(
+        "--target",
+        choices=("rgba8", "rgba16f"),
+        default="rgba16f",
+        help="frame buffer: 8-bit as the paper, or half float (no doubling loss)",
+    )
     r.set_defaults(func=cmd_render)
 
     e = sub.add_parser("evaluate", help="PSNR, SSIM, CIEDE2000 of a render against a photograph")
@@ -126,6 +216,25 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--mask", help="skin mask")
     e.add_argument("--face-mask", help="face mask (default: the whole image)")
     e.set_defaults(func=cmd_evaluate)
+
+    b = sub.add_parser(
+        "bench", help="frame rate of the engine (median Hz, with and without readback)"
+    )
+    b.add_argument("asset", nargs="?", help="asset folder (default: the sample face, untextured)")
+    b.add_argument("--mesh", help="a mesh file instead of an asset")
+    b.add_argument("--lights", type=int, default=1, help="number of point lights (<= 8)")
+    b.add_argument("--overexposure", type=int, default=0, help="n: lights sum to 2^n")
+    b.add_argument("--shadows", action="store_true", help="shadow maps for every light")
+    b.add_argument("--moving-lights", action="store_true", help="lights move each frame")
+    b.add_argument("--eyes", action="store_true", help="eye highlights (asset with eyes)")
+    b.add_argument("--pcf", type=int, default=0, help="PCF radius in texels")
+    b.add_argument("--lighting", choices=("pixel", "vertex"), default="pixel")
+    b.add_argument("--simplify", type=int, help="simplify the mesh to about N triangles first")
+    b.add_argument("--frames", type=int, default=200)
+    b.add_argument("--size", type=_size, help="WxH (default 512x512)")
+    b.add_argument("--target", choices=("rgba8", "rgba16f"), default="rgba8")
+    b.add_argument("--json", action="store_true", help="print JSON")
+    b.set_defaults(func=cmd_bench)
 
     d = sub.add_parser("demo", help="the whole pipeline on the bundled sample capture")
     d.add_argument("--out", default="out", help="output folder")

@@ -49,8 +49,13 @@ def run_demo(
     out.mkdir(parents=True, exist_ok=True)
     say("acquiring the sample capture")
     a = acquire(
-        face_dir / "james.obj", cap / "flash.png", cap / "camera.json", cap / "probe.png",
-        mask=cap / "skin_mask.png", landmarks=face_dir / "james.ljson", progress=progress,
+        face_dir / "james.obj",
+        cap / "flash.png",
+        cap / "camera.json",
+        cap / "probe.png",
+        mask=cap / "skin_mask.png",
+        landmarks=face_dir / "james.ljson",
+        progress=progress,
     )
     a.face.save(out / "asset", a.figures)
     say(f"  total            {a.timings['total']:6.2f} s -> {out / 'asset'}")
@@ -67,13 +72,22 @@ def run_demo(
         ref = read_linear(cap / f"{name}.png", "reference")
         s = evaluate_images(img[..., :3], ref, skin, img[..., 3] > 0.5)
         scores["lights"][name] = s
-        say(f"  {name:<12} skin PSNR {s['skin']['psnr']:5.2f} dB  SSIM {s['skin']['ssim']:.3f}  "
-            f"dE2000 {s['skin']['delta_e']:.2f}")
-        rows.append(np.concatenate([
-            _tile(a.photo, "photo"), _tile(a.shaded, "shaded face"),
-            _tile(np.clip(a.face.detail / 2, 0, 1), "detail / 2", encode=False),
-            _tile(img, f"relit {name}"), _tile(ref, "reference"),
-        ], axis=1))
+        say(
+            f"  {name:<12} skin PSNR {s['skin']['psnr']:5.2f} dB  SSIM {s['skin']['ssim']:.3f}  "
+            f"dE2000 {s['skin']['delta_e']:.2f}"
+        )
+        rows.append(
+            np.concatenate(
+                [
+                    _tile(a.photo, "photo"),
+                    _tile(a.shaded, "shaded face"),
+                    _tile(np.clip(a.face.detail / 2, 0, 1), "detail / 2", encode=False),
+                    _tile(img, f"relit {name}"),
+                    _tile(ref, "reference"),
+                ],
+                axis=1,
+            )
+        )
     sheet = np.concatenate(rows, axis=0)
     cv2.imwrite(str(out / "side_by_side.png"), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
     (out / "scores.json").write_text(json.dumps(scores, indent=1, default=float))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 # OpenCV reads and writes EXR only when this is set before it is imported.
 os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
@@ -24,7 +25,7 @@ __all__ = ["read_linear", "read_mask", "write_png", "write_exr"]
 _FLOAT_EXTS = {".exr", ".hdr"}
 
 
-def _read_raw(path: str | os.PathLike[str], what: str) -> NDArray[np.generic]:
+def _read_raw(path: str | os.PathLike[str], what: str) -> NDArray[Any]:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"{what}: no such file: {p}")

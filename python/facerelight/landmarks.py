@@ -46,9 +46,7 @@ class Landmarks:
                 pts, labels = group["landmarks"]["points"], group.get("labels", [])
             else:  # version 2
                 pts, labels = d["landmarks"]["points"], d.get("labels", [])
-            points = np.array(
-                [[np.nan] * 3 if q is None else q for q in pts], dtype=np.float64
-            )
+            points = np.array([[np.nan] * 3 if q is None else q for q in pts], dtype=np.float64)
         except (KeyError, TypeError, ValueError, StopIteration) as e:
             raise InputError(f"landmarks: {p} is not menpo LJSON: {e}") from e
         if points.ndim != 2 or points.shape[1] != 3:

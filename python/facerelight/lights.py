@@ -129,7 +129,9 @@ class Material:
         for name in ("ambient", "diffuse", "specular"):
             object.__setattr__(self, name, _vec3(getattr(self, name), f"material.{name}", True))
         if not np.isfinite(self.shininess) or self.shininess < 0:
-            raise InputError(f"material.shininess: expected a finite value >= 0, got {self.shininess}")
+            raise InputError(
+                f"material.shininess: expected a finite value >= 0, got {self.shininess}"
+            )
 
     @classmethod
     def skin(cls, rgb: Any, specular_intensity: float, shininess: float) -> Material:
@@ -174,7 +176,7 @@ def load_lights(path: str | os.PathLike[str]) -> tuple[list[Light], Any]:
     except json.JSONDecodeError as e:
         raise InputError(f"lights: {p} is not valid JSON: {e}") from e
     if not isinstance(d, dict) or not isinstance(d.get("lights"), list):
-        raise InputError(f"lights: {p} must hold an object with a \"lights\" list")
+        raise InputError(f'lights: {p} must hold an object with a "lights" list')
     lights = [Light.from_dict(x, f"{p}: lights[{i}]") for i, x in enumerate(d["lights"])]
     if len(lights) > MAX_LIGHTS:
         raise InputError(f"lights: {p} has {len(lights)} lights; at most {MAX_LIGHTS}")

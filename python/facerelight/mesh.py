@@ -20,7 +20,9 @@ from .errors import InputError
 __all__ = ["Mesh", "as_float_array", "as_index_array"]
 
 
-def as_float_array(value: Any, cols: int, what: str, allow_empty: bool = False) -> NDArray[np.float32]:
+def as_float_array(
+    value: Any, cols: int, what: str, allow_empty: bool = False
+) -> NDArray[np.float32]:
     """`value` as a C-contiguous ``(N, cols) float32`` array, or an InputError naming `what`."""
     a = np.asarray(value)
     if a.dtype.kind not in "fiu":
@@ -95,6 +97,23 @@ class Mesh:
 
     def with_uvs(self, uvs: ArrayLike) -> Mesh:
         return Mesh(self.positions, self.indices, self.normals, np.asarray(uvs))
+
+    def simplified(self, target_triangles: int) -> Mesh:
+        """A coarser mesh of about `target_triangles` (the paper's "simple"
+        model, Fig. 13), by meshopt's edge collapse with the open border kept
+        and the texture coordinates preserved; vertices keep their normals."""
+        from . import _core
+
+        if int(target_triangles) != target_triangles or target_triangles <= 0:
+            raise InputError(
+                f"target_triangles: expected a positive integer, got {target_triangles!r}"
+            )
+        d = _core.simplify(
+            self.positions, self.normals, self.uvs, self.indices, int(target_triangles)
+        )
+        return Mesh(
+            d["positions"], d["indices"], d["normals"], d["uvs"] if self.uvs is not None else None
+        )
 
     @property
     def bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:

@@ -44,7 +44,10 @@ def doubling_passes_for(face: RelightableFace, lights: list[Light], ambient: Any
     the brightest the Phong model can get under `lights` (section 5)."""
     m = face.material
     peak = max(m.diffuse) + m.specular[0]
-    bound = sum(float(light.intensity.max()) * peak + max(light.ambient) * max(m.ambient) for light in lights)
+    bound = sum(
+        float(light.intensity.max()) * peak + max(light.ambient) * max(m.ambient)
+        for light in lights
+    )
     bound += float(np.max(ambient)) * max(m.ambient)
     brightest = float(face.detail.max()) * bound
     if brightest <= 1.0:
@@ -87,7 +90,11 @@ def relight(
     cam = camera or face.camera
     if size is not None:
         cam = cam.resized(*size)
-    amb = face.ambient_rgb if ambient is ... else (np.zeros(3) if ambient is None else np.asarray(ambient))
+    amb = (
+        face.ambient_rgb
+        if ambient is ...
+        else (np.zeros(3) if ambient is None else np.asarray(ambient))
+    )
     r = renderer or Renderer(size=cam.size, target=target)
     lights = in_face_units(face, lights)
     if getattr(face, "_detail_renderer", None) is not r:
@@ -99,10 +106,17 @@ def relight(
         else:
             r.set_eyes(np.zeros((0, 3)), (0.0, 0.0, 1.0))
     out = r.render(
-        face.mesh, cam, lights, face.material, ambient=amb,
+        face.mesh,
+        cam,
+        lights,
+        face.material,
+        ambient=amb,
         detail=face._detail_handle,  # type: ignore[attr-defined]
-        doubling_passes=doubling_passes, shadows=shadows, pcf_radius=pcf_radius,
-        eyes=eyes and bool(face.eyes), lighting=lighting,
+        doubling_passes=doubling_passes,
+        shadows=shadows,
+        pcf_radius=pcf_radius,
+        eyes=eyes and bool(face.eyes),
+        lighting=lighting,
     )
     assert out is not None
     return out

@@ -79,7 +79,8 @@ class DetailHandle:
 
     @property
     def size(self) -> tuple[int, int]:
-        return tuple(self._inner.size)  # type: ignore[return-value]
+        w, h = self._inner.size
+        return (int(w), int(h))
 
 
 def check_detail(texture: ArrayLike) -> NDArray[np.float32]:
@@ -230,9 +231,21 @@ class Renderer:
             mesh, lights, material, ambient, detail, doubling_passes, lighting, pcf_radius
         )
         out, plan = self._inner.render(
-            gm, handle, camera.K, camera.R, camera.t, la, amb, mat,
-            doubling_passes, lighting, bool(shadows), int(pcf_radius), bool(eyes),
-            bool(force_all_passes), readback,
+            gm,
+            handle,
+            camera.K,
+            camera.R,
+            camera.t,
+            la,
+            amb,
+            mat,
+            doubling_passes,
+            lighting,
+            bool(shadows),
+            int(pcf_radius),
+            bool(eyes),
+            bool(force_all_passes),
+            readback,
         )
         self.last_plan = dict(plan)
         return None if out is None else np.asarray(out)
@@ -260,10 +273,21 @@ class Renderer:
         gm, handle, la, amb, mat = self._args(
             mesh, lights, material, ambient, detail, doubling_passes, lighting, pcf_radius
         )
-        return dict(self._inner.plan(
-            gm, handle, la, amb, mat, doubling_passes, lighting, bool(shadows), int(pcf_radius),
-            bool(eyes), bool(force_all_passes),
-        ))
+        return dict(
+            self._inner.plan(
+                gm,
+                handle,
+                la,
+                amb,
+                mat,
+                doubling_passes,
+                lighting,
+                bool(shadows),
+                int(pcf_radius),
+                bool(eyes),
+                bool(force_all_passes),
+            )
+        )
 
     def gbuffer(self, mesh: Mesh, camera: Camera) -> GBuffer:
         """The G-buffer of `mesh` in `camera`'s pose, at the camera's image size."""

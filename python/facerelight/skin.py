@@ -70,7 +70,9 @@ def auto_skin_mask(
     bright_enough = lum > _DARK_FRACTION * np.median(lum[core])
     samples = chroma[core & bright_enough]
     if len(samples) < 50:
-        raise InputError("mask: too few bright pixels in the centre of the face to learn skin colour")
+        raise InputError(
+            "mask: too few bright pixels in the centre of the face to learn skin colour"
+        )
     mean = samples.mean(axis=0)
     cov = np.cov(samples.T) + np.eye(2) * 1.0
     d = chroma - mean

@@ -7,6 +7,13 @@
 // passes combine, so multipliers and light intensities up to 2^n survive.
 
 const MAX_LIGHTS: u32 = 8u;
+
+// Pipeline constants: each frame's pipeline is specialised to its light
+// count, whether any light is shadowed and the PCF radius, so a software
+// rasterizer runs no code for what the frame does not use.
+override LIGHT_COUNT: u32 = MAX_LIGHTS;
+override SHADOWED: bool = true;
+override PCF_RADIUS: i32 = 0;
 // Below this r.v is treated as 0; keeps log2 finite for any shininess.
 const MIN_COSINE: f32 = 1e-30;
 
@@ -20,7 +27,7 @@ struct Light {
     shadow_from_world: mat4x4<f32>,
     // x: shadow-map layer, or -1 for an unshadowed light; y: normal offset
     // in world units; z: PCF radius in texels (0 = one filtered tap);
-    // w: one texel in shadow-map uv.
+    // w: one texel in shadow-map uv. The PCF radius used is the pipeline's.
     shadow: vec4<f32>,
 }
 
@@ -34,7 +41,7 @@ struct Frame {
     scene_ambient: vec4<f32>,
     // x: exposure 2^-n; y: 1 when a detail texture modulates the colour.
     params: vec4<f32>,
-    // x: number of lights.
+    // x: number of lights (the pipeline's LIGHT_COUNT).
     counts: vec4<u32>,
     lights: array<Light, MAX_LIGHTS>,
 }
@@ -67,7 +74,7 @@ fn specular_power(r_dot_v: f32, shininess: f32) -> f32 {
 
 // 1 where the light reaches p, 0 in its shadow; fractional on PCF edges.
 fn visibility(light: Light, p: vec3<f32>, n: vec3<f32>) -> f32 {
-    if (light.shadow.x < 0.0) {
+    if (!SHADOWED || light.shadow.x < 0.0) {
         return 1.0;
     }
     // Offsetting along the normal keeps lit surfaces off their own
@@ -79,7 +86,7 @@ fn visibility(light: Light, p: vec3<f32>, n: vec3<f32>) -> f32 {
         return 1.0;
     }
     let layer = i32(light.shadow.x);
-    let radius = i32(light.shadow.z);
+    let radius = PCF_RADIUS;
     if (radius <= 0) {
         return textureSampleCompareLevel(shadow_maps, shadow_sampler, uv, layer, ndc.z);
     }
@@ -100,7 +107,7 @@ fn phong(p: vec3<f32>, normal: vec3<f32>) -> vec3<f32> {
     let v = normalize(frame.camera_centre_in_world.xyz - p);
     let shininess = frame.material_specular.w;
     var colour = frame.scene_ambient.rgb * frame.material_ambient.rgb;
-    for (var i = 0u; i < min(frame.counts.x, MAX_LIGHTS); i = i + 1u) {
+    for (var i = 0u; i < min(LIGHT_COUNT, MAX_LIGHTS); i = i + 1u) {
         let light = frame.lights[i];
         var l = normalize(light.position.xyz);
         var falloff = 1.0;

@@ -74,14 +74,24 @@ fn commit(tmp: &Path, path: &Path) -> Result<(), Error> {
 }
 
 /// Writes linear RGB(A) as an 8-bit sRGB PNG; alpha is stored linearly.
-pub fn write_png(path: &Path, width: u32, height: u32, channels: u32, data: &[f32]) -> Result<(), Error> {
+pub fn write_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    channels: u32,
+    data: &[f32],
+) -> Result<(), Error> {
     check_image(width, height, channels, data.len())?;
     let bytes: Vec<u8> = data
         .chunks_exact(channels as usize)
         .flat_map(|px| {
             let mut out = [0u8; 4];
             for (i, v) in px.iter().enumerate() {
-                let e = if i < 3 { linear_to_srgb(*v) } else { v.clamp(0.0, 1.0) };
+                let e = if i < 3 {
+                    linear_to_srgb(*v)
+                } else {
+                    v.clamp(0.0, 1.0)
+                };
                 out[i] = (e * 255.0).round() as u8;
             }
             out.into_iter().take(channels as usize)
@@ -105,7 +115,13 @@ pub fn write_png(path: &Path, width: u32, height: u32, channels: u32, data: &[f3
 }
 
 /// Writes linear RGB(A) as a 32-bit float EXR.
-pub fn write_exr(path: &Path, width: u32, height: u32, channels: u32, data: &[f32]) -> Result<(), Error> {
+pub fn write_exr(
+    path: &Path,
+    width: u32,
+    height: u32,
+    channels: u32,
+    data: &[f32],
+) -> Result<(), Error> {
     check_image(width, height, channels, data.len())?;
     let c = channels as usize;
     let w = width as usize;

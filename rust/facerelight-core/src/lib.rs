@@ -2,6 +2,8 @@
 //! method (Paris, Sillion & Quan 2003) and its Gaussian-sphere reflectance
 //! maps. No Python here; `facerelight-py` binds it.
 
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
 pub mod camera;
 pub mod error;
 pub mod gpu;
@@ -9,6 +11,7 @@ pub mod image_io;
 pub mod mesh;
 pub mod render;
 pub mod scene;
+pub mod simplify;
 pub mod sphere;
 
 pub use camera::Camera;

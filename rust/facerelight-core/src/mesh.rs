@@ -93,7 +93,10 @@ impl Mesh {
         {
             return Err(InputError::new(
                 "indices",
-                format!("triangle {t} = {tri:?} refers past the last vertex ({})", n - 1),
+                format!(
+                    "triangle {t} = {tri:?} refers past the last vertex ({})",
+                    n - 1
+                ),
             ));
         }
         Ok(())
@@ -106,20 +109,40 @@ impl Mesh {
         if self.normals.len() != n {
             return Err(InputError::new(
                 "normals",
-                format!("expected {n} normals (one per vertex), got {}", self.normals.len()),
+                format!(
+                    "expected {n} normals (one per vertex), got {}",
+                    self.normals.len()
+                ),
             ));
         }
         if self.uvs.len() != n {
             return Err(InputError::new(
                 "uvs",
-                format!("expected {n} texture coordinates (one per vertex), got {}", self.uvs.len()),
+                format!(
+                    "expected {n} texture coordinates (one per vertex), got {}",
+                    self.uvs.len()
+                ),
             ));
         }
-        if let Some(i) = self.normals.iter().position(|v| v.iter().any(|c| !c.is_finite())) {
-            return Err(InputError::new("normals", format!("normal {i} is not finite")));
+        if let Some(i) = self
+            .normals
+            .iter()
+            .position(|v| v.iter().any(|c| !c.is_finite()))
+        {
+            return Err(InputError::new(
+                "normals",
+                format!("normal {i} is not finite"),
+            ));
         }
-        if let Some(i) = self.uvs.iter().position(|v| v.iter().any(|c| !c.is_finite())) {
-            return Err(InputError::new("uvs", format!("texture coordinate {i} is not finite")));
+        if let Some(i) = self
+            .uvs
+            .iter()
+            .position(|v| v.iter().any(|c| !c.is_finite()))
+        {
+            return Err(InputError::new(
+                "uvs",
+                format!("texture coordinate {i} is not finite"),
+            ));
         }
         Ok(())
     }
@@ -229,7 +252,10 @@ mod tests {
         assert_eq!(e.arg, "positions");
         let mut bad = p.clone();
         bad[1][2] = f32::NAN;
-        assert_eq!(Mesh::new(bad, None, None, vec![[0, 1, 2]]).unwrap_err().arg, "positions");
+        assert_eq!(
+            Mesh::new(bad, None, None, vec![[0, 1, 2]]).unwrap_err().arg,
+            "positions"
+        );
         let e = Mesh::new(p, Some(vec![[0.0, 0.0, 1.0]]), None, vec![[0, 1, 2]]).unwrap_err();
         assert_eq!(e.arg, "normals");
     }

@@ -92,7 +92,10 @@ fn doubling_passes_double_on_8_bit_targets() {
             None,
             &camera(16),
             &scene,
-            &FrameOptions { doubling_passes: Some(n), ..Default::default() },
+            &FrameOptions {
+                doubling_passes: Some(n),
+                ..Default::default()
+            },
         )
         .expect("render");
         let img = r.read_back().expect("readback");

@@ -8,7 +8,9 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use numpy::ndarray::{Array2, Array3};
-use numpy::{IntoPyArray, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use numpy::{
+    IntoPyArray, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+};
 use pyo3::exceptions::{PyFileNotFoundError, PyOSError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -17,14 +19,18 @@ use facerelight_core as core;
 use facerelight_core::error::{Error, GpuError, InputError, IoError};
 use facerelight_core::sphere;
 
-
 /// Raises the package's own exception class `name` from `facerelight.errors`.
 fn package_error(py: Python<'_>, name: &str, message: String) -> PyErr {
     match py
         .import("facerelight.errors")
         .and_then(|m| m.getattr(name))
     {
-        Ok(class) => PyErr::from_type(class.cast_into().unwrap_or_else(|e| e.into_inner().get_type()), message),
+        Ok(class) => PyErr::from_type(
+            class
+                .cast_into()
+                .unwrap_or_else(|e| e.into_inner().get_type()),
+            message,
+        ),
         Err(e) => e,
     }
 }
@@ -50,7 +56,10 @@ fn input(arg: &str, message: impl Into<String>) -> PyErr {
 fn rows3(a: &PyReadonlyArray2<'_, f32>, arg: &str) -> PyResult<Vec<[f32; 3]>> {
     let v = a.as_array();
     if v.ncols() != 3 {
-        return Err(input(arg, format!("expected shape (N, 3), got {:?}", v.shape())));
+        return Err(input(
+            arg,
+            format!("expected shape (N, 3), got {:?}", v.shape()),
+        ));
     }
     Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
 }
@@ -58,7 +67,10 @@ fn rows3(a: &PyReadonlyArray2<'_, f32>, arg: &str) -> PyResult<Vec<[f32; 3]>> {
 fn mat3(a: &PyReadonlyArray2<'_, f64>, arg: &str) -> PyResult<[[f64; 3]; 3]> {
     let v = a.as_array();
     if v.shape() != [3, 3] {
-        return Err(input(arg, format!("expected shape (3, 3), got {:?}", v.shape())));
+        return Err(input(
+            arg,
+            format!("expected shape (3, 3), got {:?}", v.shape()),
+        ));
     }
     Ok([0, 1, 2].map(|i| [v[[i, 0]], v[[i, 1]], v[[i, 2]]]))
 }
@@ -72,7 +84,10 @@ fn camera(
 ) -> PyResult<core::Camera> {
     let t = t.as_array();
     if t.len() != 3 {
-        return Err(input("camera.t", format!("expected 3 values, got {}", t.len())));
+        return Err(input(
+            "camera.t",
+            format!("expected 3 values, got {}", t.len()),
+        ));
     }
     let cam = core::Camera {
         k: mat3(k, "camera.K")?,
@@ -97,7 +112,10 @@ fn mesh_from_arrays(
         Some(a) => {
             let v = a.as_array();
             if v.ncols() != 2 {
-                return Err(input("uvs", format!("expected shape (N, 2), got {:?}", v.shape())));
+                return Err(input(
+                    "uvs",
+                    format!("expected shape (N, 2), got {:?}", v.shape()),
+                ));
             }
             Some(v.rows().into_iter().map(|r| [r[0], r[1]]).collect())
         }
@@ -105,7 +123,10 @@ fn mesh_from_arrays(
     };
     let iv = indices.as_array();
     if iv.ncols() != 3 {
-        return Err(input("indices", format!("expected shape (M, 3), got {:?}", iv.shape())));
+        return Err(input(
+            "indices",
+            format!("expected shape (M, 3), got {:?}", iv.shape()),
+        ));
     }
     let idx = iv.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
     core::Mesh::new(p, n, uv, idx).map_err(|e| to_py(e.into()))
@@ -121,7 +142,10 @@ fn scene_from_arrays(
 ) -> PyResult<core::Scene> {
     let l = lights.as_array();
     if l.nrows() > 0 && l.ncols() != 15 {
-        return Err(input("lights", format!("expected shape (L, 15), got {:?}", l.shape())));
+        return Err(input(
+            "lights",
+            format!("expected shape (L, 15), got {:?}", l.shape()),
+        ));
     }
     let lights = l
         .rows()
@@ -145,10 +169,16 @@ fn scene_from_arrays(
     let a = ambient.as_array();
     let m = material.as_array();
     if a.len() != 3 {
-        return Err(input("ambient", format!("expected 3 values, got {}", a.len())));
+        return Err(input(
+            "ambient",
+            format!("expected 3 values, got {}", a.len()),
+        ));
     }
     if m.len() != 10 {
-        return Err(input("material", format!("expected 10 values, got {}", m.len())));
+        return Err(input(
+            "material",
+            format!("expected 10 values, got {}", m.len()),
+        ));
     }
     let scene = core::Scene {
         lights,
@@ -164,6 +194,9 @@ fn scene_from_arrays(
     Ok(scene)
 }
 
+/// A frame's image (when read back) and its plan.
+type RenderResult<'py> = (Option<Bound<'py, PyArray3<f32>>>, Bound<'py, PyDict>);
+
 fn frame_options(
     doubling_passes: Option<u32>,
     lighting: &str,
@@ -175,20 +208,44 @@ fn frame_options(
     let lighting = match lighting {
         "pixel" => core::render::Lighting::PerPixel,
         "vertex" => core::render::Lighting::PerVertex,
-        other => return Err(input("lighting", format!("expected \"pixel\" or \"vertex\", got {other:?}"))),
+        other => {
+            return Err(input(
+                "lighting",
+                format!("expected \"pixel\" or \"vertex\", got {other:?}"),
+            ))
+        }
     };
     const MAX_PCF_RADIUS: u32 = 4;
     if pcf_radius > MAX_PCF_RADIUS {
-        return Err(input("pcf_radius", format!("expected 0..={MAX_PCF_RADIUS}, got {pcf_radius}")));
+        return Err(input(
+            "pcf_radius",
+            format!("expected 0..={MAX_PCF_RADIUS}, got {pcf_radius}"),
+        ));
     }
-    Ok(core::FrameOptions { doubling_passes, lighting, shadows, pcf_radius, eyes, force_all_passes })
+    Ok(core::FrameOptions {
+        doubling_passes,
+        lighting,
+        shadows,
+        pcf_radius,
+        eyes,
+        force_all_passes,
+    })
 }
 
-fn plan_dict<'py>(py: Python<'py>, plan: &core::render::plan::FramePlan) -> PyResult<Bound<'py, PyDict>> {
+fn plan_dict<'py>(
+    py: Python<'py>,
+    plan: &core::render::plan::FramePlan,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("doubling_passes", plan.doubling_passes)?;
     d.set_item("lights", plan.lights.clone())?;
-    d.set_item("shadow_layers", plan.shadows.iter().map(|s| (s.light, s.layer, s.redraw)).collect::<Vec<_>>())?;
+    d.set_item(
+        "shadow_layers",
+        plan.shadows
+            .iter()
+            .map(|s| (s.light, s.layer, s.redraw))
+            .collect::<Vec<_>>(),
+    )?;
     d.set_item("eyes", plan.eyes)?;
     let passes: Vec<(String, bool, String)> = plan
         .passes
@@ -201,7 +258,11 @@ fn plan_dict<'py>(py: Python<'py>, plan: &core::render::plan::FramePlan) -> PyRe
 }
 
 fn image_array<'py>(py: Python<'py>, img: core::Image) -> PyResult<Bound<'py, PyArray3<f32>>> {
-    let shape = (img.height as usize, img.width as usize, img.channels as usize);
+    let shape = (
+        img.height as usize,
+        img.width as usize,
+        img.channels as usize,
+    );
     let a = Array3::from_shape_vec(shape, img.data)
         .map_err(|e| input("image", format!("internal shape mismatch: {e}")))?;
     Ok(a.into_pyarray(py))
@@ -220,7 +281,10 @@ impl Gpu {
     fn new(py: Python<'_>, adapter: Option<&str>) -> PyResult<Self> {
         let choice = match adapter {
             Some(s) => core::AdapterChoice::parse(s).ok_or_else(|| {
-                input("adapter", format!("expected \"auto\", \"hardware\" or \"software\", got {s:?}"))
+                input(
+                    "adapter",
+                    format!("expected \"auto\", \"hardware\" or \"software\", got {s:?}"),
+                )
             })?,
             None => core::AdapterChoice::from_env().map_err(|e| to_py(e.into()))?,
         };
@@ -278,11 +342,20 @@ struct Renderer {
 impl Renderer {
     #[new]
     #[pyo3(signature = (gpu, width, height, target, shadow_map_size=core::render::DEFAULT_SHADOW_MAP_SIZE))]
-    fn new(py: Python<'_>, gpu: &Gpu, width: u32, height: u32, target: &str, shadow_map_size: u32) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        gpu: &Gpu,
+        width: u32,
+        height: u32,
+        target: &str,
+        shadow_map_size: u32,
+    ) -> PyResult<Self> {
         let format = core::TargetFormat::parse(target).map_err(|e| to_py(e.into()))?;
         let ctx = Arc::clone(&gpu.ctx);
         let inner = py
-            .detach(|| core::Renderer::with_shadow_map_size(ctx, width, height, format, shadow_map_size))
+            .detach(|| {
+                core::Renderer::with_shadow_map_size(ctx, width, height, format, shadow_map_size)
+            })
             .map_err(to_py)?;
         Ok(Renderer { inner })
     }
@@ -311,11 +384,18 @@ impl Renderer {
         Ok(GpuMesh { inner })
     }
 
-    fn upload_detail(&self, py: Python<'_>, texture: PyReadonlyArray3<'_, f32>) -> PyResult<DetailTexture> {
+    fn upload_detail(
+        &self,
+        py: Python<'_>,
+        texture: PyReadonlyArray3<'_, f32>,
+    ) -> PyResult<DetailTexture> {
         let v = texture.as_array();
         let shape = v.shape().to_vec();
         if shape[2] != 3 {
-            return Err(input("detail", format!("expected shape (H, W, 3), got {shape:?}")));
+            return Err(input(
+                "detail",
+                format!("expected shape (H, W, 3), got {shape:?}"),
+            ));
         }
         let data: Vec<f32> = v.iter().copied().collect();
         let (h, w) = (shape[0] as u32, shape[1] as u32);
@@ -347,15 +427,28 @@ impl Renderer {
         eyes: bool,
         force_all_passes: bool,
         readback: bool,
-    ) -> PyResult<(Option<Bound<'py, PyArray3<f32>>>, Bound<'py, PyDict>)> {
+    ) -> PyResult<RenderResult<'py>> {
         let (w, h) = self.inner.size();
         let cam = camera(&k, &r, &t, w, h)?;
         let scene = scene_from_arrays(&lights, &ambient, &material)?;
-        let options = frame_options(doubling_passes, lighting, shadows, pcf_radius, eyes, force_all_passes)?;
+        let options = frame_options(
+            doubling_passes,
+            lighting,
+            shadows,
+            pcf_radius,
+            eyes,
+            force_all_passes,
+        )?;
         let inner = &mut self.inner;
         let (image, plan) = py
             .detach(|| -> Result<_, Error> {
-                let plan = inner.render(&mesh.inner, detail.map(|d| &d.inner), &cam, &scene, &options)?;
+                let plan = inner.render(
+                    &mesh.inner,
+                    detail.map(|d| &d.inner),
+                    &cam,
+                    &scene,
+                    &options,
+                )?;
                 let image = if readback {
                     Some(inner.read_back()?)
                 } else {
@@ -388,13 +481,28 @@ impl Renderer {
         force_all_passes: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
         let scene = scene_from_arrays(&lights, &ambient, &material)?;
-        let options = frame_options(doubling_passes, lighting, shadows, pcf_radius, eyes, force_all_passes)?;
-        let plan = self.inner.plan(&mesh.inner, detail.map(|d| &d.inner), &scene, &options).map_err(to_py)?;
+        let options = frame_options(
+            doubling_passes,
+            lighting,
+            shadows,
+            pcf_radius,
+            eyes,
+            force_all_passes,
+        )?;
+        let plan = self
+            .inner
+            .plan(&mesh.inner, detail.map(|d| &d.inner), &scene, &options)
+            .map_err(to_py)?;
         plan_dict(py, &plan)
     }
 
     /// Places the eye highlights (hemisphere centres, world forward, radius).
-    fn set_eyes(&mut self, centres: PyReadonlyArray2<'_, f32>, forward: [f32; 3], radius: f32) -> PyResult<()> {
+    fn set_eyes(
+        &mut self,
+        centres: PyReadonlyArray2<'_, f32>,
+        forward: [f32; 3],
+        radius: f32,
+    ) -> PyResult<()> {
         let c = rows3(&centres, "eyes")?;
         self.inner.set_eyes(&c, forward, radius).map_err(to_py)
     }
@@ -431,23 +539,33 @@ impl Renderer {
         let d = PyDict::new(py);
         d.set_item(
             "normal",
-            Array3::from_shape_vec((h, w, 3), vec4(&g.normal, 0, 3)).map_err(shape_err)?.into_pyarray(py),
+            Array3::from_shape_vec((h, w, 3), vec4(&g.normal, 0, 3))
+                .map_err(shape_err)?
+                .into_pyarray(py),
         )?;
         d.set_item(
             "position",
-            Array3::from_shape_vec((h, w, 3), vec4(&g.position, 0, 3)).map_err(shape_err)?.into_pyarray(py),
+            Array3::from_shape_vec((h, w, 3), vec4(&g.position, 0, 3))
+                .map_err(shape_err)?
+                .into_pyarray(py),
         )?;
         d.set_item(
             "depth",
-            Array2::from_shape_vec((h, w), vec4(&g.position, 3, 4)).map_err(shape_err)?.into_pyarray(py),
+            Array2::from_shape_vec((h, w), vec4(&g.position, 3, 4))
+                .map_err(shape_err)?
+                .into_pyarray(py),
         )?;
         d.set_item(
             "coverage",
-            Array2::from_shape_vec((h, w), vec4(&g.normal, 3, 4)).map_err(shape_err)?.into_pyarray(py),
+            Array2::from_shape_vec((h, w), vec4(&g.normal, 3, 4))
+                .map_err(shape_err)?
+                .into_pyarray(py),
         )?;
         d.set_item(
             "triangle",
-            Array2::from_shape_vec((h, w), g.triangle).map_err(shape_err)?.into_pyarray(py),
+            Array2::from_shape_vec((h, w), g.triangle)
+                .map_err(shape_err)?
+                .into_pyarray(py),
         )?;
         Ok(d)
     }
@@ -463,12 +581,91 @@ fn load_obj<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>>
     let n = mesh.positions.len();
     let m = mesh.indices.len();
     let shape_err = |e: numpy::ndarray::ShapeError| input("mesh", e.to_string());
-    d.set_item("positions", Array2::from_shape_vec((n, 3), flat3(&mesh.positions)).map_err(shape_err)?.into_pyarray(py))?;
-    d.set_item("normals", Array2::from_shape_vec((n, 3), flat3(&mesh.normals)).map_err(shape_err)?.into_pyarray(py))?;
+    d.set_item(
+        "positions",
+        Array2::from_shape_vec((n, 3), flat3(&mesh.positions))
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
+    d.set_item(
+        "normals",
+        Array2::from_shape_vec((n, 3), flat3(&mesh.normals))
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
     let uv: Vec<f32> = mesh.uvs.iter().flatten().copied().collect();
-    d.set_item("uvs", Array2::from_shape_vec((n, 2), uv).map_err(shape_err)?.into_pyarray(py))?;
+    d.set_item(
+        "uvs",
+        Array2::from_shape_vec((n, 2), uv)
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
     let idx: Vec<u32> = mesh.indices.iter().flatten().copied().collect();
-    d.set_item("indices", Array2::from_shape_vec((m, 3), idx).map_err(shape_err)?.into_pyarray(py))?;
+    d.set_item(
+        "indices",
+        Array2::from_shape_vec((m, 3), idx)
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
+    Ok(d)
+}
+
+/// Simplifies a mesh to about `target_triangles` (meshopt, border locked,
+/// UVs kept): dict of positions, normals, uvs, indices and the report.
+#[pyfunction]
+fn simplify<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f32>,
+    normals: Option<PyReadonlyArray2<'py, f32>>,
+    uvs: Option<PyReadonlyArray2<'py, f32>>,
+    indices: PyReadonlyArray2<'py, u32>,
+    target_triangles: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let mesh = mesh_from_arrays(&positions, normals.as_ref(), uvs.as_ref(), &indices)?;
+    let report = py
+        .detach(|| {
+            core::simplify::simplify(
+                &mesh,
+                target_triangles,
+                &core::simplify::SimplifyOptions::default(),
+            )
+        })
+        .map_err(|e| to_py(e.into()))?;
+    let m = &report.mesh;
+    let n = m.positions.len();
+    let shape_err = |e: numpy::ndarray::ShapeError| input("mesh", e.to_string());
+    let flat3 = |v: &[[f32; 3]]| -> Vec<f32> { v.iter().flatten().copied().collect() };
+    let d = PyDict::new(py);
+    d.set_item(
+        "positions",
+        Array2::from_shape_vec((n, 3), flat3(&m.positions))
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
+    d.set_item(
+        "normals",
+        Array2::from_shape_vec((n, 3), flat3(&m.normals))
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
+    let uv: Vec<f32> = m.uvs.iter().flatten().copied().collect();
+    d.set_item(
+        "uvs",
+        Array2::from_shape_vec((n, 2), uv)
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
+    let idx: Vec<u32> = m.indices.iter().flatten().copied().collect();
+    d.set_item(
+        "indices",
+        Array2::from_shape_vec((m.indices.len(), 3), idx)
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
+    d.set_item("triangles_before", report.triangles_before)?;
+    d.set_item("triangles_after", report.triangles_after)?;
+    d.set_item("relative_error", report.relative_error)?;
+    d.set_item("method", report.method)?;
     Ok(d)
 }
 
@@ -490,28 +687,45 @@ fn vertex_normals<'py>(
 fn image_arg(a: &PyReadonlyArray3<'_, f32>) -> PyResult<(u32, u32, u32, Vec<f32>)> {
     let v = a.as_array();
     let s = v.shape();
-    Ok((s[1] as u32, s[0] as u32, s[2] as u32, v.iter().copied().collect()))
+    Ok((
+        s[1] as u32,
+        s[0] as u32,
+        s[2] as u32,
+        v.iter().copied().collect(),
+    ))
 }
 
 /// Writes a linear RGB(A) float image as an 8-bit sRGB PNG.
 #[pyfunction]
 fn write_png(py: Python<'_>, path: PathBuf, image: PyReadonlyArray3<'_, f32>) -> PyResult<()> {
     let (w, h, c, data) = image_arg(&image)?;
-    py.detach(|| core::image_io::write_png(&path, w, h, c, &data)).map_err(to_py)
+    py.detach(|| core::image_io::write_png(&path, w, h, c, &data))
+        .map_err(to_py)
 }
 
 /// Writes a linear RGB(A) float image as a 32-bit float EXR.
 #[pyfunction]
 fn write_exr(py: Python<'_>, path: PathBuf, image: PyReadonlyArray3<'_, f32>) -> PyResult<()> {
     let (w, h, c, data) = image_arg(&image)?;
-    py.detach(|| core::image_io::write_exr(&path, w, h, c, &data)).map_err(to_py)
+    py.detach(|| core::image_io::write_exr(&path, w, h, c, &data))
+        .map_err(to_py)
 }
 
 /// Reads an EXR as (H, W, 4) linear float32.
 #[pyfunction]
 fn read_exr<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyArray3<f32>>> {
-    let (w, h, data) = py.detach(|| core::image_io::read_exr(&path)).map_err(to_py)?;
-    image_array(py, core::Image { width: w, height: h, channels: 4, data })
+    let (w, h, data) = py
+        .detach(|| core::image_io::read_exr(&path))
+        .map_err(to_py)?;
+    image_array(
+        py,
+        core::Image {
+            width: w,
+            height: h,
+            channels: 4,
+            data,
+        },
+    )
 }
 
 /// The Gaussian-sphere reflectance map (section 3) of colour samples at
@@ -541,13 +755,30 @@ fn reflectance_map<'py>(
     let flat = |v: &[[f32; 3]]| -> Vec<f32> { v.iter().flatten().copied().collect() };
     let d = PyDict::new(py);
     d.set_item("res_deg", grid.res_deg())?;
-    d.set_item("map", Array3::from_shape_vec((rows, cols, 3), flat(map.rgb())).map_err(shape_err)?.into_pyarray(py))?;
+    d.set_item(
+        "map",
+        Array3::from_shape_vec((rows, cols, 3), flat(map.rgb()))
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
     d.set_item(
         "cluster_mean",
-        Array3::from_shape_vec((rows, cols, 3), flat(clusters.means())).map_err(shape_err)?.into_pyarray(py),
+        Array3::from_shape_vec((rows, cols, 3), flat(clusters.means()))
+            .map_err(shape_err)?
+            .into_pyarray(py),
     )?;
-    d.set_item("count", Array2::from_shape_vec((rows, cols), clusters.counts().to_vec()).map_err(shape_err)?.into_pyarray(py))?;
-    d.set_item("kept", Array2::from_shape_vec((rows, cols), clusters.kept_counts().to_vec()).map_err(shape_err)?.into_pyarray(py))?;
+    d.set_item(
+        "count",
+        Array2::from_shape_vec((rows, cols), clusters.counts().to_vec())
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
+    d.set_item(
+        "kept",
+        Array2::from_shape_vec((rows, cols), clusters.kept_counts().to_vec())
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
     Ok(d)
 }
 
@@ -575,9 +806,11 @@ fn sample_reflectance_map<'py>(
         })
         .map_err(to_py)?;
     let len = out.len();
-    Ok(Array2::from_shape_vec((len, 3), out.into_iter().flatten().collect())
-        .map_err(|e| input("normals", e.to_string()))?
-        .into_pyarray(py))
+    Ok(
+        Array2::from_shape_vec((len, 3), out.into_iter().flatten().collect())
+            .map_err(|e| input("normals", e.to_string()))?
+            .into_pyarray(py),
+    )
 }
 
 #[pymodule]
@@ -588,6 +821,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<DetailTexture>()?;
     m.add_function(wrap_pyfunction!(load_obj, m)?)?;
     m.add_function(wrap_pyfunction!(vertex_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(simplify, m)?)?;
     m.add_function(wrap_pyfunction!(write_png, m)?)?;
     m.add_function(wrap_pyfunction!(write_exr, m)?)?;
     m.add_function(wrap_pyfunction!(read_exr, m)?)?;

@@ -10,7 +10,6 @@ use std::sync::Arc;
 
 use glam::Vec3;
 
-
 use wgpu::util::DeviceExt;
 
 use crate::camera::Camera;
@@ -24,8 +23,8 @@ use passes::doubling::DoublingPass;
 use passes::gbuffer::{GBufferPass, MAX_GBUFFER_TRIANGLES, NORMAL_FORMAT, POSITION_FORMAT};
 use passes::phong::PhongPass;
 use passes::shadow::ShadowPass;
-use plan::{FramePlan, PlannedPass, ShadowPlan};
 use passes::DEPTH_FORMAT;
+use plan::{FramePlan, PlannedPass, ShadowPlan};
 use readback::Staging;
 
 /// The most doubling passes a frame may run: multipliers up to 2^8.
@@ -282,7 +281,8 @@ fn hemisphere(centre: Vec3, axis: Vec3, radius: f32) -> (Vec<Vertex>, Vec<[u32; 
             });
         }
     }
-    let at = |ring: usize, seg: usize| -> u32 { (1 + (ring - 1) * SEGMENTS + seg % SEGMENTS) as u32 };
+    let at =
+        |ring: usize, seg: usize| -> u32 { (1 + (ring - 1) * SEGMENTS + seg % SEGMENTS) as u32 };
     let mut tris = Vec::new();
     for seg in 0..SEGMENTS {
         tris.push([0, at(1, seg), at(1, seg + 1)]);
@@ -340,7 +340,14 @@ impl Renderer {
         )
         .create_view(&Default::default());
         let bind = |buf: &wgpu::Buffer| {
-            phong.bind_group(device, buf, &blank, &sampler, &shadow.array_view, &shadow.sampler)
+            phong.bind_group(
+                device,
+                buf,
+                &blank,
+                &sampler,
+                &shadow.array_view,
+                &shadow.sampler,
+            )
         };
         let no_detail = DetailTexture {
             bind_group: bind(&phong.uniform_buf),
@@ -383,7 +390,13 @@ impl Renderer {
         self.shadow.size
     }
 
-    fn upload_vertices(&self, vertices: &[Vertex], indices: &[[u32; 3]], bounds: Bounds, samples: Vec<([f32; 3], [f32; 3])>) -> Result<GpuMesh, Error> {
+    fn upload_vertices(
+        &self,
+        vertices: &[Vertex],
+        indices: &[[u32; 3]],
+        bounds: Bounds,
+        samples: Vec<([f32; 3], [f32; 3])>,
+    ) -> Result<GpuMesh, Error> {
         let device = &self.ctx.device;
         let vertex_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("GpuMesh::vertex_buf"),
@@ -428,17 +441,30 @@ impl Renderer {
 
     /// Places the eye highlights: one hemisphere of the cornea's radius per
     /// centre, facing `forward` (world). An empty list removes them.
-    pub fn set_eyes(&mut self, centres: &[[f32; 3]], forward: [f32; 3], radius: f32) -> Result<(), Error> {
+    pub fn set_eyes(
+        &mut self,
+        centres: &[[f32; 3]],
+        forward: [f32; 3],
+        radius: f32,
+    ) -> Result<(), Error> {
         if centres.is_empty() {
             self.eyes = None;
             return Ok(());
         }
         let f = Vec3::from_array(forward);
         if !f.is_finite() || f.length() == 0.0 {
-            return Err(InputError::new("forward", format!("expected a finite non-zero direction, got {forward:?}")).into());
+            return Err(InputError::new(
+                "forward",
+                format!("expected a finite non-zero direction, got {forward:?}"),
+            )
+            .into());
         }
         if !(radius.is_finite() && radius > 0.0) {
-            return Err(InputError::new("radius", format!("expected a positive radius, got {radius}")).into());
+            return Err(InputError::new(
+                "radius",
+                format!("expected a positive radius, got {radius}"),
+            )
+            .into());
         }
         let mut vertices = Vec::new();
         let mut indices = Vec::new();
@@ -452,7 +478,10 @@ impl Renderer {
             indices.extend(t.into_iter().map(|tri| tri.map(|i| i + base)));
             vertices.extend(v);
         }
-        let mut bounds = Bounds { min: Vec3::splat(f32::INFINITY), max: Vec3::splat(f32::NEG_INFINITY) };
+        let mut bounds = Bounds {
+            min: Vec3::splat(f32::INFINITY),
+            max: Vec3::splat(f32::NEG_INFINITY),
+        };
         for v in &vertices {
             bounds.min = bounds.min.min(Vec3::from_array(v.position));
             bounds.max = bounds.max.max(Vec3::from_array(v.position));
@@ -467,13 +496,21 @@ impl Renderer {
 
     /// Uploads a detail texture: `rgb` holds `height` rows of `width` RGB
     /// multipliers (linear, any value >= 0).
-    pub fn upload_detail(&self, width: u32, height: u32, rgb: &[f32]) -> Result<DetailTexture, Error> {
+    pub fn upload_detail(
+        &self,
+        width: u32,
+        height: u32,
+        rgb: &[f32],
+    ) -> Result<DetailTexture, Error> {
         check_size(&self.ctx, "detail", width, height)?;
         let expected = width as usize * height as usize * 3;
         if rgb.len() != expected {
             return Err(InputError::new(
                 "detail",
-                format!("expected {width}x{height}x3 = {expected} values, got {}", rgb.len()),
+                format!(
+                    "expected {width}x{height}x3 = {expected} values, got {}",
+                    rgb.len()
+                ),
             )
             .into());
         }
@@ -554,7 +591,11 @@ impl Renderer {
         let mut lights = Vec::new();
         for (i, light) in scene.lights.iter().enumerate() {
             if light.is_dark() && !force {
-                passes.push(PlannedPass { pass: format!("light {i}"), runs: false, reason: "zero power: dropped".into() });
+                passes.push(PlannedPass {
+                    pass: format!("light {i}"),
+                    runs: false,
+                    reason: "zero power: dropped".into(),
+                });
             } else {
                 lights.push(i);
             }
@@ -567,17 +608,30 @@ impl Renderer {
             for &i in &lights {
                 let light = &scene.lights[i];
                 let name = format!("shadow {i}");
+                let used = light.casts_shadow;
                 if !light.casts_shadow && !force {
-                    passes.push(PlannedPass { pass: name, runs: false, reason: "the light casts no shadow".into() });
+                    passes.push(PlannedPass {
+                        pass: name,
+                        runs: false,
+                        reason: "the light casts no shadow".into(),
+                    });
                     continue;
                 }
                 let reaches = mesh.samples.is_empty() || plan::lights_mesh(light, &mesh.samples);
                 if !reaches && !force {
-                    passes.push(PlannedPass { pass: name, runs: false, reason: "the light faces away from the mesh".into() });
+                    passes.push(PlannedPass {
+                        pass: name,
+                        runs: false,
+                        reason: "the light faces away from the mesh".into(),
+                    });
                     continue;
                 }
                 let Some(m) = plan::shadow_from_world(light, centre, radius) else {
-                    passes.push(PlannedPass { pass: name, runs: false, reason: "the light is inside the mesh's bounds".into() });
+                    passes.push(PlannedPass {
+                        pass: name,
+                        runs: false,
+                        reason: "the light is inside the mesh's bounds".into(),
+                    });
                     continue;
                 };
                 let key = (mesh.id, light_key(light));
@@ -586,7 +640,10 @@ impl Renderer {
                     pass: name,
                     runs: redraw,
                     reason: if redraw {
-                        format!("depth from the light into layer {layer} ({}² texels)", self.shadow.size)
+                        format!(
+                            "depth from the light into layer {layer} ({}² texels)",
+                            self.shadow.size
+                        )
                     } else {
                         format!("layer {layer} still valid: mesh and light unchanged")
                     },
@@ -596,7 +653,9 @@ impl Renderer {
                     layer,
                     redraw,
                     shadow_from_world: m,
-                    normal_offset: 1.5 * plan::shadow_texel_world(light, centre, radius, self.shadow.size),
+                    normal_offset: 1.5
+                        * plan::shadow_texel_world(light, centre, radius, self.shadow.size),
+                    used,
                 });
                 layer += 1;
             }
@@ -611,11 +670,21 @@ impl Renderer {
                     Lighting::PerVertex => "per-vertex",
                 },
                 lights.len(),
-                if detail.is_some() { " x detail texture" } else { "" },
-                if shadows.is_empty() { String::new() } else { format!(", {} shadowed", shadows.len()) },
+                if detail.is_some() {
+                    " x detail texture"
+                } else {
+                    ""
+                },
+                if shadows.is_empty() {
+                    String::new()
+                } else {
+                    format!(", {} shadowed", shadows.len())
+                },
             ),
         });
-        let eye_light = lights.iter().any(|&i| scene.lights[i].specular.iter().any(|&v| v > 0.0));
+        let eye_light = lights
+            .iter()
+            .any(|&i| scene.lights[i].specular.iter().any(|&v| v > 0.0));
         let eyes = options.eyes && self.eyes.is_some() && (eye_light || force);
         passes.push(PlannedPass {
             pass: "eyes".into(),
@@ -633,7 +702,16 @@ impl Renderer {
         let detail_max = detail.map_or(1.0, |d| d.max_value);
         let mut brightest = detail_max * plan::scene_bound(scene, &lights);
         if eyes {
-            brightest += lights.iter().map(|&i| scene.lights[i].specular.iter().fold(0.0_f32, |m, &v| m.max(v)) * EYE_SPECULAR).sum::<f32>();
+            brightest += lights
+                .iter()
+                .map(|&i| {
+                    scene.lights[i]
+                        .specular
+                        .iter()
+                        .fold(0.0_f32, |m, &v| m.max(v))
+                        * EYE_SPECULAR
+                })
+                .sum::<f32>();
         }
         let doubling_passes = match options.doubling_passes {
             Some(n) => n,
@@ -656,9 +734,16 @@ impl Renderer {
                 None => format!("{doubling_passes} pass(es): brightest texel x light = {brightest:.3} <= 2^{doubling_passes}"),
             },
         });
-        Ok(FramePlan { doubling_passes, lights, shadows, eyes, passes })
+        Ok(FramePlan {
+            doubling_passes,
+            lights,
+            shadows,
+            eyes,
+            passes,
+        })
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn phong_frame(
         &self,
         mesh: &GpuMesh,
@@ -679,15 +764,21 @@ impl Renderer {
                 LightKind::Point { position } => pad3(position, 1.0),
                 LightKind::Directional { direction } => pad3(direction, 0.0),
             };
-            let shadow = plan.shadows.iter().find(|s| s.light == i);
+            let shadow = plan.shadows.iter().find(|s| s.light == i && s.used);
             *slot = LightUniform {
                 position,
                 ambient: pad3(light.ambient, light.attenuation_distance.max(0.0)),
                 diffuse: pad3(light.diffuse, 0.0),
                 specular: pad3(light.specular, 0.0),
-                shadow_from_world: shadow.map_or([[0.0; 4]; 4], |s| s.shadow_from_world.to_cols_array_2d()),
+                shadow_from_world: shadow
+                    .map_or([[0.0; 4]; 4], |s| s.shadow_from_world.to_cols_array_2d()),
                 shadow: match shadow {
-                    Some(s) => [s.layer as f32, s.normal_offset, pcf_radius as f32, 1.0 / self.shadow.size as f32],
+                    Some(s) => [
+                        s.layer as f32,
+                        s.normal_offset,
+                        pcf_radius as f32,
+                        1.0 / self.shadow.size as f32,
+                    ],
                     None => [-1.0, 0.0, 0.0, 0.0],
                 },
             };
@@ -720,23 +811,76 @@ impl Renderer {
         self.check_camera(camera)?;
         let plan = self.plan(mesh, detail, scene, options)?;
         self.ctx.check_lost()?;
-        let frame = self.phong_frame(mesh, camera, scene, &plan, &scene.material, scene.ambient, detail.is_some(), options.pcf_radius);
+        let frame = self.phong_frame(
+            mesh,
+            camera,
+            scene,
+            &plan,
+            &scene.material,
+            scene.ambient,
+            detail.is_some(),
+            options.pcf_radius,
+        );
         self.ctx
             .queue
             .write_buffer(&self.phong.uniform_buf, 0, bytemuck::bytes_of(&frame));
         if plan.eyes {
-            let eye_material = Material { ambient: [0.0; 3], diffuse: [0.0; 3], specular: [EYE_SPECULAR; 3], shininess: EYE_SHININESS };
+            let eye_material = Material {
+                ambient: [0.0; 3],
+                diffuse: [0.0; 3],
+                specular: [EYE_SPECULAR; 3],
+                shininess: EYE_SHININESS,
+            };
             if let Some(eyes) = &self.eyes {
-                let eye_frame = self.phong_frame(eyes, camera, scene, &plan, &eye_material, [0.0; 3], false, options.pcf_radius);
+                let eye_frame = self.phong_frame(
+                    eyes,
+                    camera,
+                    scene,
+                    &plan,
+                    &eye_material,
+                    [0.0; 3],
+                    false,
+                    options.pcf_radius,
+                );
                 // The eyes use the face's depth range: both are in one depth buffer.
-                let eye_frame = PhongFrame { clip_from_world: frame.clip_from_world, ..eye_frame };
-                self.ctx.queue.write_buffer(&self.phong.eye_uniform_buf, 0, bytemuck::bytes_of(&eye_frame));
+                let eye_frame = PhongFrame {
+                    clip_from_world: frame.clip_from_world,
+                    ..eye_frame
+                };
+                self.ctx.queue.write_buffer(
+                    &self.phong.eye_uniform_buf,
+                    0,
+                    bytemuck::bytes_of(&eye_frame),
+                );
             }
         }
         for s in plan.shadows.iter().filter(|s| s.redraw) {
-            let sf = gpu_data::ShadowFrame { clip_from_world: s.shadow_from_world.to_cols_array_2d() };
-            self.ctx.queue.write_buffer(&self.shadow.uniform_bufs[s.layer as usize], 0, bytemuck::bytes_of(&sf));
+            let sf = gpu_data::ShadowFrame {
+                clip_from_world: s.shadow_from_world.to_cols_array_2d(),
+            };
+            self.ctx.queue.write_buffer(
+                &self.shadow.uniform_bufs[s.layer as usize],
+                0,
+                bytemuck::bytes_of(&sf),
+            );
         }
+        let key = passes::phong::PipelineKey {
+            per_vertex: options.lighting == Lighting::PerVertex,
+            lights: plan.lights.len() as u32,
+            shadowed: plan.shadows.iter().any(|s| s.used),
+            pcf_radius: options.pcf_radius,
+            additive: false,
+        };
+        let device = &self.ctx.device;
+        let face_pipeline = self.phong.pipeline(device, key);
+        let eye_pipeline = plan.eyes.then(|| {
+            let eye_key = passes::phong::PipelineKey {
+                additive: true,
+                per_vertex: false,
+                ..key
+            };
+            self.phong.pipeline(device, eye_key)
+        });
         let bind_group = &detail.unwrap_or(&self.no_detail).bind_group;
         let mut encoder = self
             .ctx
@@ -790,16 +934,13 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(match options.lighting {
-                Lighting::PerPixel => &self.phong.pipeline,
-                Lighting::PerVertex => &self.phong.pipeline_per_vertex,
-            });
+            pass.set_pipeline(&face_pipeline);
             pass.set_bind_group(0, bind_group, &[]);
             pass.set_vertex_buffer(0, mesh.vertex_buf.slice(..));
             pass.set_index_buffer(mesh.index_buf.slice(..), wgpu::IndexFormat::Uint32);
             pass.draw_indexed(0..mesh.index_count, 0, 0..1);
-            if let (true, Some(eyes)) = (plan.eyes, &self.eyes) {
-                pass.set_pipeline(&self.phong.pipeline_additive);
+            if let (Some(eye_pipeline), Some(eyes)) = (&eye_pipeline, &self.eyes) {
+                pass.set_pipeline(eye_pipeline);
                 pass.set_bind_group(0, &self.eye_bind_group, &[]);
                 pass.set_vertex_buffer(0, eyes.vertex_buf.slice(..));
                 pass.set_index_buffer(eyes.index_buf.slice(..), wgpu::IndexFormat::Uint32);
@@ -847,7 +988,9 @@ impl Renderer {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("Renderer::read_back"),
             });
-        self.target.staging.record_copy(&mut encoder, &self.target.color);
+        self.target
+            .staging
+            .record_copy(&mut encoder, &self.target.color);
         self.ctx.queue.submit([encoder.finish()]);
         let bytes = self.target.staging.read(&self.ctx)?;
         let data: Vec<f32> = match self.format {
@@ -942,7 +1085,10 @@ impl Renderer {
                 })
             })
             .collect();
-        let stagings = [Staging::new(device, w, h, 16), Staging::new(device, w, h, 16)];
+        let stagings = [
+            Staging::new(device, w, h, 16),
+            Staging::new(device, w, h, 16),
+        ];
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("Renderer::gbuffer"),
         });
@@ -974,7 +1120,7 @@ impl Renderer {
         let as_vec4 = |bytes: Vec<u8>| -> Vec<[f32; 4]> {
             bytes
                 .chunks_exact(16)
-                .map(|c| bytemuck::pod_read_unaligned::<[f32; 4]>(c))
+                .map(bytemuck::pod_read_unaligned::<[f32; 4]>)
                 .collect()
         };
         let mut normal = as_vec4(stagings[0].read(&ctx)?);
@@ -1001,4 +1147,3 @@ impl Renderer {
         })
     }
 }
-

@@ -30,6 +30,9 @@ pub struct ShadowPlan {
     pub shadow_from_world: Mat4,
     /// Normal offset in world units (1.5 texels at the mesh).
     pub normal_offset: f32,
+    /// False for a map drawn only because every pass was forced on: the
+    /// light does not read it.
+    pub used: bool,
 }
 
 /// What a frame will do.
@@ -83,21 +86,26 @@ pub fn scene_bound(scene: &Scene, lights: &[usize]) -> f32 {
 
 /// Fewest n with `brightest <= 2^n`, at most `max`.
 pub fn doubling_passes_for(brightest: f32, max: u32) -> u32 {
-    if !(brightest > 1.0) {
+    // NaN or at most 1: nothing to double.
+    if brightest.is_nan() || brightest <= 1.0 {
         return 0;
     }
     (brightest.log2().ceil() as u32).min(max)
 }
 
-/// True when the light reaches the front of at least one sampled vertex.
+/// Below this n·l on every sampled vertex a light is taken to face away:
+/// the margin covers the vertices between the samples.
+const FACES_AWAY_COSINE: f32 = -0.2;
+
+/// True unless the light is behind every sampled vertex by a margin.
 pub fn lights_mesh(light: &Light, samples: &[([f32; 3], [f32; 3])]) -> bool {
     samples.iter().any(|(p, n)| {
-        let n = Vec3::from_array(*n);
+        let n = Vec3::from_array(*n).normalize_or_zero();
         let l = match light.kind {
             LightKind::Point { position } => Vec3::from_array(position) - Vec3::from_array(*p),
             LightKind::Directional { direction } => Vec3::from_array(direction),
         };
-        n.dot(l) > 0.0
+        n.dot(l.normalize_or_zero()) > FACES_AWAY_COSINE
     })
 }
 
@@ -122,7 +130,10 @@ pub fn shadow_from_world(light: &Light, centre: Vec3, radius: f32) -> Option<Mat
             let dir = Vec3::from_array(direction).try_normalize()?;
             let eye = centre + dir * radius * 2.0;
             let view = Mat4::look_at_rh(eye, centre, pick_up(-dir));
-            Some(Mat4::orthographic_rh(-radius, radius, -radius, radius, radius * 0.5, radius * 3.5) * view)
+            Some(
+                Mat4::orthographic_rh(-radius, radius, -radius, radius, radius * 0.5, radius * 3.5)
+                    * view,
+            )
         }
     }
 }

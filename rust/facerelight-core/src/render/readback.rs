@@ -85,7 +85,10 @@ impl Staging {
             let data = slice
                 .get_mapped_range()
                 .map_err(|e| GpuError::DeviceLost(format!("readback map failed: {e}")))?;
-            for chunk in data.chunks(self.padded_row as usize).take(self.height as usize) {
+            for chunk in data
+                .chunks(self.padded_row as usize)
+                .take(self.height as usize)
+            {
                 out.extend_from_slice(&chunk[..row]);
             }
         }

@@ -22,7 +22,11 @@ pub const DOUBLING_BLEND: wgpu::BlendState = wgpu::BlendState {
 
 impl DoublingPass {
     pub fn new(device: &wgpu::Device, target: wgpu::TextureFormat) -> Self {
-        let module = shader(device, "DoublingPass::shader", include_str!("../../../shaders/doubling.wgsl"));
+        let module = shader(
+            device,
+            "DoublingPass::shader",
+            include_str!("../../../shaders/doubling.wgsl"),
+        );
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("DoublingPass::pipeline_layout"),
             bind_group_layouts: &[],

@@ -21,7 +21,11 @@ const ATTRIBUTES: [wgpu::VertexAttribute; 3] =
 
 impl GBufferPass {
     pub fn new(device: &wgpu::Device) -> Self {
-        let module = shader(device, "GBufferPass::shader", include_str!("../../../shaders/gbuffer.wgsl"));
+        let module = shader(
+            device,
+            "GBufferPass::shader",
+            include_str!("../../../shaders/gbuffer.wgsl"),
+        );
         let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("GBufferPass::bind_group_layout"),
             entries: &[wgpu::BindGroupLayoutEntry {

@@ -1,18 +1,28 @@
 //! The lighting pass: Phong (section 4) times the detail texture (section 3),
 //! pre-scaled by 2^-n for the doubling passes that follow.
 
+use std::collections::HashMap;
 use std::mem::size_of;
 
 use super::{shader, DEPTH_FORMAT};
 use crate::render::gpu_data::{PhongFrame, Vertex};
 
+/// What a lighting pipeline is specialised to (WGSL override constants).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct PipelineKey {
+    pub per_vertex: bool,
+    pub lights: u32,
+    pub shadowed: bool,
+    pub pcf_radius: u32,
+    /// The eye-highlight variant: added on top, depth not written.
+    pub additive: bool,
+}
+
 pub struct PhongPass {
-    /// Per-pixel lighting.
-    pub pipeline: wgpu::RenderPipeline,
-    /// Per-vertex (Gouraud) lighting.
-    pub pipeline_per_vertex: wgpu::RenderPipeline,
-    /// Eye highlights: added on top of the face, depth-tested, not written.
-    pub pipeline_additive: wgpu::RenderPipeline,
+    module: wgpu::ShaderModule,
+    layout: wgpu::PipelineLayout,
+    target: wgpu::TextureFormat,
+    pipelines: HashMap<PipelineKey, wgpu::RenderPipeline>,
     pub bind_group_layout: wgpu::BindGroupLayout,
     pub uniform_buf: wgpu::Buffer,
     /// The frame of the eye-highlight pass (its own material).
@@ -38,7 +48,11 @@ pub const VERTEX_ATTRIBUTES: [wgpu::VertexAttribute; 3] =
 
 impl PhongPass {
     pub fn new(device: &wgpu::Device, target: wgpu::TextureFormat) -> Self {
-        let module = shader(device, "PhongPass::shader", include_str!("../../../shaders/phong.wgsl"));
+        let module = shader(
+            device,
+            "PhongPass::shader",
+            include_str!("../../../shaders/phong.wgsl"),
+        );
         let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("PhongPass::bind_group_layout"),
             entries: &[
@@ -91,66 +105,6 @@ impl PhongPass {
             bind_group_layouts: &[Some(&bind_group_layout)],
             immediate_size: 0,
         });
-        let make = |label: &'static str,
-                    vs: &'static str,
-                    fs: &'static str,
-                    blend: Option<wgpu::BlendState>,
-                    depth_write: bool| {
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(label),
-                layout: Some(&layout),
-                vertex: wgpu::VertexState {
-                    module: &module,
-                    entry_point: Some(vs),
-                    compilation_options: Default::default(),
-                    buffers: &[Some(wgpu::VertexBufferLayout {
-                        array_stride: size_of::<Vertex>() as u64,
-                        step_mode: wgpu::VertexStepMode::Vertex,
-                        attributes: &VERTEX_ATTRIBUTES,
-                    })],
-                },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::TriangleList,
-                    // Scans come with either winding; the depth test alone decides.
-                    cull_mode: None,
-                    ..Default::default()
-                },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(depth_write),
-                    depth_compare: Some(if depth_write {
-                        wgpu::CompareFunction::Less
-                    } else {
-                        wgpu::CompareFunction::LessEqual
-                    }),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: Default::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &module,
-                    entry_point: Some(fs),
-                    compilation_options: Default::default(),
-                    targets: &[Some(wgpu::ColorTargetState {
-                        format: target,
-                        blend,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    })],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        let pipeline = make("PhongPass::pipeline", "vs_main", "fs_main", None, true);
-        let pipeline_per_vertex =
-            make("PhongPass::pipeline_per_vertex", "vs_vertex", "fs_vertex", None, true);
-        let pipeline_additive = make(
-            "PhongPass::pipeline_additive",
-            "vs_main",
-            "fs_main",
-            Some(ADDITIVE_BLEND),
-            false,
-        );
         let uniform_buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("PhongPass::uniform_buf"),
             size: size_of::<PhongFrame>() as u64,
@@ -164,13 +118,82 @@ impl PhongPass {
             mapped_at_creation: false,
         });
         PhongPass {
-            pipeline,
-            pipeline_per_vertex,
-            pipeline_additive,
+            module,
+            layout,
+            target,
+            pipelines: HashMap::new(),
             bind_group_layout,
             uniform_buf,
             eye_uniform_buf,
         }
+    }
+
+    /// The pipeline for `key`, made the first time it is asked for.
+    pub fn pipeline(&mut self, device: &wgpu::Device, key: PipelineKey) -> wgpu::RenderPipeline {
+        if let Some(p) = self.pipelines.get(&key) {
+            return p.clone();
+        }
+        let constants = [
+            ("LIGHT_COUNT", f64::from(key.lights)),
+            ("SHADOWED", if key.shadowed { 1.0 } else { 0.0 }),
+            ("PCF_RADIUS", f64::from(key.pcf_radius)),
+        ];
+        let options = wgpu::PipelineCompilationOptions {
+            constants: &constants,
+            zero_initialize_workgroup_memory: false,
+        };
+        let (vs, fs) = if key.per_vertex {
+            ("vs_vertex", "fs_vertex")
+        } else {
+            ("vs_main", "fs_main")
+        };
+        let depth_write = !key.additive;
+        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("PhongPass::pipeline"),
+            layout: Some(&self.layout),
+            vertex: wgpu::VertexState {
+                module: &self.module,
+                entry_point: Some(vs),
+                compilation_options: options.clone(),
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: size_of::<Vertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &VERTEX_ATTRIBUTES,
+                })],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                // Scans come with either winding; the depth test alone decides.
+                cull_mode: None,
+                ..Default::default()
+            },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: DEPTH_FORMAT,
+                depth_write_enabled: Some(depth_write),
+                depth_compare: Some(if depth_write {
+                    wgpu::CompareFunction::Less
+                } else {
+                    wgpu::CompareFunction::LessEqual
+                }),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &self.module,
+                entry_point: Some(fs),
+                compilation_options: options,
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: self.target,
+                    blend: key.additive.then_some(ADDITIVE_BLEND),
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        self.pipelines.insert(key, pipeline.clone());
+        pipeline
     }
 
     #[allow(clippy::too_many_arguments)]

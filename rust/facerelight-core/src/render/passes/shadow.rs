@@ -27,7 +27,11 @@ pub struct ShadowPass {
 
 impl ShadowPass {
     pub fn new(device: &wgpu::Device, size: u32) -> Self {
-        let module = shader(device, "ShadowPass::shader", include_str!("../../../shaders/shadow.wgsl"));
+        let module = shader(
+            device,
+            "ShadowPass::shader",
+            include_str!("../../../shaders/shadow.wgsl"),
+        );
         let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("ShadowPass::bind_group_layout"),
             entries: &[wgpu::BindGroupLayoutEntry {

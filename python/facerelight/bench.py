@@ -1,0 +1,149 @@
+"""Frame-rate measurement of the engine: ``facerelight bench``.
+
+Renders a mesh or a relightable-face asset under a synthetic light set for N
+frames, timing each frame (submission to completion), without and with a
+readback to numpy; reports medians, the adapter, the triangle count and the
+pass plan.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .camera import Camera
+from .lights import Light, Material
+from .mesh import Mesh
+from .render import Renderer
+
+__all__ = ["bench", "ring_of_lights", "frontal_camera"]
+
+
+def ring_of_lights(
+    n: int, centre: np.ndarray, distance: float, power: float, casts_shadow: bool
+) -> list[Light]:
+    """`n` point lights on a cone in front of `centre` (+z), warm white."""
+    out = []
+    for i in range(n):
+        a = 2 * math.pi * i / max(n, 1)
+        offset = np.array([0.6 * math.cos(a), 0.35 * math.sin(a), 0.85]) * distance
+        out.append(
+            Light(
+                position=tuple(centre + offset),
+                color=(1.0, 0.95, 0.9),
+                power=power,
+                casts_shadow=casts_shadow,
+            )
+        )
+    return out
+
+
+def frontal_camera(mesh: Mesh, size: tuple[int, int]) -> Camera:
+    lo, hi = mesh.bounds
+    centre = (lo + hi) / 2
+    radius = float(np.linalg.norm(hi - lo)) / 2
+    distance = 6.0 * radius
+    fov = math.degrees(2 * math.atan(1.1 * radius / distance))
+    return Camera.look_at(centre + np.array([0.0, 0.0, distance]), centre, (0, 1, 0), fov, size)
+
+
+def _median_hz(times: list[float]) -> dict[str, float]:
+    med = statistics.median(times)
+    return {
+        "hz": 1.0 / med,
+        "ms_median": med * 1e3,
+        "hz_min": 1.0 / max(times),
+        "hz_max": 1.0 / min(times),
+    }
+
+
+def bench(
+    mesh: Mesh,
+    camera: Camera,
+    lights: list[Light],
+    material: Material,
+    detail: Any = None,
+    eyes: tuple[np.ndarray, np.ndarray] | None = None,
+    frames: int = 200,
+    size: tuple[int, int] = (512, 512),
+    target: str = "rgba8",
+    doubling_passes: int | None = None,
+    shadows: bool = False,
+    moving_lights: bool = False,
+    lighting: str = "pixel",
+    pcf_radius: int = 0,
+    warmup: int = 5,
+) -> dict[str, Any]:
+    r = Renderer(size=size, target=target)
+    cam = camera.resized(*size) if camera.size != size else camera
+    handle = r.upload_detail(detail) if detail is not None else None
+    if eyes is not None:
+        r.set_eyes(*eyes)
+    kw = dict(
+        detail=handle,
+        doubling_passes=doubling_passes,
+        shadows=shadows,
+        eyes=eyes is not None,
+        lighting=lighting,
+        pcf_radius=pcf_radius,
+    )
+
+    def frame_lights(i: int) -> list[Light]:
+        if not moving_lights:
+            return lights
+        # Every light moves a little every frame: no shadow map can be kept.
+        d = np.array([math.sin(i * 0.1), math.cos(i * 0.1), 0.0]) * 5.0
+        return [
+            replace(light, position=tuple(np.asarray(light.position) + d))
+            if light.position
+            else light
+            for light in lights
+        ]
+
+    out: dict[str, Any] = {}
+    for readback in (False, True):
+        times = []
+        for i in range(warmup + frames):
+            t0 = time.perf_counter()
+            r.render(mesh, cam, frame_lights(i), material, readback=readback, **kw)  # type: ignore[arg-type]
+            if i >= warmup:
+                times.append(time.perf_counter() - t0)
+        stats = _median_hz(times)
+        if readback:
+            out.update({f"{k}_readback": v for k, v in stats.items()})
+        else:
+            out.update(stats)
+    out.update(
+        {
+            "adapter": r.adapter["name"],
+            "triangles": mesh.triangle_count,
+            "size": list(size),
+            "target": target,
+            "lights": len(lights),
+            "frames": frames,
+            "plan": r.last_plan["passes"] if r.last_plan else [],
+            "readback_cost": 1.0 - out["hz_readback"] / out["hz"],
+        }
+    )
+    return out
+
+
+def load_for_bench(
+    asset: str | None, mesh_path: str | None
+) -> tuple[Mesh, Camera | None, Any, Material, Any]:
+    """Mesh, camera, detail texture, material and eyes from an asset or a mesh file."""
+    if asset:
+        from .asset import RelightableFace
+        from .relight import eye_centres
+
+        face = RelightableFace.load(asset)
+        eyes = eye_centres(face) if face.eyes else None
+        return face.mesh, face.camera, face.detail, face.material, eyes
+    assert mesh_path is not None
+    return Mesh.load(Path(mesh_path)), None, None, Material.skin((0.55, 0.4, 0.32), 0.15, 6.0), None

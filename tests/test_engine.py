@@ -1,0 +1,172 @@
+"""The section-5 engine: shadows, eye highlights, per-vertex lighting and
+the frame planner (minimal plans give the image of a plan with every pass
+forced on)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import facerelight as fr
+from reference import uv_sphere
+
+FLASH = (-24.1, 49.3, 2478.4)
+SIDE = (1225.9, -10.7, 2143.5)
+SKIN = fr.Material.skin((0.6, 0.45, 0.35), specular_intensity=0.2, shininess=8.0)
+
+
+@pytest.fixture(scope="module")
+def eyes_renderer(photo_camera):
+    r = fr.Renderer(size=(512, 512), target="rgba16f")
+    from facerelight.data import sample_face_dir
+    from facerelight.landmarks import Landmarks
+
+    marks = Landmarks.load(sample_face_dir() / "james.ljson")
+    centres = np.stack(marks.eye_centres())
+    forward = photo_camera.centre - centres.mean(axis=0)
+    forward /= np.linalg.norm(forward)
+    r.set_eyes(centres - forward * (7.8 - 2.0), forward)
+    return r, centres
+
+
+def test_plan_drops_what_the_scene_does_not_need(face, renderer):
+    lights = [
+        fr.Light(position=FLASH),
+        fr.Light(position=SIDE, power=0.0),
+        fr.Light(position=SIDE, casts_shadow=False),
+    ]
+    plan = renderer.plan(face, lights, SKIN, shadows=True, eyes=True)
+    runs = {name: (run, why) for name, run, why in plan["passes"]}
+    assert plan["lights"] == [0, 2]
+    assert "zero power" in runs["light 1"][1]
+    assert not runs["shadow 2"][0] and "casts no shadow" in runs["shadow 2"][1]
+    assert runs["shadow 0"][0]
+    assert not runs["eyes"][0] and "no eyes" in runs["eyes"][1]
+    # Two lights of power 1 on a skin of at most 0.6 + 0.2: 1.6 needs one doubling.
+    assert plan["doubling_passes"] == 1
+    assert "2^1" in plan["explain"]
+
+
+def test_plan_skips_shadows_of_lights_behind_the_surface(renderer):
+    quad = fr.Mesh(
+        np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32),
+        np.array([[0, 1, 2], [0, 2, 3]], np.uint32),
+    )
+    behind = renderer.plan(quad, [fr.Light(position=(0.0, 0.0, -10.0))], shadows=True)
+    front = renderer.plan(quad, [fr.Light(position=(0.0, 0.0, 10.0))], shadows=True)
+    assert "faces away" in dict((n, w) for n, _, w in behind["passes"])["shadow 0"]
+    assert front["shadow_layers"] and not behind["shadow_layers"]
+
+
+def test_doubling_passes_cover_the_brightest_light(face, renderer):
+    for power, want in [(0.5, 0), (1.0, 0), (1.5, 1), (3.0, 2), (7.0, 3)]:
+        plan = renderer.plan(
+            face, [fr.Light(position=FLASH, power=power)], fr.Material.skin((0.8,) * 3, 0.2, 8.0)
+        )
+        # Bound: power * (0.8 + 0.2) <= 2^n.
+        assert plan["doubling_passes"] == want, (power, plan["explain"])
+
+
+def test_shadow_maps_are_kept_while_light_and_mesh_stay(face, photo_camera):
+    r = fr.Renderer(size=(128, 128), target="rgba16f")
+    cam = photo_camera.resized(128, 128)
+    lights = [fr.Light(position=SIDE)]
+    r.render(face, cam, lights, SKIN, shadows=True)
+    assert r.last_plan["shadow_layers"] == [(0, 0, True)]
+    r.render(face, cam, lights, SKIN, shadows=True)
+    assert r.last_plan["shadow_layers"] == [(0, 0, False)]
+    r.render(face, cam, [fr.Light(position=(1300.0, 0.0, 2100.0))], SKIN, shadows=True)
+    assert r.last_plan["shadow_layers"] == [(0, 0, True)]
+
+
+@pytest.mark.parametrize("target", ["rgba8", "rgba16f"])
+def test_minimal_plan_gives_the_forced_image(face, photo_camera, eyes_renderer, target):
+    lights = [
+        fr.Light(position=FLASH, power=1.5),
+        fr.Light(position=SIDE, power=0.0),
+        fr.Light(position=SIDE, casts_shadow=False, color=(0.3, 0.3, 0.4)),
+    ]
+    r = fr.Renderer(size=(256, 256), target=target)
+    _, centres = eyes_renderer
+    cam = photo_camera.resized(256, 256)
+    forward = cam.centre - centres.mean(axis=0)
+    forward /= np.linalg.norm(forward)
+    r.set_eyes(centres - forward * 5.8, forward)
+    kw = dict(ambient=(0.02, 0.02, 0.02), shadows=True, eyes=True, pcf_radius=1)
+    minimal = r.render(face, cam, lights, SKIN, **kw)
+    plan = r.last_plan
+    forced = r.render(face, cam, lights, SKIN, force_all_passes=True, **kw)
+    forced_passes = sum(run for _, run, _ in r.last_plan["passes"])
+    assert forced_passes > sum(run for _, run, _ in plan["passes"])
+    np.testing.assert_array_equal(minimal, forced)
+
+
+def test_no_shadow_acne_under_the_flash(face, photo_camera, float_renderer):
+    """Lit from the camera, hardly anything visible is in shadow: a shadowed
+    render must match the unshadowed one (acne would speckle it)."""
+    lights = [fr.Light(position=FLASH)]
+    plain = float_renderer.render(face, photo_camera, lights, SKIN)
+    shadowed = float_renderer.render(face, photo_camera, lights, SKIN, shadows=True, pcf_radius=1)
+    covered = plain[..., 3] > 0.5
+    rel = np.abs(shadowed[..., :3] - plain[..., :3]).max(axis=-1)[covered]
+    assert np.mean(rel < 0.01) > 0.995
+
+
+def test_occluder_casts_a_shadow_that_touches_it():
+    """A sphere above a floor: the floor under it is dark, right up to the
+    contact region (no peter-panning), and lit elsewhere."""
+    ball = uv_sphere(20.0, (0.0, 25.0, 0.0), rings=32, segments=64)
+    floor_p = np.array([[-100, 0, -100], [100, 0, -100], [100, 0, 100], [-100, 0, 100]], np.float32)
+    floor_i = np.array([[0, 2, 1], [0, 3, 2]], np.uint32) + len(ball.positions)
+    mesh = fr.Mesh(
+        np.concatenate([ball.positions, floor_p]),
+        np.concatenate([ball.indices, floor_i]),
+        np.concatenate([ball.normals, np.tile([[0, 1, 0]], (4, 1))]).astype(np.float32),
+    )
+    cam = fr.Camera.look_at(eye=(0, 300, 200), target=(0, 0, 0), fov_y_deg=40, size=(200, 200))
+    light = [fr.Light(position=(0.0, 1000.0, 0.0))]
+    mat = fr.Material(ambient=(0, 0, 0), diffuse=(1, 1, 1), specular=(0, 0, 0))
+    r = fr.Renderer(size=cam.size, target="rgba16f")
+    img = r.render(mesh, cam, light, mat, shadows=True, pcf_radius=1)
+    g = r.gbuffer(mesh, cam)
+    on_floor = g.coverage & (g.triangle >= ball.triangle_count)
+    xz = np.linalg.norm(g.position[..., [0, 2]], axis=-1)
+    lum = img[..., 0]
+    under = on_floor & (xz < 12.0)
+    ring = on_floor & (xz > 16.0) & (xz < 19.0)  # inside the shadow, near its edge
+    outside = on_floor & (xz > 30.0)
+    assert under.sum() > 20 and outside.sum() > 100
+    assert lum[under].max() < 0.05
+    assert lum[ring].mean() < 0.2
+    assert lum[outside].min() > 0.9
+
+
+def test_eye_highlights_add_light_at_the_eyes(face, photo_camera, eyes_renderer):
+    r, centres = eyes_renderer
+    lights = [fr.Light(position=SIDE)]
+    without = r.render(face, photo_camera, lights, SKIN, eyes=False)
+    with_eyes = r.render(face, photo_camera, lights, SKIN, eyes=True)
+    assert r.last_plan["eyes"]
+    diff = (with_eyes - without)[..., :3].max(axis=-1)
+    assert diff.min() >= -1e-3  # purely additive
+    uv = photo_camera.project(centres)
+    ys, xs = np.nonzero(diff > 0.05)
+    assert len(ys) > 0
+    # Every brightened pixel lies within a cornea's reach of an eye.
+    near = np.min(np.hypot(xs[:, None] - uv[:, 0], ys[:, None] - uv[:, 1]), axis=1)
+    assert near.max() < 20.0
+
+
+def test_per_vertex_lighting_approaches_per_pixel():
+    sphere = uv_sphere(50.0, (0.0, 0.0, 0.0), rings=96, segments=192)
+    cam = fr.Camera.look_at(eye=(0, 0, 300), target=(0, 0, 0), fov_y_deg=25, size=(128, 128))
+    mat = fr.Material(ambient=(0.1,) * 3, diffuse=(0.7,) * 3, specular=(0.0,) * 3)
+    r = fr.Renderer(size=cam.size, target="rgba16f")
+    lights = [fr.Light(position=(200.0, 100.0, 300.0))]
+    pixel = r.render(sphere, cam, lights, mat, lighting="pixel")
+    vertex = r.render(sphere, cam, lights, mat, lighting="vertex")
+    covered = pixel[..., 3] > 0.5
+    err = np.abs(pixel - vertex)[..., :3][covered]
+    assert np.median(err) < 2e-3
+    with pytest.raises(ValueError, match="lighting"):
+        r.render(sphere, cam, lights, mat, lighting="flat")

@@ -1,0 +1,224 @@
+"""The peer renderer of the frame-rate table (benches/peer_gl.py) draws the
+Phong equation of section 4 and the doubling passes of section 5 correctly.
+
+Skipped where moderngl is missing or no EGL context can be created.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+import pytest
+
+moderngl = pytest.importorskip("moderngl")
+
+SIZE = 64
+FOCAL = 500.0
+CAMERA_DISTANCE_MM = 1000.0
+QUAD_HALF_MM = 100.0
+# "Directional-like": a point light so far away that l is constant to 1e-10.
+FAR_MM = 1e6
+# Two 8-bit steps, the brief's tolerance on the frame buffer.
+TOLERANCE = 2.0 / 255.0
+CENTRE = SIZE // 2
+
+
+def _load_peer() -> ModuleType:
+    path = Path(__file__).resolve().parents[1] / "benches" / "peer_gl.py"
+    spec = importlib.util.spec_from_file_location("peer_gl", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["peer_gl"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+peer = _load_peer()
+
+
+@pytest.fixture(scope="module")
+def renderer() -> Any:
+    try:
+        probe = moderngl.create_standalone_context(backend="egl", require=peer.GLSL_VERSION)
+    except Exception as e:  # no EGL display, no GL 3.3, no driver...
+        pytest.skip(f"no OpenGL {peer.GLSL_VERSION} context on EGL: {e}")
+    probe.release()
+    r = peer.PeerRenderer((SIZE, SIZE))
+    yield r
+    r.release()
+
+
+# Camera on +z looking at the origin, image y down = world -y.
+K = np.array([[FOCAL, 0.0, (SIZE - 1) / 2], [0.0, FOCAL, (SIZE - 1) / 2], [0.0, 0.0, 1.0]])
+R = np.diag([1.0, -1.0, -1.0])
+T = np.array([0.0, 0.0, CAMERA_DISTANCE_MM])
+CAMERA_CENTRE = -R.T @ T
+
+
+def quads(*squares: tuple[float, float, float, float]) -> tuple[Any, ...]:
+    """Squares facing +z, each (x, y, z, half size); uv (0, 0) at the top-left."""
+    pos: list[list[float]] = []
+    uvs: list[list[float]] = []
+    idx: list[list[int]] = []
+    for x, y, z, s in squares:
+        base = len(pos)
+        pos += [[x - s, y + s, z], [x + s, y + s, z], [x + s, y - s, z], [x - s, y - s, z]]
+        uvs += [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
+        idx += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
+    p = np.asarray(pos, dtype=np.float32)
+    n = np.tile(np.array([0.0, 0.0, 1.0], dtype=np.float32), (len(p), 1))
+    return p, n, np.asarray(uvs, dtype=np.float32), np.asarray(idx, dtype=np.uint32)
+
+
+def world_point(u: float, v: float, z: float = 0.0) -> np.ndarray:
+    """The point of the plane at world `z` seen at image coordinates (u, v)."""
+    depth = CAMERA_DISTANCE_MM - z
+    x_cam = np.array([(u - K[0, 2]) / FOCAL * depth, (v - K[1, 2]) / FOCAL * depth, depth])
+    return R.T @ (x_cam - T)
+
+
+def phong(
+    p: np.ndarray, light: dict[str, Any], material: dict[str, Any], ambient: Any
+) -> np.ndarray:
+    """Section 4 at point p of a +z-facing surface, in float64."""
+    n = np.array([0.0, 0.0, 1.0])
+    lv = np.asarray(light["position"]) - p
+    lv /= np.linalg.norm(lv)
+    v = CAMERA_CENTRE - p
+    v /= np.linalg.norm(v)
+    out = np.asarray(ambient) * np.asarray(material["ambient"])
+    n_dot_l = float(n @ lv)
+    if n_dot_l > 0:
+        r = 2 * n_dot_l * n - lv
+        spec = max(float(r @ v), 0.0) ** material["shininess"]
+        intensity = np.asarray(light["color"]) * light["power"]
+        out = out + intensity * (
+            np.asarray(material["diffuse"]) * n_dot_l + np.asarray(material["specular"]) * spec
+        )
+    return out
+
+
+MATERIAL = {
+    "ambient": [0.2, 0.2, 0.2],
+    "diffuse": [0.5, 0.5, 0.5],
+    "specular": [0.3, 0.3, 0.3],
+    "shininess": 20.0,
+}
+AMBIENT = [0.5, 0.5, 0.5]
+FRONT_LIGHT = {"position": [0.0, 0.0, FAR_MM], "color": [0.8, 0.6, 0.4], "power": 1.0}
+
+
+def test_centre_pixel_is_the_phong_value(renderer: Any) -> None:
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM)))
+    renderer.set_detail(np.ones((2, 2, 3), dtype=np.float32))
+    img = renderer.render(K, R, T, [FRONT_LIGHT], MATERIAL, AMBIENT, readback=True)
+    assert img.shape == (SIZE, SIZE, 4) and img.dtype == np.float32
+    expected = phong(world_point(CENTRE, CENTRE), FRONT_LIGHT, MATERIAL, AMBIENT)
+    # Distinct channels (0.74, 0.58, 0.42): a swapped or dropped term shows.
+    np.testing.assert_allclose(img[CENTRE, CENTRE, :3], expected, atol=TOLERANCE)
+    assert img[CENTRE, CENTRE, 3] == 1.0
+
+
+def test_readback_rows_come_top_first_and_detail_multiplies(renderer: Any) -> None:
+    # A square on the upper half of the world plane (0 < y < 60 mm) is seen
+    # on image rows 2..31 (2 mm a pixel, the origin at v = 31.5).
+    half = 30.0
+    renderer.set_mesh(*quads((0.0, half, 0.0, half)))
+    # uv v = 0 is the top of the square; the top half of the texture halves the colour.
+    detail = np.ones((4, 4, 3), dtype=np.float32)
+    detail[:2] = 0.5
+    renderer.set_detail(detail)
+    img = renderer.render(K, R, T, [FRONT_LIGHT], MATERIAL, AMBIENT, readback=True)
+    covered = img[..., 3] > 0
+    rows = np.flatnonzero(covered.any(axis=1))
+    assert rows.min() == 2 and rows.max() == CENTRE - 1
+    top_v, bottom_v = 4, CENTRE - 3
+    top = phong(world_point(CENTRE, top_v), FRONT_LIGHT, MATERIAL, AMBIENT)
+    bottom = phong(world_point(CENTRE, bottom_v), FRONT_LIGHT, MATERIAL, AMBIENT)
+    np.testing.assert_allclose(img[top_v, CENTRE, :3], 0.5 * top, atol=TOLERANCE)
+    np.testing.assert_allclose(img[bottom_v, CENTRE, :3], bottom, atol=TOLERANCE)
+
+
+def test_doubling_passes_double_the_8bit_value(renderer: Any) -> None:
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM)))
+    renderer.set_detail(np.ones((1, 1, 3), dtype=np.float32))
+    # 255 * value / 2 = 70.3 and 255 * value / 4 = 35.15: the lighting pass
+    # stores 70 (or 35) and the passes give 140, where one pass gives 141.
+    value = 140.6 / 255.0
+    material = {"ambient": [0.0] * 3, "diffuse": [value] * 3, "specular": [0.0] * 3}
+    light = {"position": [0.0, 0.0, FAR_MM], "color": [1.0, 1.0, 1.0], "power": 1.0}
+    for passes in (1, 2):
+        img = renderer.render(K, R, T, [light], material, doubling_passes=passes, readback=True)
+        stored = int(round(float(img[CENTRE, CENTRE, 0]) * 255.0))
+        assert stored % (1 << passes) == 0, (passes, stored)
+        assert abs(stored - 255.0 * value) <= 2.0, (passes, stored)
+
+
+def test_doubling_reaches_values_above_one_before_clamping(renderer: Any) -> None:
+    # Section 5 (overexposure): light of intensity 1.5 on a 0.5 surface with
+    # a 1.2 detail multiplier is 0.9, representable with one doubling pass.
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM)))
+    renderer.set_detail(np.full((1, 1, 3), 1.2, dtype=np.float32))
+    material = {"ambient": [0.0] * 3, "diffuse": [0.5] * 3, "specular": [0.0] * 3}
+    light = {"position": [0.0, 0.0, FAR_MM], "color": [1.0, 1.0, 1.0], "power": 1.5}
+    img = renderer.render(K, R, T, [light], material, doubling_passes=1, readback=True)
+    np.testing.assert_allclose(img[CENTRE, CENTRE, :3], 0.9, atol=TOLERANCE)
+
+
+def test_shadow_map_darkens_what_an_occluder_hides(renderer: Any) -> None:
+    # A light far along (1, 0, 1): the occluder at x = 50, z = 50 shadows the
+    # plane around the origin, which the camera sees at the image centre.
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM), (50.0, 0.0, 50.0, 20.0)))
+    renderer.set_detail(np.ones((1, 1, 3), dtype=np.float32))
+    light = {"position": [FAR_MM, 0.0, FAR_MM], "color": [0.8, 0.6, 0.4], "power": 1.0}
+    lit = renderer.render(K, R, T, [light], MATERIAL, AMBIENT, shadows=False, readback=True)
+    shadowed = renderer.render(K, R, T, [light], MATERIAL, AMBIENT, shadows=True, readback=True)
+    centre = world_point(CENTRE, CENTRE)
+    np.testing.assert_allclose(
+        lit[CENTRE, CENTRE, :3], phong(centre, light, MATERIAL, AMBIENT), atol=TOLERANCE
+    )
+    ambient_only = np.asarray(AMBIENT) * np.asarray(MATERIAL["ambient"])
+    np.testing.assert_allclose(shadowed[CENTRE, CENTRE, :3], ambient_only, atol=TOLERANCE)
+    # Left of the shadow the plane stays lit: no acne on a 45-degree light.
+    u = 10
+    np.testing.assert_allclose(
+        shadowed[CENTRE, u, :3],
+        phong(world_point(u, CENTRE), light, MATERIAL, AMBIENT),
+        atol=TOLERANCE,
+    )
+
+
+def test_eye_highlights_add_the_mirror_reflection_on_the_eyes(renderer: Any) -> None:
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM)))
+    renderer.set_detail(np.ones((1, 1, 3), dtype=np.float32))
+    # The principal point on pixel (32, 32)'s centre, which then sees the
+    # pole of a hemisphere at the origin; with the light at the camera r.v = 1
+    # there, and the cornea adds the light's intensity (shininess 1000).
+    k_centred = K.copy()
+    k_centred[0, 2] = k_centred[1, 2] = float(CENTRE)
+    light = {"position": CAMERA_CENTRE.tolist(), "color": [0.5, 0.4, 0.3], "power": 1.0}
+    eye = [[0.0, 0.0, 0.0]]
+    face = renderer.render(k_centred, R, T, [light], MATERIAL, AMBIENT, readback=True)
+    both = renderer.render(k_centred, R, T, [light], MATERIAL, AMBIENT, eyes=eye, readback=True)
+    added = (both - face)[..., :3]
+    np.testing.assert_allclose(added[CENTRE, CENTRE], [0.5, 0.4, 0.3], atol=TOLERANCE)
+    assert added.min() >= 0.0
+    eye_px = int(np.ceil(peer.EYE_RADIUS_MM / (CAMERA_DISTANCE_MM / FOCAL))) + 1
+    far_away = np.ones((SIZE, SIZE), dtype=bool)
+    far_away[CENTRE - eye_px : CENTRE + eye_px + 1, CENTRE - eye_px : CENTRE + eye_px + 1] = False
+    assert added[far_away].max() == 0.0
+
+
+def test_bad_inputs_name_what_was_wrong(renderer: Any) -> None:
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM)))
+    with pytest.raises(ValueError, match="doubling_passes"):
+        renderer.render(K, R, T, [FRONT_LIGHT], MATERIAL, doubling_passes=-1)
+    with pytest.raises(ValueError, match="at most 8 lights"):
+        renderer.render(K, R, T, [FRONT_LIGHT] * 9, MATERIAL)
+    with pytest.raises(ValueError, match="indices"):
+        renderer.set_mesh(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 2)), [[0, 1, 3]])
