@@ -104,6 +104,8 @@ class Acquisition:
     figures: dict[str, NDArray[np.float32]]
     timings: dict[str, float]
     report: dict[str, Any] = field(default_factory=dict)
+    # The skin pixels the fit used, for studies of the fit.
+    fit_samples: FitSamples | None = None
 
 
 def _load_photo(photo: Any, camera: Camera) -> NDArray[np.float32]:
@@ -381,4 +383,5 @@ def acquire(
         figures=figures,
         timings=timings,
         report=face.extra["acquisition"],
+        fit_samples=fs,
     )
