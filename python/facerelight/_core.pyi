@@ -58,6 +58,7 @@ class Renderer:
         eyes: bool = False,
         force_all_passes: bool = False,
         readback: bool = True,
+        cull: bool = False,
     ) -> tuple[NDArray[np.float32] | None, dict[str, Any]]: ...
     def plan(
         self,

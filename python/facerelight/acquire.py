@@ -137,19 +137,30 @@ def _grow(image: NDArray[np.float32], known: NDArray[np.bool_], pixels: int) -> 
         total = cv2.filter2D(out * have[..., None], -1, kernel, borderType=cv2.BORDER_CONSTANT)
         count = cv2.filter2D(have, -1, kernel, borderType=cv2.BORDER_CONSTANT)
         new = (count > 0) & (have == 0)
+        if not new.any():
+            break
         out[new] = total[new] / count[new][:, None]
         have[new] = 1.0
     out[have == 0] = 1.0
     return out
 
 
-def _inpaint(image: NDArray[np.float32], holes: NDArray[np.bool_]) -> NDArray[np.float32]:
+def _fill_holes(image: NDArray[np.float32], holes: NDArray[np.bool_]) -> NDArray[np.float32]:
+    """Fills `holes` from the outside in, each ring the mean of its known
+    neighbours (a membrane fill; small holes such as clipped highlights)."""
     if not holes.any():
         return image
-    m = holes.astype(np.uint8)
-    out = np.empty_like(image)
-    for c in range(image.shape[2]):
-        out[..., c] = cv2.inpaint(image[..., c], m, 3, cv2.INPAINT_TELEA)
+    out = image.copy()
+    # Each connected hole is filled within its own bounding box.
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(holes.astype(np.uint8), connectivity=8)
+    h, w = holes.shape
+    for k in range(1, n):
+        x, y, bw, bh, _area = stats[k]
+        x0, y0 = max(x - 1, 0), max(y - 1, 0)
+        x1, y1 = min(x + bw + 1, w), min(y + bh + 1, h)
+        box = (slice(y0, y1), slice(x0, x1))
+        hole = labels[box] == k
+        out[box] = np.where(hole[..., None], _grow(out[box], ~hole, max(bw, bh)), out[box])
     return out
 
 
@@ -311,9 +322,9 @@ def acquire(
     holes = coverage & saturated
     if opts.inpaint_saturated:
         # A clipped pixel carries no detail: its ratio would be a blotch.
-        detail = _inpaint(
-            np.where(coverage[..., None], detail, 1.0).astype(np.float32),
-            cv2.dilate(holes.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool),
+        grown_holes = cv2.dilate(holes.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        detail = _fill_holes(
+            np.where(coverage[..., None], detail, 1.0).astype(np.float32), grown_holes & coverage
         )
     detail = np.maximum(_grow(detail.astype(np.float32), coverage, _DETAIL_MARGIN_PX), 0.0)
     # A handful of texels where the reference is nearly 0 (silhouettes) would

@@ -214,6 +214,7 @@ class Renderer:
         pcf_radius: int = 0,
         eyes: bool = False,
         force_all_passes: bool = False,
+        cull: bool = False,
     ) -> NDArray[np.float32] | None:
         """Draws one frame; returns the (H, W, 4) float32 linear RGBA image.
 
@@ -246,6 +247,7 @@ class Renderer:
             bool(eyes),
             bool(force_all_passes),
             readback,
+            bool(cull),
         )
         self.last_plan = dict(plan)
         return None if out is None else np.asarray(out)

@@ -229,6 +229,7 @@ fn frame_options(
         pcf_radius,
         eyes,
         force_all_passes,
+        cull_back_faces: false,
     })
 }
 
@@ -408,7 +409,7 @@ impl Renderer {
     /// Draws one frame; returns (image or None, plan). The image is
     /// (H, W, 4) float32 when `readback`.
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false, readback=true))]
+    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false, readback=true, cull=false))]
     fn render<'py>(
         &mut self,
         py: Python<'py>,
@@ -427,11 +428,12 @@ impl Renderer {
         eyes: bool,
         force_all_passes: bool,
         readback: bool,
+        cull: bool,
     ) -> PyResult<RenderResult<'py>> {
         let (w, h) = self.inner.size();
         let cam = camera(&k, &r, &t, w, h)?;
         let scene = scene_from_arrays(&lights, &ambient, &material)?;
-        let options = frame_options(
+        let mut options = frame_options(
             doubling_passes,
             lighting,
             shadows,
@@ -439,6 +441,7 @@ impl Renderer {
             eyes,
             force_all_passes,
         )?;
+        options.cull_back_faces = cull;
         let inner = &mut self.inner;
         let (image, plan) = py
             .detach(|| -> Result<_, Error> {

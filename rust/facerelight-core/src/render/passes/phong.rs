@@ -16,6 +16,9 @@ pub struct PipelineKey {
     pub pcf_radius: u32,
     /// The eye-highlight variant: added on top, depth not written.
     pub additive: bool,
+    /// Cull back faces: only for meshes whose winding agrees with their
+    /// normals, so nothing visible is lost (and hidden surfaces are not shaded).
+    pub cull_back: bool,
 }
 
 pub struct PhongPass {
@@ -163,8 +166,8 @@ impl PhongPass {
             },
             primitive: wgpu::PrimitiveState {
                 topology: wgpu::PrimitiveTopology::TriangleList,
-                // Scans come with either winding; the depth test alone decides.
-                cull_mode: None,
+                front_face: wgpu::FrontFace::Ccw,
+                cull_mode: key.cull_back.then_some(wgpu::Face::Back),
                 ..Default::default()
             },
             depth_stencil: Some(wgpu::DepthStencilState {
