@@ -55,6 +55,10 @@ def run(args: argparse.Namespace) -> dict:
     scores = {}
     img = relight(a.face, [flash_light(a.face)])
     scores["flash"] = evaluate_images(img[..., :3], a.photo, skin, img[..., 3] > 0.5)["skin"]
+    unclipped = skin & (a.photo.max(axis=2) < 0.98)
+    scores["flash_unclipped"] = evaluate_images(
+        img[..., :3], a.photo, unclipped, img[..., 3] > 0.5
+    )["skin"]
     for name in LAMBERTIAN_BASELINE_DB:
         lights, ambient = load_lights(CAP / "lights" / f"{name}.json")
         img = relight(a.face, lights, ambient=ambient)

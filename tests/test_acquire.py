@@ -74,15 +74,42 @@ def test_asset_round_trip_and_flash_rerender(acquisition, tmp_path):
     assert s["skin"]["psnr"] > 32.0
 
 
-@pytest.mark.parametrize("name", ["side30", "below20", "two_lights"])
+# The issue's targets: 3 dB above the Lambertian quotient-image baseline
+# (26.5 / 29.5 / 25.4 dB, true lights and normals, no shadows or highlights).
+TARGET_SKIN_PSNR_DB = {"side30": 29.5, "below20": 32.5, "two_lights": 28.4}
+
+
+@pytest.mark.parametrize("name", sorted(TARGET_SKIN_PSNR_DB))
 def test_relit_against_validation_photos(acquisition, name):
     lights, ambient = load_lights(CAP / "lights" / f"{name}.json")
     img = relight(acquisition.face, lights, ambient=ambient)
     ref = read_linear(CAP / f"{name}.png")
     skin = read_mask(CAP / "skin_mask.png")
     s = evaluate_images(img[..., :3], ref, skin, img[..., 3] > 0.5)
-    # Regression guard below the measured 26.8 / 29.7 / 28.0 dB.
-    assert s["skin"]["psnr"] > 25.5
+    assert s["skin"]["psnr"] >= TARGET_SKIN_PSNR_DB[name]
+
+
+def test_flash_rerender_on_unclipped_skin(acquisition):
+    """Under its own flash the asset gives the photo back wherever the photo
+    was not clipped (clipped pixels hold no detail to give back)."""
+    face = acquisition.face
+    img = relight(face, [flash_light(face)])
+    skin = read_mask(CAP / "skin_mask.png") & (acquisition.photo.max(axis=2) < 0.98)
+    s = evaluate_images(img[..., :3], acquisition.photo, skin, img[..., 3] > 0.5)
+    assert s["skin"]["psnr"] >= 35.0
+
+
+def test_hole_fill_stays_within_its_surroundings():
+    from facerelight.acquire import _fill_holes
+
+    rng = np.random.default_rng(1)
+    img = (1.0 + 0.1 * rng.random((64, 64, 3))).astype(np.float32)
+    holes = np.zeros((64, 64), bool)
+    holes[30:36, 28:33] = True
+    holes[5, 5] = True
+    out = _fill_holes(img, holes)
+    np.testing.assert_array_equal(out[~holes], img[~holes])
+    assert out[holes].min() >= img[~holes].min() and out[holes].max() <= img[~holes].max()
 
 
 def test_both_detail_references_run():

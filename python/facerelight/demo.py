@@ -29,6 +29,8 @@ from .render import Renderer
 __all__ = ["run_demo", "VALIDATION_LIGHTS"]
 
 VALIDATION_LIGHTS = ("side30", "below20", "two_lights")
+# Photo values at or above this are clipped by the sensor.
+CLIPPED = 0.98
 
 
 def _tile(img: NDArray[np.floating], label: str, encode: bool = True) -> NDArray[np.uint8]:
@@ -64,6 +66,15 @@ def run_demo(
     scores: dict[str, Any] = {"acquisition_seconds": a.timings, "lights": {}}
     flash = relight(a.face, [flash_light(a.face)], renderer=r)
     scores["lights"]["flash"] = evaluate_images(flash[..., :3], a.photo, skin, flash[..., 3] > 0.5)
+    # Clipped photo pixels hold no detail: the asset cannot give them back.
+    unclipped = skin & (a.photo.max(axis=2) < CLIPPED)
+    scores["lights"]["flash_unclipped"] = evaluate_images(
+        flash[..., :3], a.photo, unclipped, flash[..., 3] > 0.5
+    )
+    say(
+        f"  {'flash':<12} skin PSNR {scores['lights']['flash_unclipped']['skin']['psnr']:5.2f} dB "
+        f"on unclipped skin ({int((skin & ~unclipped).sum())} clipped pixels left out)"
+    )
     rows = []
     for name in VALIDATION_LIGHTS:
         lights, ambient = load_lights(cap / "lights" / f"{name}.json")
