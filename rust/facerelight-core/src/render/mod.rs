@@ -978,26 +978,14 @@ impl Renderer {
                 pass.set_index_buffer(eyes.index_buf.slice(..), wgpu::IndexFormat::Uint32);
                 pass.draw_indexed(0..eyes.index_count, 0, 0..1);
             }
-        }
-        for _ in 0..plan.doubling_passes {
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("DoublingPass"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &self.target.color_view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Load,
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            pass.set_pipeline(&self.doubling.pipeline);
-            pass.draw(0..3, 0..1);
+            // The doubling passes blend onto what this pass drew: in the same
+            // render pass they cost no extra load and store of the target.
+            if plan.doubling_passes > 0 {
+                pass.set_pipeline(&self.doubling.pipeline);
+                for _ in 0..plan.doubling_passes {
+                    pass.draw(0..3, 0..1);
+                }
+            }
         }
         self.ctx.queue.submit([encoder.finish()]);
         for s in &plan.shadows {

@@ -42,7 +42,15 @@ impl DoublingPass {
                 buffers: &[],
             },
             primitive: Default::default(),
-            depth_stencil: None,
+            // Drawn inside the lighting pass, so it names that pass's depth
+            // format; it neither tests nor writes depth.
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: super::DEPTH_FORMAT,
+                depth_write_enabled: Some(false),
+                depth_compare: Some(wgpu::CompareFunction::Always),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
             multisample: Default::default(),
             fragment: Some(wgpu::FragmentState {
                 module: &module,
