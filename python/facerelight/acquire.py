@@ -322,10 +322,7 @@ def acquire(
     holes = coverage & saturated
     if opts.inpaint_saturated:
         # A clipped pixel carries no detail: its ratio would be a blotch.
-        grown_holes = cv2.dilate(holes.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        detail = _fill_holes(
-            np.where(coverage[..., None], detail, 1.0).astype(np.float32), grown_holes & coverage
-        )
+        detail = _fill_holes(np.where(coverage[..., None], detail, 1.0).astype(np.float32), holes)
     detail = np.maximum(_grow(detail.astype(np.float32), coverage, _DETAIL_MARGIN_PX), 0.0)
     # A handful of texels where the reference is nearly 0 (silhouettes) would
     # set the doubling passes for the whole face: clip them to the bulk.
