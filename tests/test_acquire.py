@@ -258,3 +258,32 @@ def test_corrupt_assets_are_refused(acquisition, tmp_path):
         damage(bad)
         with pytest.raises(fr.AssetError, match=pattern):
             RelightableFace.load(bad)
+
+
+def test_cli_calibrate_from_point_pairs(tmp_path, capsys):
+    from facerelight.cli import main
+
+    cam = fr.Camera.load(CAP / "camera.json")
+    mesh = fr.Mesh.load(FACE / "james.obj")
+    pts = mesh.positions[:: max(1, len(mesh.positions) // 30)].astype(np.float64)
+    pairs = tmp_path / "pairs.json"
+    pairs.write_text(
+        json.dumps({"points_3d": pts.tolist(), "points_2d": cam.project(pts).tolist()})
+    )
+    out = tmp_path / "camera.json"
+    args = ["calibrate", "--pairs", str(pairs), "--size", "512x512", "-o", str(out)]
+    assert main([*args, "--intrinsics", str(CAP / "camera.json")]) == 0
+    got = fr.Camera.load(out)
+    np.testing.assert_allclose(got.project(pts), cam.project(pts), atol=0.01)
+    few = tmp_path / "few.json"
+    few.write_text(
+        json.dumps({"points_3d": pts[:5].tolist(), "points_2d": cam.project(pts[:5]).tolist()})
+    )
+    assert (
+        main(
+            ["calibrate", "--pairs", str(few), "--size", "512x512", "-o", str(tmp_path / "x.json")]
+        )
+        == 2
+    )
+    assert "6" in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -103,6 +104,32 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     face = read_mask(args.face_mask, "face mask") if args.face_mask else None
     out["face" if face is not None else "image"] = compare(pred, ref, face)
     print(json.dumps(out, indent=1))
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibrate import calibrate_from_correspondences
+    from .camera import Camera
+
+    path = Path(args.pairs)
+    if not path.is_file():
+        raise FileNotFoundError(f"pairs: no such file: {path}")
+    try:
+        pairs = json.loads(path.read_text())
+        p3, p2 = pairs["points_3d"], pairs["points_2d"]
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise FaceRelightError(
+            f'pairs: {path} must be JSON with "points_3d" (N x 3) and "points_2d" (N x 2): {e}'
+        ) from e
+    K = Camera.load(args.intrinsics).K if args.intrinsics else None
+    cam = calibrate_from_correspondences(p3, p2, args.size, K=K)
+    Camera.from_dict(cam)  # what is written must load
+    out = Path(args.output)
+    # Written beside the target and renamed: never half a file.
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(json.dumps(cam, indent=1))
+    os.replace(tmp, out)
+    _say(f"reprojection RMS {cam['reprojection_rms_px']:.3f} px over {len(p2)} pairs -> {out}")
     return 0
 
 
@@ -216,6 +243,15 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--mask", help="skin mask")
     e.add_argument("--face-mask", help="face mask (default: the whole image)")
     e.set_defaults(func=cmd_evaluate)
+
+    c = sub.add_parser("calibrate", help="camera JSON from >= 6 2D-3D point pairs (OpenCV)")
+    c.add_argument(
+        "--pairs", required=True, help='JSON {"points_3d": [[x,y,z]...], "points_2d": [[u,v]...]}'
+    )
+    c.add_argument("--size", type=_size, required=True, help="image WxH")
+    c.add_argument("--intrinsics", help="a camera JSON whose K is known (only the pose is solved)")
+    c.add_argument("-o", "--output", required=True, help="camera JSON to write")
+    c.set_defaults(func=cmd_calibrate)
 
     b = sub.add_parser(
         "bench", help="frame rate of the engine (median Hz, with and without readback)"
