@@ -108,24 +108,31 @@ fn phong(p: vec3<f32>, normal: vec3<f32>) -> vec3<f32> {
     let shininess = frame.material_specular.w;
     var colour = frame.scene_ambient.rgb * frame.material_ambient.rgb;
     for (var i = 0u; i < min(LIGHT_COUNT, MAX_LIGHTS); i = i + 1u) {
-        let light = frame.lights[i];
-        var l = normalize(light.position.xyz);
+        // Fields are read one by one: copying the whole light (with its
+        // shadow matrix) per pixel costs a software rasterizer dearly.
+        let position = frame.lights[i].position;
+        let attenuation = frame.lights[i].ambient.w;
+        var l = normalize(position.xyz);
         var falloff = 1.0;
-        if (light.position.w > 0.5) {
-            let to_light = light.position.xyz - p;
+        if (position.w > 0.5) {
+            let to_light = position.xyz - p;
             l = normalize(to_light);
-            if (light.ambient.w > 0.0) {
-                falloff = light.ambient.w * light.ambient.w / max(dot(to_light, to_light), MIN_COSINE);
+            if (attenuation > 0.0) {
+                falloff = attenuation * attenuation / max(dot(to_light, to_light), MIN_COSINE);
             }
         }
-        colour += light.ambient.rgb * frame.material_ambient.rgb;
+        colour += frame.lights[i].ambient.rgb * frame.material_ambient.rgb;
         let n_dot_l = dot(n, l);
         if (n_dot_l > 0.0) {
             let r = 2.0 * n_dot_l * n - l;
-            let lit = light.diffuse.rgb * frame.material_diffuse.rgb * n_dot_l
-                + light.specular.rgb * frame.material_specular.rgb
+            let lit = frame.lights[i].diffuse.rgb * frame.material_diffuse.rgb * n_dot_l
+                + frame.lights[i].specular.rgb * frame.material_specular.rgb
                 * specular_power(dot(r, v), shininess);
-            colour += lit * falloff * visibility(light, p, n);
+            var seen = 1.0;
+            if (SHADOWED) {
+                seen = visibility(frame.lights[i], p, n);
+            }
+            colour += lit * falloff * seen;
         }
     }
     return colour;
