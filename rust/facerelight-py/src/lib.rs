@@ -574,36 +574,25 @@ impl Renderer {
     }
 }
 
-/// Loads an OBJ: dict of positions (N,3) f32, normals (N,3) f32, uvs (N,2)
-/// f32 in the image convention, indices (M,3) u32.
-#[pyfunction]
-fn load_obj<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let mesh = py.detach(|| core::Mesh::load_obj(&path)).map_err(to_py)?;
-    let d = PyDict::new(py);
-    let flat3 = |v: &[[f32; 3]]| -> Vec<f32> { v.iter().flatten().copied().collect() };
-    let n = mesh.positions.len();
-    let m = mesh.indices.len();
+/// A mesh as a dict of arrays: positions (N,3) f32, normals (N,3) f32,
+/// uvs (N,2) f32 in the image convention, indices (M,3) u32.
+fn mesh_dict<'py>(py: Python<'py>, mesh: &core::Mesh) -> PyResult<Bound<'py, PyDict>> {
+    let (n, m) = (mesh.positions.len(), mesh.indices.len());
     let shape_err = |e: numpy::ndarray::ShapeError| input("mesh", e.to_string());
-    d.set_item(
-        "positions",
-        Array2::from_shape_vec((n, 3), flat3(&mesh.positions))
-            .map_err(shape_err)?
-            .into_pyarray(py),
-    )?;
-    d.set_item(
-        "normals",
-        Array2::from_shape_vec((n, 3), flat3(&mesh.normals))
-            .map_err(shape_err)?
-            .into_pyarray(py),
-    )?;
+    let flat = |v: &[[f32; 3]]| -> Vec<f32> { v.iter().flatten().copied().collect() };
     let uv: Vec<f32> = mesh.uvs.iter().flatten().copied().collect();
+    let idx: Vec<u32> = mesh.indices.iter().flatten().copied().collect();
+    let d = PyDict::new(py);
+    let positions = Array2::from_shape_vec((n, 3), flat(&mesh.positions)).map_err(shape_err)?;
+    let normals = Array2::from_shape_vec((n, 3), flat(&mesh.normals)).map_err(shape_err)?;
+    d.set_item("positions", positions.into_pyarray(py))?;
+    d.set_item("normals", normals.into_pyarray(py))?;
     d.set_item(
         "uvs",
         Array2::from_shape_vec((n, 2), uv)
             .map_err(shape_err)?
             .into_pyarray(py),
     )?;
-    let idx: Vec<u32> = mesh.indices.iter().flatten().copied().collect();
     d.set_item(
         "indices",
         Array2::from_shape_vec((m, 3), idx)
@@ -611,6 +600,14 @@ fn load_obj<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>>
             .into_pyarray(py),
     )?;
     Ok(d)
+}
+
+/// Loads an OBJ: dict of positions (N,3) f32, normals (N,3) f32, uvs (N,2)
+/// f32 in the image convention, indices (M,3) u32.
+#[pyfunction]
+fn load_obj<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let mesh = py.detach(|| core::Mesh::load_obj(&path)).map_err(to_py)?;
+    mesh_dict(py, &mesh)
 }
 
 /// Simplifies a mesh to about `target_triangles` (meshopt, border locked,
@@ -634,37 +631,7 @@ fn simplify<'py>(
             )
         })
         .map_err(|e| to_py(e.into()))?;
-    let m = &report.mesh;
-    let n = m.positions.len();
-    let shape_err = |e: numpy::ndarray::ShapeError| input("mesh", e.to_string());
-    let flat3 = |v: &[[f32; 3]]| -> Vec<f32> { v.iter().flatten().copied().collect() };
-    let d = PyDict::new(py);
-    d.set_item(
-        "positions",
-        Array2::from_shape_vec((n, 3), flat3(&m.positions))
-            .map_err(shape_err)?
-            .into_pyarray(py),
-    )?;
-    d.set_item(
-        "normals",
-        Array2::from_shape_vec((n, 3), flat3(&m.normals))
-            .map_err(shape_err)?
-            .into_pyarray(py),
-    )?;
-    let uv: Vec<f32> = m.uvs.iter().flatten().copied().collect();
-    d.set_item(
-        "uvs",
-        Array2::from_shape_vec((n, 2), uv)
-            .map_err(shape_err)?
-            .into_pyarray(py),
-    )?;
-    let idx: Vec<u32> = m.indices.iter().flatten().copied().collect();
-    d.set_item(
-        "indices",
-        Array2::from_shape_vec((m.indices.len(), 3), idx)
-            .map_err(shape_err)?
-            .into_pyarray(py),
-    )?;
+    let d = mesh_dict(py, &report.mesh)?;
     d.set_item("triangles_before", report.triangles_before)?;
     d.set_item("triangles_after", report.triangles_after)?;
     d.set_item("relative_error", report.relative_error)?;
