@@ -287,3 +287,23 @@ def test_cli_calibrate_from_point_pairs(tmp_path, capsys):
     )
     assert "6" in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
+
+
+@pytest.mark.parametrize("name", ["fast", "balanced", "accurate"])
+def test_presets_render_the_face(acquisition, name):
+    from facerelight.presets import preset
+
+    p = preset(name)
+    lights, ambient = load_lights(CAP / "lights" / "side30.json")
+    r = fr.Renderer(size=(256, 256), target=p.target, shadow_map_size=p.shadow_map_size)
+    img = relight(
+        acquisition.face, lights, ambient=ambient, renderer=r, preset=name, size=(256, 256)
+    )
+    assert np.isfinite(img).all() and (img[..., 3] > 0.5).sum() > 5000
+    ran = {n for n, runs, _ in r.last_plan["passes"] if runs}
+    assert ("shadow 0" in ran) == p.shadows
+    assert r.target == p.target
+    a = preset(name).acquire_options()
+    assert a.map_res_deg == p.map_res_deg
+    with pytest.raises(ValueError, match="preset"):
+        preset("slowest")

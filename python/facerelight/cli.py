@@ -38,9 +38,17 @@ def _size(text: str | None) -> tuple[int, int] | None:
 
 
 def cmd_acquire(args: argparse.Namespace) -> int:
-    from .acquire import AcquireOptions, acquire
+    from dataclasses import replace
 
-    _say("acquiring")
+    from .acquire import AcquireOptions, acquire
+    from .presets import preset
+
+    options = preset(args.preset).acquire_options() if args.preset else AcquireOptions()
+    if args.map_res is not None:
+        options = replace(options, map_res_deg=args.map_res)
+    if args.detail_reference is not None:
+        options = replace(options, detail_reference=args.detail_reference)
+    _say("acquiring" + (f" (preset {args.preset})" if args.preset else ""))
     a = acquire(
         args.mesh,
         args.photo,
@@ -48,7 +56,7 @@ def cmd_acquire(args: argparse.Namespace) -> int:
         args.probe,
         mask=args.mask,
         landmarks=args.landmarks,
-        options=AcquireOptions(map_res_deg=args.map_res, detail_reference=args.detail_reference),
+        options=options,
         progress=_stage,
     )
     out = a.face.save(args.output, a.figures)
@@ -72,17 +80,32 @@ def cmd_render(args: argparse.Namespace) -> int:
     cam = Camera.load(args.camera) if args.camera else face.camera
     if args.size:
         cam = cam.resized(*args.size)
-    r = Renderer(size=cam.size, target=args.target)
-    img = relight(
-        face,
-        lights,
-        ambient=ambient,
-        camera=cam,
-        renderer=r,
-        shadows=not args.no_shadows,
-        eyes=not args.no_eyes,
-        lighting=args.lighting,
-    )
+    if args.preset:
+        from .presets import preset
+
+        p = preset(args.preset)
+        r = Renderer(size=cam.size, target=p.target, shadow_map_size=p.shadow_map_size)
+        img = relight(
+            face,
+            lights,
+            ambient=ambient,
+            camera=cam,
+            renderer=r,
+            preset=args.preset,
+            eyes=not args.no_eyes,
+        )
+    else:
+        r = Renderer(size=cam.size, target=args.target)
+        img = relight(
+            face,
+            lights,
+            ambient=ambient,
+            camera=cam,
+            renderer=r,
+            shadows=not args.no_shadows,
+            eyes=not args.no_eyes,
+            lighting=args.lighting,
+        )
     if args.explain and r.last_plan:
         print(r.last_plan["explain"])
     write_png(args.output, img)
@@ -207,11 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--probe", required=True, help="mirror-ball photograph, same camera orientation")
     a.add_argument("--mask", help="skin mask PNG (white = skin); automatic when absent")
     a.add_argument("--landmarks", help="menpo LJSON 3D landmarks (eyes, brows, lips)")
-    a.add_argument("--map-res", type=float, default=1.0, help="reflectance-map resolution, degrees")
+    a.add_argument("--preset", choices=("fast", "balanced", "accurate"), help="acquisition knobs")
+    a.add_argument("--map-res", type=float, help="reflectance-map resolution, degrees (default 1)")
     a.add_argument(
         "--detail-reference",
         choices=("map", "phong"),
-        default="phong",
         help="divide the photo by the fitted Phong render, or by the reflectance-map "
         "render (the paper)",
     )
@@ -225,6 +248,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--exr", help="also write linear float EXR here")
     r.add_argument("--camera", help="camera JSON (default: the photo's)")
     r.add_argument("--size", type=_size, help="WxH (default: the camera's)")
+    r.add_argument(
+        "--preset",
+        choices=("fast", "balanced", "accurate"),
+        help="rendering knobs (overrides --target, --lighting, --no-shadows)",
+    )
     r.add_argument("--no-shadows", action="store_true", help="no cast shadows")
     r.add_argument("--no-eyes", action="store_true", help="no eye highlights")
     r.add_argument("--lighting", choices=("pixel", "vertex"), default="pixel")

@@ -69,6 +69,14 @@ def eye_centres(face: RelightableFace, radius: float = CORNEA_RADIUS_MM) -> tupl
     return eyes - forward * (radius - EYE_APEX_OFFSET_MM), forward
 
 
+def _coarse(face: RelightableFace, triangles: int) -> RelightableFace:
+    """The face on a simplified mesh, made once per face and size."""
+    cache: dict[int, RelightableFace] = face.__dict__.setdefault("_coarse", {})
+    if triangles not in cache:
+        cache[triangles] = replace(face, mesh=face.mesh.simplified(triangles))
+    return cache[triangles]
+
+
 def relight(
     face: RelightableFace,
     lights: list[Light],
@@ -82,11 +90,26 @@ def relight(
     pcf_radius: int = 1,
     eyes: bool = True,
     lighting: str = "pixel",
+    preset: str | None = None,
 ) -> NDArray[np.float32]:
     """Renders `face` under `lights` (flash units). `ambient` defaults to the
     room's ambient light measured at acquisition; ``None`` removes it.
     Cast shadows, eye highlights (when the face has eyes) and the fewest
-    doubling passes are on unless turned off."""
+    doubling passes are on unless turned off. A `preset` (``fast``,
+    ``balanced``, ``accurate``) sets target, lighting, shadows, shadow-map
+    size, PCF and mesh resolution instead."""
+    if preset is not None:
+        from .presets import preset as get_preset
+
+        p = get_preset(preset)
+        target, lighting, shadows, pcf_radius = p.target, p.lighting, p.shadows, p.pcf_radius
+        if p.mesh_triangles is not None and face.mesh.triangle_count > p.mesh_triangles:
+            face = _coarse(face, p.mesh_triangles)
+        if renderer is None:
+            cam0 = (
+                (camera or face.camera) if size is None else (camera or face.camera).resized(*size)
+            )
+            renderer = Renderer(size=cam0.size, target=target, shadow_map_size=p.shadow_map_size)
     cam = camera or face.camera
     if size is not None:
         cam = cam.resized(*size)

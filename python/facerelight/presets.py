@@ -1,0 +1,100 @@
+"""Named points of the speed/accuracy trade: ``fast``, ``balanced``, ``accurate``.
+
+Each preset fixes the knobs of acquisition and of rendering. They were
+chosen from the Pareto front measured by ``benches/tradeoff.py`` on the
+bundled capture (see the README's trade-off table): every preset is a point
+of that front.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from .acquire import AcquireOptions
+from .errors import InputError
+
+__all__ = ["Preset", "PRESETS", "preset"]
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    # Rendering.
+    target: str
+    lighting: str
+    shadows: bool
+    shadow_map_size: int
+    pcf_radius: int
+    # Simplify the mesh to about this many triangles first (None: keep it).
+    mesh_triangles: int | None
+    # Acquisition.
+    map_res_deg: float
+    fit_max_iter: int
+    fit_tol: float
+    detail_reference: str
+
+    def acquire_options(self) -> AcquireOptions:
+        return AcquireOptions(
+            map_res_deg=self.map_res_deg,
+            fit_max_iter=self.fit_max_iter,
+            fit_tol=self.fit_tol,
+            detail_reference=self.detail_reference,
+        )
+
+    def render_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`facerelight.relight.relight`."""
+        return {"shadows": self.shadows, "pcf_radius": self.pcf_radius, "lighting": self.lighting}
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+PRESETS: dict[str, Preset] = {
+    "fast": Preset(
+        name="fast",
+        target="rgba8",
+        lighting="vertex",
+        shadows=False,
+        shadow_map_size=512,
+        pcf_radius=0,
+        mesh_triangles=1150,
+        map_res_deg=2.0,
+        fit_max_iter=200,
+        fit_tol=1e-3,
+        detail_reference="phong",
+    ),
+    "balanced": Preset(
+        name="balanced",
+        target="rgba8",
+        lighting="pixel",
+        shadows=True,
+        shadow_map_size=1024,
+        pcf_radius=0,
+        mesh_triangles=None,
+        map_res_deg=1.0,
+        fit_max_iter=2000,
+        fit_tol=1e-6,
+        detail_reference="phong",
+    ),
+    "accurate": Preset(
+        name="accurate",
+        target="rgba16f",
+        lighting="pixel",
+        shadows=True,
+        shadow_map_size=2048,
+        pcf_radius=1,
+        mesh_triangles=None,
+        map_res_deg=1.0,
+        fit_max_iter=2000,
+        fit_tol=1e-6,
+        detail_reference="phong",
+    ),
+}
+
+
+def preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise InputError(f"preset: expected one of {sorted(PRESETS)}, got {name!r}") from None
