@@ -63,6 +63,10 @@ _DETAIL_MARGIN_PX = 6
 # Detail multipliers are clipped at this percentile of the face's, times the margin.
 _DETAIL_CLIP_PERCENTILE = 99.9
 _DETAIL_CLIP_MARGIN = 1.25
+# And never above this: section 5 finds multipliers up to 8 (n = 3) enough;
+# a ratio past 16 is a division by a reference near 0, not detail. It keeps
+# every texture renderable with at most 4 doubling passes per unit of light.
+_DETAIL_MAX = 16.0
 
 Progress = Callable[[str, float, str], None]
 
@@ -327,7 +331,7 @@ def acquire(
     # A handful of texels where the reference is nearly 0 (silhouettes) would
     # set the doubling passes for the whole face: clip them to the bulk.
     cap = float(np.percentile(detail[coverage], _DETAIL_CLIP_PERCENTILE)) * _DETAIL_CLIP_MARGIN
-    detail = np.minimum(detail, cap)
+    detail = np.minimum(detail, min(cap, _DETAIL_MAX))
     uv = (cam.project(face_mesh.positions) + 0.5) / np.array([cam.width, cam.height])
     uv = np.nan_to_num(uv, nan=0.0)
     textured = face_mesh.with_uvs(uv.astype(np.float32))

@@ -695,6 +695,12 @@ def _robust_mean(rgb: NDArray[np.float32]) -> NDArray[np.float64]:
     return np.asarray(rgb[keep], dtype=np.float64).mean(axis=0)
 
 
+# The highlight-edge fallback needs at least this many pixels above the
+# floor, or fewer whose summed excess is this many 8-bit code steps.
+MIN_EDGE_PIXELS = 8
+EDGE_MIN_CODES = 20.0
+
+
 def _flash_hue(
     img: NDArray[np.float32],
     cls: _Classes,
@@ -716,6 +722,13 @@ def _flash_hue(
                 EDGE_MIN_SIGMAS * cls.ambient_noise, _code_step(cls.ambient_level)
             )
             pixels = ring & (lum >= cut) & (lum > floor)
+            # A few pixels that noise lifted just above the floor carry no
+            # hue: a handful is trusted only when clearly brighter than it.
+            excess_lum = float((lum[pixels] - cls.ambient_level).sum())
+            if int(pixels.sum()) < MIN_EDGE_PIXELS and excess_lum < EDGE_MIN_CODES * _code_step(
+                cls.ambient_level
+            ):
+                pixels = np.zeros_like(ring)
         source = "highlight_edge"
     excess = (np.asarray(img[pixels], dtype=np.float64) - ambient_rgb).sum(axis=0)
     if int(pixels.sum()) == 0 or float(excess.max()) <= 0.0:

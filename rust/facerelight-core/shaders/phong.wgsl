@@ -67,8 +67,12 @@ struct VertexOut {
     @location(3) shade: vec3<f32>,
 }
 
-// (r.v)^s with 0^0 = 1 and no NaN or infinity for s in [0, 1e6+].
+// (r.v)^s for r.v clamped at 0, with 0^0 = 1 and no NaN or infinity for
+// s in [0, 1e6+]; exactly 0 where the reflection points away and s > 0.
 fn specular_power(r_dot_v: f32, shininess: f32) -> f32 {
+    if (r_dot_v <= 0.0) {
+        return select(0.0, 1.0, shininess == 0.0);
+    }
     return exp2(shininess * log2(max(r_dot_v, MIN_COSINE)));
 }
 

@@ -146,12 +146,47 @@ pub fn write_exr(
     commit(&tmp, path)
 }
 
+/// Largest EXR side read (the renderer's textures stop at 16384 too).
+pub const MAX_EXR_SIDE: u64 = 1 << 14;
+/// A generous bound on compression: more pixels per file byte than this
+/// means a corrupt header.
+const MAX_EXR_PIXELS_PER_BYTE: u64 = 4096;
+
 /// Reads the first RGBA layer of an EXR file as linear f32 RGBA
 /// (alpha = 1 where the file has none).
 pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<f32>), Error> {
     let shown = path.display().to_string();
     if !path.is_file() {
         return Err(IoError::NotFound { path: shown }.into());
+    }
+    // The header is read and its size checked first: the pixel buffer is
+    // allocated from it, and a corrupt header can claim billions of pixels.
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| IoError::Format {
+        path: shown.clone(),
+        message: format!("not a readable EXR file: {e}"),
+    })?;
+    let file_len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    for header in meta.headers.iter() {
+        let (w, h) = (header.layer_size.0 as u64, header.layer_size.1 as u64);
+        if w == 0 || h == 0 || w > MAX_EXR_SIDE || h > MAX_EXR_SIDE {
+            return Err(IoError::Format {
+                path: shown,
+                message: format!(
+                    "EXR layer of {w}x{h} pixels: each side must be within 1..={MAX_EXR_SIDE}"
+                ),
+            }
+            .into());
+        }
+        // No compression packs a float pixel into less than this many bytes.
+        if w * h > file_len.saturating_mul(MAX_EXR_PIXELS_PER_BYTE) {
+            return Err(IoError::Format {
+                path: shown,
+                message: format!(
+                    "EXR header claims {w}x{h} pixels, too many for a {file_len}-byte file"
+                ),
+            }
+            .into());
+        }
     }
     struct Pixels {
         width: usize,
