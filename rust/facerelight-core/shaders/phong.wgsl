@@ -106,39 +106,48 @@ fn visibility(light: Light, p: vec3<f32>, n: vec3<f32>) -> f32 {
     return lit / taps;
 }
 
+// One light's ambient, diffuse and specular terms at p.
+fn light_term(light: Light, p: vec3<f32>, n: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
+    var l = normalize(light.position.xyz);
+    var falloff = 1.0;
+    if (light.position.w > 0.5) {
+        let to_light = light.position.xyz - p;
+        l = normalize(to_light);
+        if (light.ambient.w > 0.0) {
+            falloff = light.ambient.w * light.ambient.w / max(dot(to_light, to_light), MIN_COSINE);
+        }
+    }
+    var colour = light.ambient.rgb * frame.material_ambient.rgb;
+    let n_dot_l = dot(n, l);
+    if (n_dot_l > 0.0) {
+        let r = 2.0 * n_dot_l * n - l;
+        let lit = light.diffuse.rgb * frame.material_diffuse.rgb * n_dot_l
+            + light.specular.rgb * frame.material_specular.rgb
+            * specular_power(dot(r, v), frame.material_specular.w);
+        var seen = 1.0;
+        if (SHADOWED) {
+            seen = visibility(light, p, n);
+        }
+        colour += lit * falloff * seen;
+    }
+    return colour;
+}
+
 fn phong(p: vec3<f32>, normal: vec3<f32>) -> vec3<f32> {
     let n = normalize(normal);
     let v = normalize(frame.camera_centre_in_world.xyz - p);
-    let shininess = frame.material_specular.w;
     var colour = frame.scene_ambient.rgb * frame.material_ambient.rgb;
-    for (var i = 0u; i < min(LIGHT_COUNT, MAX_LIGHTS); i = i + 1u) {
-        // Fields are read one by one: copying the whole light (with its
-        // shadow matrix) per pixel costs a software rasterizer dearly.
-        let position = frame.lights[i].position;
-        let attenuation = frame.lights[i].ambient.w;
-        var l = normalize(position.xyz);
-        var falloff = 1.0;
-        if (position.w > 0.5) {
-            let to_light = position.xyz - p;
-            l = normalize(to_light);
-            if (attenuation > 0.0) {
-                falloff = attenuation * attenuation / max(dot(to_light, to_light), MIN_COSINE);
-            }
-        }
-        colour += frame.lights[i].ambient.rgb * frame.material_ambient.rgb;
-        let n_dot_l = dot(n, l);
-        if (n_dot_l > 0.0) {
-            let r = 2.0 * n_dot_l * n - l;
-            let lit = frame.lights[i].diffuse.rgb * frame.material_diffuse.rgb * n_dot_l
-                + frame.lights[i].specular.rgb * frame.material_specular.rgb
-                * specular_power(dot(r, v), shininess);
-            var seen = 1.0;
-            if (SHADOWED) {
-                seen = visibility(frame.lights[i], p, n);
-            }
-            colour += lit * falloff * seen;
-        }
-    }
+    // Unrolled by hand with constant indices: a software rasterizer then
+    // reads each light's uniforms directly instead of gathering them per
+    // pixel, and LIGHT_COUNT removes the lights the frame does not have.
+    if (LIGHT_COUNT > 0u) { colour += light_term(frame.lights[0], p, n, v); }
+    if (LIGHT_COUNT > 1u) { colour += light_term(frame.lights[1], p, n, v); }
+    if (LIGHT_COUNT > 2u) { colour += light_term(frame.lights[2], p, n, v); }
+    if (LIGHT_COUNT > 3u) { colour += light_term(frame.lights[3], p, n, v); }
+    if (LIGHT_COUNT > 4u) { colour += light_term(frame.lights[4], p, n, v); }
+    if (LIGHT_COUNT > 5u) { colour += light_term(frame.lights[5], p, n, v); }
+    if (LIGHT_COUNT > 6u) { colour += light_term(frame.lights[6], p, n, v); }
+    if (LIGHT_COUNT > 7u) { colour += light_term(frame.lights[7], p, n, v); }
     return colour;
 }
 
