@@ -32,6 +32,8 @@ class Preset:
     map_res_deg: float
     fit_max_iter: int
     fit_tol: float
+    # Skin pixels the fit uses (evenly spread); None: all.
+    fit_pixels: int | None
     detail_reference: str
 
     def acquire_options(self) -> AcquireOptions:
@@ -39,6 +41,7 @@ class Preset:
             map_res_deg=self.map_res_deg,
             fit_max_iter=self.fit_max_iter,
             fit_tol=self.fit_tol,
+            fit_pixels=self.fit_pixels,
             detail_reference=self.detail_reference,
         )
 
@@ -50,31 +53,40 @@ class Preset:
         return asdict(self)
 
 
+# From the fronts of benches/results/tradeoff.md (run of benches/tradeoff.py):
+# "accurate" is the most accurate front point, "balanced" the cheapest
+# within 0.25 dB of it, "fast" the cheapest within 1 dB (costs within 10 %
+# count as ties); render and acquisition knobs from their own fronts. The
+# acquisition half was measured on the one bundled capture: looser fits
+# scored as well as the library defaults there, which need not hold for
+# every capture.
 PRESETS: dict[str, Preset] = {
     "fast": Preset(
         name="fast",
-        target="rgba8",
+        target="rgba16f",
         lighting="vertex",
-        shadows=False,
-        shadow_map_size=512,
-        pcf_radius=0,
-        mesh_triangles=1150,
-        map_res_deg=2.0,
-        fit_max_iter=200,
+        shadows=True,
+        shadow_map_size=1024,
+        pcf_radius=1,
+        mesh_triangles=None,
+        map_res_deg=5.0,
+        fit_max_iter=50,
         fit_tol=1e-3,
+        fit_pixels=5000,
         detail_reference="phong",
     ),
     "balanced": Preset(
         name="balanced",
-        target="rgba8",
+        target="rgba16f",
         lighting="pixel",
         shadows=True,
-        shadow_map_size=1024,
+        shadow_map_size=2048,
         pcf_radius=0,
         mesh_triangles=None,
-        map_res_deg=1.0,
-        fit_max_iter=2000,
-        fit_tol=1e-6,
+        map_res_deg=5.0,
+        fit_max_iter=50,
+        fit_tol=1e-3,
+        fit_pixels=5000,
         detail_reference="phong",
     ),
     "accurate": Preset(
@@ -85,9 +97,10 @@ PRESETS: dict[str, Preset] = {
         shadow_map_size=2048,
         pcf_radius=1,
         mesh_triangles=None,
-        map_res_deg=1.0,
-        fit_max_iter=2000,
-        fit_tol=1e-6,
+        map_res_deg=2.0,
+        fit_max_iter=200,
+        fit_tol=1e-3,
+        fit_pixels=None,
         detail_reference="phong",
     ),
 }
