@@ -2,7 +2,7 @@
 
 use std::mem::size_of;
 
-use super::{shader, DEPTH_FORMAT};
+use super::{shader, uniform_buffer, uniform_entry, DEPTH_FORMAT};
 use crate::render::gpu_data::{GBufferFrame, GBufferVertex};
 
 pub const NORMAL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
@@ -28,23 +28,9 @@ impl GBufferPass {
         );
         let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("GBufferPass::bind_group_layout"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            }],
+            entries: &[uniform_entry(0, wgpu::ShaderStages::VERTEX_FRAGMENT)],
         });
-        let uniform_buf = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("GBufferPass::uniform_buf"),
-            size: size_of::<GBufferFrame>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let uniform_buf = uniform_buffer::<GBufferFrame>(device, "GBufferPass::uniform_buf");
         let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("GBufferPass::bind_group"),
             layout: &bind_group_layout,

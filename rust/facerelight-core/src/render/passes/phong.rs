@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 use std::mem::size_of;
 
-use super::{shader, DEPTH_FORMAT};
+use super::{shader, uniform_buffer, uniform_entry, DEPTH_FORMAT};
 use crate::render::gpu_data::{PhongFrame, Vertex};
 
 /// What a lighting pipeline is specialised to (WGSL override constants).
@@ -59,16 +59,7 @@ impl PhongPass {
         let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("PhongPass::bind_group_layout"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
+                uniform_entry(0, wgpu::ShaderStages::VERTEX_FRAGMENT),
                 wgpu::BindGroupLayoutEntry {
                     binding: 1,
                     visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
@@ -108,18 +99,8 @@ impl PhongPass {
             bind_group_layouts: &[Some(&bind_group_layout)],
             immediate_size: 0,
         });
-        let uniform_buf = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("PhongPass::uniform_buf"),
-            size: size_of::<PhongFrame>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let eye_uniform_buf = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("PhongPass::eye_uniform_buf"),
-            size: size_of::<PhongFrame>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let uniform_buf = uniform_buffer::<PhongFrame>(device, "PhongPass::uniform_buf");
+        let eye_uniform_buf = uniform_buffer::<PhongFrame>(device, "PhongPass::eye_uniform_buf");
         PhongPass {
             module,
             layout,

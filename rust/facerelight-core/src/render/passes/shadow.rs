@@ -3,7 +3,7 @@
 
 use std::mem::size_of;
 
-use super::{shader, DEPTH_FORMAT};
+use super::{shader, uniform_buffer, uniform_entry, DEPTH_FORMAT};
 use crate::render::gpu_data::ShadowFrame;
 use crate::scene::MAX_LIGHTS;
 
@@ -34,16 +34,7 @@ impl ShadowPass {
         );
         let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("ShadowPass::bind_group_layout"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            }],
+            entries: &[uniform_entry(0, wgpu::ShaderStages::VERTEX)],
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("ShadowPass::pipeline_layout"),
@@ -116,14 +107,7 @@ impl ShadowPass {
             })
             .collect();
         let uniform_bufs: Vec<wgpu::Buffer> = (0..MAX_LIGHTS)
-            .map(|_| {
-                device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("ShadowPass::uniform_buf"),
-                    size: size_of::<ShadowFrame>() as u64,
-                    usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-                    mapped_at_creation: false,
-                })
-            })
+            .map(|_| uniform_buffer::<ShadowFrame>(device, "ShadowPass::uniform_buf"))
             .collect();
         let bind_groups = uniform_bufs
             .iter()
