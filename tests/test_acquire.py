@@ -307,3 +307,17 @@ def test_presets_render_the_face(acquisition, name):
     assert a.map_res_deg == p.map_res_deg
     with pytest.raises(ValueError, match="preset"):
         preset("slowest")
+
+
+def test_eyes_are_detected_without_landmarks():
+    """With no landmarks the eyes are found on the photo and put on the
+    scan: within 10 mm of the landmarks' eye centres."""
+    a = _acquire(landmarks=None)
+    assert a.report["eyes"] == "detected"
+    from facerelight.landmarks import Landmarks
+
+    want = Landmarks.load(FACE / "james.ljson").eye_centres()
+    got = np.asarray(a.face.eyes)
+    assert got.shape == (2, 3)
+    d = np.linalg.norm(got[:, None, :] - np.asarray(want)[None, :, :], axis=-1).min(axis=1)
+    assert d.max() < 10.0

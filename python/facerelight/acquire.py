@@ -33,6 +33,7 @@ from . import _core
 from .asset import RelightableFace
 from .camera import Camera
 from .errors import InputError
+from .eyes import detect_eyes
 from .fit import FitSamples, fit_skin, phong_flash
 from .imageio import read_linear, read_mask
 from .landmarks import Landmarks
@@ -341,6 +342,11 @@ def acquire(
     )
 
     eyes = [e.tolist() for e in marks.eye_centres()] if marks is not None else []
+    eye_source = "landmarks" if eyes else "none"
+    if not eyes:
+        found = detect_eyes(img, coverage, g.position)
+        eyes = [e.tolist() for e in found]
+        eye_source = "detected" if eyes else "none"
     face = RelightableFace(
         mesh=textured,
         detail=detail,
@@ -372,6 +378,7 @@ def acquire(
                     "converged": fit.converged,
                 },
                 "skin_mask": mask_source,
+                "eyes": eye_source,
                 "detail_reference": opts.detail_reference,
                 "map_res_deg": opts.map_res_deg,
             },
