@@ -21,7 +21,9 @@ struct Light {
     // xyz: world position (w = 1) or direction towards the light (w = 0).
     position: vec4<f32>,
     // w: point lights' attenuation distance d0, intensity x (d0/d)^2; 0: none.
+    // (rgb unused: the lights' ambient is summed into scene_ambient.)
     ambient: vec4<f32>,
+    // The light's diffuse and specular times the material's (D_l D_m, S_l S_m).
     diffuse: vec4<f32>,
     specular: vec4<f32>,
     shadow_from_world: mat4x4<f32>,
@@ -38,6 +40,7 @@ struct Frame {
     material_diffuse: vec4<f32>,
     // w: shininess s.
     material_specular: vec4<f32>,
+    // A_m times the scene's ambient plus every light's A_l.
     scene_ambient: vec4<f32>,
     // x: exposure 2^-n; y: 1 when a detail texture modulates the colour.
     params: vec4<f32>,
@@ -106,37 +109,31 @@ fn visibility(light: Light, p: vec3<f32>, n: vec3<f32>) -> f32 {
     return lit / taps;
 }
 
-// One light's ambient, diffuse and specular terms at p.
+// One light's diffuse and specular terms at p. Branch-free where it can
+// be: a software rasterizer runs both sides of every branch.
 fn light_term(light: Light, p: vec3<f32>, n: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
-    var l = normalize(light.position.xyz);
-    var falloff = 1.0;
-    if (light.position.w > 0.5) {
-        let to_light = light.position.xyz - p;
-        l = normalize(to_light);
-        if (light.ambient.w > 0.0) {
-            falloff = light.ambient.w * light.ambient.w / max(dot(to_light, to_light), MIN_COSINE);
-        }
-    }
-    var colour = light.ambient.rgb * frame.material_ambient.rgb;
+    // w = 1: a point light at xyz; w = 0: a direction towards the light.
+    let to_light = light.position.xyz - p * light.position.w;
+    let l = normalize(to_light);
+    // (d0 / d)^2 for point lights with an attenuation distance d0, else 1.
+    let d0 = light.ambient.w;
+    let falloff = select(1.0, d0 * d0 / max(dot(to_light, to_light), MIN_COSINE), d0 > 0.0);
     let n_dot_l = dot(n, l);
-    if (n_dot_l > 0.0) {
-        let r = 2.0 * n_dot_l * n - l;
-        let lit = light.diffuse.rgb * frame.material_diffuse.rgb * n_dot_l
-            + light.specular.rgb * frame.material_specular.rgb
-            * specular_power(dot(r, v), frame.material_specular.w);
-        var seen = 1.0;
-        if (SHADOWED) {
-            seen = visibility(light, p, n);
-        }
-        colour += lit * falloff * seen;
+    let r = 2.0 * n_dot_l * n - l;
+    let lit = light.diffuse.rgb * n_dot_l
+        + light.specular.rgb * specular_power(dot(r, v), frame.material_specular.w);
+    var seen = 1.0;
+    if (SHADOWED) {
+        seen = visibility(light, p, n);
     }
-    return colour;
+    return select(vec3<f32>(0.0), lit * (falloff * seen), n_dot_l > 0.0);
 }
 
 fn phong(p: vec3<f32>, normal: vec3<f32>) -> vec3<f32> {
     let n = normalize(normal);
     let v = normalize(frame.camera_centre_in_world.xyz - p);
-    var colour = frame.scene_ambient.rgb * frame.material_ambient.rgb;
+    // The ambient of the scene and of every light, times the material's.
+    var colour = frame.scene_ambient.rgb;
     // Unrolled by hand with constant indices: a software rasterizer then
     // reads each light's uniforms directly instead of gathering them per
     // pixel, and LIGHT_COUNT removes the lights the frame does not have.

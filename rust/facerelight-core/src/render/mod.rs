@@ -795,11 +795,12 @@ impl Renderer {
                 LightKind::Directional { direction } => pad3(direction, 0.0),
             };
             let shadow = plan.shadows.iter().find(|s| s.light == i && s.used);
+            let times = |a: [f32; 3], b: [f32; 3]| [a[0] * b[0], a[1] * b[1], a[2] * b[2]];
             *slot = LightUniform {
                 position,
-                ambient: pad3(light.ambient, light.attenuation_distance.max(0.0)),
-                diffuse: pad3(light.diffuse, 0.0),
-                specular: pad3(light.specular, 0.0),
+                ambient: pad3([0.0; 3], light.attenuation_distance.max(0.0)),
+                diffuse: pad3(times(light.diffuse, m.diffuse), 0.0),
+                specular: pad3(times(light.specular, m.specular), 0.0),
                 shadow_from_world: shadow
                     .map_or([[0.0; 4]; 4], |s| s.shadow_from_world.to_cols_array_2d()),
                 shadow: match shadow {
@@ -814,13 +815,23 @@ impl Renderer {
             };
         }
         let exposure = (-(plan.doubling_passes as f32)).exp2();
+        // A_m (scene ambient + the lights' ambient): constant over the mesh.
+        let mut total_ambient = ambient;
+        for &i in &plan.lights {
+            for (t, a) in total_ambient.iter_mut().zip(scene.lights[i].ambient) {
+                *t += a;
+            }
+        }
+        for (t, am) in total_ambient.iter_mut().zip(m.ambient) {
+            *t *= am;
+        }
         PhongFrame {
             clip_from_world: camera.clip_from_world(depth).to_cols_array_2d(),
             camera_centre_in_world: pad3(camera.centre().as_vec3().to_array(), 1.0),
             material_ambient: pad3(m.ambient, 0.0),
             material_diffuse: pad3(m.diffuse, 0.0),
             material_specular: pad3(m.specular, m.shininess),
-            scene_ambient: pad3(ambient, 0.0),
+            scene_ambient: pad3(total_ambient, 0.0),
             params: [exposure, if has_detail { 1.0 } else { 0.0 }, 0.0, 0.0],
             counts: [plan.lights.len() as u32, 0, 0, 0],
             lights,
