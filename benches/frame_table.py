@@ -61,7 +61,14 @@ DEFAULT_FRAMES = 60
 DEFAULT_BLOCK = 10
 DEFAULT_WARMUP = 5
 SIMPLE_TRIANGLES = 1150  # the paper's "simple" model has 1,143 (section 6)
-TEMPLATE = Path("/work/shared/data/template/template.ply")
+# The 106k-triangle template head of the project's shared data, beside the
+# checkout (or where FACERELIGHT_TEMPLATE points).
+TEMPLATE = Path(
+    os.environ.get(
+        "FACERELIGHT_TEMPLATE",
+        Path(__file__).resolve().parents[2] / "shared" / "data" / "template" / "template.ply",
+    )
+)
 DEFAULT_OUT = Path(__file__).resolve().parent / "frame_table.md"
 # The skin-like material of benches/frame_rate.rs and peer_gl.sample_scene.
 MATERIAL = Material.skin((0.55, 0.4, 0.32), 0.15, 6.0)

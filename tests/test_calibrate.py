@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import cast
 
 import numpy as np
@@ -13,9 +12,10 @@ from numpy.typing import NDArray
 
 from facerelight.calibrate import calibrate_from_correspondences
 from facerelight.camera import Camera
+from facerelight.data import sample_face_dir
 from facerelight.errors import InputError
 
-DATA = Path("/work/shared/data")
+DATA = sample_face_dir().parent
 N_POINTS = 20
 NOISE_PX = 0.3
 

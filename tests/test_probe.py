@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 from numpy.typing import NDArray
 
 from facerelight.colorspace import linear_to_srgb, srgb_to_linear
+from facerelight.data import sample_capture_dir
 from facerelight.errors import InputError
 from facerelight.imageio import read_linear
 from facerelight.probe import (
@@ -23,7 +23,7 @@ from facerelight.probe import (
     probe_figure,
 )
 
-DATA = Path("/work/shared/data/james_flash")
+DATA = sample_capture_dir()
 
 FLASH = (1.0, 0.9, 0.75)
 AMBIENT = (0.02, 0.025, 0.03)
