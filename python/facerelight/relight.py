@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 from typing import Any
 
@@ -12,9 +11,9 @@ from numpy.typing import NDArray
 from .asset import RelightableFace
 from .camera import Camera
 from .lights import Light
-from .render import CORNEA_RADIUS_MM, MAX_DOUBLING_PASSES, Renderer
+from .render import CORNEA_RADIUS_MM, Renderer
 
-__all__ = ["relight", "doubling_passes_for", "flash_light"]
+__all__ = ["relight", "flash_light"]
 
 
 def flash_light(face: RelightableFace) -> Light:
@@ -37,22 +36,6 @@ def in_face_units(face: RelightableFace, lights: list[Light]) -> list[Light]:
         else light
         for light in lights
     ]
-
-
-def doubling_passes_for(face: RelightableFace, lights: list[Light], ambient: Any) -> int:
-    """The fewest doubling passes n with 2^n above the brightest texel times
-    the brightest the Phong model can get under `lights` (section 5)."""
-    m = face.material
-    peak = max(m.diffuse) + m.specular[0]
-    bound = sum(
-        float(light.intensity.max()) * peak + max(light.ambient) * max(m.ambient)
-        for light in lights
-    )
-    bound += float(np.max(ambient)) * max(m.ambient)
-    brightest = float(face.detail.max()) * bound
-    if brightest <= 1.0:
-        return 0
-    return min(MAX_DOUBLING_PASSES, math.ceil(math.log2(brightest)))
 
 
 # The cornea's apex is put this far in front of the eye landmarks' centre.
