@@ -44,13 +44,11 @@ impl DoublingPass {
             primitive: Default::default(),
             // Drawn inside the lighting pass, so it names that pass's depth
             // format; it neither tests nor writes depth.
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: super::DEPTH_FORMAT,
-                depth_write_enabled: Some(false),
-                depth_compare: Some(wgpu::CompareFunction::Always),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
+            depth_stencil: Some(super::depth_state(
+                false,
+                wgpu::CompareFunction::Always,
+                Default::default(),
+            )),
             multisample: Default::default(),
             fragment: Some(wgpu::FragmentState {
                 module: &module,

@@ -2,7 +2,7 @@
 
 use std::mem::size_of;
 
-use super::{shader, uniform_buffer, uniform_entry, DEPTH_FORMAT};
+use super::{depth_state, shader, uniform_buffer, uniform_entry};
 use crate::render::gpu_data::{GBufferFrame, GBufferVertex};
 
 pub const NORMAL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
@@ -69,13 +69,11 @@ impl GBufferPass {
                 cull_mode: None,
                 ..Default::default()
             },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Less),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
+            depth_stencil: Some(depth_state(
+                true,
+                wgpu::CompareFunction::Less,
+                Default::default(),
+            )),
             multisample: Default::default(),
             fragment: Some(wgpu::FragmentState {
                 module: &module,

@@ -58,3 +58,18 @@ pub(crate) fn uniform_buffer<T>(device: &wgpu::Device, label: &'static str) -> w
         mapped_at_creation: false,
     })
 }
+
+/// Depth state on the project's depth format, no stencil.
+pub(crate) fn depth_state(
+    write: bool,
+    compare: wgpu::CompareFunction,
+    bias: wgpu::DepthBiasState,
+) -> wgpu::DepthStencilState {
+    wgpu::DepthStencilState {
+        format: DEPTH_FORMAT,
+        depth_write_enabled: Some(write),
+        depth_compare: Some(compare),
+        stencil: Default::default(),
+        bias,
+    }
+}

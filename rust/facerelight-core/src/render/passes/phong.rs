@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 use std::mem::size_of;
 
-use super::{shader, uniform_buffer, uniform_entry, DEPTH_FORMAT};
+use super::{depth_state, shader, uniform_buffer, uniform_entry};
 use crate::render::gpu_data::{PhongFrame, Vertex};
 
 /// What a lighting pipeline is specialised to (WGSL override constants).
@@ -151,17 +151,15 @@ impl PhongPass {
                 cull_mode: key.cull_back.then_some(wgpu::Face::Back),
                 ..Default::default()
             },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH_FORMAT,
-                depth_write_enabled: Some(depth_write),
-                depth_compare: Some(if depth_write {
+            depth_stencil: Some(depth_state(
+                depth_write,
+                if depth_write {
                     wgpu::CompareFunction::Less
                 } else {
                     wgpu::CompareFunction::LessEqual
-                }),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
+                },
+                Default::default(),
+            )),
             multisample: Default::default(),
             fragment: Some(wgpu::FragmentState {
                 module: &self.module,

@@ -3,7 +3,7 @@
 
 use std::mem::size_of;
 
-use super::{shader, uniform_buffer, uniform_entry, DEPTH_FORMAT};
+use super::{depth_state, shader, uniform_buffer, uniform_entry, DEPTH_FORMAT};
 use crate::render::gpu_data::ShadowFrame;
 use crate::scene::MAX_LIGHTS;
 
@@ -60,17 +60,15 @@ impl ShadowPass {
                 cull_mode: None,
                 ..Default::default()
             },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Less),
-                stencil: Default::default(),
-                bias: wgpu::DepthBiasState {
+            depth_stencil: Some(depth_state(
+                true,
+                wgpu::CompareFunction::Less,
+                wgpu::DepthBiasState {
                     constant: DEPTH_BIAS_CONSTANT,
                     slope_scale: DEPTH_BIAS_SLOPE,
                     clamp: 0.0,
                 },
-            }),
+            )),
             multisample: Default::default(),
             fragment: None,
             multiview_mask: None,
