@@ -170,3 +170,83 @@ def test_per_vertex_lighting_approaches_per_pixel():
     assert np.median(err) < 2e-3
     with pytest.raises(ValueError, match="lighting"):
         r.render(sphere, cam, lights, mat, lighting="flat")
+
+
+@pytest.mark.parametrize("target", ["rgba8", "rgba16f"])
+def test_deferred_lighting_gives_the_forward_image(face, photo_camera, eyes_renderer, target):
+    """Deferred lighting (surface pass, then each pixel lit once) draws the
+    forward image: same coverage, and colours apart by rounding only (the
+    point is rebuilt from the depth buffer, the uv kept to 1/65535)."""
+    _, centres = eyes_renderer
+    r = fr.Renderer(size=(256, 256), target=target)
+    cam = photo_camera.resized(256, 256)
+    forward = cam.centre - centres.mean(axis=0)
+    forward /= np.linalg.norm(forward)
+    r.set_eyes(centres - forward * 5.8, forward)
+    rng = np.random.default_rng(3)
+    detail = rng.uniform(0.6, 1.6, size=(64, 64, 3)).astype(np.float32)
+    lights = [
+        fr.Light(position=FLASH, power=1.5),
+        fr.Light(position=SIDE, color=(0.9, 0.8, 0.7)),
+        fr.Light(direction=(0.0, -1.0, 0.3), power=0.4, casts_shadow=False),
+    ]
+    images = {}
+    for shading in ("forward", "deferred"):
+        images[shading] = r.render(
+            face,
+            cam,
+            lights,
+            SKIN,
+            ambient=(0.03, 0.03, 0.03),
+            detail=detail,
+            shadows=True,
+            pcf_radius=1,
+            eyes=True,
+            shading=shading,
+        )
+        assert r.last_plan["deferred"] == (shading == "deferred")
+    a, b = images["forward"], images["deferred"]
+    np.testing.assert_array_equal(a[..., 3], b[..., 3])
+    covered = a[..., 3] > 0.5
+    assert covered.sum() > 0.2 * covered.size
+    d = np.abs(a[..., :3] - b[..., :3])[covered]
+    n = r.last_plan["doubling_passes"]
+    # 8-bit: one level before the n doublings; float: half-float rounding.
+    level = 2.0**n / 255.0 if target == "rgba8" else 2e-3
+    assert float(np.median(d)) <= 1e-3
+    assert float(np.percentile(d, 99.5)) <= level + 1e-6
+    # Shadow-map edges may flip a tap where the rebuilt point moves by a
+    # rounding error: a handful of pixels at most.
+    assert float(np.mean(d > level + 1e-6)) < 2e-3
+
+
+def test_planner_defers_dense_meshes_and_many_lights(face, photo_camera, renderer):
+    simple = face.simplified(1150)
+    cam = photo_camera.resized(512, 512)
+    one = [fr.Light(position=FLASH)]
+    two = one + [fr.Light(position=SIDE)]
+    r = renderer
+
+    def deferred(mesh, lights, **kw):
+        r.render(mesh, cam, lights, SKIN, readback=False, **kw)
+        why = dict((name, w) for name, _, w in r.last_plan["passes"])["surface"]
+        return r.last_plan["deferred"], why
+
+    dense, why = deferred(face, one)
+    assert dense and "dense" in why
+    coarse, why = deferred(simple, one)
+    assert not coarse and "forward lighting is cheaper" in why
+    assert deferred(simple, two)[0]
+    assert deferred(simple, one, shadows=True)[0]
+    assert not deferred(face, two, shading="forward")[0]
+    assert deferred(simple, one, shading="deferred")[0]
+    vertex, why = deferred(face, two, lighting="vertex")
+    assert not vertex and "per-vertex" in why
+    # Without a camera the mesh is taken to fill the image.
+    assert r.plan(face, one, SKIN)["deferred"]
+    assert not r.plan(simple, one, SKIN)["deferred"]
+
+
+def test_shading_must_be_known(face, photo_camera, renderer):
+    with pytest.raises(fr.InputError, match="shading"):
+        renderer.render(face, photo_camera, [fr.Light(position=FLASH)], shading="fast")

@@ -59,6 +59,7 @@ class Renderer:
         force_all_passes: bool = False,
         readback: bool = True,
         cull: bool = False,
+        shading: str = "auto",
     ) -> tuple[NDArray[np.float32] | None, dict[str, Any]]: ...
     def plan(
         self,
@@ -73,6 +74,7 @@ class Renderer:
         pcf_radius: int = 0,
         eyes: bool = False,
         force_all_passes: bool = False,
+        shading: str = "auto",
     ) -> dict[str, Any]: ...
     def gbuffer(
         self,

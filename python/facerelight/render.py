@@ -22,10 +22,13 @@ from .errors import InputError
 from .lights import MAX_LIGHTS, Light, Material, lights_array
 from .mesh import Mesh
 
-__all__ = ["Renderer", "GBuffer", "gpu", "TARGETS", "LIGHTING", "MAX_DOUBLING_PASSES"]
+__all__ = ["Renderer", "GBuffer", "gpu", "TARGETS", "LIGHTING", "SHADING", "MAX_DOUBLING_PASSES"]
 
 TARGETS = ("rgba8", "rgba16f")
 LIGHTING = ("pixel", "vertex")
+# Per-pixel lighting forward (as the mesh is drawn), deferred (normal and uv
+# per pixel, then each covered pixel lit once) or as the planner picks.
+SHADING = ("auto", "forward", "deferred")
 CORNEA_RADIUS_MM = 7.8
 MAX_DOUBLING_PASSES = int(_core.MAX_DOUBLING_PASSES)
 DEFAULT_SIZE = (512, 512)
@@ -168,6 +171,7 @@ class Renderer:
         doubling_passes: int | None,
         lighting: str,
         pcf_radius: int,
+        shading: str = "auto",
     ) -> tuple[Any, ...]:
         lights = list(lights)
         if len(lights) > MAX_LIGHTS:
@@ -181,6 +185,8 @@ class Renderer:
                 )
         if lighting not in LIGHTING:
             raise InputError(f"lighting: expected one of {LIGHTING}, got {lighting!r}")
+        if shading not in SHADING:
+            raise InputError(f"shading: expected one of {SHADING}, got {shading!r}")
         if int(pcf_radius) != pcf_radius or not 0 <= pcf_radius <= 4:
             raise InputError(f"pcf_radius: expected an integer in [0, 4], got {pcf_radius!r}")
         amb = np.asarray(ambient, dtype=np.float32)
@@ -215,6 +221,7 @@ class Renderer:
         eyes: bool = False,
         force_all_passes: bool = False,
         cull: bool = False,
+        shading: str = "auto",
     ) -> NDArray[np.float32] | None:
         """Draws one frame; returns the (H, W, 4) float32 linear RGBA image.
 
@@ -222,14 +229,16 @@ class Renderer:
         passes follow (section 5), so light intensities and detail multipliers
         up to 2^n are not clamped before the passes combine. ``None`` lets the
         frame planner pick the fewest that suffice (none on float targets).
-        :attr:`last_plan` tells which passes ran and why.
+        `shading` schedules per-pixel lighting (:data:`SHADING`); ``"auto"``
+        defers it where that is cheaper. :attr:`last_plan` tells which passes
+        ran and why.
         """
         if not isinstance(camera, Camera):
             raise InputError(f"camera: expected a facerelight.Camera, got {type(camera).__name__}")
         if camera.size != self._size:
             camera = camera.resized(*self._size)
         gm, handle, la, amb, mat = self._args(
-            mesh, lights, material, ambient, detail, doubling_passes, lighting, pcf_radius
+            mesh, lights, material, ambient, detail, doubling_passes, lighting, pcf_radius, shading
         )
         out, plan = self._inner.render(
             gm,
@@ -248,6 +257,7 @@ class Renderer:
             bool(force_all_passes),
             readback,
             bool(cull),
+            shading,
         )
         self.last_plan = dict(plan)
         return None if out is None else np.asarray(out)
@@ -265,15 +275,16 @@ class Renderer:
         pcf_radius: int = 0,
         eyes: bool = False,
         force_all_passes: bool = False,
+        shading: str = "auto",
     ) -> dict[str, Any]:
         """The passes a frame would run and why, without drawing it.
 
-        Keys: ``doubling_passes``, ``lights`` (indices drawn), ``shadow_layers``
+        Keys: ``doubling_passes``, ``deferred``, ``lights`` (indices drawn), ``shadow_layers``
         ((light, layer, redrawn) triples), ``eyes``, ``passes`` ((name, runs,
         reason) triples) and ``explain`` (the same as text).
         """
         gm, handle, la, amb, mat = self._args(
-            mesh, lights, material, ambient, detail, doubling_passes, lighting, pcf_radius
+            mesh, lights, material, ambient, detail, doubling_passes, lighting, pcf_radius, shading
         )
         return dict(
             self._inner.plan(
@@ -288,6 +299,7 @@ class Renderer:
                 int(pcf_radius),
                 bool(eyes),
                 bool(force_all_passes),
+                shading,
             )
         )
 

@@ -2,50 +2,60 @@
 // section 3 (GL_MODULATE), per pixel or per vertex, with optional shadow
 // maps (section 5).
 //
-// The colour written is shade * detail * exposure, where exposure = 2^-n
-// and n doubling passes follow (section 5): nothing is clamped before the
-// passes combine, so multipliers and light intensities up to 2^n survive.
+// Per-pixel lighting runs forward (vs_main/fs_main: lit as the mesh is
+// rasterized) or deferred: vs_surface/fs_surface store each pixel's normal
+// and uv, then vs_screen/fs_screen light every covered pixel exactly once.
+// A software rasterizer shades in 4x4 blocks, so a mesh of small triangles
+// shades each pixel several times over when lit forward.
+//
+// The colour written is shade * detail * 2^-n, n doubling passes following
+// (section 5): nothing is clamped before the passes combine, so multipliers
+// and light intensities up to 2^n survive. The exposure 2^-n is folded into
+// the ambient and the lights' colours on the CPU.
 
 const MAX_LIGHTS: u32 = 8u;
 
 // Pipeline constants: each frame's pipeline is specialised to its light
-// count, whether any light is shadowed and the PCF radius, so a software
-// rasterizer runs no code for what the frame does not use.
+// count, whether any light is shadowed, the PCF radius and whether a detail
+// texture modulates, so a software rasterizer runs no code for what the
+// frame does not use.
 override LIGHT_COUNT: u32 = MAX_LIGHTS;
 override SHADOWED: bool = true;
 override PCF_RADIUS: i32 = 0;
+override DETAIL: bool = true;
 // Below this r.v is treated as 0; keeps log2 finite for any shininess.
 const MIN_COSINE: f32 = 1e-30;
+// Below this n.l a light grazes the surface and adds nothing: a point
+// rebuilt from the depth buffer can sit a rounding error off the surface,
+// on the lit side of a light in its plane (0.006 degrees from grazing).
+const GRAZING_COSINE: f32 = 1e-4;
 
 struct Light {
     // xyz: world position (w = 1) or direction towards the light (w = 0).
     position: vec4<f32>,
-    // w: point lights' attenuation distance d0, intensity x (d0/d)^2; 0: none.
-    // (rgb unused: the lights' ambient is summed into scene_ambient.)
-    ambient: vec4<f32>,
-    // The light's diffuse and specular times the material's (D_l D_m, S_l S_m).
+    // rgb: the light's diffuse times the material's (D_l D_m), times the
+    // exposure. w: point lights' fall-off x (d0/d)^2 + specular.w, with
+    // x = d0^2 for an attenuation distance d0 (then specular.w = 0), else
+    // x = 0 and specular.w = 1. (The lights' ambient is in scene_ambient.)
     diffuse: vec4<f32>,
+    // rgb: S_l S_m times the exposure; w: see diffuse.
     specular: vec4<f32>,
-    shadow_from_world: mat4x4<f32>,
     // x: shadow-map layer, or -1 for an unshadowed light; y: normal offset
     // in world units; z: PCF radius in texels (0 = one filtered tap);
     // w: one texel in shadow-map uv. The PCF radius used is the pipeline's.
     shadow: vec4<f32>,
+    shadow_from_world: mat4x4<f32>,
 }
 
 struct Frame {
     clip_from_world: mat4x4<f32>,
-    camera_centre_in_world: vec4<f32>,
-    material_ambient: vec4<f32>,
-    material_diffuse: vec4<f32>,
-    // w: shininess s.
-    material_specular: vec4<f32>,
-    // A_m times the scene's ambient plus every light's A_l.
-    scene_ambient: vec4<f32>,
-    // x: exposure 2^-n; y: 1 when a detail texture modulates the colour.
-    params: vec4<f32>,
-    // x: number of lights (the pipeline's LIGHT_COUNT).
-    counts: vec4<u32>,
+    // Deferred lighting: NDC (x, y, depth, 1) back to world.
+    world_from_clip: mat4x4<f32>,
+    // xyz: the camera centre; w: the shininess s.
+    eye: vec4<f32>,
+    // rgb: A_m times the scene's ambient plus every light's A_l, times the
+    // exposure; w: 0^s, the specular power where r.v <= 0 (1 for s = 0).
+    ambient: vec4<f32>,
     lights: array<Light, MAX_LIGHTS>,
 }
 
@@ -54,6 +64,42 @@ struct Frame {
 @group(0) @binding(2) var detail_sampler: sampler;
 @group(0) @binding(3) var shadow_maps: texture_depth_2d_array;
 @group(0) @binding(4) var shadow_sampler: sampler_comparison;
+// Deferred lighting only: what fs_surface stored, and the depth buffer.
+@group(1) @binding(0) var surface: texture_2d<u32>;
+@group(1) @binding(1) var surface_depth: texture_depth_2d;
+
+// What lighting reads of the frame. The deferred pass hands it to the
+// fragment stage as flat inputs, which a software rasterizer reads once per
+// triangle instead of loading uniforms once per block of pixels.
+struct Eye {
+    // xyz: camera centre; w: shininess.
+    centre: vec4<f32>,
+    // rgb: ambient term; w: 0^s.
+    ambient: vec4<f32>,
+}
+
+struct LightData {
+    position: vec4<f32>,
+    diffuse: vec4<f32>,
+    specular: vec4<f32>,
+}
+
+fn uniform_eye() -> Eye {
+    return Eye(frame.eye, frame.ambient);
+}
+
+fn uniform_lights() -> array<LightData, MAX_LIGHTS> {
+    return array<LightData, MAX_LIGHTS>(
+        LightData(frame.lights[0].position, frame.lights[0].diffuse, frame.lights[0].specular),
+        LightData(frame.lights[1].position, frame.lights[1].diffuse, frame.lights[1].specular),
+        LightData(frame.lights[2].position, frame.lights[2].diffuse, frame.lights[2].specular),
+        LightData(frame.lights[3].position, frame.lights[3].diffuse, frame.lights[3].specular),
+        LightData(frame.lights[4].position, frame.lights[4].diffuse, frame.lights[4].specular),
+        LightData(frame.lights[5].position, frame.lights[5].diffuse, frame.lights[5].specular),
+        LightData(frame.lights[6].position, frame.lights[6].diffuse, frame.lights[6].specular),
+        LightData(frame.lights[7].position, frame.lights[7].diffuse, frame.lights[7].specular)
+    );
+}
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
@@ -66,22 +112,19 @@ struct VertexOut {
     @location(0) position_in_world: vec3<f32>,
     @location(1) normal_in_world: vec3<f32>,
     @location(2) uv: vec2<f32>,
-    // Per-vertex lighting only: the shade computed at the vertex.
-    @location(3) shade: vec3<f32>,
 }
 
 // (r.v)^s for r.v clamped at 0, with 0^0 = 1 and no NaN or infinity for
 // s in [0, 1e6+]; exactly 0 where the reflection points away and s > 0.
-fn specular_power(r_dot_v: f32, shininess: f32) -> f32 {
-    if (r_dot_v <= 0.0) {
-        return select(0.0, 1.0, shininess == 0.0);
-    }
-    return exp2(shininess * log2(max(r_dot_v, MIN_COSINE)));
+fn specular_power(r_dot_v: f32, s: Eye) -> f32 {
+    let power = exp2(s.centre.w * log2(max(r_dot_v, MIN_COSINE)));
+    return select(power, s.ambient.w, r_dot_v <= 0.0);
 }
 
-// 1 where the light reaches p, 0 in its shadow; fractional on PCF edges.
-fn visibility(light: Light, p: vec3<f32>, n: vec3<f32>) -> f32 {
-    if (!SHADOWED || light.shadow.x < 0.0) {
+// 1 where light i reaches p, 0 in its shadow; fractional on PCF edges.
+fn visibility(i: u32, p: vec3<f32>, n: vec3<f32>) -> f32 {
+    let light = frame.lights[i];
+    if (light.shadow.x < 0.0) {
         return 1.0;
     }
     // Offsetting along the normal keeps lit surfaces off their own
@@ -109,83 +152,206 @@ fn visibility(light: Light, p: vec3<f32>, n: vec3<f32>) -> f32 {
     return lit / taps;
 }
 
-// One light's diffuse and specular terms at p. Branch-free where it can
-// be: a software rasterizer runs both sides of every branch.
-fn light_term(light: Light, p: vec3<f32>, n: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
+// Light i's diffuse and specular terms at p, for the unit normal n, the
+// unit vector v towards the eye and n_dot_v = n.v. Branch-free (a software
+// rasterizer runs both sides of a branch) and with one reciprocal square
+// root: r.v = 2 (n.l)(n.v) - l.v with r = 2 (n.l) n - l.
+fn light_term(
+    light: LightData, i: u32, p: vec3<f32>, n: vec3<f32>, v: vec3<f32>, n_dot_v: f32, s: Eye
+) -> vec3<f32> {
     // w = 1: a point light at xyz; w = 0: a direction towards the light.
     let to_light = light.position.xyz - p * light.position.w;
-    let l = normalize(to_light);
-    // (d0 / d)^2 for point lights with an attenuation distance d0, else 1.
-    let d0 = light.ambient.w;
-    let falloff = select(1.0, d0 * d0 / max(dot(to_light, to_light), MIN_COSINE), d0 > 0.0);
+    let inv_d = inverseSqrt(max(dot(to_light, to_light), MIN_COSINE));
+    let l = to_light * inv_d;
+    let falloff = light.diffuse.w * (inv_d * inv_d) + light.specular.w;
     let n_dot_l = dot(n, l);
-    let r = 2.0 * n_dot_l * n - l;
-    let lit = light.diffuse.rgb * n_dot_l
-        + light.specular.rgb * specular_power(dot(r, v), frame.material_specular.w);
+    let r_dot_v = 2.0 * n_dot_l * n_dot_v - dot(l, v);
+    let lit = light.diffuse.rgb * n_dot_l + light.specular.rgb * specular_power(r_dot_v, s);
     var seen = 1.0;
     if (SHADOWED) {
-        seen = visibility(light, p, n);
+        seen = visibility(i, p, n);
     }
-    return select(vec3<f32>(0.0), lit * (falloff * seen), n_dot_l > 0.0);
+    return select(vec3<f32>(0.0), lit * (falloff * seen), n_dot_l > GRAZING_COSINE);
 }
 
-fn phong(p: vec3<f32>, normal: vec3<f32>) -> vec3<f32> {
+fn phong(p: vec3<f32>, normal: vec3<f32>, s: Eye, lights: array<LightData, MAX_LIGHTS>) -> vec3<f32> {
     let n = normalize(normal);
-    let v = normalize(frame.camera_centre_in_world.xyz - p);
+    let v = normalize(s.centre.xyz - p);
+    let n_dot_v = dot(n, v);
     // The ambient of the scene and of every light, times the material's.
-    var colour = frame.scene_ambient.rgb;
-    // Unrolled by hand with constant indices: a software rasterizer then
-    // reads each light's uniforms directly instead of gathering them per
-    // pixel, and LIGHT_COUNT removes the lights the frame does not have.
-    if (LIGHT_COUNT > 0u) { colour += light_term(frame.lights[0], p, n, v); }
-    if (LIGHT_COUNT > 1u) { colour += light_term(frame.lights[1], p, n, v); }
-    if (LIGHT_COUNT > 2u) { colour += light_term(frame.lights[2], p, n, v); }
-    if (LIGHT_COUNT > 3u) { colour += light_term(frame.lights[3], p, n, v); }
-    if (LIGHT_COUNT > 4u) { colour += light_term(frame.lights[4], p, n, v); }
-    if (LIGHT_COUNT > 5u) { colour += light_term(frame.lights[5], p, n, v); }
-    if (LIGHT_COUNT > 6u) { colour += light_term(frame.lights[6], p, n, v); }
-    if (LIGHT_COUNT > 7u) { colour += light_term(frame.lights[7], p, n, v); }
+    var colour = s.ambient.rgb;
+    // Unrolled by hand with constant indices; LIGHT_COUNT removes the
+    // lights the frame does not have.
+    if (LIGHT_COUNT > 0u) { colour += light_term(lights[0], 0u, p, n, v, n_dot_v, s); }
+    if (LIGHT_COUNT > 1u) { colour += light_term(lights[1], 1u, p, n, v, n_dot_v, s); }
+    if (LIGHT_COUNT > 2u) { colour += light_term(lights[2], 2u, p, n, v, n_dot_v, s); }
+    if (LIGHT_COUNT > 3u) { colour += light_term(lights[3], 3u, p, n, v, n_dot_v, s); }
+    if (LIGHT_COUNT > 4u) { colour += light_term(lights[4], 4u, p, n, v, n_dot_v, s); }
+    if (LIGHT_COUNT > 5u) { colour += light_term(lights[5], 5u, p, n, v, n_dot_v, s); }
+    if (LIGHT_COUNT > 6u) { colour += light_term(lights[6], 6u, p, n, v, n_dot_v, s); }
+    if (LIGHT_COUNT > 7u) { colour += light_term(lights[7], 7u, p, n, v, n_dot_v, s); }
     return colour;
 }
 
-fn transform(v: VertexIn) -> VertexOut {
+fn modulate(shade: vec3<f32>, uv: vec2<f32>) -> vec4<f32> {
+    var detail = vec3<f32>(1.0);
+    if (DETAIL) {
+        detail = textureSampleLevel(detail_texture, detail_sampler, uv, 0.0).rgb;
+    }
+    return vec4<f32>(shade * detail, 1.0);
+}
+
+// Per-pixel lighting, forward.
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
     var out: VertexOut;
     out.clip = frame.clip_from_world * vec4<f32>(v.position, 1.0);
     out.position_in_world = v.position;
     out.normal_in_world = v.normal;
     out.uv = v.uv;
-    out.shade = vec3<f32>(0.0);
     return out;
 }
 
-fn modulate(shade: vec3<f32>, uv: vec2<f32>) -> vec4<f32> {
-    var detail = vec3<f32>(1.0);
-    if (frame.params.y > 0.5) {
-        detail = textureSampleLevel(detail_texture, detail_sampler, uv, 0.0).rgb;
-    }
-    return vec4<f32>(shade * detail * frame.params.x, 1.0);
-}
-
-// Per-pixel lighting.
-@vertex
-fn vs_main(v: VertexIn) -> VertexOut {
-    return transform(v);
-}
-
+// Uniforms, not flat inputs: a flat input costs a software rasterizer a
+// copy per triangle, which a mesh of small triangles does not repay.
 @fragment
 fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
-    return modulate(phong(in.position_in_world, in.normal_in_world), in.uv);
+    let shade = phong(in.position_in_world, in.normal_in_world, uniform_eye(), uniform_lights());
+    return modulate(shade, in.uv);
 }
 
 // Per-vertex lighting (Gouraud), as fixed-function GL_LIGHTING.
+struct ShadedOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) uv: vec2<f32>,
+    @location(1) shade: vec3<f32>,
+}
+
 @vertex
-fn vs_vertex(v: VertexIn) -> VertexOut {
-    var out = transform(v);
-    out.shade = phong(v.position, v.normal);
+fn vs_vertex(v: VertexIn) -> ShadedOut {
+    var out: ShadedOut;
+    out.clip = frame.clip_from_world * vec4<f32>(v.position, 1.0);
+    out.uv = v.uv;
+    out.shade = phong(v.position, v.normal, uniform_eye(), uniform_lights());
     return out;
 }
 
 @fragment
-fn fs_vertex(in: VertexOut) -> @location(0) vec4<f32> {
+fn fs_vertex(in: ShadedOut) -> @location(0) vec4<f32> {
     return modulate(in.shade, in.uv);
+}
+
+// Deferred lighting, first pass: the interpolated normal's bits and the uv
+// (16-bit fixed point: 1/65535, a sixteenth of a texel of a 4096² texture).
+// uv outside [0, 1] clamps, as the detail sampler does.
+struct SurfaceOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) normal_in_world: vec3<f32>,
+    @location(1) uv: vec2<f32>,
+}
+
+@vertex
+fn vs_surface(v: VertexIn) -> SurfaceOut {
+    var out: SurfaceOut;
+    out.clip = frame.clip_from_world * vec4<f32>(v.position, 1.0);
+    out.normal_in_world = v.normal;
+    out.uv = v.uv;
+    return out;
+}
+
+@fragment
+fn fs_surface(in: SurfaceOut) -> @location(0) vec4<u32> {
+    return vec4<u32>(bitcast<vec3<u32>>(in.normal_in_world), pack2x16unorm(in.uv));
+}
+
+// Deferred lighting, second pass: one triangle over the target at the far
+// plane, drawn where the depth test (greater) finds the mesh in front, so
+// background pixels run no lighting. world_from_clip (x, y, d, 1) is
+// ray + d * depth_axis, with ray linear over the screen.
+struct ScreenOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) ray: vec4<f32>,
+    @location(1) @interpolate(flat) depth_axis: vec4<f32>,
+    @location(2) @interpolate(flat) eye_centre: vec4<f32>,
+    @location(3) @interpolate(flat) eye_ambient: vec4<f32>,
+    @location(4) @interpolate(flat) light0_position: vec4<f32>,
+    @location(5) @interpolate(flat) light0_diffuse: vec4<f32>,
+    @location(6) @interpolate(flat) light0_specular: vec4<f32>,
+    @location(7) @interpolate(flat) light1_position: vec4<f32>,
+    @location(8) @interpolate(flat) light1_diffuse: vec4<f32>,
+    @location(9) @interpolate(flat) light1_specular: vec4<f32>,
+    @location(10) @interpolate(flat) light2_position: vec4<f32>,
+    @location(11) @interpolate(flat) light2_diffuse: vec4<f32>,
+    @location(12) @interpolate(flat) light2_specular: vec4<f32>,
+    @location(13) @interpolate(flat) light3_position: vec4<f32>,
+    @location(14) @interpolate(flat) light3_diffuse: vec4<f32>,
+    @location(15) @interpolate(flat) light3_specular: vec4<f32>,
+    @location(16) @interpolate(flat) light4_position: vec4<f32>,
+    @location(17) @interpolate(flat) light4_diffuse: vec4<f32>,
+    @location(18) @interpolate(flat) light4_specular: vec4<f32>,
+    @location(19) @interpolate(flat) light5_position: vec4<f32>,
+    @location(20) @interpolate(flat) light5_diffuse: vec4<f32>,
+    @location(21) @interpolate(flat) light5_specular: vec4<f32>,
+    @location(22) @interpolate(flat) light6_position: vec4<f32>,
+    @location(23) @interpolate(flat) light6_diffuse: vec4<f32>,
+    @location(24) @interpolate(flat) light6_specular: vec4<f32>,
+    @location(25) @interpolate(flat) light7_position: vec4<f32>,
+    @location(26) @interpolate(flat) light7_diffuse: vec4<f32>,
+    @location(27) @interpolate(flat) light7_specular: vec4<f32>,
+}
+
+@vertex
+fn vs_screen(@builtin(vertex_index) index: u32) -> ScreenOut {
+    let x = f32((index << 1u) & 2u) * 2.0 - 1.0;
+    let y = f32(index & 2u) * 2.0 - 1.0;
+    var out: ScreenOut;
+    out.clip = vec4<f32>(x, y, 1.0, 1.0);
+    out.ray = frame.world_from_clip * vec4<f32>(x, y, 0.0, 1.0);
+    out.depth_axis = frame.world_from_clip[2];
+    out.eye_centre = frame.eye;
+    out.eye_ambient = frame.ambient;
+    out.light0_position = frame.lights[0].position;
+    out.light0_diffuse = frame.lights[0].diffuse;
+    out.light0_specular = frame.lights[0].specular;
+    out.light1_position = frame.lights[1].position;
+    out.light1_diffuse = frame.lights[1].diffuse;
+    out.light1_specular = frame.lights[1].specular;
+    out.light2_position = frame.lights[2].position;
+    out.light2_diffuse = frame.lights[2].diffuse;
+    out.light2_specular = frame.lights[2].specular;
+    out.light3_position = frame.lights[3].position;
+    out.light3_diffuse = frame.lights[3].diffuse;
+    out.light3_specular = frame.lights[3].specular;
+    out.light4_position = frame.lights[4].position;
+    out.light4_diffuse = frame.lights[4].diffuse;
+    out.light4_specular = frame.lights[4].specular;
+    out.light5_position = frame.lights[5].position;
+    out.light5_diffuse = frame.lights[5].diffuse;
+    out.light5_specular = frame.lights[5].specular;
+    out.light6_position = frame.lights[6].position;
+    out.light6_diffuse = frame.lights[6].diffuse;
+    out.light6_specular = frame.lights[6].specular;
+    out.light7_position = frame.lights[7].position;
+    out.light7_diffuse = frame.lights[7].diffuse;
+    out.light7_specular = frame.lights[7].specular;
+    return out;
+}
+
+@fragment
+fn fs_screen(in: ScreenOut) -> @location(0) vec4<f32> {
+    let texel = vec2<i32>(in.clip.xy);
+    let stored = textureLoad(surface, texel, 0);
+    let q = in.ray + textureLoad(surface_depth, texel, 0) * in.depth_axis;
+    let lights = array<LightData, MAX_LIGHTS>(
+        LightData(in.light0_position, in.light0_diffuse, in.light0_specular),
+        LightData(in.light1_position, in.light1_diffuse, in.light1_specular),
+        LightData(in.light2_position, in.light2_diffuse, in.light2_specular),
+        LightData(in.light3_position, in.light3_diffuse, in.light3_specular),
+        LightData(in.light4_position, in.light4_diffuse, in.light4_specular),
+        LightData(in.light5_position, in.light5_diffuse, in.light5_specular),
+        LightData(in.light6_position, in.light6_diffuse, in.light6_specular),
+        LightData(in.light7_position, in.light7_diffuse, in.light7_specular)
+    );
+    let shade = phong(q.xyz / q.w, bitcast<vec3<f32>>(stored.xyz), Eye(in.eye_centre, in.eye_ambient), lights);
+    return modulate(shade, unpack2x16unorm(stored.w));
 }

@@ -126,6 +126,13 @@ impl Camera {
         (self.clip_from_camera(depth) * self.camera_from_world()).as_mat4()
     }
 
+    /// Clip (NDC x, y, depth, 1) back to world, inverted in f64.
+    pub fn world_from_clip(&self, depth: DepthRange) -> Mat4 {
+        (self.clip_from_camera(depth) * self.camera_from_world())
+            .inverse()
+            .as_mat4()
+    }
+
     /// A depth range that holds every point within `radius` of `centre`
     /// (world), with the near plane kept in front of the camera.
     pub fn depth_range_for(&self, centre: Vec3, radius: f32) -> DepthRange {

@@ -197,9 +197,11 @@ fn scene_from_arrays(
 /// A frame's image (when read back) and its plan.
 type RenderResult<'py> = (Option<Bound<'py, PyArray3<f32>>>, Bound<'py, PyDict>);
 
+#[allow(clippy::too_many_arguments)]
 fn frame_options(
     doubling_passes: Option<u32>,
     lighting: &str,
+    shading: &str,
     shadows: bool,
     pcf_radius: u32,
     eyes: bool,
@@ -215,6 +217,17 @@ fn frame_options(
             ))
         }
     };
+    let shading = match shading {
+        "auto" => core::render::Shading::Auto,
+        "forward" => core::render::Shading::Forward,
+        "deferred" => core::render::Shading::Deferred,
+        other => {
+            return Err(input(
+                "shading",
+                format!("expected \"auto\", \"forward\" or \"deferred\", got {other:?}"),
+            ))
+        }
+    };
     const MAX_PCF_RADIUS: u32 = 4;
     if pcf_radius > MAX_PCF_RADIUS {
         return Err(input(
@@ -225,6 +238,7 @@ fn frame_options(
     Ok(core::FrameOptions {
         doubling_passes,
         lighting,
+        shading,
         shadows,
         pcf_radius,
         eyes,
@@ -239,6 +253,7 @@ fn plan_dict<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("doubling_passes", plan.doubling_passes)?;
+    d.set_item("deferred", plan.deferred)?;
     d.set_item("lights", plan.lights.clone())?;
     d.set_item(
         "shadow_layers",
@@ -409,7 +424,7 @@ impl Renderer {
     /// Draws one frame; returns (image or None, plan). The image is
     /// (H, W, 4) float32 when `readback`.
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false, readback=true, cull=false))]
+    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false, readback=true, cull=false, shading="auto"))]
     fn render<'py>(
         &mut self,
         py: Python<'py>,
@@ -429,6 +444,7 @@ impl Renderer {
         force_all_passes: bool,
         readback: bool,
         cull: bool,
+        shading: &str,
     ) -> PyResult<RenderResult<'py>> {
         let (w, h) = self.inner.size();
         let cam = camera(&k, &r, &t, w, h)?;
@@ -436,6 +452,7 @@ impl Renderer {
         let mut options = frame_options(
             doubling_passes,
             lighting,
+            shading,
             shadows,
             pcf_radius,
             eyes,
@@ -467,7 +484,7 @@ impl Renderer {
 
     /// The passes a frame would run, and why (nothing is drawn).
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (mesh, detail, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false))]
+    #[pyo3(signature = (mesh, detail, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false, shading="auto"))]
     fn plan<'py>(
         &self,
         py: Python<'py>,
@@ -482,11 +499,13 @@ impl Renderer {
         pcf_radius: u32,
         eyes: bool,
         force_all_passes: bool,
+        shading: &str,
     ) -> PyResult<Bound<'py, PyDict>> {
         let scene = scene_from_arrays(&lights, &ambient, &material)?;
         let options = frame_options(
             doubling_passes,
             lighting,
+            shading,
             shadows,
             pcf_radius,
             eyes,
@@ -494,7 +513,13 @@ impl Renderer {
         )?;
         let plan = self
             .inner
-            .plan(&mesh.inner, detail.map(|d| &d.inner), &scene, &options)
+            .plan(
+                &mesh.inner,
+                detail.map(|d| &d.inner),
+                None,
+                &scene,
+                &options,
+            )
             .map_err(to_py)?;
         plan_dict(py, &plan)
     }

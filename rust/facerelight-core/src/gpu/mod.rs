@@ -140,7 +140,12 @@ impl GpuContext {
             })?;
         let info = adapter.get_info();
         let features = adapter.features() & optional_features();
-        let limits = wgpu::Limits::default().using_resolution(adapter.limits());
+        let mut limits = wgpu::Limits::default().using_resolution(adapter.limits());
+        // Deferred lighting hands the lights to the fragment stage as flat
+        // inputs: as many as the adapter has.
+        limits.max_inter_stage_shader_variables = limits
+            .max_inter_stage_shader_variables
+            .max(adapter.limits().max_inter_stage_shader_variables);
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("facerelight"),
             required_features: features,

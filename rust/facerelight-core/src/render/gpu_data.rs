@@ -8,26 +8,24 @@ use crate::scene::MAX_LIGHTS;
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub struct LightUniform {
     pub position: [f32; 4],
-    /// w: attenuation distance d0 (0: none).
-    pub ambient: [f32; 4],
+    /// rgb D_l D_m x exposure; w: d0² (attenuation distance d0) or 0.
     pub diffuse: [f32; 4],
+    /// rgb S_l S_m x exposure; w: 0 with an attenuation distance, else 1.
     pub specular: [f32; 4],
-    pub shadow_from_world: [[f32; 4]; 4],
     /// layer (or −1), normal offset (world), PCF radius (texels), texel size (uv).
     pub shadow: [f32; 4],
+    pub shadow_from_world: [[f32; 4]; 4],
 }
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub struct PhongFrame {
     pub clip_from_world: [[f32; 4]; 4],
-    pub camera_centre_in_world: [f32; 4],
-    pub material_ambient: [f32; 4],
-    pub material_diffuse: [f32; 4],
-    pub material_specular: [f32; 4],
-    pub scene_ambient: [f32; 4],
-    pub params: [f32; 4],
-    pub counts: [u32; 4],
+    pub world_from_clip: [[f32; 4]; 4],
+    /// Camera centre, shininess.
+    pub eye: [f32; 4],
+    /// Ambient term x exposure, 0^s.
+    pub ambient: [f32; 4],
     pub lights: [LightUniform; MAX_LIGHTS],
 }
 

@@ -21,7 +21,7 @@ use bytemuck::Zeroable;
 use gpu_data::{pad3, GBufferFrame, GBufferVertex, LightUniform, PhongFrame, Vertex};
 use passes::doubling::DoublingPass;
 use passes::gbuffer::{GBufferPass, MAX_GBUFFER_TRIANGLES, NORMAL_FORMAT, POSITION_FORMAT};
-use passes::phong::PhongPass;
+use passes::phong::{PhongPass, Stage, SCREEN_INTER_STAGE_VARIABLES, SURFACE_FORMAT};
 use passes::shadow::ShadowPass;
 use passes::DEPTH_FORMAT;
 use plan::{FramePlan, PlannedPass, ShadowPlan};
@@ -146,6 +146,19 @@ pub enum Lighting {
     PerVertex,
 }
 
+/// How per-pixel lighting is scheduled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Shading {
+    /// The planner picks (see [`plan::deferred_pays`]).
+    #[default]
+    Auto,
+    /// Lit as the mesh is rasterized: no extra pass, but a software
+    /// rasterizer shades small triangles' pixels several times over.
+    Forward,
+    /// Normal and uv per pixel first, then every covered pixel lit once.
+    Deferred,
+}
+
 /// Per-frame settings that are not the scene.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FrameOptions {
@@ -154,6 +167,8 @@ pub struct FrameOptions {
     /// brightest light on 8-bit targets, none on float targets.
     pub doubling_passes: Option<u32>,
     pub lighting: Lighting,
+    /// Forward or deferred per-pixel lighting (per-vertex is always forward).
+    pub shading: Shading,
     /// Shadow maps for the lights that cast shadows.
     pub shadows: bool,
     /// PCF radius in texels (0: one bilinear comparison tap).
@@ -243,7 +258,8 @@ impl Target {
             width,
             height,
             DEPTH_FORMAT,
-            wgpu::TextureUsages::RENDER_ATTACHMENT,
+            // Read by deferred lighting while bound read-only for its depth test.
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
         );
         Target {
             color_view: color.create_view(&Default::default()),
@@ -271,6 +287,8 @@ pub struct Renderer {
     no_detail: DetailTexture,
     eyes: Option<GpuMesh>,
     eye_bind_group: wgpu::BindGroup,
+    /// Deferred lighting's surface target and its bind group, made on first use.
+    surface: Option<(wgpu::TextureView, wgpu::BindGroup)>,
 }
 
 /// Default shadow-map size, texels per side.
@@ -399,6 +417,7 @@ impl Renderer {
             shadow_keys: [None; MAX_LIGHTS],
             sampler,
             eyes: None,
+            surface: None,
         };
         renderer.ctx.wait("pipeline creation")?;
         Ok(renderer)
@@ -608,10 +627,12 @@ impl Renderer {
     }
 
     /// Which passes a frame of `scene` on `mesh` runs, and why.
+    /// Without a camera the mesh is taken to fill the image.
     pub fn plan(
         &self,
         mesh: &GpuMesh,
         detail: Option<&DetailTexture>,
+        camera: Option<&Camera>,
         scene: &Scene,
         options: &FrameOptions,
     ) -> Result<FramePlan, Error> {
@@ -690,11 +711,58 @@ impl Renderer {
                 layer += 1;
             }
         }
+        let shadowed = shadows.iter().any(|s| s.used);
+        let pixels_per_triangle = plan::pixels_per_triangle(
+            mesh.triangle_count,
+            centre,
+            radius,
+            camera,
+            (self.width * self.height) as f32,
+        );
+        let varyings = self.ctx.device.limits().max_inter_stage_shader_variables;
+        let deferrable = varyings >= SCREEN_INTER_STAGE_VARIABLES;
+        let deferred = options.lighting == Lighting::PerPixel
+            && deferrable
+            && match options.shading {
+                Shading::Forward => false,
+                Shading::Deferred => true,
+                Shading::Auto => plan::deferred_pays(lights.len(), shadowed, pixels_per_triangle),
+            };
+        passes.push(PlannedPass {
+            pass: "surface".into(),
+            runs: deferred,
+            reason: match (deferred, options.lighting, options.shading) {
+                (false, Lighting::PerPixel, Shading::Deferred | Shading::Auto) if !deferrable => {
+                    format!(
+                        "forward lighting: the adapter passes {varyings} values between \
+                         stages, deferred needs {SCREEN_INTER_STAGE_VARIABLES}"
+                    )
+                }
+                (true, _, Shading::Deferred) => "normal and uv per pixel: deferred as asked".into(),
+                (true, _, _) if lights.len() < 2 && !shadowed => format!(
+                    "normal and uv per pixel: the mesh is dense (about {pixels_per_triangle:.0} \
+                     pixels a triangle), forward lighting would shade blocks over again"
+                ),
+                (true, _, _) => format!(
+                    "normal and uv per pixel: {} light(s){} cost more shaded forward",
+                    lights.len(),
+                    if shadowed { " with shadows" } else { "" }
+                ),
+                (false, Lighting::PerVertex, _) => "per-vertex lighting is forward".into(),
+                (false, _, Shading::Forward) => "forward lighting as asked".into(),
+                (false, _, _) => format!(
+                    "{} unshadowed light(s) on about {pixels_per_triangle:.0} pixels a \
+                     triangle: forward lighting is cheaper",
+                    lights.len()
+                ),
+            },
+        });
         passes.push(PlannedPass {
             pass: "lighting".into(),
             runs: true,
             reason: format!(
-                "{} Phong, {} light(s){}{}",
+                "{}{} Phong, {} light(s){}{}",
+                if deferred { "deferred " } else { "" },
                 match options.lighting {
                     Lighting::PerPixel => "per-pixel",
                     Lighting::PerVertex => "per-vertex",
@@ -766,6 +834,7 @@ impl Renderer {
         });
         Ok(FramePlan {
             doubling_passes,
+            deferred,
             lights,
             shadows,
             eyes,
@@ -773,6 +842,9 @@ impl Renderer {
         })
     }
 
+    /// The lighting pass's uniforms. The exposure 2^-n of the doubling
+    /// passes is folded into the ambient and the lights' colours (scaling by
+    /// a power of two is exact).
     #[allow(clippy::too_many_arguments)]
     fn phong_frame(
         &self,
@@ -782,11 +854,18 @@ impl Renderer {
         plan: &FramePlan,
         material: &Material,
         ambient: [f32; 3],
-        has_detail: bool,
         pcf_radius: u32,
     ) -> PhongFrame {
         let depth = camera.depth_range_for(mesh.bounds.centre(), mesh.bounds.radius());
         let m = material;
+        let exposure = (-(plan.doubling_passes as f32)).exp2();
+        let exposed = |a: [f32; 3], b: [f32; 3]| {
+            [
+                a[0] * b[0] * exposure,
+                a[1] * b[1] * exposure,
+                a[2] * b[2] * exposure,
+            ]
+        };
         let mut lights = [LightUniform::zeroed(); MAX_LIGHTS];
         for (slot, &i) in lights.iter_mut().zip(&plan.lights) {
             let light = &scene.lights[i];
@@ -795,12 +874,16 @@ impl Renderer {
                 LightKind::Directional { direction } => pad3(direction, 0.0),
             };
             let shadow = plan.shadows.iter().find(|s| s.light == i && s.used);
-            let times = |a: [f32; 3], b: [f32; 3]| [a[0] * b[0], a[1] * b[1], a[2] * b[2]];
+            // Fall-off x (d0/d)² + y: (d0², 0) with an attenuation distance, else (0, 1).
+            let (x, y) = if light.attenuation_distance > 0.0 {
+                (light.attenuation_distance.powi(2), 0.0)
+            } else {
+                (0.0, 1.0)
+            };
             *slot = LightUniform {
                 position,
-                ambient: pad3([0.0; 3], light.attenuation_distance.max(0.0)),
-                diffuse: pad3(times(light.diffuse, m.diffuse), 0.0),
-                specular: pad3(times(light.specular, m.specular), 0.0),
+                diffuse: pad3(exposed(light.diffuse, m.diffuse), x),
+                specular: pad3(exposed(light.specular, m.specular), y),
                 shadow_from_world: shadow
                     .map_or([[0.0; 4]; 4], |s| s.shadow_from_world.to_cols_array_2d()),
                 shadow: match shadow {
@@ -814,7 +897,6 @@ impl Renderer {
                 },
             };
         }
-        let exposure = (-(plan.doubling_passes as f32)).exp2();
         // A_m (scene ambient + the lights' ambient): constant over the mesh.
         let mut total_ambient = ambient;
         for &i in &plan.lights {
@@ -822,18 +904,15 @@ impl Renderer {
                 *t += a;
             }
         }
-        for (t, am) in total_ambient.iter_mut().zip(m.ambient) {
-            *t *= am;
-        }
         PhongFrame {
             clip_from_world: camera.clip_from_world(depth).to_cols_array_2d(),
-            camera_centre_in_world: pad3(camera.centre().as_vec3().to_array(), 1.0),
-            material_ambient: pad3(m.ambient, 0.0),
-            material_diffuse: pad3(m.diffuse, 0.0),
-            material_specular: pad3(m.specular, m.shininess),
-            scene_ambient: pad3(total_ambient, 0.0),
-            params: [exposure, if has_detail { 1.0 } else { 0.0 }, 0.0, 0.0],
-            counts: [plan.lights.len() as u32, 0, 0, 0],
+            world_from_clip: camera.world_from_clip(depth).to_cols_array_2d(),
+            eye: pad3(camera.centre().as_vec3().to_array(), m.shininess),
+            // 0^s: the specular power where r.v <= 0.
+            ambient: pad3(
+                exposed(total_ambient, m.ambient),
+                if m.shininess == 0.0 { 1.0 } else { 0.0 },
+            ),
             lights,
         }
     }
@@ -850,7 +929,7 @@ impl Renderer {
         options: &FrameOptions,
     ) -> Result<FramePlan, Error> {
         self.check_camera(camera)?;
-        let plan = self.plan(mesh, detail, scene, options)?;
+        let plan = self.plan(mesh, detail, Some(camera), scene, options)?;
         self.ctx.check_lost()?;
         let frame = self.phong_frame(
             mesh,
@@ -859,7 +938,6 @@ impl Renderer {
             &plan,
             &scene.material,
             scene.ambient,
-            detail.is_some(),
             options.pcf_radius,
         );
         self.ctx
@@ -880,7 +958,6 @@ impl Renderer {
                     &plan,
                     &eye_material,
                     [0.0; 3],
-                    false,
                     options.pcf_radius,
                 );
                 // The eyes use the face's depth range: both are in one depth buffer.
@@ -905,11 +982,17 @@ impl Renderer {
                 bytemuck::bytes_of(&sf),
             );
         }
+        let stage = match (options.lighting, plan.deferred) {
+            (Lighting::PerVertex, _) => Stage::PerVertex,
+            (Lighting::PerPixel, false) => Stage::Forward,
+            (Lighting::PerPixel, true) => Stage::Screen,
+        };
         let key = passes::phong::PipelineKey {
-            per_vertex: options.lighting == Lighting::PerVertex,
+            stage,
             lights: plan.lights.len() as u32,
             shadowed: plan.shadows.iter().any(|s| s.used),
             pcf_radius: options.pcf_radius,
+            detail: detail.is_some(),
             additive: false,
             cull_back: mesh.consistent_winding && options.cull_back_faces,
         };
@@ -918,12 +1001,42 @@ impl Renderer {
         let eye_pipeline = plan.eyes.then(|| {
             let eye_key = passes::phong::PipelineKey {
                 additive: true,
-                per_vertex: false,
+                detail: false,
+                stage: Stage::Forward,
                 cull_back: false,
                 ..key
             };
             self.phong.pipeline(device, eye_key)
         });
+        let surface_pipeline = plan.deferred.then(|| {
+            self.phong.pipeline(
+                device,
+                // The surface pass does no lighting.
+                passes::phong::PipelineKey {
+                    stage: Stage::Surface,
+                    lights: 0,
+                    shadowed: false,
+                    pcf_radius: 0,
+                    detail: false,
+                    ..key
+                },
+            )
+        });
+        if plan.deferred && self.surface.is_none() {
+            let view = texture_2d(
+                device,
+                "Renderer::surface",
+                self.width,
+                self.height,
+                SURFACE_FORMAT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+            )
+            .create_view(&Default::default());
+            let group = self
+                .phong
+                .surface_bind_group(device, &view, &self.target.depth_view);
+            self.surface = Some((view, group));
+        }
         let bind_group = &detail.unwrap_or(&self.no_detail).bind_group;
         let mut encoder = self
             .ctx
@@ -953,6 +1066,38 @@ impl Renderer {
             pass.set_index_buffer(mesh.index_buf.slice(..), wgpu::IndexFormat::Uint32);
             pass.draw_indexed(0..mesh.index_count, 0, 0..1);
         }
+        if let (Some(surface_pipeline), Some((surface_view, _))) =
+            (&surface_pipeline, &self.surface)
+        {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("SurfacePass"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: surface_view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &self.target.depth_view,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(surface_pipeline);
+            pass.set_bind_group(0, bind_group, &[]);
+            pass.set_vertex_buffer(0, mesh.vertex_buf.slice(..));
+            pass.set_index_buffer(mesh.index_buf.slice(..), wgpu::IndexFormat::Uint32);
+            pass.draw_indexed(0..mesh.index_count, 0, 0..1);
+        }
         {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("PhongPass"),
@@ -967,7 +1112,9 @@ impl Renderer {
                 })],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                     view: &self.target.depth_view,
-                    depth_ops: Some(wgpu::Operations {
+                    // Deferred: the surface pass's depth, read only (tested
+                    // against and sampled at once).
+                    depth_ops: (!plan.deferred).then_some(wgpu::Operations {
                         load: wgpu::LoadOp::Clear(1.0),
                         store: wgpu::StoreOp::Discard,
                     }),
@@ -979,9 +1126,17 @@ impl Renderer {
             });
             pass.set_pipeline(&face_pipeline);
             pass.set_bind_group(0, bind_group, &[]);
-            pass.set_vertex_buffer(0, mesh.vertex_buf.slice(..));
-            pass.set_index_buffer(mesh.index_buf.slice(..), wgpu::IndexFormat::Uint32);
-            pass.draw_indexed(0..mesh.index_count, 0, 0..1);
+            match &self.surface {
+                Some((_, surface_group)) if plan.deferred => {
+                    pass.set_bind_group(1, surface_group, &[]);
+                    pass.draw(0..3, 0..1);
+                }
+                _ => {
+                    pass.set_vertex_buffer(0, mesh.vertex_buf.slice(..));
+                    pass.set_index_buffer(mesh.index_buf.slice(..), wgpu::IndexFormat::Uint32);
+                    pass.draw_indexed(0..mesh.index_count, 0, 0..1);
+                }
+            }
             if let (Some(eye_pipeline), Some(eyes)) = (&eye_pipeline, &self.eyes) {
                 pass.set_pipeline(eye_pipeline);
                 pass.set_bind_group(0, &self.eye_bind_group, &[]);

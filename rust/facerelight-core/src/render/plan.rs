@@ -8,6 +8,7 @@
 
 use glam::{Mat4, Vec3};
 
+use crate::camera::Camera;
 use crate::scene::{Light, LightKind, Material, Scene};
 
 /// Why a pass runs or is skipped, for `plan()` and `--explain`.
@@ -39,6 +40,8 @@ pub struct ShadowPlan {
 #[derive(Debug, Clone, PartialEq)]
 pub struct FramePlan {
     pub doubling_passes: u32,
+    /// Per-pixel lighting deferred: a surface pass, then each covered pixel lit once.
+    pub deferred: bool,
     /// Indices of the lights drawn (the others add nothing).
     pub lights: Vec<usize>,
     pub shadows: Vec<ShadowPlan>,
@@ -82,6 +85,41 @@ pub fn scene_bound(scene: &Scene, lights: &[usize]) -> f32 {
             .iter()
             .map(|&i| light_bound(&scene.lights[i], &scene.material))
             .sum::<f32>()
+}
+
+/// Below this many pixels per front-facing triangle a mesh counts as dense.
+/// Measured on lavapipe with one unshadowed light: the 1,150-triangle face
+/// (about 350 pixels a triangle) lights faster forward, the 12,228-triangle
+/// one (about 30) deferred.
+pub const DENSE_PIXELS_PER_TRIANGLE: f32 = 100.0;
+
+/// Whether deferred per-pixel lighting is cheaper than forward. Forward
+/// lighting shades every 4x4 block a triangle touches, several times a
+/// pixel's worth on a dense mesh, and pays per light and shadow map for
+/// each; deferred adds a surface pass, then lights each covered pixel once.
+pub fn deferred_pays(lights: usize, shadowed: bool, pixels_per_triangle: f32) -> bool {
+    lights >= 2 || shadowed || pixels_per_triangle < DENSE_PIXELS_PER_TRIANGLE
+}
+
+/// Pixels per front-facing triangle: the bounding sphere's image, at most
+/// the `image_pixels` (all of them without a camera), over half the triangles.
+pub fn pixels_per_triangle(
+    triangles: usize,
+    centre: Vec3,
+    radius: f32,
+    camera: Option<&Camera>,
+    image_pixels: f32,
+) -> f32 {
+    let covered = camera.map_or(image_pixels, |c| {
+        let z = (c.camera_from_world() * centre.as_dvec3().extend(1.0)).z as f32;
+        if z <= radius {
+            return image_pixels; // the camera is inside the bounds
+        }
+        let focal = c.k[0][0].max(c.k[1][1]) as f32;
+        let r_px = focal * radius / (z * z - radius * radius).sqrt();
+        std::f32::consts::PI * r_px * r_px
+    });
+    covered.min(image_pixels) / (triangles as f32 / 2.0).max(1.0)
 }
 
 /// Fewest n with `brightest <= 2^n`, at most `max`.

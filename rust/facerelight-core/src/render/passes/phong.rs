@@ -7,13 +7,36 @@ use std::mem::size_of;
 use super::{depth_state, shader, uniform_buffer, uniform_entry};
 use crate::render::gpu_data::{PhongFrame, Vertex};
 
+/// Which entry points of `phong.wgsl` a pipeline runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// Per-pixel lighting as the mesh is rasterized.
+    Forward,
+    /// Per-vertex lighting (Gouraud).
+    PerVertex,
+    /// Deferred lighting's first pass: normal and uv per pixel.
+    Surface,
+    /// Deferred lighting's second pass: one triangle over the target.
+    Screen,
+}
+
+/// The format of the deferred surface target: the normal's f32 bits and
+/// the uv as two 16-bit fixed-point values, stored exactly.
+pub const SURFACE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
+
+/// Inter-stage variables of the deferred lighting pass (`ScreenOut` in
+/// `phong.wgsl`): the ray, the depth axis, the eye and 3 per light.
+pub const SCREEN_INTER_STAGE_VARIABLES: u32 = 4 + 3 * crate::scene::MAX_LIGHTS as u32;
+
 /// What a lighting pipeline is specialised to (WGSL override constants).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct PipelineKey {
-    pub per_vertex: bool,
+    pub stage: Stage,
     pub lights: u32,
     pub shadowed: bool,
     pub pcf_radius: u32,
+    /// A detail texture modulates the colour.
+    pub detail: bool,
     /// The eye-highlight variant: added on top, depth not written.
     pub additive: bool,
     /// Cull back faces: only for meshes whose winding agrees with their
@@ -24,6 +47,9 @@ pub struct PipelineKey {
 pub struct PhongPass {
     module: wgpu::ShaderModule,
     layout: wgpu::PipelineLayout,
+    /// Group 0 and the deferred surface (group 1).
+    screen_layout: wgpu::PipelineLayout,
+    pub surface_bind_group_layout: wgpu::BindGroupLayout,
     target: wgpu::TextureFormat,
     pipelines: HashMap<PipelineKey, wgpu::RenderPipeline>,
     pub bind_group_layout: wgpu::BindGroupLayout,
@@ -99,11 +125,44 @@ impl PhongPass {
             bind_group_layouts: &[Some(&bind_group_layout)],
             immediate_size: 0,
         });
+        let surface_bind_group_layout =
+            device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("PhongPass::surface_bind_group_layout"),
+                entries: &[
+                    wgpu::BindGroupLayoutEntry {
+                        binding: 0,
+                        visibility: wgpu::ShaderStages::FRAGMENT,
+                        ty: wgpu::BindingType::Texture {
+                            sample_type: wgpu::TextureSampleType::Uint,
+                            view_dimension: wgpu::TextureViewDimension::D2,
+                            multisampled: false,
+                        },
+                        count: None,
+                    },
+                    wgpu::BindGroupLayoutEntry {
+                        binding: 1,
+                        visibility: wgpu::ShaderStages::FRAGMENT,
+                        ty: wgpu::BindingType::Texture {
+                            sample_type: wgpu::TextureSampleType::Depth,
+                            view_dimension: wgpu::TextureViewDimension::D2,
+                            multisampled: false,
+                        },
+                        count: None,
+                    },
+                ],
+            });
+        let screen_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("PhongPass::screen_pipeline_layout"),
+            bind_group_layouts: &[Some(&bind_group_layout), Some(&surface_bind_group_layout)],
+            immediate_size: 0,
+        });
         let uniform_buf = uniform_buffer::<PhongFrame>(device, "PhongPass::uniform_buf");
         let eye_uniform_buf = uniform_buffer::<PhongFrame>(device, "PhongPass::eye_uniform_buf");
         PhongPass {
             module,
             layout,
+            screen_layout,
+            surface_bind_group_layout,
             target,
             pipelines: HashMap::new(),
             bind_group_layout,
@@ -121,29 +180,46 @@ impl PhongPass {
             ("LIGHT_COUNT", f64::from(key.lights)),
             ("SHADOWED", if key.shadowed { 1.0 } else { 0.0 }),
             ("PCF_RADIUS", f64::from(key.pcf_radius)),
+            ("DETAIL", if key.detail { 1.0 } else { 0.0 }),
         ];
         let options = wgpu::PipelineCompilationOptions {
             constants: &constants,
             zero_initialize_workgroup_memory: false,
         };
-        let (vs, fs) = if key.per_vertex {
-            ("vs_vertex", "fs_vertex")
-        } else {
-            ("vs_main", "fs_main")
+        let (vs, fs) = match key.stage {
+            Stage::Forward => ("vs_main", "fs_main"),
+            Stage::PerVertex => ("vs_vertex", "fs_vertex"),
+            Stage::Surface => ("vs_surface", "fs_surface"),
+            Stage::Screen => ("vs_screen", "fs_screen"),
         };
-        let depth_write = !key.additive;
+        let vertex_buffers = [Some(wgpu::VertexBufferLayout {
+            array_stride: size_of::<Vertex>() as u64,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &VERTEX_ATTRIBUTES,
+        })];
+        let (depth_write, depth_compare) = match key.stage {
+            // Over the mesh's own depth: only where it is in front of the far plane.
+            Stage::Screen => (false, wgpu::CompareFunction::Greater),
+            _ if key.additive => (false, wgpu::CompareFunction::LessEqual),
+            _ => (true, wgpu::CompareFunction::Less),
+        };
+        let (format, layout) = match key.stage {
+            Stage::Surface => (SURFACE_FORMAT, &self.layout),
+            Stage::Screen => (self.target, &self.screen_layout),
+            _ => (self.target, &self.layout),
+        };
         let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("PhongPass::pipeline"),
-            layout: Some(&self.layout),
+            layout: Some(layout),
             vertex: wgpu::VertexState {
                 module: &self.module,
                 entry_point: Some(vs),
                 compilation_options: options.clone(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: size_of::<Vertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &VERTEX_ATTRIBUTES,
-                })],
+                buffers: if key.stage == Stage::Screen {
+                    &[]
+                } else {
+                    &vertex_buffers
+                },
             },
             primitive: wgpu::PrimitiveState {
                 topology: wgpu::PrimitiveTopology::TriangleList,
@@ -151,22 +227,14 @@ impl PhongPass {
                 cull_mode: key.cull_back.then_some(wgpu::Face::Back),
                 ..Default::default()
             },
-            depth_stencil: Some(depth_state(
-                depth_write,
-                if depth_write {
-                    wgpu::CompareFunction::Less
-                } else {
-                    wgpu::CompareFunction::LessEqual
-                },
-                Default::default(),
-            )),
+            depth_stencil: Some(depth_state(depth_write, depth_compare, Default::default())),
             multisample: Default::default(),
             fragment: Some(wgpu::FragmentState {
                 module: &self.module,
                 entry_point: Some(fs),
                 compilation_options: options,
                 targets: &[Some(wgpu::ColorTargetState {
-                    format: self.target,
+                    format,
                     blend: key.additive.then_some(ADDITIVE_BLEND),
                     write_mask: wgpu::ColorWrites::ALL,
                 })],
@@ -211,6 +279,31 @@ impl PhongPass {
                 wgpu::BindGroupEntry {
                     binding: 4,
                     resource: wgpu::BindingResource::Sampler(shadow_sampler),
+                },
+            ],
+        })
+    }
+}
+
+impl PhongPass {
+    /// The deferred pass's group 1: the surface target and the depth buffer.
+    pub fn surface_bind_group(
+        &self,
+        device: &wgpu::Device,
+        surface: &wgpu::TextureView,
+        depth: &wgpu::TextureView,
+    ) -> wgpu::BindGroup {
+        device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("PhongPass::surface_bind_group"),
+            layout: &self.surface_bind_group_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::TextureView(surface),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(depth),
                 },
             ],
         })
