@@ -232,19 +232,23 @@ def test_planner_defers_dense_meshes_and_many_lights(face, photo_camera, rendere
         why = dict((name, w) for name, _, w in r.last_plan["passes"])["surface"]
         return r.last_plan["deferred"], why
 
-    dense, why = deferred(face, one)
-    assert dense and "dense" in why
-    coarse, why = deferred(simple, one)
-    assert not coarse and "forward lighting is cheaper" in why
-    assert deferred(simple, two)[0]
-    assert deferred(simple, one, shadows=True)[0]
+    # One unshadowed light: forward on any mesh.
+    single, why = deferred(face, one)
+    assert not single and "forward lighting is cheaper" in why
+    # Two on the dense face defer; the coarse one waits for five.
+    dense, why = deferred(face, two)
+    assert dense and "pixels a triangle" in why
+    assert not deferred(simple, two)[0]
+    assert deferred(simple, [fr.Light(position=(x, 0.0, 2400.0)) for x in range(5)])[0]
+    shadowed, why = deferred(simple, one, shadows=True)
+    assert shadowed and "shadow maps" in why
     assert not deferred(face, two, shading="forward")[0]
     assert deferred(simple, one, shading="deferred")[0]
     vertex, why = deferred(face, two, lighting="vertex")
     assert not vertex and "per-vertex" in why
     # Without a camera the mesh is taken to fill the image.
-    assert r.plan(face, one, SKIN)["deferred"]
-    assert not r.plan(simple, one, SKIN)["deferred"]
+    assert r.plan(face, two, SKIN)["deferred"]
+    assert not r.plan(simple, two, SKIN)["deferred"]
 
 
 def test_shading_must_be_known(face, photo_camera, renderer):

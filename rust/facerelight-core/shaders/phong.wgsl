@@ -112,6 +112,12 @@ struct VertexOut {
     @location(0) position_in_world: vec3<f32>,
     @location(1) normal_in_world: vec3<f32>,
     @location(2) uv: vec2<f32>,
+    // The eye and the first light (see fs_main).
+    @location(3) @interpolate(flat) eye_centre: vec4<f32>,
+    @location(4) @interpolate(flat) eye_ambient: vec4<f32>,
+    @location(5) @interpolate(flat) light0_position: vec4<f32>,
+    @location(6) @interpolate(flat) light0_diffuse: vec4<f32>,
+    @location(7) @interpolate(flat) light0_specular: vec4<f32>,
 }
 
 // (r.v)^s for r.v clamped at 0, with 0^0 = 1 and no NaN or infinity for
@@ -209,14 +215,22 @@ fn vs_main(v: VertexIn) -> VertexOut {
     out.position_in_world = v.position;
     out.normal_in_world = v.normal;
     out.uv = v.uv;
+    out.eye_centre = frame.eye;
+    out.eye_ambient = frame.ambient;
+    out.light0_position = frame.lights[0].position;
+    out.light0_diffuse = frame.lights[0].diffuse;
+    out.light0_specular = frame.lights[0].specular;
     return out;
 }
 
-// Uniforms, not flat inputs: a flat input costs a software rasterizer a
-// copy per triangle, which a mesh of small triangles does not repay.
+// The eye and the first light arrive as flat inputs (see Eye), the other
+// lights as uniforms: each flat input costs a software rasterizer a copy
+// per triangle, which only the first light repays on every mesh.
 @fragment
 fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
-    let shade = phong(in.position_in_world, in.normal_in_world, uniform_eye(), uniform_lights());
+    var lights = uniform_lights();
+    lights[0] = LightData(in.light0_position, in.light0_diffuse, in.light0_specular);
+    let shade = phong(in.position_in_world, in.normal_in_world, Eye(in.eye_centre, in.eye_ambient), lights);
     return modulate(shade, in.uv);
 }
 

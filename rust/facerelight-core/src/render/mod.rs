@@ -483,7 +483,15 @@ impl Renderer {
             .step_by(step)
             .map(|i| (mesh.positions[i], mesh.normals[i]))
             .collect();
-        let mut gpu = self.upload_vertices(&vertices, &mesh.indices, mesh.bounds(), samples)?;
+        // Triangles reordered for the post-transform vertex cache: every
+        // pass that draws the mesh (surface, lighting, shadow maps) runs the
+        // vertex stage fewer times. The G-buffer keeps the mesh's order.
+        let flat: Vec<u32> = mesh.indices.iter().flatten().copied().collect();
+        let ordered: Vec<[u32; 3]> = meshopt::optimize_vertex_cache(&flat, vertices.len())
+            .chunks_exact(3)
+            .map(|t| [t[0], t[1], t[2]])
+            .collect();
+        let mut gpu = self.upload_vertices(&vertices, &ordered, mesh.bounds(), samples)?;
         gpu.consistent_winding = winding_agrees(mesh);
         Ok(gpu)
     }
@@ -739,14 +747,15 @@ impl Renderer {
                     )
                 }
                 (true, _, Shading::Deferred) => "normal and uv per pixel: deferred as asked".into(),
-                (true, _, _) if lights.len() < 2 && !shadowed => format!(
-                    "normal and uv per pixel: the mesh is dense (about {pixels_per_triangle:.0} \
-                     pixels a triangle), forward lighting would shade blocks over again"
+                (true, _, _) if shadowed => format!(
+                    "normal and uv per pixel: {} light(s) with shadow maps, each \
+                     looked up once a pixel",
+                    lights.len()
                 ),
                 (true, _, _) => format!(
-                    "normal and uv per pixel: {} light(s){} cost more shaded forward",
-                    lights.len(),
-                    if shadowed { " with shadows" } else { "" }
+                    "normal and uv per pixel: {} lights on about {pixels_per_triangle:.0} \
+                     pixels a triangle cost more lit forward",
+                    lights.len()
                 ),
                 (false, Lighting::PerVertex, _) => "per-vertex lighting is forward".into(),
                 (false, _, Shading::Forward) => "forward lighting as asked".into(),
@@ -1178,14 +1187,23 @@ impl Renderer {
             .staging
             .record_copy(&mut encoder, &self.target.color);
         self.ctx.queue.submit([encoder.finish()]);
-        let bytes = self.target.staging.read(&self.ctx)?;
-        let data: Vec<f32> = match self.format {
-            TargetFormat::Rgba8 => bytes.iter().map(|&b| f32::from(b) / 255.0).collect(),
-            TargetFormat::Rgba16Float => bytes
-                .chunks_exact(2)
-                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
-                .collect(),
-        };
+        let staging = &self.target.staging;
+        let mut data: Vec<f32> = Vec::with_capacity((staging.width * staging.height * 4) as usize);
+        match self.format {
+            TargetFormat::Rgba8 => {
+                // b / 255 for every byte value, looked up rather than divided.
+                let unorm: [f32; 256] = std::array::from_fn(|b| b as f32 / 255.0);
+                staging.read_rows(&self.ctx, |row| {
+                    data.extend(row.iter().map(|&b| unorm[usize::from(b)]));
+                })?;
+            }
+            TargetFormat::Rgba16Float => staging.read_rows(&self.ctx, |row| {
+                data.extend(
+                    row.chunks_exact(2)
+                        .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()),
+                );
+            })?,
+        }
         Ok(Image {
             width: self.width,
             height: self.height,

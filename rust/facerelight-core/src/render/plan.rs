@@ -88,17 +88,23 @@ pub fn scene_bound(scene: &Scene, lights: &[usize]) -> f32 {
 }
 
 /// Below this many pixels per front-facing triangle a mesh counts as dense.
-/// Measured on lavapipe with one unshadowed light: the 1,150-triangle face
-/// (about 350 pixels a triangle) lights faster forward, the 12,228-triangle
-/// one (about 30) deferred.
 pub const DENSE_PIXELS_PER_TRIANGLE: f32 = 100.0;
+/// From this many lights deferred lighting pays on any mesh.
+pub const MANY_LIGHTS: usize = 5;
 
 /// Whether deferred per-pixel lighting is cheaper than forward. Forward
 /// lighting shades every 4x4 block a triangle touches, several times a
-/// pixel's worth on a dense mesh, and pays per light and shadow map for
-/// each; deferred adds a surface pass, then lights each covered pixel once.
+/// pixel's worth on a dense mesh, and on lavapipe every light after the
+/// first (and every shadow map) costs uniform loads per block; deferred
+/// adds a surface pass, then lights each covered pixel once. Measured on
+/// lavapipe at 512x512: one unshadowed light is as fast or faster forward
+/// on every mesh; two are faster deferred on the 12,228-triangle face
+/// (about 30 pixels a triangle) but forward on the 1,150-triangle one
+/// (about 350), which defers from five.
 pub fn deferred_pays(lights: usize, shadowed: bool, pixels_per_triangle: f32) -> bool {
-    lights >= 2 || shadowed || pixels_per_triangle < DENSE_PIXELS_PER_TRIANGLE
+    shadowed
+        || lights >= MANY_LIGHTS
+        || (lights >= 2 && pixels_per_triangle < DENSE_PIXELS_PER_TRIANGLE)
 }
 
 /// Pixels per front-facing triangle: the bounding sphere's image, at most

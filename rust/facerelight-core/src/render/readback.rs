@@ -62,6 +62,16 @@ impl Staging {
     /// Maps the buffer (after the copy was submitted) and returns the rows
     /// without padding. Times out instead of hanging.
     pub fn read(&self, ctx: &GpuContext) -> Result<Vec<u8>, GpuError> {
+        let row = (self.width * self.bytes_per_pixel) as usize;
+        let mut out = Vec::with_capacity(row * self.height as usize);
+        self.read_rows(ctx, |bytes| out.extend_from_slice(bytes))?;
+        Ok(out)
+    }
+
+    /// Maps the buffer (after the copy was submitted) and hands each row,
+    /// without padding, to `row`: the caller converts straight from the
+    /// mapped memory. Times out instead of hanging.
+    pub fn read_rows(&self, ctx: &GpuContext, mut row: impl FnMut(&[u8])) -> Result<(), GpuError> {
         let slice = self.buffer.slice(..);
         let (tx, rx) = mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
@@ -79,8 +89,7 @@ impl Staging {
                 })
             }
         }
-        let row = (self.width * self.bytes_per_pixel) as usize;
-        let mut out = Vec::with_capacity(row * self.height as usize);
+        let len = (self.width * self.bytes_per_pixel) as usize;
         {
             let data = slice
                 .get_mapped_range()
@@ -89,10 +98,10 @@ impl Staging {
                 .chunks(self.padded_row as usize)
                 .take(self.height as usize)
             {
-                out.extend_from_slice(&chunk[..row]);
+                row(&chunk[..len]);
             }
         }
         self.buffer.unmap();
-        Ok(out)
+        Ok(())
     }
 }
