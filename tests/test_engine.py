@@ -4,6 +4,8 @@ forced on)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -240,6 +242,12 @@ def test_planner_defers_dense_meshes_and_many_lights(face, photo_camera, rendere
     assert dense and "pixels a triangle" in why
     assert not deferred(simple, two)[0]
     assert deferred(simple, [fr.Light(position=(x, 0.0, 2400.0)) for x in range(5)])[0]
+    # Seen from far away, the dense face is a few pixels a triangle: one
+    # light defers too.
+    far = dataclasses.replace(cam, K=cam.K * np.array([[0.25], [0.25], [1.0]]))
+    far = dataclasses.replace(far, K=far.K + np.array([[0, 0, 192], [0, 0, 192], [0, 0, 0]]))
+    r.render(face, far, one, SKIN, readback=False)
+    assert r.last_plan["deferred"]
     shadowed, why = deferred(simple, one, shadows=True)
     assert shadowed and "shadow maps" in why
     assert not deferred(face, two, shading="forward")[0]

@@ -753,7 +753,7 @@ impl Renderer {
                     lights.len()
                 ),
                 (true, _, _) => format!(
-                    "normal and uv per pixel: {} lights on about {pixels_per_triangle:.0} \
+                    "normal and uv per pixel: {} light(s) on about {pixels_per_triangle:.0} \
                      pixels a triangle cost more lit forward",
                     lights.len()
                 ),

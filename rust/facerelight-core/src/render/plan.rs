@@ -89,6 +89,8 @@ pub fn scene_bound(scene: &Scene, lights: &[usize]) -> f32 {
 
 /// Below this many pixels per front-facing triangle a mesh counts as dense.
 pub const DENSE_PIXELS_PER_TRIANGLE: f32 = 100.0;
+/// Below this many, even one light is cheaper deferred.
+pub const VERY_DENSE_PIXELS_PER_TRIANGLE: f32 = 10.0;
 /// From this many lights deferred lighting pays on any mesh.
 pub const MANY_LIGHTS: usize = 5;
 
@@ -97,14 +99,16 @@ pub const MANY_LIGHTS: usize = 5;
 /// pixel's worth on a dense mesh, and on lavapipe every light after the
 /// first (and every shadow map) costs uniform loads per block; deferred
 /// adds a surface pass, then lights each covered pixel once. Measured on
-/// lavapipe at 512x512: one unshadowed light is as fast or faster forward
-/// on every mesh; two are faster deferred on the 12,228-triangle face
-/// (about 30 pixels a triangle) but forward on the 1,150-triangle one
-/// (about 350), which defers from five.
+/// lavapipe at 512x512 with one unshadowed light: forward is faster on the
+/// 1,150-triangle face (about 450 pixels a triangle), as fast on the
+/// 12,228-triangle one (about 40) and slower on the 106,111-triangle head
+/// (about 3); two lights are faster deferred on the 12,228-triangle face
+/// but forward on the 1,150-triangle one, which defers from five.
 pub fn deferred_pays(lights: usize, shadowed: bool, pixels_per_triangle: f32) -> bool {
     shadowed
         || lights >= MANY_LIGHTS
         || (lights >= 2 && pixels_per_triangle < DENSE_PIXELS_PER_TRIANGLE)
+        || (lights >= 1 && pixels_per_triangle < VERY_DENSE_PIXELS_PER_TRIANGLE)
 }
 
 /// Pixels per front-facing triangle: the bounding sphere's image, at most
