@@ -79,6 +79,7 @@ def bench(
     lighting: str = "pixel",
     pcf_radius: int = 0,
     warmup: int = 5,
+    shading: str = "auto",
 ) -> dict[str, Any]:
     r = Renderer(size=size, target=target)
     cam = camera.resized(*size) if camera.size != size else camera
@@ -92,6 +93,7 @@ def bench(
         eyes=eyes is not None,
         lighting=lighting,
         pcf_radius=pcf_radius,
+        shading=shading,
     )
 
     def frame_lights(i: int) -> list[Light]:

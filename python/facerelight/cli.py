@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .errors import FaceRelightError
+from .render import SHADING
 
 __all__ = ["main"]
 
@@ -93,6 +94,7 @@ def cmd_render(args: argparse.Namespace) -> int:
             renderer=r,
             preset=args.preset,
             eyes=not args.no_eyes,
+            shading=args.shading,
         )
     else:
         r = Renderer(size=cam.size, target=args.target)
@@ -105,6 +107,7 @@ def cmd_render(args: argparse.Namespace) -> int:
             shadows=not args.no_shadows,
             eyes=not args.no_eyes,
             lighting=args.lighting,
+            shading=args.shading,
         )
     if args.explain and r.last_plan:
         print(r.last_plan["explain"])
@@ -193,6 +196,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         moving_lights=args.moving_lights,
         lighting=args.lighting,
         pcf_radius=args.pcf,
+        shading=args.shading,
     )
     if args.json:
         print(json.dumps(result, indent=1))
@@ -256,6 +260,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-shadows", action="store_true", help="no cast shadows")
     r.add_argument("--no-eyes", action="store_true", help="no eye highlights")
     r.add_argument("--lighting", choices=("pixel", "vertex"), default="pixel")
+    r.add_argument(
+        "--shading",
+        choices=SHADING,
+        default="auto",
+        help="per-pixel lighting forward, deferred or as the planner picks",
+    )
     r.add_argument("--explain", action="store_true", help="print the passes the frame ran and why")
     r.add_argument(
         "--target",
@@ -293,6 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--eyes", action="store_true", help="eye highlights (asset with eyes)")
     b.add_argument("--pcf", type=int, default=0, help="PCF radius in texels")
     b.add_argument("--lighting", choices=("pixel", "vertex"), default="pixel")
+    b.add_argument("--shading", choices=SHADING, default="auto")
     b.add_argument("--simplify", type=int, help="simplify the mesh to about N triangles first")
     b.add_argument("--frames", type=int, default=200)
     b.add_argument("--size", type=_size, help="WxH (default 512x512)")

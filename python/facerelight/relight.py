@@ -74,13 +74,16 @@ def relight(
     eyes: bool = True,
     lighting: str = "pixel",
     preset: str | None = None,
+    shading: str = "auto",
 ) -> NDArray[np.float32]:
     """Renders `face` under `lights` (flash units). `ambient` defaults to the
     room's ambient light measured at acquisition; ``None`` removes it.
     Cast shadows, eye highlights (when the face has eyes) and the fewest
     doubling passes are on unless turned off. A `preset` (``fast``,
     ``balanced``, ``accurate``) sets target, lighting, shadows, shadow-map
-    size, PCF and mesh resolution instead."""
+    size, PCF and mesh resolution instead. `shading` (``auto``, ``forward``,
+    ``deferred``) schedules per-pixel lighting; ``auto`` lets the frame
+    planner pick the cheaper."""
     if preset is not None:
         from .presets import preset as get_preset
 
@@ -123,6 +126,7 @@ def relight(
         pcf_radius=pcf_radius,
         eyes=eyes and bool(face.eyes),
         lighting=lighting,
+        shading=shading,
     )
     assert out is not None
     return out
