@@ -49,6 +49,25 @@ pub(crate) fn uniform_entry(
     }
 }
 
+/// The layout entry of a (non-multisampled) texture at `binding`.
+pub(crate) fn texture_entry(
+    binding: u32,
+    visibility: wgpu::ShaderStages,
+    sample_type: wgpu::TextureSampleType,
+    view_dimension: wgpu::TextureViewDimension,
+) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility,
+        ty: wgpu::BindingType::Texture {
+            sample_type,
+            view_dimension,
+            multisampled: false,
+        },
+        count: None,
+    }
+}
+
 /// A uniform buffer for one `T`, written with `queue.write_buffer`.
 pub(crate) fn uniform_buffer<T>(device: &wgpu::Device, label: &'static str) -> wgpu::Buffer {
     device.create_buffer(&wgpu::BufferDescriptor {
