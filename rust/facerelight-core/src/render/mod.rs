@@ -242,6 +242,37 @@ fn check_size(ctx: &GpuContext, arg: &str, width: u32, height: u32) -> Result<()
     Ok(())
 }
 
+/// A render pass onto `color`, cleared to transparent and stored, with
+/// `depth` attached: `depth_ops` as given, `None` for read only.
+fn begin_cleared_pass<'e>(
+    encoder: &'e mut wgpu::CommandEncoder,
+    label: &'static str,
+    color: &wgpu::TextureView,
+    depth: &wgpu::TextureView,
+    depth_ops: Option<wgpu::Operations<f32>>,
+) -> wgpu::RenderPass<'e> {
+    encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some(label),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view: color,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                store: wgpu::StoreOp::Store,
+            },
+        })],
+        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+            view: depth,
+            depth_ops,
+            stencil_ops: None,
+        }),
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    })
+}
+
 impl Target {
     fn new(ctx: &GpuContext, width: u32, height: u32, format: TargetFormat) -> Self {
         let color = texture_2d(
@@ -1078,29 +1109,16 @@ impl Renderer {
         if let (Some(surface_pipeline), Some((surface_view, _))) =
             (&surface_pipeline, &self.surface)
         {
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("SurfacePass"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: surface_view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &self.target.depth_view,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
-                        store: wgpu::StoreOp::Store,
-                    }),
-                    stencil_ops: None,
+            let mut pass = begin_cleared_pass(
+                &mut encoder,
+                "SurfacePass",
+                surface_view,
+                &self.target.depth_view,
+                Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(1.0),
+                    store: wgpu::StoreOp::Store,
                 }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
+            );
             pass.set_pipeline(surface_pipeline);
             pass.set_bind_group(0, bind_group, &[]);
             pass.set_vertex_buffer(0, mesh.vertex_buf.slice(..));
@@ -1108,31 +1126,18 @@ impl Renderer {
             pass.draw_indexed(0..mesh.index_count, 0, 0..1);
         }
         {
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("PhongPass"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &self.target.color_view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &self.target.depth_view,
-                    // Deferred: the surface pass's depth, read only (tested
-                    // against and sampled at once).
-                    depth_ops: (!plan.deferred).then_some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
-                        store: wgpu::StoreOp::Discard,
-                    }),
-                    stencil_ops: None,
+            let mut pass = begin_cleared_pass(
+                &mut encoder,
+                "PhongPass",
+                &self.target.color_view,
+                &self.target.depth_view,
+                // Deferred: the surface pass's depth, read only (tested
+                // against and sampled at once).
+                (!plan.deferred).then_some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(1.0),
+                    store: wgpu::StoreOp::Discard,
                 }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
+            );
             pass.set_pipeline(&face_pipeline);
             pass.set_bind_group(0, bind_group, &[]);
             match &self.surface {
