@@ -121,16 +121,18 @@ impl Camera {
         DMat4::from_cols(row_x, row_y, row_z, row_w).transpose()
     }
 
+    fn clip_from_world_f64(&self, depth: DepthRange) -> DMat4 {
+        self.clip_from_camera(depth) * self.camera_from_world()
+    }
+
     /// World to clip, computed in f64 and rounded once.
     pub fn clip_from_world(&self, depth: DepthRange) -> Mat4 {
-        (self.clip_from_camera(depth) * self.camera_from_world()).as_mat4()
+        self.clip_from_world_f64(depth).as_mat4()
     }
 
     /// Clip (NDC x, y, depth, 1) back to world, inverted in f64.
     pub fn world_from_clip(&self, depth: DepthRange) -> Mat4 {
-        (self.clip_from_camera(depth) * self.camera_from_world())
-            .inverse()
-            .as_mat4()
+        self.clip_from_world_f64(depth).inverse().as_mat4()
     }
 
     /// A depth range that holds every point within `radius` of `centre`
