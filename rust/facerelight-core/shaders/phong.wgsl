@@ -68,9 +68,10 @@ struct Frame {
 @group(1) @binding(0) var surface: texture_2d<u32>;
 @group(1) @binding(1) var surface_depth: texture_depth_2d;
 
-// What lighting reads of the frame. The deferred pass hands it to the
-// fragment stage as flat inputs, which a software rasterizer reads once per
-// triangle instead of loading uniforms once per block of pixels.
+// What lighting reads of the frame. The deferred pass hands the eye and
+// every light to the fragment stage as flat inputs, the forward pass the eye
+// and the first light: a software rasterizer reads a flat input once per
+// triangle instead of loading a uniform once per block of pixels.
 struct Eye {
     // xyz: camera centre; w: shininess.
     centre: vec4<f32>,
@@ -118,6 +119,10 @@ struct VertexOut {
     @location(5) @interpolate(flat) light0_position: vec4<f32>,
     @location(6) @interpolate(flat) light0_diffuse: vec4<f32>,
     @location(7) @interpolate(flat) light0_specular: vec4<f32>,
+}
+
+fn to_clip(p: vec3<f32>) -> vec4<f32> {
+    return frame.clip_from_world * vec4<f32>(p, 1.0);
 }
 
 // (r.v)^s for r.v clamped at 0, with 0^0 = 1 and no NaN or infinity for
@@ -211,7 +216,7 @@ fn modulate(shade: vec3<f32>, uv: vec2<f32>) -> vec4<f32> {
 @vertex
 fn vs_main(v: VertexIn) -> VertexOut {
     var out: VertexOut;
-    out.clip = frame.clip_from_world * vec4<f32>(v.position, 1.0);
+    out.clip = to_clip(v.position);
     out.position_in_world = v.position;
     out.normal_in_world = v.normal;
     out.uv = v.uv;
@@ -244,7 +249,7 @@ struct ShadedOut {
 @vertex
 fn vs_vertex(v: VertexIn) -> ShadedOut {
     var out: ShadedOut;
-    out.clip = frame.clip_from_world * vec4<f32>(v.position, 1.0);
+    out.clip = to_clip(v.position);
     out.uv = v.uv;
     out.shade = phong(v.position, v.normal, uniform_eye(), uniform_lights());
     return out;
@@ -267,7 +272,7 @@ struct SurfaceOut {
 @vertex
 fn vs_surface(v: VertexIn) -> SurfaceOut {
     var out: SurfaceOut;
-    out.clip = frame.clip_from_world * vec4<f32>(v.position, 1.0);
+    out.clip = to_clip(v.position);
     out.normal_in_world = v.normal;
     out.uv = v.uv;
     return out;
