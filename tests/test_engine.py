@@ -244,8 +244,8 @@ def test_planner_defers_dense_meshes_and_many_lights(face, photo_camera, rendere
     assert deferred(simple, [fr.Light(position=(x, 0.0, 2400.0)) for x in range(5)])[0]
     # Seen from far away, the dense face is a few pixels a triangle: one
     # light defers too.
-    far = dataclasses.replace(cam, K=cam.K * np.array([[0.25], [0.25], [1.0]]))
-    far = dataclasses.replace(far, K=far.K + np.array([[0, 0, 192], [0, 0, 192], [0, 0, 0]]))
+    f = cam.K[0, 0] / 4
+    far = dataclasses.replace(cam, K=np.array([[f, 0, 255.5], [0, f, 255.5], [0, 0, 1]]))
     r.render(face, far, one, SKIN, readback=False)
     assert r.last_plan["deferred"]
     shadowed, why = deferred(simple, one, shadows=True)
