@@ -1,6 +1,6 @@
 """Independent numpy references for the renderer tests: a ray caster that
-finds, for every pixel centre, the triangle point it sees, and the Phong
-equation of section 4 evaluated there."""
+finds, for every pixel centre, the triangle point it sees, the Phong
+equation of section 4 evaluated there, and shadow rays towards a light."""
 
 from __future__ import annotations
 
@@ -108,6 +108,33 @@ def phong(
         out += np.asarray(light.ambient) * am
         out += np.where(lit, i * dm * ndl + i * sm * spec, 0.0)
     return out
+
+
+def segments_blocked(
+    mesh: Mesh, origins: NDArray[np.float64], target: NDArray[np.float64], chunk: int = 64
+) -> NDArray[np.bool_]:
+    """For each origin (N, 3), whether the segment to `target` (3,) crosses a
+    triangle of `mesh` (Moller-Trumbore; hits within 1e-4 of either end are
+    ignored, so a point does not block itself)."""
+    tri = mesh.positions.astype(np.float64)[mesh.indices.astype(np.int64)]
+    a = tri[:, 0]
+    e1, e2 = tri[:, 1] - a, tri[:, 2] - a
+    blocked = np.zeros(len(origins), dtype=bool)
+    for s in range(0, len(origins), chunk):
+        o = origins[s : s + chunk]
+        d = target[None, :] - o
+        p = np.cross(d[:, None, :], e2[None])
+        det = np.einsum("rtk,tk->rt", p, e1)
+        ok = np.abs(det) > 1e-12
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        to_o = o[:, None, :] - a[None]
+        u = np.einsum("rtk,rtk->rt", to_o, p) * inv
+        q = np.cross(to_o, e1[None])
+        v = np.einsum("rk,rtk->rt", d, q) * inv
+        t = np.einsum("rtk,tk->rt", q, e2) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-4) & (t < 1 - 1e-4)
+        blocked[s : s + chunk] = hit.any(axis=1)
+    return blocked
 
 
 def uv_sphere(radius: float, centre: tuple[float, float, float], rings: int, segments: int) -> Mesh:

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 import facerelight as fr
-from reference import uv_sphere
+from facerelight.data import sample_capture_dir
+from facerelight.lights import load_lights
+from reference import segments_blocked, uv_sphere
 
 FLASH = (-24.1, 49.3, 2478.4)
 SIDE = (1225.9, -10.7, 2143.5)
@@ -112,6 +114,72 @@ def test_no_shadow_acne_under_the_flash(face, photo_camera, float_renderer):
     covered = plain[..., 3] > 0.5
     rel = np.abs(shadowed[..., :3] - plain[..., :3]).max(axis=-1)[covered]
     assert np.mean(rel < 0.01) > 0.995
+
+
+@pytest.mark.parametrize("caster_error", [0.0, 1.0])
+def test_shadows_match_ray_casting_under_the_validation_lights(face, photo_camera, caster_error):
+    """Each light of the capture's validation sets alone: the shadow map's
+    verdict at points facing the light against a shadow ray cast on the mesh
+    itself. No acne: lit points come out lit (one stray point in a thousand
+    allowed). Little light leaks: points in shadow come out lit only where
+    the 1.5-texel normal offset reaches past a shadow's edge. Both with the
+    full mesh as caster and with the default caster simplified within one
+    texel."""
+    size = (256, 256)
+    cam = photo_camera.resized(*size)
+    r = fr.Renderer(size=size, target="rgba16f", shadow_caster_error=caster_error)
+    g = r.gbuffer(face, cam)
+    white = fr.Material(ambient=(0, 0, 0), diffuse=(1, 1, 1), specular=(0, 0, 0))
+    rng = np.random.default_rng(7)
+    checked = 0
+    for name in ("side30", "below20", "two_lights"):
+        lights, _ = load_lights(sample_capture_dir() / "lights" / f"{name}.json")
+        for light in lights:
+            plain = r.render(face, cam, [light], white)[..., 0]
+            shadowed = r.render(face, cam, [light], white, shadows=True)[..., 0]
+            to_light = np.asarray(light.position, np.float64) - g.position
+            to_light /= np.linalg.norm(to_light, axis=-1, keepdims=True)
+            facing = (g.normal * to_light).sum(axis=-1) > 0.1
+            ys, xs = np.nonzero(g.coverage & facing & (plain > 1e-3))
+            pick = rng.choice(len(ys), size=min(1000, len(ys)), replace=False)
+            ys, xs = ys[pick], xs[pick]
+            in_shadow = segments_blocked(
+                face, g.position[ys, xs].astype(np.float64), np.asarray(light.position)
+            )
+            lit = shadowed[ys, xs] / plain[ys, xs] > 0.5
+            assert in_shadow.mean() > 0.02, name  # the test sees shadows at all
+            acne = np.mean(~in_shadow & ~lit)
+            leak = np.mean(in_shadow & lit)
+            assert acne <= 1e-3, (name, caster_error, acne)
+            assert leak <= 0.015, (name, caster_error, leak)
+            checked += 1
+    assert checked == 4
+
+
+def test_shadow_caster_is_simplified_within_its_bound(face):
+    full = fr.Renderer(size=(64, 64), shadow_caster_error=0.0)
+    coarse = fr.Renderer(size=(64, 64), shadow_caster_error=1.0)
+    whole, simplified = full.upload(face), coarse.upload(face)
+    assert whole.caster_triangles == whole.triangle_count == face.triangle_count
+    assert whole.caster_error == 0.0
+    assert 0 < simplified.caster_triangles < 0.8 * face.triangle_count
+    # Within one texel of a 1024-texel map over the bounding sphere.
+    lo, hi = face.bounds
+    texel = np.linalg.norm(hi - lo) / 1024
+    assert 0.0 < simplified.caster_error <= texel * 1.001
+    plan = coarse.plan(face, [fr.Light(position=SIDE)], SKIN, shadows=True)
+    why = dict((n, w) for n, _, w in plan["passes"])["shadow 0"]
+    assert f"caster of {simplified.caster_triangles} of its {face.triangle_count}" in why
+    plan = full.plan(face, [fr.Light(position=SIDE)], SKIN, shadows=True)
+    assert (
+        f"the mesh's {face.triangle_count} triangles"
+        in dict((n, w) for n, _, w in plan["passes"])["shadow 0"]
+    )
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(fr.InputError, match="shadow_caster_error"):
+            fr.Renderer(size=(64, 64), shadow_caster_error=bad)
+    with pytest.raises(fr.InputError, match="shadow_caster_error"):
+        fr.Renderer(size=(64, 64), shadow_caster_error="1")  # type: ignore[arg-type]
 
 
 def test_occluder_casts_a_shadow_that_touches_it():

@@ -15,6 +15,10 @@ class Gpu:
 class GpuMesh:
     @property
     def triangle_count(self) -> int: ...
+    @property
+    def caster_triangles(self) -> int: ...
+    @property
+    def caster_error(self) -> float: ...
 
 class DetailTexture:
     @property
@@ -22,7 +26,13 @@ class DetailTexture:
 
 class Renderer:
     def __init__(
-        self, gpu: Gpu, width: int, height: int, target: str, shadow_map_size: int = 1024
+        self,
+        gpu: Gpu,
+        width: int,
+        height: int,
+        target: str,
+        shadow_map_size: int = 1024,
+        shadow_caster_error: float = 1.0,
     ) -> None: ...
     @property
     def size(self) -> tuple[int, int]: ...
@@ -30,6 +40,8 @@ class Renderer:
     def target(self) -> str: ...
     @property
     def shadow_map_size(self) -> int: ...
+    @property
+    def shadow_caster_error(self) -> float: ...
     def upload_mesh(
         self,
         positions: NDArray[np.float32],

@@ -80,8 +80,9 @@ def bench(
     pcf_radius: int = 0,
     warmup: int = 5,
     shading: str = "auto",
+    shadow_caster_error: float = 1.0,
 ) -> dict[str, Any]:
-    r = Renderer(size=size, target=target)
+    r = Renderer(size=size, target=target, shadow_caster_error=shadow_caster_error)
     cam = camera.resized(*size) if camera.size != size else camera
     handle = r.upload_detail(detail) if detail is not None else None
     if eyes is not None:
@@ -125,6 +126,7 @@ def bench(
         {
             "adapter": r.adapter["name"],
             "triangles": mesh.triangle_count,
+            "caster_triangles": r.upload(mesh).caster_triangles,
             "size": list(size),
             "target": target,
             "lights": len(lights),

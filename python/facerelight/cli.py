@@ -197,6 +197,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         lighting=args.lighting,
         pcf_radius=args.pcf,
         shading=args.shading,
+        shadow_caster_error=args.caster_error,
     )
     if args.json:
         print(json.dumps(result, indent=1))
@@ -209,6 +210,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             f"  {result['hz']:.1f} Hz ({result['ms_median']:.2f} ms), with readback "
             f"{result['hz_readback']:.1f} Hz"
         )
+        if args.shadows:
+            print(f"  shadow caster: {result['caster_triangles']} triangles")
         for name, runs, why in result["plan"]:
             print(f"  {'run ' if runs else 'skip'} {name:<12} {why}")
     return 0
@@ -302,6 +305,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--moving-lights", action="store_true", help="lights move each frame")
     b.add_argument("--eyes", action="store_true", help="eye highlights (asset with eyes)")
     b.add_argument("--pcf", type=int, default=0, help="PCF radius in texels")
+    b.add_argument(
+        "--caster-error",
+        type=float,
+        default=1.0,
+        help="shadow caster: the mesh simplified within this many shadow-map texels (0: full)",
+    )
     b.add_argument("--lighting", choices=("pixel", "vertex"), default="pixel")
     b.add_argument("--shading", choices=SHADING, default="auto")
     b.add_argument("--simplify", type=int, help="simplify the mesh to about N triangles first")

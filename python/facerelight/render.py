@@ -104,6 +104,11 @@ class Renderer:
     ``target="rgba8"`` is the 8-bit frame buffer of the paper, where each
     doubling pass costs one bit; ``"rgba16f"`` gives the same image without
     that loss.
+
+    Shadow maps have ``shadow_map_size``² texels. Each mesh is drawn into
+    them as its *shadow caster*: the mesh simplified (at upload) until it
+    departs from the mesh by ``shadow_caster_error`` texels of those maps,
+    which the maps cannot resolve; 0 draws the full mesh.
     """
 
     def __init__(
@@ -112,13 +117,25 @@ class Renderer:
         target: str = "rgba8",
         adapter: str | None = None,
         shadow_map_size: int = 1024,
+        shadow_caster_error: float = 1.0,
     ) -> None:
         if target not in TARGETS:
             raise InputError(f"target: expected one of {TARGETS}, got {target!r}")
+        if isinstance(shadow_caster_error, bool) or not isinstance(
+            shadow_caster_error, (int, float)
+        ):
+            raise InputError(
+                f"shadow_caster_error: expected a number of texels, got {shadow_caster_error!r}"
+            )
         self._size = _size(size)
         self._gpu = gpu(adapter)
         self._inner = _core.Renderer(
-            self._gpu, self._size[0], self._size[1], target, int(shadow_map_size)
+            self._gpu,
+            self._size[0],
+            self._size[1],
+            target,
+            int(shadow_map_size),
+            float(shadow_caster_error),
         )
         self.last_plan: dict[str, Any] | None = None
         self._meshes: weakref.WeakKeyDictionary[Mesh, Any] = weakref.WeakKeyDictionary()

@@ -333,6 +333,18 @@ impl GpuMesh {
     fn triangle_count(&self) -> usize {
         self.inner.triangle_count
     }
+
+    /// Triangles its shadow maps draw (its shadow caster).
+    #[getter]
+    fn caster_triangles(&self) -> usize {
+        self.inner.caster.triangles
+    }
+
+    /// The shadow caster's largest departure from the mesh (mesh units).
+    #[getter]
+    fn caster_error(&self) -> f32 {
+        self.inner.caster.error
+    }
 }
 
 #[pyclass(module = "facerelight._core", frozen)]
@@ -357,7 +369,14 @@ struct Renderer {
 #[pymethods]
 impl Renderer {
     #[new]
-    #[pyo3(signature = (gpu, width, height, target, shadow_map_size=core::render::DEFAULT_SHADOW_MAP_SIZE))]
+    #[pyo3(signature = (
+        gpu,
+        width,
+        height,
+        target,
+        shadow_map_size=core::render::DEFAULT_SHADOW_MAP_SIZE,
+        shadow_caster_error=core::render::caster::DEFAULT_CASTER_ERROR_TEXELS,
+    ))]
     fn new(
         py: Python<'_>,
         gpu: &Gpu,
@@ -365,13 +384,16 @@ impl Renderer {
         height: u32,
         target: &str,
         shadow_map_size: u32,
+        shadow_caster_error: f32,
     ) -> PyResult<Self> {
         let format = core::TargetFormat::parse(target).map_err(|e| to_py(e.into()))?;
         let ctx = Arc::clone(&gpu.ctx);
+        let shadows = core::render::ShadowOptions {
+            map_size: shadow_map_size,
+            caster_error_texels: shadow_caster_error,
+        };
         let inner = py
-            .detach(|| {
-                core::Renderer::with_shadow_map_size(ctx, width, height, format, shadow_map_size)
-            })
+            .detach(|| core::Renderer::with_shadows(ctx, width, height, format, shadows))
             .map_err(to_py)?;
         Ok(Renderer { inner })
     }
@@ -538,6 +560,11 @@ impl Renderer {
     #[getter]
     fn shadow_map_size(&self) -> u32 {
         self.inner.shadow_map_size()
+    }
+
+    #[getter]
+    fn shadow_caster_error(&self) -> f32 {
+        self.inner.shadow_caster_error_texels()
     }
 
     /// Per-pixel normal, position, depth, triangle id and coverage in the

@@ -1,5 +1,6 @@
 //! The offscreen renderer: lighting pass, doubling passes, G-buffer, readback.
 
+pub mod caster;
 pub mod gpu_data;
 pub mod passes;
 pub mod plan;
@@ -18,6 +19,7 @@ use crate::gpu::GpuContext;
 use crate::mesh::{Bounds, Mesh};
 use crate::scene::{Light, LightKind, Material, Scene, MAX_LIGHTS};
 use bytemuck::Zeroable;
+use caster::ShadowCaster;
 use gpu_data::{pad3, GBufferFrame, GBufferVertex, LightUniform, PhongFrame, Vertex};
 use passes::doubling::DoublingPass;
 use passes::gbuffer::{GBufferPass, MAX_GBUFFER_TRIANGLES, NORMAL_FORMAT, POSITION_FORMAT};
@@ -92,6 +94,8 @@ pub struct GpuMesh {
     pub triangle_count: usize,
     /// Every triangle's winding agrees with its vertex normals.
     pub consistent_winding: bool,
+    /// What the shadow maps draw of it.
+    pub caster: ShadowCaster,
 }
 
 /// Share of triangles whose winding must agree with their normals for
@@ -113,6 +117,19 @@ fn winding_agrees(mesh: &Mesh) -> bool {
         })
         .count();
     agree as f64 >= CONSISTENT_WINDING_SHARE * mesh.indices.len() as f64
+}
+
+/// What a shadow pass draws of `mesh`, for plans.
+fn caster_summary(mesh: &GpuMesh) -> String {
+    let c = &mesh.caster;
+    if c.triangles == mesh.triangle_count && c.error == 0.0 {
+        format!("the mesh's {} triangles", c.triangles)
+    } else {
+        format!(
+            "a caster of {} of its {} triangles (within {:.3} of the mesh)",
+            c.triangles, mesh.triangle_count, c.error
+        )
+    }
 }
 
 static NEXT_MESH_ID: AtomicU64 = AtomicU64::new(1);
@@ -314,6 +331,8 @@ pub struct Renderer {
     shadow: ShadowPass,
     /// What each shadow-map layer holds: (mesh id, light, map size).
     shadow_keys: [Option<(u64, [u32; 4])>; MAX_LIGHTS],
+    /// Bound of each uploaded mesh's shadow caster, in shadow-map texels.
+    caster_error_texels: f32,
     sampler: wgpu::Sampler,
     no_detail: DetailTexture,
     eyes: Option<GpuMesh>,
@@ -324,6 +343,25 @@ pub struct Renderer {
 
 /// Default shadow-map size, texels per side.
 pub const DEFAULT_SHADOW_MAP_SIZE: u32 = 1024;
+
+/// How a renderer draws shadow maps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShadowOptions {
+    /// Texels per side of each map.
+    pub map_size: u32,
+    /// How far the caster drawn into the maps may depart from the mesh, in
+    /// texels (see [`caster`]); 0 draws the full mesh.
+    pub caster_error_texels: f32,
+}
+
+impl Default for ShadowOptions {
+    fn default() -> Self {
+        Self {
+            map_size: DEFAULT_SHADOW_MAP_SIZE,
+            caster_error_texels: caster::DEFAULT_CASTER_ERROR_TEXELS,
+        }
+    }
+}
 
 fn light_key(light: &Light) -> [u32; 4] {
     let (xyz, w) = match light.kind {
@@ -381,7 +419,7 @@ impl Renderer {
         height: u32,
         format: TargetFormat,
     ) -> Result<Self, Error> {
-        Self::with_shadow_map_size(ctx, width, height, format, DEFAULT_SHADOW_MAP_SIZE)
+        Self::with_shadows(ctx, width, height, format, ShadowOptions::default())
     }
 
     /// A renderer whose shadow maps have `shadow_map_size`² texels.
@@ -392,8 +430,25 @@ impl Renderer {
         format: TargetFormat,
         shadow_map_size: u32,
     ) -> Result<Self, Error> {
+        let shadows = ShadowOptions {
+            map_size: shadow_map_size,
+            ..Default::default()
+        };
+        Self::with_shadows(ctx, width, height, format, shadows)
+    }
+
+    /// A renderer whose shadow maps are drawn as `shadows` says.
+    pub fn with_shadows(
+        ctx: Arc<GpuContext>,
+        width: u32,
+        height: u32,
+        format: TargetFormat,
+        shadows: ShadowOptions,
+    ) -> Result<Self, Error> {
+        let shadow_map_size = shadows.map_size;
         check_size(&ctx, "size", width, height)?;
         check_size(&ctx, "shadow_map_size", shadow_map_size, shadow_map_size)?;
+        caster::check_error_texels(shadows.caster_error_texels)?;
         let device = &ctx.device;
         let phong = PhongPass::new(device, format.wgpu());
         let doubling = DoublingPass::new(device, format.wgpu());
@@ -446,6 +501,7 @@ impl Renderer {
             gbuffer: None,
             shadow,
             shadow_keys: [None; MAX_LIGHTS],
+            caster_error_texels: shadows.caster_error_texels,
             sampler,
             eyes: None,
             surface: None,
@@ -465,6 +521,9 @@ impl Renderer {
     }
     pub fn shadow_map_size(&self) -> u32 {
         self.shadow.size
+    }
+    pub fn shadow_caster_error_texels(&self) -> f32 {
+        self.caster_error_texels
     }
 
     fn upload_vertices(
@@ -487,10 +546,20 @@ impl Renderer {
         });
         let index_count = u32::try_from(indices.len() * 3)
             .map_err(|_| InputError::new("indices", "too many triangles for one draw"))?;
+        let positions: Vec<[f32; 3]> = vertices.iter().map(|v| v.position).collect();
+        let caster = caster::build(
+            device,
+            &positions,
+            bytemuck::cast_slice(indices),
+            bounds,
+            self.shadow.size,
+            self.caster_error_texels,
+        )?;
         Ok(GpuMesh {
             vertex_buf,
             index_buf,
             index_count,
+            caster,
             id: NEXT_MESH_ID.fetch_add(1, Ordering::Relaxed),
             samples,
             bounds,
@@ -731,8 +800,9 @@ impl Renderer {
                     runs: redraw,
                     reason: if redraw {
                         format!(
-                            "depth from the light into layer {layer} ({}² texels)",
-                            self.shadow.size
+                            "depth from the light into layer {layer} ({}² texels) of {}",
+                            self.shadow.size,
+                            caster_summary(mesh)
                         )
                     } else {
                         format!("layer {layer} still valid: mesh and light unchanged")
@@ -743,8 +813,7 @@ impl Renderer {
                     layer,
                     redraw,
                     shadow_from_world: m,
-                    normal_offset: 1.5
-                        * plan::shadow_texel_world(light, centre, radius, self.shadow.size),
+                    normal_offset: 1.5 * plan::shadow_texel_world(radius, self.shadow.size),
                     used,
                 });
                 layer += 1;
@@ -1102,9 +1171,13 @@ impl Renderer {
             });
             pass.set_pipeline(&self.shadow.pipeline);
             pass.set_bind_group(0, &self.shadow.bind_groups[s.layer as usize], &[]);
-            pass.set_vertex_buffer(0, mesh.vertex_buf.slice(..));
-            pass.set_index_buffer(mesh.index_buf.slice(..), wgpu::IndexFormat::Uint32);
-            pass.draw_indexed(0..mesh.index_count, 0, 0..1);
+            let caster = &mesh.caster;
+            // A mesh of degenerate triangles simplifies to none: its map stays clear.
+            if caster.index_count > 0 {
+                pass.set_vertex_buffer(0, caster.vertex_buf.slice(..));
+                pass.set_index_buffer(caster.index_buf.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..caster.index_count, 0, 0..1);
+            }
         }
         if let (Some(surface_pipeline), Some((surface_view, _))) =
             (&surface_pipeline, &self.surface)

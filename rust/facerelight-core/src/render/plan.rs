@@ -195,8 +195,8 @@ fn pick_up(forward: Vec3) -> Vec3 {
     }
 }
 
-/// World size of one shadow-map texel at the mesh.
-pub fn shadow_texel_world(light: &Light, centre: Vec3, radius: f32, size: u32) -> f32 {
-    let _ = (light, centre);
+/// World size of one shadow-map texel at a mesh of bounding `radius`: every
+/// map spans the bounding sphere (see [`shadow_from_world`]).
+pub fn shadow_texel_world(radius: f32, size: u32) -> f32 {
     2.0 * radius / size.max(1) as f32
 }

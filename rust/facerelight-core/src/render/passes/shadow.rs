@@ -48,9 +48,9 @@ impl ShadowPass {
                 module: &module,
                 entry_point: Some("vs_main"),
                 compilation_options: Default::default(),
-                // Reads only the position of the lighting pass's interleaved vertices.
+                // The caster's positions (see render::caster).
                 buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: size_of::<crate::render::gpu_data::Vertex>() as u64,
+                    array_stride: size_of::<[f32; 3]>() as u64,
                     step_mode: wgpu::VertexStepMode::Vertex,
                     attributes: &wgpu::vertex_attr_array![0 => Float32x3],
                 })],
