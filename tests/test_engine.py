@@ -124,7 +124,8 @@ def test_shadows_match_ray_casting_under_the_validation_lights(face, photo_camer
     allowed). Little light leaks: points in shadow come out lit only where
     the 1.5-texel normal offset reaches past a shadow's edge. Both with the
     full mesh as caster and with the default caster simplified within one
-    texel."""
+    texel; the lights' maps are drawn after 0, 62, 1 and 40 redraws of other
+    positions, so in depth slices 0, 63, 1 and 42 over what those left."""
     size = (256, 256)
     cam = photo_camera.resized(*size)
     r = fr.Renderer(size=size, target="rgba16f", shadow_caster_error=caster_error)
@@ -132,9 +133,14 @@ def test_shadows_match_ray_casting_under_the_validation_lights(face, photo_camer
     white = fr.Material(ambient=(0, 0, 0), diffuse=(1, 1, 1), specular=(0, 0, 0))
     rng = np.random.default_rng(7)
     checked = 0
+    redraws_before = iter((0, 62, 1, 40))
     for name in ("side30", "below20", "two_lights"):
         lights, _ = load_lights(sample_capture_dir() / "lights" / f"{name}.json")
         for light in lights:
+            for k in range(next(redraws_before)):
+                x, y, z = light.position
+                moved = dataclasses.replace(light, position=(x + 0.5 * (k + 1), y, z))
+                r.render(face, cam, [moved], white, shadows=True)
             plain = r.render(face, cam, [light], white)[..., 0]
             shadowed = r.render(face, cam, [light], white, shadows=True)[..., 0]
             to_light = np.asarray(light.position, np.float64) - g.position
@@ -182,10 +188,10 @@ def test_shadow_caster_is_simplified_within_its_bound(face):
         fr.Renderer(size=(64, 64), shadow_caster_error="1")  # type: ignore[arg-type]
 
 
-def test_occluder_casts_a_shadow_that_touches_it():
-    """A sphere above a floor: the floor under it is dark, right up to the
-    contact region (no peter-panning), and lit elsewhere."""
-    ball = uv_sphere(20.0, (0.0, 25.0, 0.0), rings=32, segments=64)
+def _ball_over_floor(ball_radius: float = 20.0) -> tuple[fr.Mesh, int]:
+    """A sphere 5 units above a 200-unit square floor at y = 0, and the
+    index of the floor's first triangle."""
+    ball = uv_sphere(ball_radius, (0.0, ball_radius + 5.0, 0.0), rings=32, segments=64)
     floor_p = np.array([[-100, 0, -100], [100, 0, -100], [100, 0, 100], [-100, 0, 100]], np.float32)
     floor_i = np.array([[0, 2, 1], [0, 3, 2]], np.uint32) + len(ball.positions)
     mesh = fr.Mesh(
@@ -193,13 +199,50 @@ def test_occluder_casts_a_shadow_that_touches_it():
         np.concatenate([ball.indices, floor_i]),
         np.concatenate([ball.normals, np.tile([[0, 1, 0]], (4, 1))]).astype(np.float32),
     )
-    cam = fr.Camera.look_at(eye=(0, 300, 200), target=(0, 0, 0), fov_y_deg=40, size=(200, 200))
+    return mesh, ball.triangle_count
+
+
+OVER_FLOOR = fr.Camera.look_at(eye=(0, 300, 200), target=(0, 0, 0), fov_y_deg=40, size=(200, 200))
+MATTE_WHITE = fr.Material(ambient=(0, 0, 0), diffuse=(1, 1, 1), specular=(0, 0, 0))
+
+
+def test_redrawn_shadow_maps_forget_what_earlier_draws_left():
+    """Layers are cleared only every 64th redraw; in between, what an
+    earlier draw left must cast no shadow. A big ball's map, then a small
+    ball's in the same layer (the mesh changed): the floor where only the
+    big ball shadowed is lit again, and stays so over 70 redraws (a full
+    cycle of depth slices, the clearing one included) with the light moving."""
+    big, big_floor = _ball_over_floor(40.0)
+    small, small_floor = _ball_over_floor(10.0)
+    r = fr.Renderer(size=OVER_FLOOR.size, target="rgba16f")
+    light = fr.Light(position=(0.0, 1000.0, 0.0))
+    g = r.gbuffer(small, OVER_FLOOR)
+    seen_past_big = r.gbuffer(big, OVER_FLOOR).triangle >= big_floor
+    xz = np.linalg.norm(g.position[..., [0, 2]], axis=-1)
+    # Floor in both views, under the big ball's shadow, outside the small one's.
+    between = g.coverage & (g.triangle >= small_floor) & seen_past_big & (xz > 20.0) & (xz < 35.0)
+    assert between.sum() > 50
+    lum = r.render(big, OVER_FLOOR, [light], MATTE_WHITE, shadows=True)[..., 0]
+    assert r.last_plan["shadow_layers"] == [(0, 0, True)]
+    assert lum[between].max() < 0.05
+    for k in range(70):
+        moved = fr.Light(position=(0.1 * (k % 2), 1000.0, 0.0))
+        lum = r.render(small, OVER_FLOOR, [moved], MATTE_WHITE, shadows=True)[..., 0]
+        assert r.last_plan["shadow_layers"] == [(0, 0, True)]
+        assert lum[between].min() > 0.9, k
+
+
+def test_occluder_casts_a_shadow_that_touches_it():
+    """A sphere above a floor: the floor under it is dark, right up to the
+    contact region (no peter-panning), and lit elsewhere."""
+    mesh, floor_first = _ball_over_floor()
+    cam = OVER_FLOOR
     light = [fr.Light(position=(0.0, 1000.0, 0.0))]
-    mat = fr.Material(ambient=(0, 0, 0), diffuse=(1, 1, 1), specular=(0, 0, 0))
+    mat = MATTE_WHITE
     r = fr.Renderer(size=cam.size, target="rgba16f")
     img = r.render(mesh, cam, light, mat, shadows=True, pcf_radius=1)
     g = r.gbuffer(mesh, cam)
-    on_floor = g.coverage & (g.triangle >= ball.triangle_count)
+    on_floor = g.coverage & (g.triangle >= floor_first)
     xz = np.linalg.norm(g.position[..., [0, 2]], axis=-1)
     lum = img[..., 0]
     under = on_floor & (xz < 12.0)

@@ -331,6 +331,8 @@ pub struct Renderer {
     shadow: ShadowPass,
     /// What each shadow-map layer holds: (mesh id, light, map size).
     shadow_keys: [Option<(u64, [u32; 4])>; MAX_LIGHTS],
+    /// The depth slice each layer was last drawn in (see plan::depth_slice).
+    shadow_slices: [u32; MAX_LIGHTS],
     /// Bound of each uploaded mesh's shadow caster, in shadow-map texels.
     caster_error_texels: f32,
     sampler: wgpu::Sampler,
@@ -501,6 +503,8 @@ impl Renderer {
             gbuffer: None,
             shadow,
             shadow_keys: [None; MAX_LIGHTS],
+            // The first draw of each layer takes slice 0, which clears it.
+            shadow_slices: [plan::SHADOW_DEPTH_SLICES - 1; MAX_LIGHTS],
             caster_error_texels: shadows.caster_error_texels,
             sampler,
             eyes: None,
@@ -795,13 +799,22 @@ impl Renderer {
                 };
                 let key = (mesh.id, light_key(light));
                 let redraw = force || self.shadow_keys[layer as usize] != Some(key);
+                let drawn = self.shadow_slices[layer as usize];
+                let slice = if redraw {
+                    (drawn + 1) % plan::SHADOW_DEPTH_SLICES
+                } else {
+                    drawn
+                };
                 passes.push(PlannedPass {
                     pass: name,
                     runs: redraw,
                     reason: if redraw {
                         format!(
-                            "depth from the light into layer {layer} ({}² texels) of {}",
+                            "depth from the light into layer {layer} ({}² texels, depth slice \
+                             {slice} of {}{}) of {}",
                             self.shadow.size,
+                            plan::SHADOW_DEPTH_SLICES,
+                            if slice == 0 { ", cleared" } else { "" },
                             caster_summary(mesh)
                         )
                     } else {
@@ -812,7 +825,8 @@ impl Renderer {
                     light: i,
                     layer,
                     redraw,
-                    shadow_from_world: m,
+                    slice,
+                    shadow_from_world: plan::depth_slice(slice) * m,
                     normal_offset: 1.5 * plan::shadow_texel_world(radius, self.shadow.size),
                     used,
                 });
@@ -1160,7 +1174,13 @@ impl Renderer {
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                     view: &self.shadow.layer_views[s.layer as usize],
                     depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
+                        // Earlier slices' depths lie beyond this one's: they
+                        // read as empty (see plan::depth_slice).
+                        load: if s.slice == 0 {
+                            wgpu::LoadOp::Clear(1.0)
+                        } else {
+                            wgpu::LoadOp::Load
+                        },
                         store: wgpu::StoreOp::Store,
                     }),
                     stencil_ops: None,
@@ -1243,6 +1263,7 @@ impl Renderer {
         self.ctx.queue.submit([encoder.finish()]);
         for s in &plan.shadows {
             self.shadow_keys[s.layer as usize] = Some((mesh.id, light_key(&scene.lights[s.light])));
+            self.shadow_slices[s.layer as usize] = s.slice;
         }
         Ok(plan)
     }

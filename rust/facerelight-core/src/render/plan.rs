@@ -28,6 +28,8 @@ pub struct ShadowPlan {
     pub layer: u32,
     /// False when the map from an earlier frame is still valid.
     pub redraw: bool,
+    /// The depth slice the map is (or was) drawn in; 0 clears the layer.
+    pub slice: u32,
     pub shadow_from_world: Mat4,
     /// Normal offset in world units (1.5 texels at the mesh).
     pub normal_offset: f32,
@@ -193,6 +195,34 @@ fn pick_up(forward: Vec3) -> Vec3 {
     } else {
         Vec3::Y
     }
+}
+
+/// A shadow-map layer is cleared only every this many redraws.
+///
+/// Clearing a 1024² depth layer costs lavapipe about 0.9 ms, a third of
+/// redrawing it. Instead each redraw writes its depths into a slice of
+/// [0, 1] nearer than the one before: redraw k of a cycle maps the light's
+/// depth range onto [1 - (k+1)/N, 1 - k/N]. Whatever earlier redraws left
+/// in the layer then lies beyond everything this one draws, so the depth
+/// test passes over it and the lookup, which compares depths of the same
+/// slice, reads it as empty, as it would read a cleared texel. Slice 0
+/// clears the layer and starts the next cycle. A slice keeps 2^24 / N
+/// float steps over the light's depth range: with N = 64 about 1.6 µm over
+/// the sample face's 0.42 m bounding sphere.
+pub const SHADOW_DEPTH_SLICES: u32 = 64;
+
+/// The clip-space map onto depth slice `slice` (see [`SHADOW_DEPTH_SLICES`]):
+/// z' = lo w + (hi - lo) z, so that z/w in [0, 1] lands in [lo, hi].
+pub fn depth_slice(slice: u32) -> Mat4 {
+    let n = SHADOW_DEPTH_SLICES as f32;
+    let hi = 1.0 - (slice % SHADOW_DEPTH_SLICES) as f32 / n;
+    let lo = hi - 1.0 / n;
+    Mat4::from_cols(
+        glam::Vec4::X,
+        glam::Vec4::Y,
+        glam::Vec4::new(0.0, 0.0, hi - lo, 0.0),
+        glam::Vec4::new(0.0, 0.0, lo, 1.0),
+    )
 }
 
 /// World size of one shadow-map texel at a mesh of bounding `radius`: every
