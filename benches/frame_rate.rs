@@ -304,6 +304,10 @@ fn bench(c: &mut Criterion) {
                 ..Default::default()
             };
             for readback in [false, true] {
+                let options = FrameOptions {
+                    read_back: readback,
+                    ..options
+                };
                 let mut frame = 0u64;
                 let id = format!("{}{}", case.name, if readback { ", readback" } else { "" });
                 group.bench_function(id, |b| {

@@ -126,3 +126,39 @@ fn bad_camera_size_is_an_input_error() {
         .expect_err("size mismatch");
     assert!(err.to_string().contains("camera"), "{err}");
 }
+
+#[test]
+fn frames_copied_in_their_own_submission_read_back_the_same() {
+    let Some(ctx) = context() else { return };
+    let mut r = Renderer::new(ctx, 16, 16, TargetFormat::Rgba8).expect("renderer");
+    let mesh = r.upload_mesh(&quad()).expect("upload");
+    let scene = |power: f32| Scene {
+        lights: vec![Light::directional([0.0, 0.0, 1.0], [power; 3])],
+        ambient: [0.0; 3],
+        material: Material {
+            ambient: [0.0; 3],
+            diffuse: [0.5; 3],
+            specular: [0.0; 3],
+            shininess: 1.0,
+        },
+    };
+    let staged = FrameOptions {
+        read_back: true,
+        ..Default::default()
+    };
+    let centre = |img: &facerelight_core::Image| img.data[(8 * 16 + 8) * 4];
+    // Alternating the two ways and two scenes: each read returns its own frame.
+    for (power, options) in [
+        (1.0, staged),
+        (0.5, FrameOptions::default()),
+        (0.5, staged),
+        (1.0, FrameOptions::default()),
+    ] {
+        r.render(&mesh, None, &camera(16), &scene(power), &options)
+            .expect("render");
+        let got = centre(&r.read_back().expect("readback"));
+        assert!((got - 0.5 * power).abs() <= 1.0 / 255.0, "{power}: {got}");
+        // A second read of the same frame copies it again and agrees.
+        assert_eq!(centre(&r.read_back().expect("readback")), got);
+    }
+}

@@ -244,6 +244,7 @@ fn frame_options(
         eyes,
         force_all_passes,
         cull_back_faces: false,
+        read_back: false,
     })
 }
 
@@ -481,6 +482,7 @@ impl Renderer {
             force_all_passes,
         )?;
         options.cull_back_faces = cull;
+        options.read_back = readback;
         let inner = &mut self.inner;
         let (image, plan) = py
             .detach(|| -> Result<_, Error> {

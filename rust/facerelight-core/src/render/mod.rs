@@ -195,6 +195,10 @@ pub struct FrameOptions {
     /// Run every pass the options allow even where the planner would skip
     /// it (to check that skipping changes nothing).
     pub force_all_passes: bool,
+    /// Copy the frame to the staging buffer in the frame's own submission,
+    /// for a [`Renderer::read_back`] to follow (one queue submission and
+    /// wait fewer than a separate copy).
+    pub read_back: bool,
     /// Cull back faces on meshes whose winding agrees with their normals
     /// (measured 3-7 % faster on the sample face; silhouettes of scans with
     /// folds can lose a few pixels, so it is off by default).
@@ -333,6 +337,8 @@ pub struct Renderer {
     shadow_keys: [Option<(u64, [u32; 4])>; MAX_LIGHTS],
     /// The depth slice each layer was last drawn in (see plan::depth_slice).
     shadow_slices: [u32; MAX_LIGHTS],
+    /// The last frame's submission also copied it to the staging buffer.
+    staged: bool,
     /// Bound of each uploaded mesh's shadow caster, in shadow-map texels.
     caster_error_texels: f32,
     sampler: wgpu::Sampler,
@@ -505,6 +511,7 @@ impl Renderer {
             shadow_keys: [None; MAX_LIGHTS],
             // The first draw of each layer takes slice 0, which clears it.
             shadow_slices: [plan::SHADOW_DEPTH_SLICES - 1; MAX_LIGHTS],
+            staged: false,
             caster_error_texels: shadows.caster_error_texels,
             sampler,
             eyes: None,
@@ -1260,7 +1267,13 @@ impl Renderer {
                 }
             }
         }
+        if options.read_back {
+            self.target
+                .staging
+                .record_copy(&mut encoder, &self.target.color);
+        }
         self.ctx.queue.submit([encoder.finish()]);
+        self.staged = options.read_back;
         for s in &plan.shadows {
             self.shadow_keys[s.layer as usize] = Some((mesh.id, light_key(&scene.lights[s.light])));
             self.shadow_slices[s.layer as usize] = s.slice;
@@ -1274,18 +1287,21 @@ impl Renderer {
         Ok(())
     }
 
-    /// Copies the last frame back: RGBA f32, rows top to bottom.
-    pub fn read_back(&self) -> Result<Image, Error> {
-        let mut encoder = self
-            .ctx
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("Renderer::read_back"),
-            });
-        self.target
-            .staging
-            .record_copy(&mut encoder, &self.target.color);
-        self.ctx.queue.submit([encoder.finish()]);
+    /// Copies the last frame back: RGBA f32, rows top to bottom. A frame
+    /// rendered with [`FrameOptions::read_back`] was copied already.
+    pub fn read_back(&mut self) -> Result<Image, Error> {
+        if !std::mem::take(&mut self.staged) {
+            let mut encoder =
+                self.ctx
+                    .device
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("Renderer::read_back"),
+                    });
+            self.target
+                .staging
+                .record_copy(&mut encoder, &self.target.color);
+            self.ctx.queue.submit([encoder.finish()]);
+        }
         let staging = &self.target.staging;
         let mut data: Vec<f32> = Vec::with_capacity((staging.width * staging.height * 4) as usize);
         match self.format {
