@@ -103,6 +103,7 @@ class RenderKnobs:
     shadows: bool = True
     shadow_map_size: int = 1024
     pcf_radius: int = 1
+    shadow_caster_error: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -139,6 +140,8 @@ RENDER_POINTS: list[RenderKnobs] = [
     replace(BASE_R, shadow_map_size=2048),
     replace(BASE_R, pcf_radius=0),
     replace(BASE_R, pcf_radius=2),
+    replace(BASE_R, shadow_caster_error=0.0),
+    replace(BASE_R, shadow_caster_error=2.0),
     replace(BASE_R, shadows=False),
     # combinations: the cheap end
     replace(BASE_R, mesh="simple", lighting="vertex"),
@@ -188,6 +191,7 @@ _SHORT = {
     "shadows": lambda v: "shadows" if v else "no shadows",
     "shadow_map_size": lambda v: f"smap {v}",
     "pcf_radius": lambda v: f"pcf {v}",
+    "shadow_caster_error": lambda v: f"caster {v:g}",
     "map_res_deg": lambda v: f"map {v:g}°",
     "detail_reference": lambda v: f"detail/{v}",
     "fit_max_iter": lambda v: f"iter {v}",
@@ -196,12 +200,16 @@ _SHORT = {
 }
 
 
+# Knobs that mean nothing without shadows.
+SHADOW_KNOBS = ("shadow_map_size", "pcf_radius", "shadow_caster_error")
+
+
 def point_name(r: RenderKnobs, a: AcqKnobs) -> str:
     parts = [
         _SHORT[k](v)
         for base, knobs in ((BASE_R, r), (BASE_A, a))
         for k, v in asdict(knobs).items()
-        if v != asdict(base)[k] and not (k in ("shadow_map_size", "pcf_radius") and not r.shadows)
+        if v != asdict(base)[k] and not (k in SHADOW_KNOBS and not r.shadows)
     ]
     return " + ".join(parts) if parts else "baseline"
 
@@ -293,17 +301,22 @@ def score(
 
 
 class Renderers:
-    """One renderer per (target, shadow-map size), each with the face's
+    """One renderer per (target, shadow-map size, caster bound), each with the face's
     detail texture and eyes uploaded once."""
 
     def __init__(self, face: RelightableFace) -> None:
         self.face = face
-        self._r: dict[tuple[str, int], tuple[fr.Renderer, Any]] = {}
+        self._r: dict[tuple[str, int, float], tuple[fr.Renderer, Any]] = {}
 
     def get(self, knobs: RenderKnobs) -> tuple[fr.Renderer, Any]:
-        key = (knobs.target, knobs.shadow_map_size)
+        key = (knobs.target, knobs.shadow_map_size, knobs.shadow_caster_error)
         if key not in self._r:
-            r = fr.Renderer(size=self.face.camera.size, target=knobs.target, shadow_map_size=key[1])
+            r = fr.Renderer(
+                size=self.face.camera.size,
+                target=knobs.target,
+                shadow_map_size=knobs.shadow_map_size,
+                shadow_caster_error=knobs.shadow_caster_error,
+            )
             handle = r.upload_detail(self.face.detail)
             r.set_eyes(*eye_centres(self.face))
             self._r[key] = (r, handle)
@@ -482,6 +495,7 @@ def preset_dict(r: RenderKnobs, a: AcqKnobs, triangles: dict[str, int]) -> dict[
         "shadows": r.shadows,
         "shadow_map_size": r.shadow_map_size if r.shadows else None,
         "pcf_radius": r.pcf_radius if r.shadows else None,
+        "shadow_caster_error": r.shadow_caster_error if r.shadows else None,
         # None: the scan as acquired; fewer: Mesh.simplified(n); more: subdivided once.
         "mesh_triangles": None if r.mesh == "scanner" else triangles[r.mesh],
         "map_res_deg": a.map_res_deg,
@@ -504,6 +518,7 @@ COLUMNS = [
     "shadows",
     "shadow_map_size",
     "pcf_radius",
+    "shadow_caster_error",
     "map_res_deg",
     "detail_reference",
     "fit_max_iter",
@@ -751,7 +766,8 @@ def run(args: argparse.Namespace) -> None:
             "front": "",
         }
         if not row.render.shadows:
-            d["shadow_map_size"] = d["pcf_radius"] = None
+            for k in SHADOW_KNOBS:
+                d[k] = None
         return d
 
     table = [fill(r) for r in rows]

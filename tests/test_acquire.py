@@ -295,7 +295,7 @@ def test_presets_render_the_face(acquisition, name):
 
     p = preset(name)
     lights, ambient = load_lights(CAP / "lights" / "side30.json")
-    r = fr.Renderer(size=(256, 256), target=p.target, shadow_map_size=p.shadow_map_size)
+    r = fr.Renderer(size=(256, 256), **p.renderer_kwargs())
     img = relight(
         acquisition.face, lights, ambient=ambient, renderer=r, preset=name, size=(256, 256)
     )

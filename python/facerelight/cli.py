@@ -85,7 +85,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         from .presets import preset
 
         p = preset(args.preset)
-        r = Renderer(size=cam.size, target=p.target, shadow_map_size=p.shadow_map_size)
+        r = Renderer(size=cam.size, **p.renderer_kwargs())
         img = relight(
             face,
             lights,

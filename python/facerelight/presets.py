@@ -26,6 +26,8 @@ class Preset:
     shadows: bool
     shadow_map_size: int
     pcf_radius: int
+    # Shadow casters simplified within this many shadow-map texels (0: full mesh).
+    shadow_caster_error: float
     # Simplify the mesh to about this many triangles first (None: keep it).
     mesh_triangles: int | None
     # Acquisition.
@@ -49,6 +51,14 @@ class Preset:
         """Keyword arguments of :func:`facerelight.relight.relight`."""
         return {"shadows": self.shadows, "pcf_radius": self.pcf_radius, "lighting": self.lighting}
 
+    def renderer_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :class:`facerelight.render.Renderer`."""
+        return {
+            "target": self.target,
+            "shadow_map_size": self.shadow_map_size,
+            "shadow_caster_error": self.shadow_caster_error,
+        }
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
@@ -68,6 +78,7 @@ PRESETS: dict[str, Preset] = {
         shadows=True,
         shadow_map_size=1024,
         pcf_radius=1,
+        shadow_caster_error=1.0,
         mesh_triangles=None,
         map_res_deg=5.0,
         fit_max_iter=50,
@@ -82,6 +93,7 @@ PRESETS: dict[str, Preset] = {
         shadows=True,
         shadow_map_size=2048,
         pcf_radius=1,
+        shadow_caster_error=1.0,
         mesh_triangles=None,
         map_res_deg=5.0,
         fit_max_iter=50,
@@ -96,6 +108,7 @@ PRESETS: dict[str, Preset] = {
         shadows=True,
         shadow_map_size=2048,
         pcf_radius=1,
+        shadow_caster_error=1.0,
         mesh_triangles=None,
         map_res_deg=2.0,
         fit_max_iter=200,

@@ -95,7 +95,7 @@ def relight(
             cam0 = (
                 (camera or face.camera) if size is None else (camera or face.camera).resized(*size)
             )
-            renderer = Renderer(size=cam0.size, target=target, shadow_map_size=p.shadow_map_size)
+            renderer = Renderer(size=cam0.size, **p.renderer_kwargs())
     cam = camera or face.camera
     if size is not None:
         cam = cam.resized(*size)
