@@ -397,7 +397,13 @@ def markdown(result: dict[str, Any]) -> str:
         "frames. Ratio = engine Hz / peer Hz. Readback cost = 1 − Hz with readback / Hz "
         "without (engine; peer in brackets).",
         "",
-        f"- engine: facerelight, adapter `{result['engine_adapter']}`",
+        f"- engine: facerelight, adapter `{result['engine_adapter']}`; shadow casters "
+        + (
+            f"simplified within {result['engine_caster_error']:g} shadow-map texel(s) "
+            "(the default; the peer draws the full mesh)"
+            if result.get("engine_caster_error", 0.0) > 0
+            else "the full mesh, as the peer's"
+        ),
         f"- peer: benches/peer_gl.py, `{result['peer_renderer']}` ({result['peer_gl_version']})",
         f"- build: commit {result['engine_build']['commit']}, extension built "
         f"{result['engine_build']['core_built']}"
@@ -484,6 +490,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=",".join(str(i) for i in range(len(SCENES))),
         help="comma-separated scene numbers (0: 1L, 1: 8L+OE, 2: +shadows+eyes, 3: moving)",
     )
+    ap.add_argument(
+        "--caster-error",
+        type=float,
+        default=1.0,
+        help="engine's shadow casters: the mesh simplified within this many shadow-map "
+        "texels (default 1, the engine's default; 0: the full mesh, as the peer draws)",
+    )
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="Markdown table")
     ap.add_argument("--json", type=Path, help="also write every measurement as JSON")
     args = ap.parse_args(argv)
@@ -504,7 +517,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     start = time.perf_counter()
     started = time.strftime("%Y-%m-%d %H:%M:%S")
     peer = PeerRenderer(SIZE)
-    engine = Renderer(size=SIZE, target="rgba8", shadow_map_size=SHADOW_MAP_SIZE)
+    engine = Renderer(
+        size=SIZE,
+        target="rgba8",
+        shadow_map_size=SHADOW_MAP_SIZE,
+        shadow_caster_error=args.caster_error,
+    )
     # The extension this process loaded, taken now: a rebuild during the run
     # replaces the file but not the loaded library.
     build = _engine_build()
@@ -526,6 +544,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "block": args.block,
         "warmup": args.warmup,
         "engine_adapter": engine.adapter["name"],
+        "engine_caster_error": args.caster_error,
         "engine_adapter_info": engine.adapter,
         "peer_renderer": peer.gl_renderer,
         "peer_gl_version": peer.gl_version,
