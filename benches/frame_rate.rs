@@ -303,13 +303,13 @@ fn bench(c: &mut Criterion) {
                 eyes: case.shadows_and_eyes,
                 ..Default::default()
             };
-            for readback in [false, true] {
+            for readback in [Readback::None, Readback::Float, Readback::Native] {
                 let options = FrameOptions {
-                    read_back: readback,
+                    read_back: readback != Readback::None,
                     ..options
                 };
                 let mut frame = 0u64;
-                let id = format!("{}{}", case.name, if readback { ", readback" } else { "" });
+                let id = format!("{}{}", case.name, readback.suffix());
                 group.bench_function(id, |b| {
                     b.iter(|| {
                         frame += 1;
@@ -327,16 +327,39 @@ fn bench(c: &mut Criterion) {
                         renderer
                             .render(&gpu_mesh, Some(&detail), camera, &scene, &options)
                             .expect("render");
-                        if readback {
-                            renderer.read_back().map(drop).expect("readback")
-                        } else {
-                            renderer.finish().expect("finish")
+                        match readback {
+                            Readback::None => renderer.finish().expect("finish"),
+                            Readback::Float => renderer.read_back().map(drop).expect("readback"),
+                            Readback::Native => {
+                                renderer.read_back_native().map(drop).expect("readback")
+                            }
                         }
                     })
                 });
             }
         }
         group.finish();
+    }
+}
+
+/// What each frame brings back to the CPU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Readback {
+    /// Nothing: the frame is waited for.
+    None,
+    /// RGBA float32, as the Python API returns by default.
+    Float,
+    /// The target's own bytes, unconverted.
+    Native,
+}
+
+impl Readback {
+    fn suffix(self) -> &'static str {
+        match self {
+            Readback::None => "",
+            Readback::Float => ", readback",
+            Readback::Native => ", readback native",
+        }
     }
 }
 

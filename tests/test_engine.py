@@ -373,3 +373,41 @@ def test_planner_defers_dense_meshes_and_many_lights(face, photo_camera, rendere
 def test_shading_must_be_known(face, photo_camera, renderer):
     with pytest.raises(fr.InputError, match="shading"):
         renderer.render(face, photo_camera, [fr.Light(position=FLASH)], shading="fast")
+
+
+@pytest.mark.parametrize("target", ["rgba8", "rgba16f"])
+def test_native_readback_is_the_float_image_unconverted(face, photo_camera, target):
+    r = fr.Renderer(size=(128, 128), target=target)
+    cam = photo_camera.resized(128, 128)
+    lights = [fr.Light(position=FLASH, power=1.2), fr.Light(position=SIDE, power=0.6)]
+    floats = r.render(face, cam, lights, SKIN, shadows=True)
+    native = r.render(face, cam, lights, SKIN, shadows=True, dtype="native")
+    assert native.shape == floats.shape == (128, 128, 4)
+    if target == "rgba8":
+        assert native.dtype == np.uint8
+        np.testing.assert_array_equal(native.astype(np.float32) / 255.0, floats)
+    else:
+        assert native.dtype == np.float16
+        np.testing.assert_array_equal(native.astype(np.float32), floats)
+    assert floats[..., :3].max() > 0.2
+    with pytest.raises(fr.InputError, match="dtype"):
+        r.render(face, cam, lights, SKIN, dtype="uint8")
+
+
+def test_bench_prints_rates_adapter_triangles_and_plan(capsys):
+    import json
+
+    from facerelight.cli import main
+
+    args = ["bench", "--lights", "3", "--shadows", "--frames", "3", "--size", "96x96"]
+    assert main([*args, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("hz", "hz_readback", "hz_readback_native"):
+        assert out[key] > 0, key
+    assert out["adapter"] and out["triangles"] == 12228
+    assert 0 < out["caster_triangles"] < out["triangles"]
+    ran = {name for name, runs, _ in out["plan"] if runs}
+    assert "lighting" in ran
+    assert main([*args, "--caster-error", "0"]) == 0
+    text = capsys.readouterr().out
+    assert "shadow caster: 12228 triangles" in text and "Hz" in text

@@ -72,7 +72,8 @@ class Renderer:
         readback: bool = True,
         cull: bool = False,
         shading: str = "auto",
-    ) -> tuple[NDArray[np.float32] | None, dict[str, Any]]: ...
+        native: bool = False,
+    ) -> tuple[NDArray[Any] | None, dict[str, Any]]: ...
     def plan(
         self,
         mesh: GpuMesh,

@@ -110,18 +110,19 @@ def bench(
         ]
 
     out: dict[str, Any] = {}
-    for readback in (False, True):
+    # (suffix of the keys, readback, dtype): none, float32, the target's own.
+    for suffix, readback, dtype in (
+        ("", False, "float32"),
+        ("_readback", True, "float32"),
+        ("_readback_native", True, "native"),
+    ):
         times = []
         for i in range(warmup + frames):
             t0 = time.perf_counter()
-            r.render(mesh, cam, frame_lights(i), material, readback=readback, **kw)  # type: ignore[arg-type]
+            r.render(mesh, cam, frame_lights(i), material, readback=readback, dtype=dtype, **kw)  # type: ignore[arg-type]
             if i >= warmup:
                 times.append(time.perf_counter() - t0)
-        stats = _median_hz(times)
-        if readback:
-            out.update({f"{k}_readback": v for k, v in stats.items()})
-        else:
-            out.update(stats)
+        out.update({f"{k}{suffix}": v for k, v in _median_hz(times).items()})
     out.update(
         {
             "adapter": r.adapter["name"],
@@ -133,6 +134,7 @@ def bench(
             "frames": frames,
             "plan": r.last_plan["passes"] if r.last_plan else [],
             "readback_cost": 1.0 - out["hz_readback"] / out["hz"],
+            "readback_native_cost": 1.0 - out["hz_readback_native"] / out["hz"],
         }
     )
     return out

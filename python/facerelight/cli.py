@@ -208,7 +208,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         )
         print(
             f"  {result['hz']:.1f} Hz ({result['ms_median']:.2f} ms), with readback "
-            f"{result['hz_readback']:.1f} Hz"
+            f"{result['hz_readback']:.1f} Hz (float32), "
+            f"{result['hz_readback_native']:.1f} Hz ({args.target} as is)"
         )
         if args.shadows:
             print(f"  shadow caster: {result['caster_triangles']} triangles")

@@ -22,13 +22,24 @@ from .errors import InputError
 from .lights import MAX_LIGHTS, Light, Material, lights_array
 from .mesh import Mesh
 
-__all__ = ["Renderer", "GBuffer", "gpu", "TARGETS", "LIGHTING", "SHADING", "MAX_DOUBLING_PASSES"]
+__all__ = [
+    "Renderer",
+    "GBuffer",
+    "gpu",
+    "TARGETS",
+    "LIGHTING",
+    "SHADING",
+    "READBACK_DTYPES",
+    "MAX_DOUBLING_PASSES",
+]
 
 TARGETS = ("rgba8", "rgba16f")
 LIGHTING = ("pixel", "vertex")
 # Per-pixel lighting forward (as the mesh is drawn), deferred (normal and uv
 # per pixel, then each covered pixel lit once) or as the planner picks.
 SHADING = ("auto", "forward", "deferred")
+# What render() reads back: float32 RGBA, or the target's own values.
+READBACK_DTYPES = ("float32", "native")
 CORNEA_RADIUS_MM = 7.8
 MAX_DOUBLING_PASSES = int(_core.MAX_DOUBLING_PASSES)
 DEFAULT_SIZE = (512, 512)
@@ -239,8 +250,14 @@ class Renderer:
         force_all_passes: bool = False,
         cull: bool = False,
         shading: str = "auto",
-    ) -> NDArray[np.float32] | None:
+        dtype: str = "float32",
+    ) -> NDArray[Any] | None:
         """Draws one frame; returns the (H, W, 4) float32 linear RGBA image.
+
+        ``dtype="native"`` returns the target's own values instead, with no
+        conversion (the cheapest readback): uint8 on ``rgba8`` (value / 255
+        gives the float32 image), float16 on ``rgba16f``. ``readback=False``
+        returns None once the frame is drawn.
 
         The lighting pass is scaled by 2^-n and n = `doubling_passes` doubling
         passes follow (section 5), so light intensities and detail multipliers
@@ -252,6 +269,8 @@ class Renderer:
         """
         if not isinstance(camera, Camera):
             raise InputError(f"camera: expected a facerelight.Camera, got {type(camera).__name__}")
+        if dtype not in READBACK_DTYPES:
+            raise InputError(f"dtype: expected one of {READBACK_DTYPES}, got {dtype!r}")
         if camera.size != self._size:
             camera = camera.resized(*self._size)
         gm, handle, la, amb, mat = self._args(
@@ -275,9 +294,14 @@ class Renderer:
             readback,
             bool(cull),
             shading,
+            dtype == "native",
         )
         self.last_plan = dict(plan)
-        return None if out is None else np.asarray(out)
+        if out is None:
+            return None
+        out = np.asarray(out)
+        # The half-float target's bits arrive as uint16.
+        return out.view(np.float16) if out.dtype == np.uint16 else out
 
     def plan(
         self,

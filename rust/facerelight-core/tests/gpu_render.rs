@@ -162,3 +162,47 @@ fn frames_copied_in_their_own_submission_read_back_the_same() {
         assert_eq!(centre(&r.read_back().expect("readback")), got);
     }
 }
+
+#[test]
+fn native_readback_holds_the_float_readback_unconverted() {
+    let Some(ctx) = context() else { return };
+    for format in [TargetFormat::Rgba8, TargetFormat::Rgba16Float] {
+        let mut r = Renderer::new(Arc::clone(&ctx), 16, 16, format).expect("renderer");
+        let mesh = r.upload_mesh(&quad()).expect("upload");
+        let scene = Scene {
+            lights: vec![Light::directional([0.3, 0.2, 1.0], [0.9, 0.6, 0.3])],
+            ambient: [0.05; 3],
+            material: Material {
+                ambient: [1.0; 3],
+                diffuse: [0.7; 3],
+                specular: [0.2; 3],
+                shininess: 8.0,
+            },
+        };
+        let options = FrameOptions {
+            read_back: true,
+            ..Default::default()
+        };
+        r.render(&mesh, None, &camera(16), &scene, &options)
+            .expect("render");
+        let native = r.read_back_native().expect("native readback");
+        let float = r.read_back().expect("readback");
+        assert_eq!(
+            (native.width, native.height, native.format),
+            (16, 16, format)
+        );
+        let decoded: Vec<f32> = match format {
+            TargetFormat::Rgba8 => native.bytes.iter().map(|&b| f32::from(b) / 255.0).collect(),
+            TargetFormat::Rgba16Float => native
+                .bytes
+                .chunks_exact(2)
+                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+                .collect(),
+        };
+        assert_eq!(decoded, float.data, "{format:?}");
+        assert!(
+            decoded.iter().any(|&v| v > 0.1),
+            "{format:?}: something is lit"
+        );
+    }
+}

@@ -195,7 +195,13 @@ fn scene_from_arrays(
 }
 
 /// A frame's image (when read back) and its plan.
-type RenderResult<'py> = (Option<Bound<'py, PyArray3<f32>>>, Bound<'py, PyDict>);
+type RenderResult<'py> = (Option<Bound<'py, PyAny>>, Bound<'py, PyDict>);
+
+/// A frame read back from the target, converted or not.
+enum Frame {
+    Float(core::Image),
+    Native(core::NativeImage),
+}
 
 #[allow(clippy::too_many_arguments)]
 fn frame_options(
@@ -283,6 +289,31 @@ fn image_array<'py>(py: Python<'py>, img: core::Image) -> PyResult<Bound<'py, Py
     let a = Array3::from_shape_vec(shape, img.data)
         .map_err(|e| input("image", format!("internal shape mismatch: {e}")))?;
     Ok(a.into_pyarray(py))
+}
+
+/// A native frame as (H, W, 4): uint8 for RGBA8, the float16 bits as
+/// uint16 for RGBA16F (viewed as float16 on the Python side).
+fn native_array<'py>(py: Python<'py>, img: core::NativeImage) -> PyResult<Bound<'py, PyAny>> {
+    let shape = (img.height as usize, img.width as usize, 4);
+    let bad =
+        |e: numpy::ndarray::ShapeError| input("image", format!("internal shape mismatch: {e}"));
+    Ok(match img.format {
+        core::TargetFormat::Rgba8 => Array3::from_shape_vec(shape, img.bytes)
+            .map_err(bad)?
+            .into_pyarray(py)
+            .into_any(),
+        core::TargetFormat::Rgba16Float => {
+            let bits: Vec<u16> = img
+                .bytes
+                .chunks_exact(2)
+                .map(|c| u16::from_le_bytes([c[0], c[1]]))
+                .collect();
+            Array3::from_shape_vec(shape, bits)
+                .map_err(bad)?
+                .into_pyarray(py)
+                .into_any()
+        }
+    })
 }
 
 /// One GPU device and queue.
@@ -445,9 +476,10 @@ impl Renderer {
     }
 
     /// Draws one frame; returns (image or None, plan). The image is
-    /// (H, W, 4) float32 when `readback`.
+    /// (H, W, 4) float32 when `readback`; with `native` too, the target's
+    /// own values: uint8 on RGBA8, float16 bits as uint16 on RGBA16F.
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false, readback=true, cull=false, shading="auto"))]
+    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false, readback=true, cull=false, shading="auto", native=false))]
     fn render<'py>(
         &mut self,
         py: Python<'py>,
@@ -468,6 +500,7 @@ impl Renderer {
         readback: bool,
         cull: bool,
         shading: &str,
+        native: bool,
     ) -> PyResult<RenderResult<'py>> {
         let (w, h) = self.inner.size();
         let cam = camera(&k, &r, &t, w, h)?;
@@ -493,16 +526,22 @@ impl Renderer {
                     &scene,
                     &options,
                 )?;
-                let image = if readback {
-                    Some(inner.read_back()?)
-                } else {
-                    inner.finish()?;
-                    None
+                let image = match (readback, native) {
+                    (false, _) => {
+                        inner.finish()?;
+                        None
+                    }
+                    (true, false) => Some(Frame::Float(inner.read_back()?)),
+                    (true, true) => Some(Frame::Native(inner.read_back_native()?)),
                 };
                 Ok((image, plan))
             })
             .map_err(to_py)?;
-        let image = image.map(|img| image_array(py, img)).transpose()?;
+        let image = match image {
+            None => None,
+            Some(Frame::Float(img)) => Some(image_array(py, img)?.into_any()),
+            Some(Frame::Native(img)) => Some(native_array(py, img)?),
+        };
         Ok((image, plan_dict(py, &plan)?))
     }
 

@@ -81,6 +81,15 @@ pub struct Image {
     pub data: Vec<f32>,
 }
 
+/// A frame as the target stores it (see [`Renderer::read_back_native`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NativeImage {
+    pub width: u32,
+    pub height: u32,
+    pub format: TargetFormat,
+    pub bytes: Vec<u8>,
+}
+
 /// A mesh on the GPU.
 pub struct GpuMesh {
     vertex_buf: wgpu::Buffer,
@@ -1287,21 +1296,42 @@ impl Renderer {
         Ok(())
     }
 
+    /// Puts the last frame in the staging buffer, unless its own
+    /// submission did (see [`FrameOptions::read_back`]).
+    fn stage(&mut self) {
+        if std::mem::take(&mut self.staged) {
+            return;
+        }
+        let mut encoder = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("Renderer::read_back"),
+            });
+        self.target
+            .staging
+            .record_copy(&mut encoder, &self.target.color);
+        self.ctx.queue.submit([encoder.finish()]);
+    }
+
+    /// Copies the last frame back in the target's own format, rows top to
+    /// bottom, unconverted: 4 bytes a pixel on RGBA8, 4 little-endian f16
+    /// on RGBA16F. The cheapest readback (no conversion, a quarter or half
+    /// of the float32 image's bytes).
+    pub fn read_back_native(&mut self) -> Result<NativeImage, Error> {
+        self.stage();
+        Ok(NativeImage {
+            width: self.width,
+            height: self.height,
+            format: self.format,
+            bytes: self.target.staging.read(&self.ctx)?,
+        })
+    }
+
     /// Copies the last frame back: RGBA f32, rows top to bottom. A frame
     /// rendered with [`FrameOptions::read_back`] was copied already.
     pub fn read_back(&mut self) -> Result<Image, Error> {
-        if !std::mem::take(&mut self.staged) {
-            let mut encoder =
-                self.ctx
-                    .device
-                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                        label: Some("Renderer::read_back"),
-                    });
-            self.target
-                .staging
-                .record_copy(&mut encoder, &self.target.color);
-            self.ctx.queue.submit([encoder.finish()]);
-        }
+        self.stage();
         let staging = &self.target.staging;
         let mut data: Vec<f32> = Vec::with_capacity((staging.width * staging.height * 4) as usize);
         match self.format {
