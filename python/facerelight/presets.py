@@ -74,10 +74,10 @@ PRESETS: dict[str, Preset] = {
     "fast": Preset(
         name="fast",
         target="rgba16f",
-        lighting="vertex",
+        lighting="pixel",
         shadows=True,
         shadow_map_size=1024,
-        pcf_radius=1,
+        pcf_radius=0,
         shadow_caster_error=1.0,
         mesh_triangles=None,
         map_res_deg=5.0,
