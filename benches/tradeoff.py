@@ -106,26 +106,10 @@ class RenderKnobs:
     shadow_caster_error: float = 1.0
 
 
-@dataclass(frozen=True)
-class AcqKnobs:
-    map_res_deg: float = 1.0
-    detail_reference: str = "phong"
-    fit_max_iter: int = 2000
-    fit_tol: float = 1e-6
-    fit_pixels: int | None = None
-
-    def options(self) -> AcquireOptions:
-        return AcquireOptions(
-            map_res_deg=self.map_res_deg,
-            detail_reference=self.detail_reference,
-            fit_max_iter=self.fit_max_iter,
-            fit_tol=self.fit_tol,
-            fit_pixels=self.fit_pixels,
-        )
-
-
 BASE_R = RenderKnobs()
-BASE_A = AcqKnobs()
+# The acquisition knobs are AcquireOptions itself: the sweep varies some of
+# its fields and keeps the library's defaults for the rest.
+BASE_A = AcquireOptions()
 
 RENDER_POINTS: list[RenderKnobs] = [
     BASE_R,
@@ -164,7 +148,7 @@ RENDER_POINTS: list[RenderKnobs] = [
     replace(BASE_R, mesh="large", shadow_map_size=2048, pcf_radius=2),
 ]
 
-ACQ_POINTS: list[AcqKnobs] = [
+ACQ_POINTS: list[AcquireOptions] = [
     BASE_A,
     replace(BASE_A, map_res_deg=2.0),
     replace(BASE_A, map_res_deg=5.0),
@@ -204,7 +188,7 @@ _SHORT = {
 SHADOW_KNOBS = ("shadow_map_size", "pcf_radius", "shadow_caster_error")
 
 
-def point_name(r: RenderKnobs, a: AcqKnobs) -> str:
+def point_name(r: RenderKnobs, a: AcquireOptions) -> str:
     parts = [
         _SHORT[k](v)
         for base, knobs in ((BASE_R, r), (BASE_A, a))
@@ -217,7 +201,7 @@ def point_name(r: RenderKnobs, a: AcqKnobs) -> str:
 # ---------------------------------------------------------------- helpers
 
 
-def _acquire(knobs: AcqKnobs, renderer: fr.Renderer | None = None) -> Acquisition:
+def _acquire(knobs: AcquireOptions, renderer: fr.Renderer | None = None) -> Acquisition:
     return acquire(
         FACE / "james.obj",
         CAP / "flash.png",
@@ -225,7 +209,7 @@ def _acquire(knobs: AcqKnobs, renderer: fr.Renderer | None = None) -> Acquisitio
         CAP / "probe.png",
         mask=CAP / "skin_mask.png",
         landmarks=FACE / "james.ljson",
-        options=knobs.options(),
+        options=knobs,
         renderer=renderer,
     )
 
@@ -390,12 +374,12 @@ def time_render_points(
 
 
 def time_acquisitions(
-    points: Sequence[AcqKnobs], runs: int
-) -> tuple[dict[AcqKnobs, float], dict[AcqKnobs, Acquisition]]:
+    points: Sequence[AcquireOptions], runs: int
+) -> tuple[dict[AcquireOptions, float], dict[AcquireOptions, Acquisition]]:
     """Median acquisition seconds of each point, interleaved round by round;
     and each point's last acquisition."""
-    seconds: dict[AcqKnobs, list[float]] = {p: [] for p in points}
-    last: dict[AcqKnobs, Acquisition] = {}
+    seconds: dict[AcquireOptions, list[float]] = {p: [] for p in points}
+    last: dict[AcquireOptions, Acquisition] = {}
     for k in range(runs):
         for p in list(points) if k % 2 == 0 else list(reversed(points)):
             a = _acquire(p)
@@ -418,7 +402,7 @@ def memory_worker(knobs_json: str) -> None:
     ``ru_maxrss`` cannot be used here: a child's starts from its parent's
     resident size at fork, which dwarfs an acquisition. The resident peak
     (VmHWM) is reset just before the acquisition instead."""
-    knobs = AcqKnobs(**json.loads(knobs_json))
+    knobs = AcquireOptions(**json.loads(knobs_json))
     # Warm the GPU first: the driver's own memory is not the acquisition's.
     r = fr.Renderer(size=(512, 512))
     r.gbuffer(fr.Mesh.load(FACE / "james.obj"), fr.Camera.load(CAP / "camera.json"))
@@ -438,7 +422,7 @@ def memory_worker(knobs_json: str) -> None:
     )
 
 
-def measure_memory(knobs: AcqKnobs) -> dict[str, float]:
+def measure_memory(knobs: AcquireOptions) -> dict[str, float]:
     proc = subprocess.run(
         [sys.executable, __file__, "--memory-worker", json.dumps(asdict(knobs))],
         capture_output=True,
@@ -488,7 +472,7 @@ def pick(rows: Sequence[dict[str, Any]], front: set[int], cost: str) -> dict[str
     }
 
 
-def preset_dict(r: RenderKnobs, a: AcqKnobs, triangles: dict[str, int]) -> dict[str, Any]:
+def preset_dict(r: RenderKnobs, a: AcquireOptions, triangles: dict[str, int]) -> dict[str, Any]:
     return {
         "target": r.target,
         "lighting": r.lighting,
@@ -714,7 +698,7 @@ def _commit() -> str:
 @dataclass
 class Row:
     render: RenderKnobs
-    acq: AcqKnobs
+    acq: AcquireOptions
     group: str
     values: dict[str, Any] = field(default_factory=dict)
 
