@@ -18,31 +18,21 @@ import statistics
 
 import numpy as np
 
-from facerelight.acquire import acquire
-from facerelight.data import sample_capture_dir, sample_face_dir
+from facerelight.acquire import acquire_sample
+from facerelight.data import sample_capture_dir
 from facerelight.evaluate import evaluate_images
 from facerelight.imageio import read_linear, read_mask
 from facerelight.lights import load_lights
 from facerelight.relight import flash_light, relight
 
 CAP = sample_capture_dir()
-FACE = sample_face_dir()
 LAMBERTIAN_BASELINE_DB = {"side30": 26.5, "below20": 29.5, "two_lights": 25.4}
 
 
 def run(args: argparse.Namespace) -> dict:
     runs = []
     for _ in range(args.runs):
-        runs.append(
-            acquire(
-                FACE / "james.obj",
-                CAP / "flash.png",
-                CAP / "camera.json",
-                CAP / "probe.png",
-                mask=CAP / "skin_mask.png",
-                landmarks=FACE / "james.ljson",
-            )
-        )
+        runs.append(acquire_sample())
     a = runs[-1]
     truth = json.loads((CAP / "truth.json").read_text())
     want = np.array(truth["flash"]["position"]) - np.array(truth["face_centre"])

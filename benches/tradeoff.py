@@ -57,7 +57,7 @@ import trimesh
 from numpy.typing import NDArray
 
 import facerelight as fr
-from facerelight.acquire import AcquireOptions, Acquisition, acquire
+from facerelight.acquire import AcquireOptions, Acquisition, acquire_sample
 from facerelight.asset import RelightableFace
 from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.evaluate import evaluate_images
@@ -202,16 +202,7 @@ def point_name(r: RenderKnobs, a: AcquireOptions) -> str:
 
 
 def _acquire(knobs: AcquireOptions, renderer: fr.Renderer | None = None) -> Acquisition:
-    return acquire(
-        FACE / "james.obj",
-        CAP / "flash.png",
-        CAP / "camera.json",
-        CAP / "probe.png",
-        mask=CAP / "skin_mask.png",
-        landmarks=FACE / "james.ljson",
-        options=knobs,
-        renderer=renderer,
-    )
+    return acquire_sample(options=knobs, renderer=renderer)
 
 
 def subdivided(mesh: fr.Mesh) -> fr.Mesh:

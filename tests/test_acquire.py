@@ -40,6 +40,15 @@ def acquisition():
     return _acquire()
 
 
+def test_acquire_sample_is_acquire_on_the_bundled_files(acquisition):
+    from facerelight.acquire import acquire_sample
+
+    again = acquire_sample(options=AcquireOptions())
+    assert again.face.material == acquisition.face.material
+    np.testing.assert_array_equal(again.face.detail, acquisition.face.detail)
+    np.testing.assert_array_equal(again.skin_mask, acquisition.skin_mask)
+
+
 def test_flash_matches_ground_truth(acquisition):
     truth = json.loads((CAP / "truth.json").read_text())
     centre = np.array(truth["face_centre"])

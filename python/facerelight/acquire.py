@@ -44,7 +44,7 @@ from .render import Renderer
 from .shininess import estimate_shininess
 from .skin import auto_skin_mask
 
-__all__ = ["AcquireOptions", "Acquisition", "acquire", "DETAIL_REFERENCES"]
+__all__ = ["AcquireOptions", "Acquisition", "acquire", "acquire_sample", "DETAIL_REFERENCES"]
 
 # "shaded" divides by the reflectance-map render, as the paper; "phong" by
 # the fitted Phong render of the flash photo.
@@ -403,4 +403,28 @@ def acquire(
         timings=timings,
         report=face.extra["acquisition"],
         fit_samples=fs,
+    )
+
+
+def acquire_sample(
+    options: AcquireOptions | None = None,
+    progress: Progress | None = None,
+    renderer: Renderer | None = None,
+) -> Acquisition:
+    """:func:`acquire` on the bundled sample capture (``facerelight.data``):
+    the scan, the flash photo, its camera, the probe, the painted skin mask
+    and the scan's landmarks."""
+    from .data import sample_capture_dir, sample_face_dir
+
+    cap, face = sample_capture_dir(), sample_face_dir()
+    return acquire(
+        face / "james.obj",
+        cap / "flash.png",
+        cap / "camera.json",
+        cap / "probe.png",
+        mask=cap / "skin_mask.png",
+        landmarks=face / "james.ljson",
+        options=options,
+        progress=progress,
+        renderer=renderer,
     )

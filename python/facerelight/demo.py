@@ -17,9 +17,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .acquire import acquire
+from .acquire import acquire_sample
 from .colorspace import linear_to_srgb
-from .data import sample_capture_dir, sample_face_dir
+from .data import sample_capture_dir
 from .evaluate import evaluate_images
 from .imageio import read_linear, read_mask, write_png
 from .lights import load_lights
@@ -47,18 +47,9 @@ def run_demo(
     say: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     cap = sample_capture_dir()
-    face_dir = sample_face_dir()
     out.mkdir(parents=True, exist_ok=True)
     say("acquiring the sample capture")
-    a = acquire(
-        face_dir / "james.obj",
-        cap / "flash.png",
-        cap / "camera.json",
-        cap / "probe.png",
-        mask=cap / "skin_mask.png",
-        landmarks=face_dir / "james.ljson",
-        progress=progress,
-    )
+    a = acquire_sample(progress=progress)
     a.face.save(out / "asset", a.figures)
     say(f"  total            {a.timings['total']:6.2f} s -> {out / 'asset'}")
     skin = read_mask(cap / "skin_mask.png")
