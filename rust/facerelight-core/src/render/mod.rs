@@ -1335,13 +1335,9 @@ impl Renderer {
         let staging = &self.target.staging;
         let mut data: Vec<f32> = Vec::with_capacity((staging.width * staging.height * 4) as usize);
         match self.format {
-            TargetFormat::Rgba8 => {
-                // b / 255 for every byte value, looked up rather than divided.
-                let unorm: [f32; 256] = std::array::from_fn(|b| b as f32 / 255.0);
-                staging.read_rows(&self.ctx, |row| {
-                    data.extend(row.iter().map(|&b| unorm[usize::from(b)]));
-                })?;
-            }
+            TargetFormat::Rgba8 => staging.read_rows(&self.ctx, |row| {
+                data.extend(row.iter().map(|&b| f32::from(b) / 255.0));
+            })?,
             TargetFormat::Rgba16Float => staging.read_rows(&self.ctx, |row| {
                 data.extend(
                     row.chunks_exact(2)
