@@ -81,7 +81,7 @@ def relight(
     Cast shadows, eye highlights (when the face has eyes) and the fewest
     doubling passes are on unless turned off. A `preset` (``fast``,
     ``balanced``, ``accurate``) sets target, lighting, shadows, shadow-map
-    size, PCF and mesh resolution instead. `shading` (``auto``, ``forward``,
+    size and caster, PCF and mesh resolution instead. `shading` (``auto``, ``forward``,
     ``deferred``) schedules per-pixel lighting; ``auto`` lets the frame
     planner pick the cheaper."""
     if preset is not None:
