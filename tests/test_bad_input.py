@@ -55,6 +55,11 @@ def test_zero_size_image():
         fr.Camera(K=np.eye(3), R=np.eye(3), t=np.zeros(3), width=0, height=10)
 
 
+def test_bad_detail_format():
+    with pytest.raises(ValueError, match="detail_format"):
+        fr.Renderer(size=(8, 8), detail_format="rgb565")
+
+
 def test_bad_detail_and_doubling(renderer, face, photo_camera):
     light = [fr.Light(direction=(0, 0, 1))]
     with pytest.raises(ValueError, match="detail"):

@@ -394,6 +394,35 @@ def test_native_readback_is_the_float_image_unconverted(face, photo_camera, targ
         r.render(face, cam, lights, SKIN, dtype="uint8")
 
 
+@pytest.mark.parametrize("dtype", ["float32", "native"])
+def test_stream_yields_every_frame_in_order(face, photo_camera, dtype):
+    r = fr.Renderer(size=(96, 96), target="rgba8")
+    cam = photo_camera.resized(96, 96)
+    # Lights moving and shadowed: each frame differs and redraws its maps.
+    frames = [
+        {"lights": [fr.Light(position=(x, 49.3, 2478.4), power=0.5 + 0.1 * k)]}
+        for k, x in enumerate(np.linspace(-900.0, 900.0, 7))
+    ]
+    common = {"mesh": face, "camera": cam, "material": SKIN, "shadows": True}
+    images = list(r.stream(frames, dtype=dtype, **common))
+    assert len(images) == len(frames)
+    for frame, image in zip(frames, images, strict=True):
+        want = r.render(lights=frame["lights"], dtype=dtype, **common)
+        np.testing.assert_array_equal(image, want)
+    assert np.abs(images[0].astype(np.float32) - images[-1].astype(np.float32)).max() > 0.1 * (
+        255 if dtype == "native" else 1
+    )
+    # Stopped after one frame: the rest of the queue is dropped, not read next.
+    it = r.stream(frames, dtype=dtype, **common)
+    next(it)
+    it.close()
+    assert r._inner.queued_readbacks == 0
+    with pytest.raises(fr.InputError, match="readback"):
+        list(r.stream([{"readback": False}], **common, lights=[]))
+    with pytest.raises(fr.InputError, match="camera"):
+        list(r.stream([{"lights": []}], mesh=face))
+
+
 def test_bench_prints_rates_adapter_triangles_and_plan(capsys):
     import json
 
@@ -402,12 +431,19 @@ def test_bench_prints_rates_adapter_triangles_and_plan(capsys):
     args = ["bench", "--lights", "3", "--shadows", "--frames", "3", "--size", "96x96"]
     assert main([*args, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("hz", "hz_readback", "hz_readback_native"):
+    for key in (
+        "hz",
+        "hz_readback",
+        "hz_readback_native",
+        "hz_stream_readback",
+        "hz_stream_readback_native",
+    ):
         assert out[key] > 0, key
     assert out["adapter"] and out["triangles"] == 12228
     assert 0 < out["caster_triangles"] < out["triangles"]
     ran = {name for name, runs, _ in out["plan"] if runs}
     assert "lighting" in ran
-    assert main([*args, "--caster-error", "0"]) == 0
+    assert out["detail_format"] == "rgba16f"
+    assert main([*args, "--caster-error", "0", "--detail-format", "rgba8"]) == 0
     text = capsys.readouterr().out
     assert "shadow caster: 12228 triangles" in text and "Hz" in text

@@ -84,6 +84,29 @@ def test_detail_texture_multiplies(sphere_setup):
         np.testing.assert_allclose(mod[..., c][lit], k * plain[..., c][lit], rtol=2e-3, atol=2e-3)
 
 
+def test_eight_bit_detail_stays_within_its_steps(sphere_setup):
+    """The paper's 8-bit detail texture: m / 2^k stored as an 8-bit root."""
+    mesh, cam, lights, material = sphere_setup
+    uv = cam.project(mesh.positions) / np.array([cam.width, cam.height])
+    textured = mesh.with_uvs(uv)
+    # Multipliers from 0.5 to 6 along u (so 2^k = 8), three colours apart.
+    ramp = np.linspace(0.5, 6.0, 64, dtype=np.float32)
+    detail = np.stack([np.tile(ramp, (64, 1)) * f for f in (1.0, 0.7, 0.4)], axis=-1)
+    half = fr.Renderer(size=cam.size, target="rgba16f")
+    byte = fr.Renderer(size=cam.size, target="rgba16f", detail_format="rgba8")
+    assert byte.upload_detail(detail).format == "rgba8"
+    assert half.upload_detail(detail).format == "rgba16f"
+    want = half.render(textured, cam, lights, material, detail=detail)
+    got = byte.render(textured, cam, lights, material, detail=detail)
+    lit = want[..., 3] > 0.5
+    rel = np.abs(got[..., :3][lit] - want[..., :3][lit]) / np.maximum(want[..., :3][lit], 1e-3)
+    # Steps of 2 sqrt(8 m) / 255 in m: 3.1 % of m at m = 0.2, 1.5 % at 6.
+    assert np.median(rel) < 0.01
+    assert np.percentile(rel, 99) < 0.03
+    # And not the same picture: the storage really is 8-bit.
+    assert np.mean(rel) > 1e-4
+
+
 def test_doubling_restores_range_and_halves_precision(face, photo_camera, renderer, float_renderer):
     """Section 5: a texture of value/2^n and n doubling passes give
     multipliers up to 2^n; on an 8-bit target each pass costs one bit."""

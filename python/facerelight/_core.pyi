@@ -23,6 +23,10 @@ class GpuMesh:
 class DetailTexture:
     @property
     def size(self) -> tuple[int, int]: ...
+    @property
+    def format(self) -> str: ...
+    @property
+    def scale(self) -> float: ...
 
 class Renderer:
     def __init__(
@@ -33,6 +37,7 @@ class Renderer:
         target: str,
         shadow_map_size: int = 1024,
         shadow_caster_error: float = 1.0,
+        detail_format: str = "rgba16f",
     ) -> None: ...
     @property
     def size(self) -> tuple[int, int]: ...
@@ -73,7 +78,14 @@ class Renderer:
         cull: bool = False,
         shading: str = "auto",
         native: bool = False,
+        queue: bool = False,
     ) -> tuple[NDArray[Any] | None, dict[str, Any]]: ...
+    def read_back(self, native: bool = False) -> NDArray[Any]: ...
+    @property
+    def queued_readbacks(self) -> int: ...
+    def drop_queued_readbacks(self) -> None: ...
+    @property
+    def detail_format(self) -> str: ...
     def plan(
         self,
         mesh: GpuMesh,

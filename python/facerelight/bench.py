@@ -2,8 +2,9 @@
 
 Renders a mesh or a relightable-face asset under a synthetic light set for N
 frames, timing each frame (submission to completion), without and with a
-readback to numpy; reports medians, the adapter, the triangle count and the
-pass plan.
+readback to numpy, and streamed (:meth:`Renderer.stream`: each frame read
+back while the next draws; the time between images); reports medians, the
+adapter, the triangle count and the pass plan.
 """
 
 from __future__ import annotations
@@ -81,8 +82,14 @@ def bench(
     warmup: int = 5,
     shading: str = "auto",
     shadow_caster_error: float = 1.0,
+    detail_format: str = "rgba16f",
 ) -> dict[str, Any]:
-    r = Renderer(size=size, target=target, shadow_caster_error=shadow_caster_error)
+    r = Renderer(
+        size=size,
+        target=target,
+        shadow_caster_error=shadow_caster_error,
+        detail_format=detail_format,
+    )
     cam = camera.resized(*size) if camera.size != size else camera
     handle = r.upload_detail(detail) if detail is not None else None
     if eyes is not None:
@@ -123,6 +130,19 @@ def bench(
             if i >= warmup:
                 times.append(time.perf_counter() - t0)
         out.update({f"{k}{suffix}": v for k, v in _median_hz(times).items()})
+    # Streamed: each frame read back while the next one draws.
+    for suffix, dtype in (("_stream_readback", "float32"), ("_stream_readback_native", "native")):
+        times = []
+        sequence = ({"lights": frame_lights(i)} for i in range(warmup + frames))
+        t0 = time.perf_counter()
+        for i, _ in enumerate(
+            r.stream(sequence, dtype=dtype, mesh=mesh, camera=cam, material=material, **kw)
+        ):
+            t1 = time.perf_counter()
+            if i >= warmup:
+                times.append(t1 - t0)
+            t0 = t1
+        out.update({f"{k}{suffix}": v for k, v in _median_hz(times).items()})
     out.update(
         {
             "adapter": r.adapter["name"],
@@ -130,11 +150,14 @@ def bench(
             "caster_triangles": r.upload(mesh).caster_triangles,
             "size": list(size),
             "target": target,
+            "detail_format": detail_format,
             "lights": len(lights),
             "frames": frames,
             "plan": r.last_plan["passes"] if r.last_plan else [],
             "readback_cost": 1.0 - out["hz_readback"] / out["hz"],
             "readback_native_cost": 1.0 - out["hz_readback_native"] / out["hz"],
+            "stream_readback_cost": 1.0 - out["hz_stream_readback"] / out["hz"],
+            "stream_readback_native_cost": 1.0 - out["hz_stream_readback_native"] / out["hz"],
         }
     )
     return out

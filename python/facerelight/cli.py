@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from .errors import FaceRelightError
-from .render import SHADING
+from .render import DETAIL_FORMATS, SHADING
 
 __all__ = ["main"]
 
@@ -198,6 +198,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         pcf_radius=args.pcf,
         shading=args.shading,
         shadow_caster_error=args.caster_error,
+        detail_format=args.detail_format,
     )
     if args.json:
         print(json.dumps(result, indent=1))
@@ -209,7 +210,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(
             f"  {result['hz']:.1f} Hz ({result['ms_median']:.2f} ms), with readback "
             f"{result['hz_readback']:.1f} Hz (float32), "
-            f"{result['hz_readback_native']:.1f} Hz ({args.target} as is)"
+            f"{result['hz_readback_native']:.1f} Hz ({args.target} as is); streamed "
+            f"{result['hz_stream_readback']:.1f} Hz (float32), "
+            f"{result['hz_stream_readback_native']:.1f} Hz (as is)"
         )
         if args.shadows:
             print(f"  shadow caster: {result['caster_triangles']} triangles")
@@ -318,6 +321,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--frames", type=int, default=200)
     b.add_argument("--size", type=_size, help="WxH (default 512x512)")
     b.add_argument("--target", choices=("rgba8", "rgba16f"), default="rgba8")
+    b.add_argument(
+        "--detail-format",
+        choices=DETAIL_FORMATS,
+        default="rgba16f",
+        help="detail texture storage (rgba8: the paper's 8-bit texture)",
+    )
     b.add_argument("--json", action="store_true", help="print JSON")
     b.set_defaults(func=cmd_bench)
 

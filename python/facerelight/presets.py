@@ -28,6 +28,8 @@ class Preset:
     pcf_radius: int
     # Shadow casters simplified within this many shadow-map texels (0: full mesh).
     shadow_caster_error: float
+    # How the detail texture is stored: "rgba16f" or "rgba8" (the paper's).
+    detail_format: str
     # Simplify the mesh to about this many triangles first (None: keep it).
     mesh_triangles: int | None
     # Acquisition.
@@ -57,6 +59,7 @@ class Preset:
             "target": self.target,
             "shadow_map_size": self.shadow_map_size,
             "shadow_caster_error": self.shadow_caster_error,
+            "detail_format": self.detail_format,
         }
 
     def to_dict(self) -> dict[str, Any]:
@@ -79,6 +82,7 @@ PRESETS: dict[str, Preset] = {
         shadow_map_size=1024,
         pcf_radius=0,
         shadow_caster_error=1.0,
+        detail_format="rgba16f",
         mesh_triangles=None,
         map_res_deg=5.0,
         fit_max_iter=50,
@@ -94,6 +98,7 @@ PRESETS: dict[str, Preset] = {
         shadow_map_size=2048,
         pcf_radius=1,
         shadow_caster_error=1.0,
+        detail_format="rgba16f",
         mesh_triangles=None,
         map_res_deg=5.0,
         fit_max_iter=50,
@@ -109,6 +114,7 @@ PRESETS: dict[str, Preset] = {
         shadow_map_size=2048,
         pcf_radius=1,
         shadow_caster_error=1.0,
+        detail_format="rgba16f",
         mesh_triangles=None,
         map_res_deg=2.0,
         fit_max_iter=200,

@@ -8,8 +8,10 @@ forces the choice.
 
 from __future__ import annotations
 
+import inspect
 import threading
 import weakref
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +32,7 @@ __all__ = [
     "LIGHTING",
     "SHADING",
     "READBACK_DTYPES",
+    "DETAIL_FORMATS",
     "MAX_DOUBLING_PASSES",
 ]
 
@@ -40,6 +43,9 @@ LIGHTING = ("pixel", "vertex")
 SHADING = ("auto", "forward", "deferred")
 # What render() reads back: float32 RGBA, or the target's own values.
 READBACK_DTYPES = ("float32", "native")
+# How detail textures are stored: half floats, or 8 bits of m / 2^k as the
+# paper's engine did (2^k the smallest power of two >= the largest m).
+DETAIL_FORMATS = ("rgba16f", "rgba8")
 CORNEA_RADIUS_MM = 7.8
 MAX_DOUBLING_PASSES = int(_core.MAX_DOUBLING_PASSES)
 DEFAULT_SIZE = (512, 512)
@@ -96,6 +102,11 @@ class DetailHandle:
         w, h = self._inner.size
         return (int(w), int(h))
 
+    @property
+    def format(self) -> str:
+        """How the multipliers are stored (one of :data:`DETAIL_FORMATS`)."""
+        return str(self._inner.format)
+
 
 def check_detail(texture: ArrayLike) -> NDArray[np.float32]:
     a = np.asarray(texture)
@@ -120,6 +131,11 @@ class Renderer:
     them as its *shadow caster*: the mesh simplified (at upload) until it
     departs from the mesh by ``shadow_caster_error`` texels of those maps,
     which the maps cannot resolve; 0 draws the full mesh.
+
+    Detail textures are stored as ``detail_format`` (:data:`DETAIL_FORMATS`):
+    ``"rgba16f"`` half floats, or ``"rgba8"``, the paper's 8-bit texture of
+    m / 2^k (steps of 2^k / 255, 2^k the smallest power of two at or above
+    the largest multiplier), which a software rasterizer samples faster.
     """
 
     def __init__(
@@ -129,9 +145,14 @@ class Renderer:
         adapter: str | None = None,
         shadow_map_size: int = 1024,
         shadow_caster_error: float = 1.0,
+        detail_format: str = "rgba16f",
     ) -> None:
         if target not in TARGETS:
             raise InputError(f"target: expected one of {TARGETS}, got {target!r}")
+        if detail_format not in DETAIL_FORMATS:
+            raise InputError(
+                f"detail_format: expected one of {DETAIL_FORMATS}, got {detail_format!r}"
+            )
         if isinstance(shadow_caster_error, bool) or not isinstance(
             shadow_caster_error, (int, float)
         ):
@@ -147,10 +168,12 @@ class Renderer:
             target,
             int(shadow_map_size),
             float(shadow_caster_error),
+            detail_format,
         )
         self.last_plan: dict[str, Any] | None = None
         self._meshes: weakref.WeakKeyDictionary[Mesh, Any] = weakref.WeakKeyDictionary()
         self.target = target
+        self.detail_format = detail_format
 
     @property
     def size(self) -> tuple[int, int]:
@@ -172,7 +195,8 @@ class Renderer:
         return handle
 
     def upload_detail(self, texture: ArrayLike) -> DetailHandle:
-        """Uploads a detail texture (H, W, 3) of linear RGB multipliers."""
+        """Uploads a detail texture (H, W, 3) of linear RGB multipliers, stored
+        as this renderer's ``detail_format``."""
         return DetailHandle(self._inner.upload_detail(check_detail(texture)))
 
     def set_eyes(
@@ -267,6 +291,46 @@ class Renderer:
         defers it where that is cheaper. :attr:`last_plan` tells which passes
         ran and why.
         """
+        return self._draw(
+            mesh,
+            camera,
+            lights,
+            material,
+            ambient,
+            detail,
+            doubling_passes,
+            lighting,
+            shadows,
+            pcf_radius,
+            eyes,
+            force_all_passes,
+            cull,
+            shading,
+            dtype,
+            "now" if readback else "none",
+        )
+
+    def _draw(
+        self,
+        mesh: Mesh,
+        camera: Camera,
+        lights: list[Light],
+        material: Material | None,
+        ambient: ArrayLike,
+        detail: ArrayLike | DetailHandle | None,
+        doubling_passes: int | None,
+        lighting: str,
+        shadows: bool,
+        pcf_radius: int,
+        eyes: bool,
+        force_all_passes: bool,
+        cull: bool,
+        shading: str,
+        dtype: str,
+        readback: str,
+    ) -> NDArray[Any] | None:
+        """One frame; `readback` is ``"now"`` (read it), ``"none"`` (wait
+        for it) or ``"queue"`` (copy it for :meth:`_take`, no wait)."""
         if not isinstance(camera, Camera):
             raise InputError(f"camera: expected a facerelight.Camera, got {type(camera).__name__}")
         if dtype not in READBACK_DTYPES:
@@ -291,17 +355,84 @@ class Renderer:
             int(pcf_radius),
             bool(eyes),
             bool(force_all_passes),
-            readback,
+            readback == "now",
             bool(cull),
             shading,
             dtype == "native",
+            readback == "queue",
         )
         self.last_plan = dict(plan)
-        if out is None:
-            return None
+        return None if out is None else self._image(out)
+
+    @staticmethod
+    def _image(out: Any) -> NDArray[Any]:
         out = np.asarray(out)
         # The half-float target's bits arrive as uint16.
         return out.view(np.float16) if out.dtype == np.uint16 else out
+
+    def stream(
+        self,
+        frames: Iterable[Mapping[str, Any]],
+        dtype: str = "float32",
+        **common: Any,
+    ) -> Iterator[NDArray[Any]]:
+        """Draws a sequence of frames and yields their images in order, each
+        read back while the next one draws (one frame of latency): the way
+        to pull many frames to the CPU, e.g. for video.
+
+        Each item of `frames` holds :meth:`render`'s keyword arguments for
+        that frame (``mesh``, ``camera``, ``lights``, ...), over those given
+        in `common`; `dtype` is :meth:`render`'s. ``readback`` is not
+        allowed. Frames are drawn as they are pulled: a frame's arguments are
+        read once the previous frame's image is asked for.
+        """
+        if dtype not in READBACK_DTYPES:
+            raise InputError(f"dtype: expected one of {READBACK_DTYPES}, got {dtype!r}")
+        params = inspect.signature(self.render).parameters
+        names = set(params) - {"readback", "dtype"}
+        defaults = {n: p.default for n, p in params.items() if p.default is not p.empty}
+        pending = 0
+        try:
+            for i, frame in enumerate(frames):
+                kw = {**common, **frame}
+                unknown = set(kw) - names
+                if unknown:
+                    raise InputError(
+                        f"frames[{i}]: unknown render arguments {sorted(unknown)}"
+                        + (" (stream always reads back)" if "readback" in unknown else "")
+                    )
+                missing = {"mesh", "camera", "lights"} - set(kw)
+                if missing:
+                    raise InputError(f"frames[{i}]: missing {sorted(missing)}")
+                args = {**defaults, **kw}
+                self._draw(
+                    args["mesh"],
+                    args["camera"],
+                    args["lights"],
+                    args["material"],
+                    args["ambient"],
+                    args["detail"],
+                    args["doubling_passes"],
+                    args["lighting"],
+                    args["shadows"],
+                    args["pcf_radius"],
+                    args["eyes"],
+                    args["force_all_passes"],
+                    args["cull"],
+                    args["shading"],
+                    dtype,
+                    "queue",
+                )
+                pending += 1
+                if pending == 2:
+                    pending -= 1
+                    yield self._image(self._inner.read_back(dtype == "native"))
+            while pending:
+                pending -= 1
+                yield self._image(self._inner.read_back(dtype == "native"))
+        finally:
+            # Stopped early (or failed): later renders start with an empty queue.
+            self._inner.drop_queued_readbacks()
 
     def plan(
         self,

@@ -23,6 +23,8 @@ override LIGHT_COUNT: u32 = MAX_LIGHTS;
 override SHADOWED: bool = true;
 override PCF_RADIUS: i32 = 0;
 override DETAIL: bool = true;
+// The detail texture holds square roots (8-bit storage): square after filtering.
+override DETAIL_SQUARED: bool = false;
 // Below this r.v is treated as 0; keeps log2 finite for any shininess.
 const MIN_COSINE: f32 = 1e-30;
 // Below this n.l a light grazes the surface and adds nothing: a point
@@ -208,6 +210,9 @@ fn modulate(shade: vec3<f32>, uv: vec2<f32>) -> vec4<f32> {
     var detail = vec3<f32>(1.0);
     if (DETAIL) {
         detail = textureSampleLevel(detail_texture, detail_sampler, uv, 0.0).rgb;
+        if (DETAIL_SQUARED) {
+            detail = detail * detail;
+        }
     }
     return vec4<f32>(shade * detail, 1.0);
 }

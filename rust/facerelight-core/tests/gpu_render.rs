@@ -5,8 +5,8 @@
 use std::sync::Arc;
 
 use facerelight_core::{
-    AdapterChoice, Camera, FrameOptions, GpuContext, Light, Material, Mesh, Renderer, Scene,
-    TargetFormat,
+    AdapterChoice, Camera, DetailFormat, FrameOptions, GpuContext, Light, Material, Mesh, Renderer,
+    Scene, TargetFormat,
 };
 
 fn context() -> Option<Arc<GpuContext>> {
@@ -205,4 +205,142 @@ fn native_readback_holds_the_float_readback_unconverted() {
             "{format:?}: something is lit"
         );
     }
+}
+
+#[test]
+fn detail_scale_is_the_smallest_power_of_two_at_or_above_the_largest_multiplier() {
+    for (max, scale) in [
+        (0.0, 1.0),
+        (0.5, 1.0),
+        (1.0, 1.0),
+        (1.001, 2.0),
+        (4.0, 4.0),
+        (14.37, 16.0),
+    ] {
+        assert_eq!(DetailFormat::Rgba8.scale_for(max), scale, "max {max}");
+        assert_eq!(DetailFormat::Rgba16Float.scale_for(max), 1.0);
+    }
+    assert!(DetailFormat::parse("rgba4").is_err());
+    assert_eq!(DetailFormat::parse("rgba8").ok(), Some(DetailFormat::Rgba8));
+}
+
+#[test]
+fn eight_bit_detail_renders_the_multipliers_it_stores() {
+    let Some(ctx) = context() else { return };
+    let mut r = Renderer::new(ctx, 16, 16, TargetFormat::Rgba16Float).expect("renderer");
+    let uvs = vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+    let q = quad();
+    let mesh = Mesh::new(q.positions.clone(), None, Some(uvs), q.indices.clone()).expect("quad");
+    let mesh = r.upload_mesh(&mesh).expect("upload");
+    let scene = Scene {
+        lights: vec![Light::directional([0.0, 0.0, 1.0], [1.0; 3])],
+        ambient: [0.0; 3],
+        material: Material {
+            ambient: [0.0; 3],
+            diffuse: [0.25; 3],
+            specular: [0.0; 3],
+            shininess: 1.0,
+        },
+    };
+    for m in [0.3_f32, 1.0, 2.5] {
+        // Uniform m but for one corner texel of 7: the 8-bit texture then
+        // stores m / 8, and the centre pixel filters texels of m only.
+        let mut rgb = vec![m; 8 * 8 * 3];
+        rgb[..3].copy_from_slice(&[7.0; 3]);
+        let mut centre = |format| {
+            let detail = r.upload_detail_as(8, 8, &rgb, format).expect("detail");
+            r.render(
+                &mesh,
+                Some(&detail),
+                &camera(16),
+                &scene,
+                &FrameOptions::default(),
+            )
+            .expect("render");
+            let img = r.read_back().expect("readback");
+            (detail.scale, img.data[(8 * 16 + 8) * 4])
+        };
+        let (half_scale, half) = centre(DetailFormat::Rgba16Float);
+        let (byte_scale, byte) = centre(DetailFormat::Rgba8);
+        assert_eq!((half_scale, byte_scale), (1.0, 8.0));
+        assert!((half - 0.25 * m).abs() <= 2e-3 * m, "m {m}: half {half}");
+        // The square of the stored 8-bit root, times the scale.
+        let stored = ((m / 8.0).sqrt() * 255.0).round() / 255.0;
+        let want = 0.25 * stored * stored * 8.0;
+        assert!(
+            (byte - want).abs() <= 2e-3 * want,
+            "m {m}: 8-bit {byte} vs {want}"
+        );
+        // Within one 8-bit step of the root of m itself.
+        assert!(
+            (byte - 0.25 * m).abs() <= 0.25 * 2.0 * (8.0 * m).sqrt() / 255.0,
+            "m {m}"
+        );
+    }
+}
+
+#[test]
+fn queued_readbacks_come_back_in_order_while_later_frames_draw() {
+    let Some(ctx) = context() else { return };
+    let mut r = Renderer::new(ctx, 16, 16, TargetFormat::Rgba8).expect("renderer");
+    let mesh = r.upload_mesh(&quad()).expect("upload");
+    let scene = |power: f32| Scene {
+        lights: vec![Light::directional([0.0, 0.0, 1.0], [power; 3])],
+        ambient: [0.0; 3],
+        material: Material {
+            ambient: [0.0; 3],
+            diffuse: [1.0; 3],
+            specular: [0.0; 3],
+            shininess: 1.0,
+        },
+    };
+    let queued = FrameOptions {
+        read_back: true,
+        ..Default::default()
+    };
+    let centre = |img: &facerelight_core::Image| img.data[(8 * 16 + 8) * 4];
+    let power = |k: usize| 0.1 + 0.08 * k as f32;
+    // One frame deep: frame k is queued, then frame k - 1 is read.
+    for k in 0..10 {
+        r.render(&mesh, None, &camera(16), &scene(power(k)), &queued)
+            .expect("render");
+        if k > 0 {
+            let got = centre(&r.read_back().expect("readback"));
+            assert!(
+                (got - power(k - 1)).abs() <= 1.0 / 255.0,
+                "frame {k}: {got}"
+            );
+        }
+    }
+    assert_eq!(r.queued_readbacks(), 1);
+    let got = centre(&r.read_back().expect("readback"));
+    assert!((got - power(9)).abs() <= 1.0 / 255.0, "last: {got}");
+    // Queue full: a clear error, and nothing drawn.
+    for k in 0..facerelight_core::render::MAX_QUEUED_READBACKS {
+        r.render(&mesh, None, &camera(16), &scene(power(k)), &queued)
+            .expect("render");
+    }
+    let err = r
+        .render(&mesh, None, &camera(16), &scene(0.9), &queued)
+        .expect_err("queue full");
+    assert!(err.to_string().contains("read_back"), "{err}");
+    // Native and float reads take from the same queue, oldest first.
+    let first = r.read_back_native().expect("native");
+    assert!((f32::from(first.bytes[(8 * 16 + 8) * 4]) / 255.0 - power(0)).abs() <= 1.0 / 255.0);
+    let second = centre(&r.read_back().expect("readback"));
+    assert!((second - power(1)).abs() <= 1.0 / 255.0, "{second}");
+    r.drop_queued_readbacks();
+    assert_eq!(r.queued_readbacks(), 0);
+    // With nothing queued, a read copies the last frame drawn.
+    r.render(
+        &mesh,
+        None,
+        &camera(16),
+        &scene(0.5),
+        &FrameOptions::default(),
+    )
+    .expect("render");
+    r.finish_previous().expect("finish previous");
+    let last = centre(&r.read_back().expect("readback"));
+    assert!((last - 0.5).abs() <= 1.0 / 255.0, "{last}");
 }

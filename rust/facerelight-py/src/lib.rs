@@ -390,12 +390,25 @@ impl DetailTexture {
     fn size(&self) -> (u32, u32) {
         (self.inner.width, self.inner.height)
     }
+
+    /// "rgba16f" or "rgba8" (multipliers / scale in 8 bits).
+    #[getter]
+    fn format(&self) -> &'static str {
+        self.inner.format.name()
+    }
+
+    /// The power of two the stored values are divided by (1 on rgba16f).
+    #[getter]
+    fn scale(&self) -> f32 {
+        self.inner.scale
+    }
 }
 
 /// An offscreen renderer of a fixed size and target format.
 #[pyclass(module = "facerelight._core")]
 struct Renderer {
     inner: core::Renderer,
+    detail_format: core::DetailFormat,
 }
 
 #[pymethods]
@@ -408,7 +421,9 @@ impl Renderer {
         target,
         shadow_map_size=core::render::DEFAULT_SHADOW_MAP_SIZE,
         shadow_caster_error=core::render::caster::DEFAULT_CASTER_ERROR_TEXELS,
+        detail_format="rgba16f",
     ))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         gpu: &Gpu,
@@ -417,8 +432,11 @@ impl Renderer {
         target: &str,
         shadow_map_size: u32,
         shadow_caster_error: f32,
+        detail_format: &str,
     ) -> PyResult<Self> {
         let format = core::TargetFormat::parse(target).map_err(|e| to_py(e.into()))?;
+        let detail_format =
+            core::DetailFormat::parse(detail_format).map_err(|e| to_py(e.into()))?;
         let ctx = Arc::clone(&gpu.ctx);
         let shadows = core::render::ShadowOptions {
             map_size: shadow_map_size,
@@ -427,12 +445,21 @@ impl Renderer {
         let inner = py
             .detach(|| core::Renderer::with_shadows(ctx, width, height, format, shadows))
             .map_err(to_py)?;
-        Ok(Renderer { inner })
+        Ok(Renderer {
+            inner,
+            detail_format,
+        })
     }
 
     #[getter]
     fn size(&self) -> (u32, u32) {
         self.inner.size()
+    }
+
+    /// How uploaded detail textures are stored: "rgba16f" or "rgba8".
+    #[getter]
+    fn detail_format(&self) -> &'static str {
+        self.detail_format.name()
     }
 
     #[getter]
@@ -470,7 +497,7 @@ impl Renderer {
         let data: Vec<f32> = v.iter().copied().collect();
         let (h, w) = (shape[0] as u32, shape[1] as u32);
         let inner = py
-            .detach(|| self.inner.upload_detail(w, h, &data))
+            .detach(|| self.inner.upload_detail_as(w, h, &data, self.detail_format))
             .map_err(to_py)?;
         Ok(DetailTexture { inner })
     }
@@ -478,8 +505,10 @@ impl Renderer {
     /// Draws one frame; returns (image or None, plan). The image is
     /// (H, W, 4) float32 when `readback`; with `native` too, the target's
     /// own values: uint8 on RGBA8, float16 bits as uint16 on RGBA16F.
+    /// With `queue` the frame is copied and queued for `read_back` instead
+    /// (no image, no wait).
     #[allow(clippy::too_many_arguments)]
-    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false, readback=true, cull=false, shading="auto", native=false))]
+    #[pyo3(signature = (mesh, detail, k, r, t, lights, ambient, material, doubling_passes=None, lighting="pixel", shadows=false, pcf_radius=0, eyes=false, force_all_passes=false, readback=true, cull=false, shading="auto", native=false, queue=false))]
     fn render<'py>(
         &mut self,
         py: Python<'py>,
@@ -501,6 +530,7 @@ impl Renderer {
         cull: bool,
         shading: &str,
         native: bool,
+        queue: bool,
     ) -> PyResult<RenderResult<'py>> {
         let (w, h) = self.inner.size();
         let cam = camera(&k, &r, &t, w, h)?;
@@ -515,7 +545,7 @@ impl Renderer {
             force_all_passes,
         )?;
         options.cull_back_faces = cull;
-        options.read_back = readback;
+        options.read_back = readback || queue;
         let inner = &mut self.inner;
         let (image, plan) = py
             .detach(|| -> Result<_, Error> {
@@ -526,13 +556,14 @@ impl Renderer {
                     &scene,
                     &options,
                 )?;
-                let image = match (readback, native) {
-                    (false, _) => {
+                let image = match (queue, readback, native) {
+                    (true, _, _) => None,
+                    (false, false, _) => {
                         inner.finish()?;
                         None
                     }
-                    (true, false) => Some(Frame::Float(inner.read_back()?)),
-                    (true, true) => Some(Frame::Native(inner.read_back_native()?)),
+                    (false, true, false) => Some(Frame::Float(inner.read_back()?)),
+                    (false, true, true) => Some(Frame::Native(inner.read_back_native()?)),
                 };
                 Ok((image, plan))
             })
@@ -543,6 +574,38 @@ impl Renderer {
             Some(Frame::Native(img)) => Some(native_array(py, img)?),
         };
         Ok((image, plan_dict(py, &plan)?))
+    }
+
+    /// The oldest frame queued by `render(queue=True)` (or the last frame
+    /// drawn when none is queued): float32, or the target's own values
+    /// with `native`.
+    #[pyo3(signature = (native=false))]
+    fn read_back<'py>(&mut self, py: Python<'py>, native: bool) -> PyResult<Bound<'py, PyAny>> {
+        let inner = &mut self.inner;
+        let frame = py
+            .detach(|| -> Result<_, Error> {
+                Ok(if native {
+                    Frame::Native(inner.read_back_native()?)
+                } else {
+                    Frame::Float(inner.read_back()?)
+                })
+            })
+            .map_err(to_py)?;
+        match frame {
+            Frame::Float(img) => Ok(image_array(py, img)?.into_any()),
+            Frame::Native(img) => native_array(py, img),
+        }
+    }
+
+    /// Frames queued for `read_back` and not read yet.
+    #[getter]
+    fn queued_readbacks(&self) -> usize {
+        self.inner.queued_readbacks()
+    }
+
+    /// Forgets the queued frames.
+    fn drop_queued_readbacks(&mut self) {
+        self.inner.drop_queued_readbacks();
     }
 
     /// The passes a frame would run, and why (nothing is drawn).

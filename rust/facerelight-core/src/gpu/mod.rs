@@ -219,10 +219,21 @@ impl GpuContext {
 
     /// Waits for all submitted work, at most [`GPU_TIMEOUT`].
     pub fn wait(&self, what: &'static str) -> Result<(), GpuError> {
+        self.wait_for(what, None)
+    }
+
+    /// Waits for `submission` (every submission when None) and runs the
+    /// callbacks of what has finished, with the same deadline as
+    /// [`GpuContext::wait`].
+    pub fn wait_for(
+        &self,
+        what: &'static str,
+        submission: Option<wgpu::SubmissionIndex>,
+    ) -> Result<(), GpuError> {
         self.check_lost()?;
         self.device
             .poll(wgpu::PollType::Wait {
-                submission_index: None,
+                submission_index: submission,
                 timeout: Some(GPU_TIMEOUT),
             })
             .map_err(|e| match e {

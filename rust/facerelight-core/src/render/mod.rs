@@ -6,6 +6,7 @@ pub mod passes;
 pub mod plan;
 pub mod readback;
 
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
@@ -160,6 +161,62 @@ pub struct DetailTexture {
     pub height: u32,
     /// The largest multiplier in the texture (for the doubling planner).
     pub max_value: f32,
+    pub format: DetailFormat,
+    /// The texture holds multipliers / `scale` (see [`DetailFormat`]); the
+    /// lighting pass multiplies its lights by `scale` instead (a power of
+    /// two: exact).
+    pub scale: f32,
+}
+
+/// How a detail texture's multipliers are stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum DetailFormat {
+    /// Half floats: 11 significant bits at any value (8 bytes a texel).
+    #[default]
+    Rgba16Float,
+    /// 8 bits a channel, as the paper's engine stored it (section 5): of
+    /// m / 2^k, with 2^k the smallest power of two at or above the largest
+    /// multiplier, so nothing clamps. Stored as the square root of m / 2^k
+    /// and squared after filtering: steps of 2 sqrt(m 2^k) / 255, finer
+    /// than the paper's 2^k / 255 wherever m < 2^k / 4 (most skin). Half
+    /// the bytes, and the format a software rasterizer filters fastest.
+    Rgba8,
+}
+
+impl DetailFormat {
+    pub fn parse(s: &str) -> Result<Self, InputError> {
+        match s {
+            "rgba16f" => Ok(DetailFormat::Rgba16Float),
+            "rgba8" => Ok(DetailFormat::Rgba8),
+            other => Err(InputError::new(
+                "detail_format",
+                format!("expected \"rgba16f\" or \"rgba8\", got {other:?}"),
+            )),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            DetailFormat::Rgba16Float => "rgba16f",
+            DetailFormat::Rgba8 => "rgba8",
+        }
+    }
+
+    /// The power of two the stored values are divided by.
+    pub fn scale_for(self, max_value: f32) -> f32 {
+        match self {
+            DetailFormat::Rgba16Float => 1.0,
+            DetailFormat::Rgba8 => {
+                let k = max_value.max(f32::MIN_POSITIVE).log2().ceil().max(0.0);
+                let mut scale = k.exp2();
+                // log2 can round below an exact power of two's neighbour.
+                while scale < max_value {
+                    scale *= 2.0;
+                }
+                scale
+            }
+        }
+    }
 }
 
 /// Where lighting is evaluated.
@@ -204,9 +261,11 @@ pub struct FrameOptions {
     /// Run every pass the options allow even where the planner would skip
     /// it (to check that skipping changes nothing).
     pub force_all_passes: bool,
-    /// Copy the frame to the staging buffer in the frame's own submission,
-    /// for a [`Renderer::read_back`] to follow (one queue submission and
-    /// wait fewer than a separate copy).
+    /// Copy the frame to a staging buffer in the frame's own submission
+    /// and queue it for [`Renderer::read_back`] (one queue submission
+    /// fewer than a separate copy). Frames queue up, oldest read first, so
+    /// frame n can be read back while frame n + 1 draws (see
+    /// [`MAX_QUEUED_READBACKS`]).
     pub read_back: bool,
     /// Cull back faces on meshes whose winding agrees with their normals
     /// (measured 3-7 % faster on the sample face; silhouettes of scans with
@@ -234,8 +293,32 @@ struct Target {
     color: wgpu::Texture,
     color_view: wgpu::TextureView,
     depth_view: wgpu::TextureView,
-    staging: Staging,
+    /// Staging buffers, made as the readback queue first needs them.
+    stagings: Vec<Staging>,
+    /// Frames copied for readback and not read yet, oldest first: the
+    /// staging buffer and the submission that fills it.
+    queued: VecDeque<(usize, wgpu::SubmissionIndex)>,
 }
+
+impl Target {
+    /// A staging buffer no queued frame holds, made if there is none.
+    fn free_staging(&mut self, device: &wgpu::Device, format: TargetFormat) -> usize {
+        let free = (0..self.stagings.len()).find(|i| self.queued.iter().all(|(q, _)| q != i));
+        free.unwrap_or_else(|| {
+            let size = self.color.size();
+            self.stagings.push(Staging::new(
+                device,
+                size.width,
+                size.height,
+                format.bytes_per_pixel(),
+            ));
+            self.stagings.len() - 1
+        })
+    }
+}
+
+/// How many frames [`FrameOptions::read_back`] may queue before one is read.
+pub const MAX_QUEUED_READBACKS: usize = 4;
 
 fn texture_2d(
     device: &wgpu::Device,
@@ -325,7 +408,8 @@ impl Target {
         Target {
             color_view: color.create_view(&Default::default()),
             depth_view: depth.create_view(&Default::default()),
-            staging: Staging::new(&ctx.device, width, height, format.bytes_per_pixel()),
+            stagings: Vec::new(),
+            queued: VecDeque::new(),
             color,
         }
     }
@@ -346,8 +430,8 @@ pub struct Renderer {
     shadow_keys: [Option<(u64, [u32; 4])>; MAX_LIGHTS],
     /// The depth slice each layer was last drawn in (see plan::depth_slice).
     shadow_slices: [u32; MAX_LIGHTS],
-    /// The last frame's submission also copied it to the staging buffer.
-    staged: bool,
+    /// The submissions of the last two frames, newest last.
+    submissions: [Option<wgpu::SubmissionIndex>; 2],
     /// Bound of each uploaded mesh's shadow caster, in shadow-map texels.
     caster_error_texels: f32,
     sampler: wgpu::Sampler,
@@ -502,6 +586,8 @@ impl Renderer {
             width: 1,
             height: 1,
             max_value: 1.0,
+            format: DetailFormat::Rgba16Float,
+            scale: 1.0,
         };
         let eye_bind_group = bind(&phong.eye_uniform_buf);
         let target = Target::new(&ctx, width, height, format);
@@ -520,7 +606,7 @@ impl Renderer {
             shadow_keys: [None; MAX_LIGHTS],
             // The first draw of each layer takes slice 0, which clears it.
             shadow_slices: [plan::SHADOW_DEPTH_SLICES - 1; MAX_LIGHTS],
-            staged: false,
+            submissions: [None, None],
             caster_error_texels: shadows.caster_error_texels,
             sampler,
             eyes: None,
@@ -672,12 +758,23 @@ impl Renderer {
     }
 
     /// Uploads a detail texture: `rgb` holds `height` rows of `width` RGB
-    /// multipliers (linear, any value >= 0).
+    /// multipliers (linear, any value >= 0), stored as half floats.
     pub fn upload_detail(
         &self,
         width: u32,
         height: u32,
         rgb: &[f32],
+    ) -> Result<DetailTexture, Error> {
+        self.upload_detail_as(width, height, rgb, DetailFormat::Rgba16Float)
+    }
+
+    /// [`Renderer::upload_detail`] in a given storage format.
+    pub fn upload_detail_as(
+        &self,
+        width: u32,
+        height: u32,
+        rgb: &[f32],
+        format: DetailFormat,
     ) -> Result<DetailTexture, Error> {
         check_size(&self.ctx, "detail", width, height)?;
         let expected = width as usize * height as usize * 3;
@@ -699,11 +796,20 @@ impl Renderer {
             .into());
         }
         let max_value = rgb.iter().fold(0.0_f32, |m, &v| m.max(v));
-        let texels: Vec<u16> = rgb
-            .chunks_exact(3)
-            .flat_map(|c| [c[0], c[1], c[2], 1.0])
-            .map(|v| half::f16::from_f32(v).to_bits())
-            .collect();
+        let scale = format.scale_for(max_value);
+        let rgba = rgb.chunks_exact(3).flat_map(|c| [c[0], c[1], c[2], scale]);
+        let (bytes, texture_format): (Vec<u8>, _) = match format {
+            DetailFormat::Rgba16Float => (
+                rgba.flat_map(|v| half::f16::from_f32(v).to_le_bytes())
+                    .collect(),
+                wgpu::TextureFormat::Rgba16Float,
+            ),
+            DetailFormat::Rgba8 => (
+                rgba.map(|v| ((v / scale).sqrt() * 255.0).round().min(255.0) as u8)
+                    .collect(),
+                wgpu::TextureFormat::Rgba8Unorm,
+            ),
+        };
         let device = &self.ctx.device;
         let texture = device.create_texture_with_data(
             &self.ctx.queue,
@@ -717,12 +823,12 @@ impl Renderer {
                 mip_level_count: 1,
                 sample_count: 1,
                 dimension: wgpu::TextureDimension::D2,
-                format: wgpu::TextureFormat::Rgba16Float,
+                format: texture_format,
                 usage: wgpu::TextureUsages::TEXTURE_BINDING,
                 view_formats: &[],
             },
             wgpu::util::TextureDataOrder::LayerMajor,
-            bytemuck::cast_slice(&texels),
+            &bytes,
         );
         let view = texture.create_view(&Default::default());
         Ok(DetailTexture {
@@ -737,6 +843,8 @@ impl Renderer {
             width,
             height,
             max_value,
+            format,
+            scale,
         })
     }
 
@@ -907,10 +1015,11 @@ impl Renderer {
                     Lighting::PerVertex => "per-vertex",
                 },
                 lights.len(),
-                if detail.is_some() {
-                    " x detail texture"
-                } else {
-                    ""
+                match detail {
+                    Some(d) if d.format == DetailFormat::Rgba8 =>
+                        format!(" x detail texture (8-bit, x{})", d.scale),
+                    Some(_) => " x detail texture".into(),
+                    None => String::new(),
                 },
                 if shadows.is_empty() {
                     String::new()
@@ -982,8 +1091,8 @@ impl Renderer {
     }
 
     /// The lighting pass's uniforms. The exposure 2^-n of the doubling
-    /// passes is folded into the ambient and the lights' colours (scaling by
-    /// a power of two is exact).
+    /// passes, times `gain` (the detail texture's scale), is folded into the
+    /// ambient and the lights' colours (scaling by a power of two is exact).
     #[allow(clippy::too_many_arguments)]
     fn phong_frame(
         &self,
@@ -994,10 +1103,11 @@ impl Renderer {
         material: &Material,
         ambient: [f32; 3],
         pcf_radius: u32,
+        gain: f32,
     ) -> PhongFrame {
         let depth = camera.depth_range_for(mesh.bounds.centre(), mesh.bounds.radius());
         let m = material;
-        let exposure = (-(plan.doubling_passes as f32)).exp2();
+        let exposure = (-(plan.doubling_passes as f32)).exp2() * gain;
         let exposed = |a: [f32; 3], b: [f32; 3]| {
             [
                 a[0] * b[0] * exposure,
@@ -1068,6 +1178,16 @@ impl Renderer {
         options: &FrameOptions,
     ) -> Result<FramePlan, Error> {
         self.check_camera(camera)?;
+        if options.read_back && self.target.queued.len() >= MAX_QUEUED_READBACKS {
+            return Err(InputError::new(
+                "read_back",
+                format!(
+                    "{MAX_QUEUED_READBACKS} frames are queued for readback already; \
+                     read them back (or drop them) before queueing another"
+                ),
+            )
+            .into());
+        }
         let plan = self.plan(mesh, detail, Some(camera), scene, options)?;
         self.ctx.check_lost()?;
         let frame = self.phong_frame(
@@ -1078,6 +1198,7 @@ impl Renderer {
             &scene.material,
             scene.ambient,
             options.pcf_radius,
+            detail.map_or(1.0, |d| d.scale),
         );
         self.ctx
             .queue
@@ -1098,6 +1219,7 @@ impl Renderer {
                     &eye_material,
                     [0.0; 3],
                     options.pcf_radius,
+                    1.0,
                 );
                 // The eyes use the face's depth range: both are in one depth buffer.
                 let eye_frame = PhongFrame {
@@ -1131,7 +1253,7 @@ impl Renderer {
             lights: plan.lights.len() as u32,
             shadowed: plan.shadows.iter().any(|s| s.used),
             pcf_radius: options.pcf_radius,
-            detail: detail.is_some(),
+            detail: detail.map(|d| d.format),
             additive: false,
             cull_back: mesh.consistent_winding && options.cull_back_faces,
         };
@@ -1140,7 +1262,7 @@ impl Renderer {
         let eye_pipeline = plan.eyes.then(|| {
             let eye_key = passes::phong::PipelineKey {
                 additive: true,
-                detail: false,
+                detail: None,
                 stage: Stage::Forward,
                 cull_back: false,
                 ..key
@@ -1156,7 +1278,7 @@ impl Renderer {
                     lights: 0,
                     shadowed: false,
                     pcf_radius: 0,
-                    detail: false,
+                    detail: None,
                     ..key
                 },
             )
@@ -1276,13 +1398,16 @@ impl Renderer {
                 }
             }
         }
-        if options.read_back {
-            self.target
-                .staging
-                .record_copy(&mut encoder, &self.target.color);
+        let staging = options.read_back.then(|| {
+            let i = self.target.free_staging(&self.ctx.device, self.format);
+            self.target.stagings[i].record_copy(&mut encoder, &self.target.color);
+            i
+        });
+        let submission = self.ctx.queue.submit([encoder.finish()]);
+        if let Some(i) = staging {
+            self.target.queued.push_back((i, submission.clone()));
         }
-        self.ctx.queue.submit([encoder.finish()]);
-        self.staged = options.read_back;
+        self.submissions = [self.submissions[1].take(), Some(submission)];
         for s in &plan.shadows {
             self.shadow_keys[s.layer as usize] = Some((mesh.id, light_key(&scene.lights[s.light])));
             self.shadow_slices[s.layer as usize] = s.slice;
@@ -1296,49 +1421,70 @@ impl Renderer {
         Ok(())
     }
 
-    /// Puts the last frame in the staging buffer, unless its own
-    /// submission did (see [`FrameOptions::read_back`]).
-    fn stage(&mut self) {
-        if std::mem::take(&mut self.staged) {
-            return;
+    /// Waits for the frames submitted before the last one, leaving the
+    /// last in flight: the pacing of a pipeline one frame deep, where the
+    /// CPU records frame n + 1 while frame n draws.
+    pub fn finish_previous(&self) -> Result<(), Error> {
+        if let Some(index) = &self.submissions[0] {
+            self.ctx.wait_for("frame", Some(index.clone()))?;
         }
+        Ok(())
+    }
+
+    /// Frames queued by [`FrameOptions::read_back`] and not read back yet.
+    pub fn queued_readbacks(&self) -> usize {
+        self.target.queued.len()
+    }
+
+    /// Forgets the queued frames without reading them.
+    pub fn drop_queued_readbacks(&mut self) {
+        self.target.queued.clear();
+    }
+
+    /// The staging buffer the next read takes, and the submission to wait
+    /// for: the oldest queued frame, or else the last frame, copied now.
+    fn next_readback(&mut self) -> (usize, wgpu::SubmissionIndex) {
+        if let Some(queued) = self.target.queued.pop_front() {
+            return queued;
+        }
+        let i = self.target.free_staging(&self.ctx.device, self.format);
         let mut encoder = self
             .ctx
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("Renderer::read_back"),
             });
-        self.target
-            .staging
-            .record_copy(&mut encoder, &self.target.color);
-        self.ctx.queue.submit([encoder.finish()]);
+        self.target.stagings[i].record_copy(&mut encoder, &self.target.color);
+        (i, self.ctx.queue.submit([encoder.finish()]))
     }
 
-    /// Copies the last frame back in the target's own format, rows top to
+    /// Copies a frame back in the target's own format, rows top to
     /// bottom, unconverted: 4 bytes a pixel on RGBA8, 4 little-endian f16
     /// on RGBA16F. The cheapest readback (no conversion, a quarter or half
-    /// of the float32 image's bytes).
+    /// of the float32 image's bytes). Which frame: see [`Renderer::read_back`].
     pub fn read_back_native(&mut self) -> Result<NativeImage, Error> {
-        self.stage();
+        let (i, index) = self.next_readback();
         Ok(NativeImage {
             width: self.width,
             height: self.height,
             format: self.format,
-            bytes: self.target.staging.read(&self.ctx)?,
+            bytes: self.target.stagings[i].read(&self.ctx, index)?,
         })
     }
 
-    /// Copies the last frame back: RGBA f32, rows top to bottom. A frame
-    /// rendered with [`FrameOptions::read_back`] was copied already.
+    /// Copies a frame back: RGBA f32, rows top to bottom. The frame is the
+    /// oldest one queued by [`FrameOptions::read_back`], or the last frame
+    /// drawn when none is queued. Waits for that frame only: later frames
+    /// may still be drawing.
     pub fn read_back(&mut self) -> Result<Image, Error> {
-        self.stage();
-        let staging = &self.target.staging;
+        let (i, index) = self.next_readback();
+        let staging = &self.target.stagings[i];
         let mut data: Vec<f32> = Vec::with_capacity((staging.width * staging.height * 4) as usize);
         match self.format {
-            TargetFormat::Rgba8 => staging.read_rows(&self.ctx, |row| {
+            TargetFormat::Rgba8 => staging.read_rows(&self.ctx, index, |row| {
                 data.extend(row.iter().map(|&b| f32::from(b) / 255.0));
             })?,
-            TargetFormat::Rgba16Float => staging.read_rows(&self.ctx, |row| {
+            TargetFormat::Rgba16Float => staging.read_rows(&self.ctx, index, |row| {
                 data.extend(
                     row.chunks_exact(2)
                         .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()),
@@ -1461,15 +1607,15 @@ impl Renderer {
         for (staging, texture) in stagings.iter().zip([&normal, &position]) {
             staging.record_copy(&mut encoder, texture);
         }
-        ctx.queue.submit([encoder.finish()]);
+        let submission = ctx.queue.submit([encoder.finish()]);
         let as_vec4 = |bytes: Vec<u8>| -> Vec<[f32; 4]> {
             bytes
                 .chunks_exact(16)
                 .map(bytemuck::pod_read_unaligned::<[f32; 4]>)
                 .collect()
         };
-        let mut normal = as_vec4(stagings[0].read(&ctx)?);
-        let position = as_vec4(stagings[1].read(&ctx)?);
+        let mut normal = as_vec4(stagings[0].read(&ctx, submission.clone())?);
+        let position = as_vec4(stagings[1].read(&ctx, submission)?);
         // w held triangle + 1 (0 = background); hand out id and coverage.
         let triangle = normal
             .iter_mut()

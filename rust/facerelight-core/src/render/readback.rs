@@ -59,26 +59,37 @@ impl Staging {
         );
     }
 
-    /// Maps the buffer (after the copy was submitted) and returns the rows
-    /// without padding. Times out instead of hanging.
-    pub fn read(&self, ctx: &GpuContext) -> Result<Vec<u8>, GpuError> {
+    /// Maps the buffer once `submission` (the one holding the copy) is
+    /// done and returns the rows without padding. Times out instead of
+    /// hanging.
+    pub fn read(
+        &self,
+        ctx: &GpuContext,
+        submission: wgpu::SubmissionIndex,
+    ) -> Result<Vec<u8>, GpuError> {
         let row = (self.width * self.bytes_per_pixel) as usize;
         let mut out = Vec::with_capacity(row * self.height as usize);
-        self.read_rows(ctx, |bytes| out.extend_from_slice(bytes))?;
+        self.read_rows(ctx, submission, |bytes| out.extend_from_slice(bytes))?;
         Ok(out)
     }
 
-    /// Maps the buffer (after the copy was submitted) and hands each row,
+    /// Maps the buffer once `submission` is done and hands each row,
     /// without padding, to `row`: the caller converts straight from the
-    /// mapped memory. Times out instead of hanging.
-    pub fn read_rows(&self, ctx: &GpuContext, mut row: impl FnMut(&[u8])) -> Result<(), GpuError> {
+    /// mapped memory. Later submissions may still run meanwhile. Times out
+    /// instead of hanging.
+    pub fn read_rows(
+        &self,
+        ctx: &GpuContext,
+        submission: wgpu::SubmissionIndex,
+        mut row: impl FnMut(&[u8]),
+    ) -> Result<(), GpuError> {
         let slice = self.buffer.slice(..);
         let (tx, rx) = mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             // The receiver is gone only if read() already returned an error.
             let _ = tx.send(r);
         });
-        ctx.wait("readback")?;
+        ctx.wait_for("readback", Some(submission))?;
         match rx.try_recv() {
             Ok(Ok(())) => {}
             Ok(Err(e)) => return Err(GpuError::DeviceLost(format!("readback map failed: {e}"))),

@@ -6,6 +6,7 @@ use std::mem::size_of;
 
 use super::{depth_state, shader, texture_entry, uniform_buffer, uniform_entry};
 use crate::render::gpu_data::{PhongFrame, Vertex};
+use crate::render::DetailFormat;
 
 /// Which entry points of `phong.wgsl` a pipeline runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -35,8 +36,8 @@ pub struct PipelineKey {
     pub lights: u32,
     pub shadowed: bool,
     pub pcf_radius: u32,
-    /// A detail texture modulates the colour.
-    pub detail: bool,
+    /// A detail texture (of this format) modulates the colour.
+    pub detail: Option<DetailFormat>,
     /// The eye-highlight variant: added on top, depth not written.
     pub additive: bool,
     /// Cull back faces: only for meshes whose winding agrees with their
@@ -164,7 +165,15 @@ impl PhongPass {
             ("LIGHT_COUNT", f64::from(key.lights)),
             ("SHADOWED", if key.shadowed { 1.0 } else { 0.0 }),
             ("PCF_RADIUS", f64::from(key.pcf_radius)),
-            ("DETAIL", if key.detail { 1.0 } else { 0.0 }),
+            ("DETAIL", if key.detail.is_some() { 1.0 } else { 0.0 }),
+            (
+                "DETAIL_SQUARED",
+                if key.detail == Some(DetailFormat::Rgba8) {
+                    1.0
+                } else {
+                    0.0
+                },
+            ),
         ];
         let options = wgpu::PipelineCompilationOptions {
             constants: &constants,
