@@ -11,6 +11,15 @@
 //! moving every frame. The lights and material are those of
 //! `benches/frame_table.py`, which times the same table against an OpenGL
 //! peer; the planner picks forward or deferred lighting as it does for users.
+//! As in the paper's engine, the frame buffer and the detail texture are
+//! 8-bit (`TargetFormat::Rgba8`, `DetailFormat::Rgba8`); the row
+//! "1L, half detail" is the first scene with the default half-float detail
+//! texture instead, for the ratio.
+//!
+//! Each scene is timed waiting for every frame (no readback, float32
+//! readback, native readback), and streamed: frame n + 1 is submitted
+//! before frame n is waited for or read back (`FrameOptions::read_back`
+//! queues frames), as `Renderer.stream` reads frames in Python.
 //!
 //! `cargo bench --bench frame_rate -- scanner` runs one mesh's rows.
 
@@ -21,8 +30,8 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use facerelight_core::render::DetailTexture;
 use facerelight_core::simplify::{simplify, SimplifyOptions};
 use facerelight_core::{
-    AdapterChoice, Camera, FrameOptions, GpuContext, Light, Material, Mesh, Renderer, Scene,
-    TargetFormat,
+    AdapterChoice, Camera, DetailFormat, FrameOptions, GpuContext, Light, Material, Mesh, Renderer,
+    Scene, TargetFormat,
 };
 
 const SIZE: u32 = 512;
@@ -156,7 +165,7 @@ fn template_path() -> PathBuf {
 
 /// The sample face's texture in linear RGB: a detail texture of realistic
 /// size (ones on the large mesh, whose uvs are all zero).
-fn detail(renderer: &Renderer, ones: bool) -> DetailTexture {
+fn detail(renderer: &Renderer, ones: bool, format: DetailFormat) -> DetailTexture {
     let img = image::open(data_dir().join("james/james.jpg"))
         .expect("the sample texture")
         .to_rgb32f();
@@ -169,7 +178,9 @@ fn detail(renderer: &Renderer, ones: bool) -> DetailTexture {
             .map(facerelight_core::image_io::srgb_to_linear)
             .collect()
     };
-    renderer.upload_detail(w, h, &rgb).expect("detail upload")
+    renderer
+        .upload_detail_as(w, h, &rgb, format)
+        .expect("detail upload")
 }
 
 /// `n` warm-white point lights on a cone in front of the mesh, as
@@ -278,7 +289,8 @@ fn bench(c: &mut Criterion) {
         let mut renderer =
             Renderer::new(Arc::clone(&ctx), SIZE, SIZE, TargetFormat::Rgba8).expect("renderer");
         let gpu_mesh = renderer.upload_mesh(mesh).expect("upload");
-        let detail = detail(&renderer, !textured);
+        let half_detail = detail(&renderer, !textured, DetailFormat::Rgba16Float);
+        let detail = detail(&renderer, !textured, DetailFormat::Rgba8);
         if *textured {
             let mean = [0, 1, 2].map(|k| (EYE_LANDMARKS[0][k] + EYE_LANDMARKS[1][k]) / 2.0);
             let eye = camera.centre();
@@ -303,41 +315,84 @@ fn bench(c: &mut Criterion) {
                 eyes: case.shadows_and_eyes,
                 ..Default::default()
             };
-            for readback in [Readback::None, Readback::Float, Readback::Native] {
+            for (readback, stream) in Readback::ALL
+                .into_iter()
+                .flat_map(|r| [(r, false), (r, true)])
+            {
                 let options = FrameOptions {
                     read_back: readback != Readback::None,
                     ..options
                 };
                 let mut frame = 0u64;
-                let id = format!("{}{}", case.name, readback.suffix());
+                let mut draw = |renderer: &mut Renderer| {
+                    frame += 1;
+                    let scene = Scene {
+                        lights: ring_of_lights(
+                            mesh,
+                            case.lights,
+                            case.shadows_and_eyes,
+                            frame,
+                            case.moving,
+                        ),
+                        ambient: [0.02; 3],
+                        material,
+                    };
+                    renderer
+                        .render(&gpu_mesh, Some(&detail), camera, &scene, &options)
+                        .expect("render");
+                };
+                let id = format!(
+                    "{}{}{}",
+                    case.name,
+                    if stream { ", stream" } else { "" },
+                    readback.suffix()
+                );
                 group.bench_function(id, |b| {
+                    // Streamed: one frame in flight ahead of the one waited
+                    // for or read (frame n + 1 draws while frame n is read).
+                    if stream {
+                        draw(&mut renderer);
+                    }
                     b.iter(|| {
-                        frame += 1;
-                        let scene = Scene {
-                            lights: ring_of_lights(
-                                mesh,
-                                case.lights,
-                                case.shadows_and_eyes,
-                                frame,
-                                case.moving,
-                            ),
-                            ambient: [0.02; 3],
-                            material,
-                        };
-                        renderer
-                            .render(&gpu_mesh, Some(&detail), camera, &scene, &options)
-                            .expect("render");
-                        match readback {
-                            Readback::None => renderer.finish().expect("finish"),
-                            Readback::Float => renderer.read_back().map(drop).expect("readback"),
-                            Readback::Native => {
+                        draw(&mut renderer);
+                        match (readback, stream) {
+                            (Readback::None, false) => renderer.finish().expect("finish"),
+                            (Readback::None, true) => renderer.finish_previous().expect("finish"),
+                            (Readback::Float, _) => {
+                                renderer.read_back().map(drop).expect("readback")
+                            }
+                            (Readback::Native, _) => {
                                 renderer.read_back_native().map(drop).expect("readback")
                             }
                         }
-                    })
+                    });
+                    renderer.drop_queued_readbacks();
+                    renderer.finish().expect("finish");
                 });
             }
         }
+        let case = &SCENES[0];
+        let mut frame = 0u64;
+        group.bench_function(format!("{}, half detail", case.name), |b| {
+            b.iter(|| {
+                frame += 1;
+                let scene = Scene {
+                    lights: ring_of_lights(mesh, case.lights, false, frame, case.moving),
+                    ambient: [0.02; 3],
+                    material,
+                };
+                renderer
+                    .render(
+                        &gpu_mesh,
+                        Some(&half_detail),
+                        camera,
+                        &scene,
+                        &FrameOptions::default(),
+                    )
+                    .expect("render");
+                renderer.finish().expect("finish");
+            })
+        });
         group.finish();
     }
 }
@@ -354,6 +409,8 @@ enum Readback {
 }
 
 impl Readback {
+    const ALL: [Readback; 3] = [Readback::None, Readback::Float, Readback::Native];
+
     fn suffix(self) -> &'static str {
         match self {
             Readback::None => "",
@@ -365,7 +422,10 @@ impl Readback {
 
 criterion_group! {
     name = benches;
-    config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
+    config = Criterion::default()
+        .sample_size(20)
+        .warm_up_time(std::time::Duration::from_secs(1))
+        .measurement_time(std::time::Duration::from_secs(3));
     targets = bench
 }
 criterion_main!(benches);

@@ -104,6 +104,7 @@ class RenderKnobs:
     shadow_map_size: int = 1024
     pcf_radius: int = 1
     shadow_caster_error: float = 1.0
+    detail_format: str = "rgba16f"
 
 
 BASE_R = RenderKnobs()
@@ -126,6 +127,7 @@ RENDER_POINTS: list[RenderKnobs] = [
     replace(BASE_R, pcf_radius=2),
     replace(BASE_R, shadow_caster_error=0.0),
     replace(BASE_R, shadow_caster_error=2.0),
+    replace(BASE_R, detail_format="rgba8"),
     replace(BASE_R, shadows=False),
     # combinations: the cheap end
     replace(BASE_R, mesh="simple", lighting="vertex"),
@@ -133,13 +135,23 @@ RENDER_POINTS: list[RenderKnobs] = [
     replace(BASE_R, mesh="mid", shadow_map_size=512, pcf_radius=0),
     replace(BASE_R, mesh="simple", lighting="vertex", shadows=False),
     replace(BASE_R, mesh="simple", lighting="vertex", shadows=False, target="rgba8"),
+    replace(
+        BASE_R,
+        mesh="simple",
+        lighting="vertex",
+        shadows=False,
+        target="rgba8",
+        detail_format="rgba8",
+    ),
+    replace(BASE_R, pcf_radius=0, detail_format="rgba8"),
     replace(BASE_R, mesh="simple", shadows=False),
     replace(BASE_R, mesh="simple", shadow_map_size=512, pcf_radius=0),
     replace(BASE_R, mesh="simple", shadow_map_size=512),
     replace(BASE_R, lighting="vertex", shadow_map_size=512, pcf_radius=0),
     replace(BASE_R, lighting="vertex", shadows=False),
-    # the paper's hardware: 8-bit frame buffer, Gouraud shading
+    # the paper's hardware: 8-bit frame buffer and texture, Gouraud shading
     replace(BASE_R, target="rgba8", lighting="vertex"),
+    replace(BASE_R, target="rgba8", lighting="vertex", detail_format="rgba8"),
     # shadow map size against filtering
     replace(BASE_R, shadow_map_size=512, pcf_radius=2),
     replace(BASE_R, shadow_map_size=2048, pcf_radius=0),
@@ -176,6 +188,7 @@ _SHORT = {
     "shadow_map_size": lambda v: f"smap {v}",
     "pcf_radius": lambda v: f"pcf {v}",
     "shadow_caster_error": lambda v: f"caster {v:g}",
+    "detail_format": lambda v: "8-bit detail" if v == "rgba8" else "half detail",
     "map_res_deg": lambda v: f"map {v:g}°",
     "detail_reference": lambda v: f"detail/{v}",
     "fit_max_iter": lambda v: f"iter {v}",
@@ -276,21 +289,27 @@ def score(
 
 
 class Renderers:
-    """One renderer per (target, shadow-map size, caster bound), each with the face's
+    """One renderer per (target, shadow-map size, caster bound, detail format), each with the face's
     detail texture and eyes uploaded once."""
 
     def __init__(self, face: RelightableFace) -> None:
         self.face = face
-        self._r: dict[tuple[str, int, float], tuple[fr.Renderer, Any]] = {}
+        self._r: dict[tuple[str, int, float, str], tuple[fr.Renderer, Any]] = {}
 
     def get(self, knobs: RenderKnobs) -> tuple[fr.Renderer, Any]:
-        key = (knobs.target, knobs.shadow_map_size, knobs.shadow_caster_error)
+        key = (
+            knobs.target,
+            knobs.shadow_map_size,
+            knobs.shadow_caster_error,
+            knobs.detail_format,
+        )
         if key not in self._r:
             r = fr.Renderer(
                 size=self.face.camera.size,
                 target=knobs.target,
                 shadow_map_size=knobs.shadow_map_size,
                 shadow_caster_error=knobs.shadow_caster_error,
+                detail_format=knobs.detail_format,
             )
             handle = r.upload_detail(self.face.detail)
             r.set_eyes(*eye_centres(self.face))
@@ -471,6 +490,7 @@ def preset_dict(r: RenderKnobs, a: AcquireOptions, triangles: dict[str, int]) ->
         "shadow_map_size": r.shadow_map_size if r.shadows else None,
         "pcf_radius": r.pcf_radius if r.shadows else None,
         "shadow_caster_error": r.shadow_caster_error if r.shadows else None,
+        "detail_format": r.detail_format,
         # None: the scan as acquired; fewer: Mesh.simplified(n); more: subdivided once.
         "mesh_triangles": None if r.mesh == "scanner" else triangles[r.mesh],
         "map_res_deg": a.map_res_deg,
@@ -494,6 +514,7 @@ COLUMNS = [
     "shadow_map_size",
     "pcf_radius",
     "shadow_caster_error",
+    "detail_format",
     "map_res_deg",
     "detail_reference",
     "fit_max_iter",

@@ -292,26 +292,27 @@ class Renderer:
         ran and why.
         """
         return self._draw(
-            mesh,
-            camera,
-            lights,
-            material,
-            ambient,
-            detail,
-            doubling_passes,
-            lighting,
-            shadows,
-            pcf_radius,
-            eyes,
-            force_all_passes,
-            cull,
-            shading,
-            dtype,
-            "now" if readback else "none",
+            mesh=mesh,
+            camera=camera,
+            lights=lights,
+            material=material,
+            ambient=ambient,
+            detail=detail,
+            doubling_passes=doubling_passes,
+            lighting=lighting,
+            shadows=shadows,
+            pcf_radius=pcf_radius,
+            eyes=eyes,
+            force_all_passes=force_all_passes,
+            cull=cull,
+            shading=shading,
+            dtype=dtype,
+            readback="now" if readback else "none",
         )
 
     def _draw(
         self,
+        *,
         mesh: Mesh,
         camera: Camera,
         lights: list[Light],
@@ -390,7 +391,9 @@ class Renderer:
             raise InputError(f"dtype: expected one of {READBACK_DTYPES}, got {dtype!r}")
         params = inspect.signature(self.render).parameters
         names = set(params) - {"readback", "dtype"}
-        defaults = {n: p.default for n, p in params.items() if p.default is not p.empty}
+        defaults = {
+            n: p.default for n, p in params.items() if n in names and p.default is not p.empty
+        }
         pending = 0
         try:
             for i, frame in enumerate(frames):
@@ -405,24 +408,7 @@ class Renderer:
                 if missing:
                     raise InputError(f"frames[{i}]: missing {sorted(missing)}")
                 args = {**defaults, **kw}
-                self._draw(
-                    args["mesh"],
-                    args["camera"],
-                    args["lights"],
-                    args["material"],
-                    args["ambient"],
-                    args["detail"],
-                    args["doubling_passes"],
-                    args["lighting"],
-                    args["shadows"],
-                    args["pcf_radius"],
-                    args["eyes"],
-                    args["force_all_passes"],
-                    args["cull"],
-                    args["shading"],
-                    dtype,
-                    "queue",
-                )
+                self._draw(**args, dtype=dtype, readback="queue")
                 pending += 1
                 if pending == 2:
                     pending -= 1

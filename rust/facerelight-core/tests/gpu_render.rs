@@ -127,26 +127,35 @@ fn bad_camera_size_is_an_input_error() {
     assert!(err.to_string().contains("camera"), "{err}");
 }
 
+/// A frontal white light of `power` on a matte `diffuse` material.
+fn frontal_scene(power: f32, diffuse: f32) -> Scene {
+    Scene {
+        lights: vec![Light::directional([0.0, 0.0, 1.0], [power; 3])],
+        ambient: [0.0; 3],
+        material: Material {
+            ambient: [0.0; 3],
+            diffuse: [diffuse; 3],
+            specular: [0.0; 3],
+            shininess: 1.0,
+        },
+    }
+}
+
+/// The red of the centre pixel of a 16×16 image.
+fn centre(img: &facerelight_core::Image) -> f32 {
+    img.data[(8 * 16 + 8) * 4]
+}
+
 #[test]
 fn frames_copied_in_their_own_submission_read_back_the_same() {
     let Some(ctx) = context() else { return };
     let mut r = Renderer::new(ctx, 16, 16, TargetFormat::Rgba8).expect("renderer");
     let mesh = r.upload_mesh(&quad()).expect("upload");
-    let scene = |power: f32| Scene {
-        lights: vec![Light::directional([0.0, 0.0, 1.0], [power; 3])],
-        ambient: [0.0; 3],
-        material: Material {
-            ambient: [0.0; 3],
-            diffuse: [0.5; 3],
-            specular: [0.0; 3],
-            shininess: 1.0,
-        },
-    };
+    let scene = |power: f32| frontal_scene(power, 0.5);
     let staged = FrameOptions {
         read_back: true,
         ..Default::default()
     };
-    let centre = |img: &facerelight_core::Image| img.data[(8 * 16 + 8) * 4];
     // Alternating the two ways and two scenes: each read returns its own frame.
     for (power, options) in [
         (1.0, staged),
@@ -284,21 +293,11 @@ fn queued_readbacks_come_back_in_order_while_later_frames_draw() {
     let Some(ctx) = context() else { return };
     let mut r = Renderer::new(ctx, 16, 16, TargetFormat::Rgba8).expect("renderer");
     let mesh = r.upload_mesh(&quad()).expect("upload");
-    let scene = |power: f32| Scene {
-        lights: vec![Light::directional([0.0, 0.0, 1.0], [power; 3])],
-        ambient: [0.0; 3],
-        material: Material {
-            ambient: [0.0; 3],
-            diffuse: [1.0; 3],
-            specular: [0.0; 3],
-            shininess: 1.0,
-        },
-    };
+    let scene = |power: f32| frontal_scene(power, 1.0);
     let queued = FrameOptions {
         read_back: true,
         ..Default::default()
     };
-    let centre = |img: &facerelight_core::Image| img.data[(8 * 16 + 8) * 4];
     let power = |k: usize| 0.1 + 0.08 * k as f32;
     // One frame deep: frame k is queued, then frame k - 1 is read.
     for k in 0..10 {
