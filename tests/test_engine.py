@@ -412,9 +412,14 @@ def test_stream_yields_every_frame_in_order(face, photo_camera, dtype):
     assert np.abs(images[0].astype(np.float32) - images[-1].astype(np.float32)).max() > 0.1 * (
         255 if dtype == "native" else 1
     )
-    # Stopped after one frame: the rest of the queue is dropped, not read next.
+    # A frame drawn with render() while a stream waits returns itself, and
+    # the stream goes on with its own frames.
     it = r.stream(frames, dtype=dtype, **common)
-    next(it)
+    np.testing.assert_array_equal(next(it), images[0])
+    between = r.render(lights=frames[-1]["lights"], dtype=dtype, **common)
+    np.testing.assert_array_equal(between, images[-1])
+    np.testing.assert_array_equal(next(it), images[1])
+    # Stopped early: the rest of the queue is dropped, not read next.
     it.close()
     assert r._inner.queued_readbacks == 0
     with pytest.raises(fr.InputError, match="readback"):

@@ -44,7 +44,8 @@ SHADING = ("auto", "forward", "deferred")
 # What render() reads back: float32 RGBA, or the target's own values.
 READBACK_DTYPES = ("float32", "native")
 # How detail textures are stored: half floats, or 8 bits of m / 2^k as the
-# paper's engine did (2^k the smallest power of two >= the largest m).
+# paper's engine did (2^k the smallest power of two >= the largest m; the
+# square root is stored).
 DETAIL_FORMATS = ("rgba16f", "rgba8")
 CORNEA_RADIUS_MM = 7.8
 MAX_DOUBLING_PASSES = int(_core.MAX_DOUBLING_PASSES)
@@ -134,8 +135,9 @@ class Renderer:
 
     Detail textures are stored as ``detail_format`` (:data:`DETAIL_FORMATS`):
     ``"rgba16f"`` half floats, or ``"rgba8"``, the paper's 8-bit texture of
-    m / 2^k (steps of 2^k / 255, 2^k the smallest power of two at or above
-    the largest multiplier), which a software rasterizer samples faster.
+    m / 2^k (2^k the smallest power of two at or above the largest
+    multiplier) stored as its square root, so the steps, 2 sqrt(m 2^k) / 255,
+    are finest on dim multipliers; a software rasterizer samples it faster.
     """
 
     def __init__(
@@ -331,7 +333,7 @@ class Renderer:
         readback: str,
     ) -> NDArray[Any] | None:
         """One frame; `readback` is ``"now"`` (read it), ``"none"`` (wait
-        for it) or ``"queue"`` (copy it for :meth:`_take`, no wait)."""
+        for it) or ``"queue"`` (copy it for ``_inner.read_back``, no wait)."""
         if not isinstance(camera, Camera):
             raise InputError(f"camera: expected a facerelight.Camera, got {type(camera).__name__}")
         if dtype not in READBACK_DTYPES:

@@ -4,6 +4,8 @@
 
 use std::sync::Arc;
 
+use facerelight_core::render::Take;
+
 use facerelight_core::{
     AdapterChoice, Camera, DetailFormat, FrameOptions, GpuContext, Light, Material, Mesh, Renderer,
     Scene, TargetFormat,
@@ -328,6 +330,12 @@ fn queued_readbacks_come_back_in_order_while_later_frames_draw() {
     assert!((f32::from(first.bytes[(8 * 16 + 8) * 4]) / 255.0 - power(0)).abs() <= 1.0 / 255.0);
     let second = centre(&r.read_back().expect("readback"));
     assert!((second - power(1)).abs() <= 1.0 / 255.0, "{second}");
+    // The newest can be taken first, leaving the older ones in order.
+    let newest = centre(&r.read_back_taking(Take::Newest).expect("readback"));
+    let k = facerelight_core::render::MAX_QUEUED_READBACKS - 1;
+    assert!((newest - power(k)).abs() <= 1.0 / 255.0, "{newest}");
+    let third = centre(&r.read_back_taking(Take::Oldest).expect("readback"));
+    assert!((third - power(2)).abs() <= 1.0 / 255.0, "{third}");
     r.drop_queued_readbacks();
     assert_eq!(r.queued_readbacks(), 0);
     // With nothing queued, a read copies the last frame drawn.

@@ -203,6 +203,29 @@ enum Frame {
     Native(core::NativeImage),
 }
 
+impl Frame {
+    /// The queued frame `take` says (or the last one drawn), in the
+    /// target's own values when `native`.
+    fn read(
+        inner: &mut core::Renderer,
+        native: bool,
+        take: core::render::Take,
+    ) -> Result<Self, Error> {
+        Ok(if native {
+            Frame::Native(inner.read_back_native_taking(take)?)
+        } else {
+            Frame::Float(inner.read_back_taking(take)?)
+        })
+    }
+
+    fn into_array(self, py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+        match self {
+            Frame::Float(img) => Ok(image_array(py, img)?.into_any()),
+            Frame::Native(img) => native_array(py, img),
+        }
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn frame_options(
     doubling_passes: Option<u32>,
@@ -391,7 +414,7 @@ impl DetailTexture {
         (self.inner.width, self.inner.height)
     }
 
-    /// "rgba16f" or "rgba8" (multipliers / scale in 8 bits).
+    /// "rgba16f" or "rgba8" (the root of multipliers / scale in 8 bits).
     #[getter]
     fn format(&self) -> &'static str {
         self.inner.format.name()
@@ -556,23 +579,20 @@ impl Renderer {
                     &scene,
                     &options,
                 )?;
-                let image = match (queue, readback, native) {
-                    (true, _, _) => None,
-                    (false, false, _) => {
+                let image = match (queue, readback) {
+                    (true, _) => None,
+                    (false, false) => {
                         inner.finish()?;
                         None
                     }
-                    (false, true, false) => Some(Frame::Float(inner.read_back()?)),
-                    (false, true, true) => Some(Frame::Native(inner.read_back_native()?)),
+                    // This frame, the newest queued: older queued frames
+                    // (a stream's) stay for their reads.
+                    (false, true) => Some(Frame::read(inner, native, core::render::Take::Newest)?),
                 };
                 Ok((image, plan))
             })
             .map_err(to_py)?;
-        let image = match image {
-            None => None,
-            Some(Frame::Float(img)) => Some(image_array(py, img)?.into_any()),
-            Some(Frame::Native(img)) => Some(native_array(py, img)?),
-        };
+        let image = image.map(|frame| frame.into_array(py)).transpose()?;
         Ok((image, plan_dict(py, &plan)?))
     }
 
@@ -582,19 +602,9 @@ impl Renderer {
     #[pyo3(signature = (native=false))]
     fn read_back<'py>(&mut self, py: Python<'py>, native: bool) -> PyResult<Bound<'py, PyAny>> {
         let inner = &mut self.inner;
-        let frame = py
-            .detach(|| -> Result<_, Error> {
-                Ok(if native {
-                    Frame::Native(inner.read_back_native()?)
-                } else {
-                    Frame::Float(inner.read_back()?)
-                })
-            })
-            .map_err(to_py)?;
-        match frame {
-            Frame::Float(img) => Ok(image_array(py, img)?.into_any()),
-            Frame::Native(img) => native_array(py, img),
-        }
+        py.detach(|| Frame::read(inner, native, core::render::Take::Oldest))
+            .map_err(to_py)?
+            .into_array(py)
     }
 
     /// Frames queued for `read_back` and not read yet.

@@ -320,6 +320,15 @@ impl Target {
 /// How many frames [`FrameOptions::read_back`] may queue before one is read.
 pub const MAX_QUEUED_READBACKS: usize = 4;
 
+/// Which queued frame a readback takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Take {
+    /// The oldest: frames come back in the order they were drawn.
+    Oldest,
+    /// The newest: a frame read at once while older ones stay queued.
+    Newest,
+}
+
 fn texture_2d(
     device: &wgpu::Device,
     label: &'static str,
@@ -797,7 +806,10 @@ impl Renderer {
         }
         let max_value = rgb.iter().fold(0.0_f32, |m, &v| m.max(v));
         let scale = format.scale_for(max_value);
-        let rgba = rgb.chunks_exact(3).flat_map(|c| [c[0], c[1], c[2], scale]);
+        // Multipliers over the scale (1 on half floats: exact), alpha 1.
+        let rgba = rgb
+            .chunks_exact(3)
+            .flat_map(|c| [c[0] / scale, c[1] / scale, c[2] / scale, 1.0]);
         let (bytes, texture_format): (Vec<u8>, _) = match format {
             DetailFormat::Rgba16Float => (
                 rgba.flat_map(|v| half::f16::from_f32(v).to_le_bytes())
@@ -805,7 +817,7 @@ impl Renderer {
                 wgpu::TextureFormat::Rgba16Float,
             ),
             DetailFormat::Rgba8 => (
-                rgba.map(|v| ((v / scale).sqrt() * 255.0).round().min(255.0) as u8)
+                rgba.map(|v| (v.sqrt() * 255.0).round().min(255.0) as u8)
                     .collect(),
                 wgpu::TextureFormat::Rgba8Unorm,
             ),
@@ -1441,10 +1453,15 @@ impl Renderer {
         self.target.queued.clear();
     }
 
-    /// The staging buffer the next read takes, and the submission to wait
-    /// for: the oldest queued frame, or else the last frame, copied now.
-    fn next_readback(&mut self) -> (usize, wgpu::SubmissionIndex) {
-        if let Some(queued) = self.target.queued.pop_front() {
+    /// The staging buffer a read takes, and the submission to wait for:
+    /// the oldest (or newest) queued frame, or else the last frame, copied
+    /// now.
+    fn next_readback(&mut self, take: Take) -> (usize, wgpu::SubmissionIndex) {
+        let queued = match take {
+            Take::Oldest => self.target.queued.pop_front(),
+            Take::Newest => self.target.queued.pop_back(),
+        };
+        if let Some(queued) = queued {
             return queued;
         }
         let i = self.target.free_staging(&self.ctx.device, self.format);
@@ -1463,7 +1480,20 @@ impl Renderer {
     /// on RGBA16F. The cheapest readback (no conversion, a quarter or half
     /// of the float32 image's bytes). Which frame: see [`Renderer::read_back`].
     pub fn read_back_native(&mut self) -> Result<NativeImage, Error> {
-        let (i, index) = self.next_readback();
+        self.read_back_native_taking(Take::Oldest)
+    }
+
+    /// Copies a frame back: RGBA f32, rows top to bottom. The frame is the
+    /// oldest one queued by [`FrameOptions::read_back`], or the last frame
+    /// drawn when none is queued. Waits for that frame only: later frames
+    /// may still be drawing.
+    pub fn read_back(&mut self) -> Result<Image, Error> {
+        self.read_back_taking(Take::Oldest)
+    }
+
+    /// [`Renderer::read_back_native`] of the queued frame `take` says.
+    pub fn read_back_native_taking(&mut self, take: Take) -> Result<NativeImage, Error> {
+        let (i, index) = self.next_readback(take);
         Ok(NativeImage {
             width: self.width,
             height: self.height,
@@ -1472,12 +1502,9 @@ impl Renderer {
         })
     }
 
-    /// Copies a frame back: RGBA f32, rows top to bottom. The frame is the
-    /// oldest one queued by [`FrameOptions::read_back`], or the last frame
-    /// drawn when none is queued. Waits for that frame only: later frames
-    /// may still be drawing.
-    pub fn read_back(&mut self) -> Result<Image, Error> {
-        let (i, index) = self.next_readback();
+    /// [`Renderer::read_back`] of the queued frame `take` says.
+    pub fn read_back_taking(&mut self, take: Take) -> Result<Image, Error> {
+        let (i, index) = self.next_readback(take);
         let staging = &self.target.stagings[i];
         let mut data: Vec<f32> = Vec::with_capacity((staging.width * staging.height * 4) as usize);
         match self.format {
