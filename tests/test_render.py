@@ -94,7 +94,9 @@ def test_eight_bit_detail_stays_within_its_steps(sphere_setup):
     detail = np.stack([np.tile(ramp, (64, 1)) * f for f in (1.0, 0.7, 0.4)], axis=-1)
     half = fr.Renderer(size=cam.size, target="rgba16f")
     byte = fr.Renderer(size=cam.size, target="rgba16f", detail_format="rgba8")
-    assert byte.upload_detail(detail).format == "rgba8"
+    assert (byte.detail_format, half.detail_format) == ("rgba8", "rgba16f")
+    stored = byte.upload_detail(detail)
+    assert (stored.format, stored.scale) == ("rgba8", 8.0)
     assert half.upload_detail(detail).format == "rgba16f"
     want = half.render(textured, cam, lights, material, detail=detail)
     got = byte.render(textured, cam, lights, material, detail=detail)

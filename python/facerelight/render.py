@@ -108,6 +108,11 @@ class DetailHandle:
         """How the multipliers are stored (one of :data:`DETAIL_FORMATS`)."""
         return str(self._inner.format)
 
+    @property
+    def scale(self) -> float:
+        """The power of two 2^k the stored multipliers are divided by (1 on rgba16f)."""
+        return float(self._inner.scale)
+
 
 def check_detail(texture: ArrayLike) -> NDArray[np.float32]:
     a = np.asarray(texture)
@@ -175,11 +180,15 @@ class Renderer:
         self.last_plan: dict[str, Any] | None = None
         self._meshes: weakref.WeakKeyDictionary[Mesh, Any] = weakref.WeakKeyDictionary()
         self.target = target
-        self.detail_format = detail_format
 
     @property
     def size(self) -> tuple[int, int]:
         return self._size
+
+    @property
+    def detail_format(self) -> str:
+        """How this renderer stores detail textures (:data:`DETAIL_FORMATS`)."""
+        return str(self._inner.detail_format)
 
     @property
     def adapter(self) -> dict[str, str]:
