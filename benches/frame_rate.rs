@@ -163,9 +163,14 @@ fn template_path() -> PathBuf {
     )
 }
 
-/// The sample face's texture in linear RGB: a detail texture of realistic
-/// size (ones on the large mesh, whose uvs are all zero).
-fn detail(renderer: &Renderer, ones: bool, format: DetailFormat) -> DetailTexture {
+/// The sample face's texture in linear RGB, uploaded in each format: a
+/// detail texture of realistic size (ones on the large mesh, whose uvs are
+/// all zero).
+fn details<const N: usize>(
+    renderer: &Renderer,
+    ones: bool,
+    formats: [DetailFormat; N],
+) -> [DetailTexture; N] {
     let img = image::open(data_dir().join("james/james.jpg"))
         .expect("the sample texture")
         .to_rgb32f();
@@ -178,9 +183,11 @@ fn detail(renderer: &Renderer, ones: bool, format: DetailFormat) -> DetailTextur
             .map(facerelight_core::image_io::srgb_to_linear)
             .collect()
     };
-    renderer
-        .upload_detail_as(w, h, &rgb, format)
-        .expect("detail upload")
+    formats.map(|format| {
+        renderer
+            .upload_detail_as(w, h, &rgb, format)
+            .expect("detail upload")
+    })
 }
 
 /// `n` warm-white point lights on a cone in front of the mesh, as
@@ -222,6 +229,17 @@ struct SceneCase {
     doubling: u32,
     shadows_and_eyes: bool,
     moving: bool,
+}
+
+impl SceneCase {
+    /// The scene's lights at `frame` on `mesh`.
+    fn scene(&self, mesh: &Mesh, frame: u64, material: Material) -> Scene {
+        Scene {
+            lights: ring_of_lights(mesh, self.lights, self.shadows_and_eyes, frame, self.moving),
+            ambient: [0.02; 3],
+            material,
+        }
+    }
 }
 
 const SCENES: [SceneCase; 4] = [
@@ -289,8 +307,11 @@ fn bench(c: &mut Criterion) {
         let mut renderer =
             Renderer::new(Arc::clone(&ctx), SIZE, SIZE, TargetFormat::Rgba8).expect("renderer");
         let gpu_mesh = renderer.upload_mesh(mesh).expect("upload");
-        let half_detail = detail(&renderer, !textured, DetailFormat::Rgba16Float);
-        let detail = detail(&renderer, !textured, DetailFormat::Rgba8);
+        let [detail, half_detail] = details(
+            &renderer,
+            !textured,
+            [DetailFormat::Rgba8, DetailFormat::Rgba16Float],
+        );
         if *textured {
             let mean = [0, 1, 2].map(|k| (EYE_LANDMARKS[0][k] + EYE_LANDMARKS[1][k]) / 2.0);
             let eye = camera.centre();
@@ -326,17 +347,7 @@ fn bench(c: &mut Criterion) {
                 let mut frame = 0u64;
                 let mut draw = |renderer: &mut Renderer| {
                     frame += 1;
-                    let scene = Scene {
-                        lights: ring_of_lights(
-                            mesh,
-                            case.lights,
-                            case.shadows_and_eyes,
-                            frame,
-                            case.moving,
-                        ),
-                        ambient: [0.02; 3],
-                        material,
-                    };
+                    let scene = case.scene(mesh, frame, material);
                     renderer
                         .render(&gpu_mesh, Some(&detail), camera, &scene, &options)
                         .expect("render");
@@ -376,11 +387,7 @@ fn bench(c: &mut Criterion) {
         group.bench_function(format!("{}, half detail", case.name), |b| {
             b.iter(|| {
                 frame += 1;
-                let scene = Scene {
-                    lights: ring_of_lights(mesh, case.lights, false, frame, case.moving),
-                    ambient: [0.02; 3],
-                    material,
-                };
+                let scene = case.scene(mesh, frame, material);
                 renderer
                     .render(
                         &gpu_mesh,
