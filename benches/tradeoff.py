@@ -294,23 +294,18 @@ class Renderers:
 
     def __init__(self, face: RelightableFace) -> None:
         self.face = face
-        self._r: dict[tuple[str, int, float, str], tuple[fr.Renderer, Any]] = {}
+        self._r: dict[tuple[Any, ...], tuple[fr.Renderer, Any]] = {}
 
     def get(self, knobs: RenderKnobs) -> tuple[fr.Renderer, Any]:
-        key = (
-            knobs.target,
-            knobs.shadow_map_size,
-            knobs.shadow_caster_error,
-            knobs.detail_format,
-        )
+        kwargs = {
+            "target": knobs.target,
+            "shadow_map_size": knobs.shadow_map_size,
+            "shadow_caster_error": knobs.shadow_caster_error,
+            "detail_format": knobs.detail_format,
+        }
+        key = tuple(kwargs.values())
         if key not in self._r:
-            r = fr.Renderer(
-                size=self.face.camera.size,
-                target=knobs.target,
-                shadow_map_size=knobs.shadow_map_size,
-                shadow_caster_error=knobs.shadow_caster_error,
-                detail_format=knobs.detail_format,
-            )
+            r = fr.Renderer(size=self.face.camera.size, **kwargs)
             handle = r.upload_detail(self.face.detail)
             r.set_eyes(*eye_centres(self.face))
             self._r[key] = (r, handle)
