@@ -1,14 +1,21 @@
 #!/usr/bin/env bash
 # Sets up everything facerelight needs on a fresh Debian/Ubuntu machine:
 # the Vulkan loader and Mesa's lavapipe (software Vulkan, used when there is
-# no GPU), a virtual environment in .venv, and the package built from this
-# checkout (release build of the Rust core) with its test extras.
+# no GPU), Mesa's EGL and OpenGL (llvmpipe; the peer renderer of
+# benches/peer_gl.py and its tests make a surfaceless EGL context), a virtual
+# environment in .venv, and the package built from this checkout (release
+# build of the Rust core) with its test extras.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 need_apt=()
 dpkg -s mesa-vulkan-drivers >/dev/null 2>&1 || need_apt+=(mesa-vulkan-drivers)
 dpkg -s libvulkan1 >/dev/null 2>&1 || need_apt+=(libvulkan1)
+# What moderngl's EGL standalone context loads: libEGL and libGL (glvnd),
+# Mesa's EGL vendor library and its swrast (llvmpipe) DRI driver.
+for pkg in libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri; do
+    dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
+done
 if [ ${#need_apt[@]} -gt 0 ]; then
     echo "== installing ${need_apt[*]}"
     SUDO=""

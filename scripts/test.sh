@@ -6,6 +6,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 source scripts/env.sh
+# Zero skips: a skipped or xfailed pytest test fails the run (tests/conftest.py),
+# and the Rust GPU tests fail without an adapter (FACERELIGHT_ALLOW_NO_GPU unset).
+export FACERELIGHT_NO_SKIPS=1
+unset FACERELIGHT_ALLOW_NO_GPU
 command -v vulkaninfo >/dev/null && vulkaninfo --summary 2>/dev/null | grep -E "deviceName|driverName" || true
 
 echo "== lints"

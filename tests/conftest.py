@@ -1,10 +1,17 @@
-"""Shared fixtures: one GPU device per test process (lavapipe here and in CI)."""
+"""Shared fixtures: one GPU device per test process (lavapipe here and in CI).
+
+Under scripts/test.sh (which exports FACERELIGHT_NO_SKIPS=1) and wherever the
+CI variable is set, a skipped or xfailed test fails the run: every test there
+has what it needs, so a skip would be a claim left unchecked. The count is
+printed at the end of every run.
+"""
 
 from __future__ import annotations
 
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
 # Vulkan loaders complain on every init without a private runtime directory.
 if not os.environ.get("XDG_RUNTIME_DIR"):
@@ -16,6 +23,33 @@ import pytest  # noqa: E402
 
 import facerelight as fr  # noqa: E402
 from facerelight.data import sample_capture_dir, sample_face_obj  # noqa: E402
+
+
+def _no_skips() -> bool:
+    return any(os.environ.get(v, "") not in ("", "0") for v in ("FACERELIGHT_NO_SKIPS", "CI"))
+
+
+def _unrun(config: pytest.Config) -> tuple[int, int]:
+    reporter = config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is None:
+        return 0, 0
+    return len(reporter.stats.get("skipped", [])), len(reporter.stats.get("xfailed", []))
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    skipped, xfailed = _unrun(session.config)
+    if _no_skips() and (skipped or xfailed) and exitstatus == pytest.ExitCode.OK:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pytest.Config) -> None:
+    skipped, xfailed = _unrun(config)
+    verdict = ""
+    if skipped or xfailed:
+        verdict = " — not allowed here (FACERELIGHT_NO_SKIPS or CI): the run fails"
+        if not _no_skips():
+            verdict = " (allowed: neither FACERELIGHT_NO_SKIPS nor CI is set)"
+    terminalreporter.write_line(f"facerelight: {skipped} skipped, {xfailed} xfailed{verdict}")
 
 
 @pytest.fixture(scope="session")

@@ -95,13 +95,17 @@ def test_missing_files(tmp_path):
 
 
 def test_no_adapter_error_says_how_to_install():
-    """Forcing a hardware adapter on a machine with none fails cleanly."""
+    """Forcing a hardware adapter on a machine with none fails cleanly; on a
+    machine with one, the adapter it opens is a hardware one. A crash, or
+    any other outcome, fails."""
     code = (
         "import facerelight as fr\n"
         "try:\n"
-        "    fr.Renderer(adapter='hardware')\n"
+        "    r = fr.Renderer(adapter='hardware')\n"
         "except fr.AdapterError as e:\n"
         "    print('ADAPTER-ERROR', e)\n"
+        "else:\n"
+        "    print('ADAPTER-OPENED', r.adapter['device_type'])\n"
     )
     out = subprocess.run(
         [sys.executable, "-c", code],
@@ -110,6 +114,11 @@ def test_no_adapter_error_says_how_to_install():
         env=dict(os.environ),
         timeout=120,
     )
-    if "ADAPTER-ERROR" not in out.stdout:
-        pytest.skip(f"this machine has a hardware adapter: {out.stdout} {out.stderr[-300:]}")
+    assert out.returncode == 0, f"exit {out.returncode}: {out.stdout} {out.stderr[-600:]}"
+    if "ADAPTER-OPENED" in out.stdout:
+        # This machine has a GPU: 'hardware' must not have fallen back to lavapipe.
+        device_type = out.stdout.split("ADAPTER-OPENED", 1)[1].strip()
+        assert device_type in ("DiscreteGpu", "IntegratedGpu", "VirtualGpu"), out.stdout
+        return
+    assert "ADAPTER-ERROR" in out.stdout, f"{out.stdout} {out.stderr[-600:]}"
     assert "mesa-vulkan-drivers" in out.stdout

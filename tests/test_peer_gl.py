@@ -1,7 +1,8 @@
 """The peer renderer of the frame-rate table (benches/peer_gl.py) draws the
 Phong equation of section 4 and the doubling passes of section 5 correctly.
 
-Skipped where moderngl is missing or no EGL context can be created.
+moderngl is a test extra and scripts/setup.sh installs Mesa's EGL and
+OpenGL, so a missing module or EGL context fails these tests: they never skip.
 """
 
 from __future__ import annotations
@@ -12,10 +13,9 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+import moderngl
 import numpy as np
 import pytest
-
-moderngl = pytest.importorskip("moderngl")
 
 SIZE = 64
 FOCAL = 500.0
@@ -46,7 +46,10 @@ def renderer() -> Any:
     try:
         probe = moderngl.create_standalone_context(backend="egl", require=peer.GLSL_VERSION)
     except Exception as e:  # no EGL display, no GL 3.3, no driver...
-        pytest.skip(f"no OpenGL {peer.GLSL_VERSION} context on EGL: {e}")
+        pytest.fail(
+            f"no OpenGL {peer.GLSL_VERSION} context on EGL ({e}): scripts/setup.sh installs "
+            "libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri"
+        )
     probe.release()
     r = peer.PeerRenderer((SIZE, SIZE))
     yield r

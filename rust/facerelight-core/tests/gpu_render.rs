@@ -1,6 +1,7 @@
-//! Renders on whatever adapter is there (lavapipe in CI). Without any
-//! Vulkan adapter the tests print why and pass, as the Python suite is the
-//! one that must run the GPU.
+//! Renders on whatever adapter is there (lavapipe in CI, which
+//! scripts/setup.sh installs). Without any Vulkan adapter the tests fail;
+//! `FACERELIGHT_ALLOW_NO_GPU=1` (never set in CI) lets them print why and
+//! pass instead, for machines that cannot run Vulkan at all.
 
 use std::sync::Arc;
 
@@ -14,10 +15,11 @@ use facerelight_core::{
 fn context() -> Option<Arc<GpuContext>> {
     match GpuContext::new(AdapterChoice::Auto) {
         Ok(ctx) => Some(Arc::new(ctx)),
-        Err(e) => {
-            eprintln!("skipping GPU test: {e}");
+        Err(e) if std::env::var("FACERELIGHT_ALLOW_NO_GPU").is_ok_and(|v| v == "1") => {
+            eprintln!("FACERELIGHT_ALLOW_NO_GPU=1: not running this GPU test: {e}");
             None
         }
+        Err(e) => panic!("{e} (FACERELIGHT_ALLOW_NO_GPU=1 lets the GPU tests pass without one)"),
     }
 }
 
