@@ -1,0 +1,124 @@
+"""Shadow-map resolution and PCF radius, measured on a straight shadow edge.
+
+A plate at height H over a floor, lit by a directional light at 45°: the
+plate's edge casts a straight edge on the floor at x = H (the numpy shadow
+rays of reference.py agree). The camera looks down on a 31 mm strip across
+that edge at 0.1 mm a pixel. Across the edge, the visibility v (the shadowed
+render over the unshadowed one) rises from 0 to 1; its position is where a
+step holding the same shadowed area would be, its width 1.5 ∫ 4 v (1 − v) dx
+(exactly the width of a linear ramp).
+
+The directional map spans the mesh's bounding sphere (radius: half its box
+diagonal), so a texel is 2 R / size world units, 1 / cos 45° times that on
+the floor across the edge. Each PCF tap is a bilinear depth comparison (a
+one-texel ramp) and radius r averages (2r + 1)² of them one texel apart.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import facerelight as fr
+from reference import segments_blocked
+
+H = 20.0
+TOWARDS_LIGHT = np.array([-1.0, 1.0, 0.0]) / np.sqrt(2.0)
+MATTE_WHITE = fr.Material(ambient=(0, 0, 0), diffuse=(1, 1, 1), specular=(0, 0, 0))
+# 320 x 16 pixels over the floor around x = H: about 0.1 mm a pixel across the edge.
+CAMERA = fr.Camera.look_at(eye=(H, 300, 1), target=(H, 0, 0), fov_y_deg=0.3, size=(320, 16))
+
+
+def _plate_over_floor() -> fr.Mesh:
+    floor = [[-100, 0, -100], [100, 0, -100], [100, 0, 100], [-100, 0, 100]]
+    plate = [[-100, H, -100], [0, H, -100], [0, H, 100], [-100, H, 100]]
+    return fr.Mesh(
+        np.array(floor + plate, np.float32),
+        np.array([[0, 2, 1], [0, 3, 2], [4, 6, 5], [4, 7, 6]], np.uint32),
+        np.tile([[0, 1, 0]], (8, 1)).astype(np.float32),
+    )
+
+
+MESH = _plate_over_floor()
+BOUNDING_RADIUS = float(np.linalg.norm(np.ptp(MESH.positions, axis=0)) / 2.0)
+
+
+def _texel_on_floor(size: int) -> float:
+    return 2.0 * BOUNDING_RADIUS / size / TOWARDS_LIGHT[1]
+
+
+def _integral(y: np.ndarray, x: np.ndarray) -> float:
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x)))
+
+
+def _edge(v: np.ndarray, x: np.ndarray) -> tuple[float, float]:
+    """Mean over rows of the edge's position and width (mm) from visibility v."""
+    positions, widths = [], []
+    for vs, xs in zip(v, x):
+        order = np.argsort(xs)
+        vs, xs = vs[order].astype(np.float64), xs[order].astype(np.float64)
+        assert vs[0] < 1e-3 and vs[-1] > 1 - 1e-3, "the strip must hold the whole edge"
+        # A shadow edge rises monotonically (to half-float rounding).
+        assert np.diff(vs).min() > -2e-3
+        positions.append(xs[0] + _integral(1.0 - vs, xs))
+        widths.append(1.5 * _integral(4.0 * vs * (1.0 - vs), xs))
+    return float(np.mean(positions)), float(np.mean(widths))
+
+
+@pytest.fixture(scope="module")
+def edges() -> dict[tuple[int, int], tuple[float, float]]:
+    """(map size, PCF radius) -> (edge position, edge width), and the floor's x."""
+    light = [fr.Light(direction=tuple(TOWARDS_LIGHT))]
+    out: dict[tuple[int, int], tuple[float, float]] = {}
+    for size in (256, 512, 1024, 2048):
+        r = fr.Renderer(size=CAMERA.size, target="rgba16f", shadow_map_size=size)
+        g = r.gbuffer(MESH, CAMERA)
+        assert (g.coverage & (g.triangle < 2)).all()  # floor only, plate out of view
+        lit = r.render(MESH, CAMERA, light, MATTE_WHITE, shadows=False)[..., 0]
+        for radius in (0, 1, 2, 3):
+            img = r.render(MESH, CAMERA, light, MATTE_WHITE, shadows=True, pcf_radius=radius)
+            out[size, radius] = _edge(img[..., 0] / lit, g.position[..., 0])
+    return out
+
+
+def test_the_edge_lies_where_shadow_rays_put_it():
+    """The geometry's own edge, by the reference's shadow rays (one row of
+    the strip: the edge is straight along z): x = H."""
+    r = fr.Renderer(size=CAMERA.size, target="rgba16f")
+    g = r.gbuffer(MESH, CAMERA)
+    row = g.position[CAMERA.height // 2].astype(np.float64)
+    blocked = np.array([segments_blocked(MESH, q[None], q + 1e4 * TOWARDS_LIGHT)[0] for q in row])
+    position, width = _edge((~blocked)[None], row[None, :, 0])
+    assert position == pytest.approx(H, abs=0.1)
+    assert width < 0.2  # a step, to the pixel
+
+
+@pytest.mark.parametrize("size", [256, 1024])
+def test_pcf_widens_the_edge_by_two_texels_a_step(edges, size):
+    """Radius 0 is one filtered tap: a one-texel ramp. Each step of the
+    radius adds a tap on either side: two texels wider, monotonically, and
+    centred where the one-tap edge is."""
+    texel = _texel_on_floor(size)
+    widths = [edges[size, r][1] / texel for r in (0, 1, 2, 3)]
+    for r, w in enumerate(widths):
+        assert w == pytest.approx(2 * r + 1, abs=0.15), widths
+    assert all(b > a + 1.5 for a, b in zip(widths, widths[1:])), widths
+    centres = [edges[size, r][0] for r in (0, 1, 2, 3)]
+    assert np.ptp(centres) < 0.05 * texel, centres
+
+
+def test_a_larger_map_gives_a_sharper_edge_nearer_the_exact_one(edges):
+    """Without PCF the edge is one texel wide, so it narrows as the map grows,
+    and its offset from the exact edge (the lookup's 1.5-texel normal offset
+    and where the plate's edge falls in its texel) shrinks with the texel."""
+    sizes = (256, 512, 1024, 2048)
+    widths = [edges[s, 0][1] for s in sizes]
+    offsets = [abs(edges[s, 0][0] - H) for s in sizes]
+    for s, w, o in zip(sizes, widths, offsets):
+        texel = _texel_on_floor(s)
+        assert w == pytest.approx(texel, rel=0.1)
+        # Normal offset: 1.5 texels (world) = 1.5 cos 45° floor texels; plus up to one texel.
+        assert o <= (1.5 * TOWARDS_LIGHT[1] + 1.0) * texel, (s, o, texel)
+    assert widths[-1] < widths[0] / 7
+    assert all(b <= a + 0.02 for a, b in zip(offsets, offsets[1:])), offsets
+    assert offsets[-1] < 0.3 and offsets[0] > 4 * offsets[-1], offsets
