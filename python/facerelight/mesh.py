@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._paths import require_file
 from .errors import InputError
 
 __all__ = ["Mesh", "as_float_array", "as_index_array"]
@@ -55,6 +56,81 @@ def as_index_array(value: Any, n_vertices: int, what: str = "indices") -> NDArra
             f"{n_vertices}); found values in [{lo}, {hi}]"
         )
     return np.ascontiguousarray(a, dtype=np.uint32)
+
+
+# OBJ statements that define one element each, with the name used in messages.
+_OBJ_ELEMENTS = {b"v": "vertex", b"vt": "texture coordinate", b"vn": "normal"}
+_OBJ_PLURALS = {b"v": "vertices", b"vt": "texture coordinates", b"vn": "normals"}
+_OBJ_MIN_VALUES = {b"v": 3, b"vt": 1, b"vn": 3}
+
+
+def _obj_problem(path: Path) -> str | None:
+    """The first thing wrong with an OBJ file in the file's own numbering (1-based
+    lines, vertices and faces), or None when nothing is found."""
+    with path.open("rb") as fh:
+        lines = fh.read().splitlines()
+    totals = dict.fromkeys(_OBJ_ELEMENTS, 0)
+    for lineno, raw in enumerate(lines, 1):
+        parts = raw.split(b"#", 1)[0].split()
+        if not parts or parts[0] not in _OBJ_ELEMENTS:
+            continue
+        key = parts[0]
+        totals[key] += 1
+        name = f"{_OBJ_ELEMENTS[key]} {totals[key]}"
+        text = raw.decode(errors="replace").strip()
+        try:
+            values = [float(t) for t in parts[1:]]
+        except ValueError:
+            return f"line {lineno}: {name} is not a list of numbers: {text!r}"
+        if len(values) < _OBJ_MIN_VALUES[key]:
+            return (
+                f"line {lineno}: {name} has {len(values)} values, expected {_OBJ_MIN_VALUES[key]}"
+            )
+        if not all(np.isfinite(values)):
+            return f"line {lineno}: {name} is not finite: {text!r}"
+    if totals[b"v"] == 0:
+        return "the file defines no vertices ('v' lines)" if lines else "the file is empty"
+
+    seen = dict.fromkeys(_OBJ_ELEMENTS, 0)  # negative indices count back from here
+    faces = 0
+    for lineno, raw in enumerate(lines, 1):
+        parts = raw.split(b"#", 1)[0].split()
+        if not parts:
+            continue
+        if parts[0] in seen:
+            seen[parts[0]] += 1
+            continue
+        if parts[0] != b"f":
+            continue
+        faces += 1
+        if len(parts) < 4:
+            return f"line {lineno}: face {faces} has {len(parts) - 1} corners, expected at least 3"
+        for corner in parts[1:]:
+            for key, field in zip(_OBJ_ELEMENTS, corner.split(b"/")):
+                if key != b"v" and field == b"":
+                    continue
+                what = _OBJ_ELEMENTS[key]
+                try:
+                    i = int(field)
+                except ValueError:
+                    return (
+                        f"line {lineno}: face {faces}: {corner.decode(errors='replace')!r} "
+                        f"is not a {what} index"
+                    )
+                n = totals[key]
+                resolved = i if i > 0 else seen[key] + 1 + i
+                if i == 0 or not 1 <= resolved <= n:
+                    relative = f" ({i} counts back from {seen[key]})" if i < 0 else ""
+                    return (
+                        f"line {lineno}: face {faces} refers to {what} {i}{relative}, but the "
+                        f"file has {n} {_OBJ_PLURALS[key] if n != 1 else what} (numbered from 1)"
+                    )
+    if faces == 0:
+        return (
+            f"the file has {totals[b'v']} vertices but no faces ('f' lines); "
+            "expected a triangle mesh"
+        )
+    return None
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,13 +198,19 @@ class Mesh:
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Mesh:
         """Loads OBJ (in Rust) or any format trimesh reads (PLY, STL, OFF, GLB...)."""
-        p = Path(path)
-        if not p.is_file():
-            raise FileNotFoundError(f"mesh: no such file: {p}")
+        p = require_file(path, "mesh")
         if p.suffix.lower() == ".obj":
             from . import _core
 
-            d = _core.load_obj(str(p))
+            try:
+                d = _core.load_obj(str(p))
+            except InputError as e:
+                # The core's reader renumbers vertices and knows no lines:
+                # say what is wrong in the file's own terms when that can be found.
+                problem = _obj_problem(p)
+                if problem is None:
+                    raise
+                raise InputError(f"mesh: {p}: {problem}") from e
             uvs = d["uvs"] if np.any(d["uvs"]) else None
             return cls(d["positions"], d["indices"], d["normals"], uvs)
         import trimesh
@@ -144,7 +226,10 @@ class Mesh:
         if visual is not None and getattr(visual, "uv", None) is not None:
             uv = np.asarray(visual.uv, dtype=np.float32)
             uvs = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
-        return cls(np.asarray(loaded.vertices), np.asarray(loaded.faces), None, uvs)
+        try:
+            return cls(np.asarray(loaded.vertices), np.asarray(loaded.faces), None, uvs)
+        except InputError as e:
+            raise InputError(f"mesh: {p}: {e}") from e
 
     def save_obj(self, path: str | os.PathLike[str], mtl_name: str | None = None) -> None:
         """Writes an OBJ with normals and (v-up) texture coordinates."""
