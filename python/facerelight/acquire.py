@@ -187,8 +187,13 @@ def acquire(
     options: AcquireOptions | None = None,
     progress: Progress | None = None,
     renderer: Renderer | None = None,
+    fallback_flash_rgb: tuple[float, float, float] | None = None,
 ) -> Acquisition:
-    """Builds a relightable face from a capture. Nothing is written to disk."""
+    """Builds a relightable face from a capture. Nothing is written to disk.
+
+    ``fallback_flash_rgb`` is the flash colour to use when the probe shows no
+    halo around its highlight (see :func:`~facerelight.probe.analyse_probe`).
+    """
     opts = options or AcquireOptions()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -214,7 +219,13 @@ def acquire(
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ProbeWarning)
-        pa = analyse_probe(probe_img, camera_R=cam.R)
+        try:
+            pa = analyse_probe(probe_img, camera_R=cam.R, fallback_flash_rgb=fallback_flash_rgb)
+        except InputError as e:
+            if not isinstance(probe, (str, os.PathLike)):
+                raise
+            # Name the file the probe analysis cannot see.
+            raise InputError(f"probe: {probe}: {str(e).removeprefix('probe: ')}") from e
     probe_notes = [str(w.message) for w in caught]
     done(
         "probe",
@@ -254,6 +265,20 @@ def acquire(
         raise InputError(f"mask: only {int(skin.sum())} skin pixels fall on the mesh")
     saturated = img.max(axis=2) >= _SATURATION_LEVEL
     samples = skin & ~saturated
+    n_skin, n_samples = int(skin.sum()), int(samples.sum())
+    if n_samples < _MIN_SKIN_PIXELS:
+        # Clipped pixels say nothing of the skin's colour: too few are left to fit.
+        shown = f"{photo}: " if isinstance(photo, (str, os.PathLike)) else ""
+        what = (
+            f"every skin pixel is clipped (all {n_skin}"
+            if n_samples == 0
+            else f"only {n_samples} of {n_skin} skin pixels are not clipped (expected at least "
+            f"{_MIN_SKIN_PIXELS}; the rest"
+        )
+        raise InputError(
+            f"photo: {shown}{what} reach {_SATURATION_LEVEL} in some channel); "
+            "take the flash photograph with a shorter exposure or a weaker flash"
+        )
     done(
         "skin",
         f"{int(skin.sum())} skin pixels ({mask_source}), {int((skin & saturated).sum())} saturated",

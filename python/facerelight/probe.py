@@ -736,7 +736,8 @@ def _flash_hue(
             raise InputError(
                 "probe: no halo: no unsaturated pixel around the highlight is brighter than the"
                 f" ambient level ({cls.ambient_level:.4f}), so the flash hue cannot be measured;"
-                " pass fallback_flash_rgb to give it"
+                " give the flash colour (facerelight acquire --flash-rgb R,G,B; in Python,"
+                " fallback_flash_rgb=)"
             )
         notes.append(
             "probe: no halo around the highlight; the given fallback flash colour was used"
