@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
+import traceback
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from .errors import FaceRelightError
-from .render import DETAIL_FORMATS, SHADING
+from .lights import MAX_LIGHTS
+from .render import DETAIL_FORMATS, MAX_DOUBLING_PASSES, SHADING
 
 __all__ = ["main"]
 
@@ -38,6 +42,57 @@ def _size(text: str | None) -> tuple[int, int] | None:
     return w, h
 
 
+# The argparse types below leave the flag out of their messages: argparse puts
+# "argument --frames:" before them.
+
+
+def _int_in(lo: int, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer in [lo, hi] (no upper bound when hi is None)."""
+    allowed = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {allowed}, got {text!r}") from None
+        if v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"expected {allowed}, got {v}")
+        return v
+
+    parse.__name__ = "integer"  # what argparse calls the type in its messages
+    return parse
+
+
+def _float_in(lo: float, hi: float | None = None) -> Callable[[str], float]:
+    """An argparse type: a finite number in [lo, hi] (no upper bound when hi is None)."""
+    allowed = f"a finite number >= {lo:g}" if hi is None else f"a number in [{lo:g}, {hi:g}]"
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {allowed}, got {text!r}") from None
+        if not math.isfinite(v) or v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"expected {allowed}, got {text!r}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+def _rgb(text: str) -> tuple[float, float, float]:
+    """``--flash-rgb R,G,B``: three finite non-negative numbers, not all zero."""
+    try:
+        rgb = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        rgb = ()
+    if len(rgb) != 3 or not all(math.isfinite(v) and v >= 0 for v in rgb) or max(rgb) <= 0:
+        raise argparse.ArgumentTypeError(
+            f"expected R,G,B, three finite non-negative numbers, not all zero, got {text!r}"
+        )
+    return rgb[0], rgb[1], rgb[2]
+
+
 def cmd_acquire(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -59,6 +114,7 @@ def cmd_acquire(args: argparse.Namespace) -> int:
         landmarks=args.landmarks,
         options=options,
         progress=_stage,
+        fallback_flash_rgb=args.flash_rgb,
     )
     out = a.face.save(args.output, a.figures)
     _say(f"  total            {a.timings['total']:6.2f} s")
@@ -228,8 +284,37 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+# Set (to anything but "" or "0") to print the traceback of any error.
+DEBUG_ENV = "FACERELIGHT_DEBUG"
+# The renderer's PCF kernel radius, in shadow-map texels (Renderer checks the same bound).
+_MAX_PCF_RADIUS = 4
+
+EXIT_STATUS = f"""\
+exit status:
+  0    done
+  1    failed: out of memory, or an internal error (a bug; run again with
+       {DEBUG_ENV}=1 for the traceback)
+  2    refused: a bad argument or input file, named on one line
+  130  interrupted (Ctrl-C); no half-written output is left
+  141  the reader of the output went away (e.g. piped into head)
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the CLI's one-line refusal, ``facerelight CMD: error: MESSAGE``,
+    and the exit status listed in every ``--help``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("epilog", EXIT_STATUS)
+        kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="facerelight", description=__doc__)
+    p = _Parser(prog="facerelight", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
     a = sub.add_parser("acquire", help="build a relightable face from a capture")
@@ -242,12 +327,23 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--mask", help="skin mask PNG (white = skin); automatic when absent")
     a.add_argument("--landmarks", help="menpo LJSON 3D landmarks (eyes, brows, lips)")
     a.add_argument("--preset", choices=("fast", "balanced", "accurate"), help="acquisition knobs")
-    a.add_argument("--map-res", type=float, help="reflectance-map resolution, degrees (default 1)")
+    a.add_argument(
+        "--map-res",
+        type=_float_in(0.1, 10.0),
+        help="reflectance-map resolution, degrees, in [0.1, 10] (default 1)",
+    )
     a.add_argument(
         "--detail-reference",
         choices=("map", "phong"),
         help="divide the photo by the fitted Phong render, or by the reflectance-map "
         "render (the paper)",
+    )
+    a.add_argument(
+        "--flash-rgb",
+        type=_rgb,
+        metavar="R,G,B",
+        help="flash colour to use when the probe shows no halo around the highlight "
+        "(e.g. 1,0.94,0.87; scaled to a largest channel of 1)",
     )
     a.add_argument("-o", "--output", required=True, help="asset folder to write")
     a.set_defaults(func=cmd_acquire)
@@ -303,22 +399,39 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("asset", nargs="?", help="asset folder (default: the sample face, untextured)")
     b.add_argument("--mesh", help="a mesh file instead of an asset")
-    b.add_argument("--lights", type=int, default=1, help="number of point lights (<= 8)")
-    b.add_argument("--overexposure", type=int, default=0, help="n: lights sum to 2^n")
+    b.add_argument(
+        "--lights",
+        type=_int_in(0, MAX_LIGHTS),
+        default=1,
+        help=f"number of point lights, 0 to {MAX_LIGHTS}",
+    )
+    b.add_argument(
+        "--overexposure",
+        type=_int_in(0, MAX_DOUBLING_PASSES),
+        default=0,
+        help=f"n: lights sum to 2^n, 0 to {MAX_DOUBLING_PASSES}",
+    )
     b.add_argument("--shadows", action="store_true", help="shadow maps for every light")
     b.add_argument("--moving-lights", action="store_true", help="lights move each frame")
     b.add_argument("--eyes", action="store_true", help="eye highlights (asset with eyes)")
-    b.add_argument("--pcf", type=int, default=0, help="PCF radius in texels")
+    b.add_argument(
+        "--pcf",
+        type=_int_in(0, _MAX_PCF_RADIUS),
+        default=0,
+        help=f"PCF radius in texels, 0 to {_MAX_PCF_RADIUS}",
+    )
     b.add_argument(
         "--caster-error",
-        type=float,
+        type=_float_in(0.0),
         default=1.0,
         help="shadow caster: the mesh simplified within this many shadow-map texels (0: full)",
     )
     b.add_argument("--lighting", choices=("pixel", "vertex"), default="pixel")
     b.add_argument("--shading", choices=SHADING, default="auto")
-    b.add_argument("--simplify", type=int, help="simplify the mesh to about N triangles first")
-    b.add_argument("--frames", type=int, default=200)
+    b.add_argument(
+        "--simplify", type=_int_in(1), help="simplify the mesh to about N triangles first"
+    )
+    b.add_argument("--frames", type=_int_in(1), default=200, help="frames timed (>= 1)")
     b.add_argument("--size", type=_size, help="WxH (default 512x512)")
     b.add_argument("--target", choices=("rgba8", "rgba16f"), default="rgba8")
     b.add_argument(
@@ -336,13 +449,53 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(e: BaseException) -> str:
+    if isinstance(e, OSError) and e.strerror and e.filename is not None:
+        # "[Errno 13] Permission denied: 'x'" -> "x: Permission denied"
+        names = [str(e.filename)] + ([str(e.filename2)] if e.filename2 is not None else [])
+        text = f"{' -> '.join(names)}: {e.strerror}"
+    else:
+        text = str(e) or type(e).__name__
+    return " ".join(text.split())
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Runs one command; returns the exit status (see EXIT_STATUS). Never raises
+    and never prints a traceback unless FACERELIGHT_DEBUG is set."""
+    prog = "facerelight"
+    debug = os.environ.get(DEBUG_ENV, "") not in ("", "0")
     try:
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as e:  # --help, or a refused argument (already said)
+            return e.code if isinstance(e.code, int) else 2
+        prog = f"facerelight {args.command}"
         return int(args.func(args))
-    except (FaceRelightError, FileNotFoundError) as e:
-        _say(f"facerelight {args.command}: error: {e}")
+    except KeyboardInterrupt:
+        _say(f"{prog}: interrupted")
+        return 130
+    except BrokenPipeError:
+        # Whoever read stdout is gone; the interpreter's own flush at exit must
+        # not fail on it again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
+    except (FaceRelightError, OSError) as e:
+        if debug:
+            traceback.print_exc()
+        _say(f"{prog}: error: {_one_line(e)}")
         return 2
+    except MemoryError:
+        _say(f"{prog}: error: out of memory")
+        return 1
+    except Exception as e:
+        if debug:
+            traceback.print_exc()
+        _say(
+            f"{prog}: internal error: {type(e).__name__}: {_one_line(e)} "
+            f"(a bug; run again with {DEBUG_ENV}=1 for the traceback, and report it)"
+        )
+        return 1
 
 
 if __name__ == "__main__":
