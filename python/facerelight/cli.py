@@ -465,12 +465,17 @@ def main(argv: list[str] | None = None) -> int:
     prog = "facerelight"
     debug = os.environ.get(DEBUG_ENV, "") not in ("", "0")
     try:
+        # stdout is flushed here so that a closed pipe is found while the
+        # error can still be handled, not by the interpreter at exit.
         try:
             args = build_parser().parse_args(argv)
         except SystemExit as e:  # --help, or a refused argument (already said)
+            sys.stdout.flush()
             return e.code if isinstance(e.code, int) else 2
         prog = f"facerelight {args.command}"
-        return int(args.func(args))
+        status = int(args.func(args))
+        sys.stdout.flush()
+        return status
     except KeyboardInterrupt:
         _say(f"{prog}: interrupted")
         return 130

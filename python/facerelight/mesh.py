@@ -8,6 +8,7 @@ corner of the texture and v growing downwards, indices ``(M, 3) uint32``.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -64,15 +65,24 @@ _OBJ_PLURALS = {b"v": "vertices", b"vt": "texture coordinates", b"vn": "normals"
 _OBJ_MIN_VALUES = {b"v": 3, b"vt": 1, b"vn": 3}
 
 
+def _obj_statements(path: Path) -> Iterator[tuple[int, bytes, list[bytes]]]:
+    """(1-based line number, line, words without the comment) of each non-blank line."""
+    with path.open("rb") as fh:
+        for lineno, raw in enumerate(fh, 1):
+            parts = raw.split(b"#", 1)[0].split()
+            if parts:
+                yield lineno, raw, parts
+
+
 def _obj_problem(path: Path) -> str | None:
     """The first thing wrong with an OBJ file in the file's own numbering (1-based
-    lines, vertices and faces), or None when nothing is found."""
-    with path.open("rb") as fh:
-        lines = fh.read().splitlines()
+    lines, vertices and faces), or None when nothing is found. Two passes, as
+    faces may refer to vertices defined after them."""
+    if path.stat().st_size == 0:
+        return "the file is empty"
     totals = dict.fromkeys(_OBJ_ELEMENTS, 0)
-    for lineno, raw in enumerate(lines, 1):
-        parts = raw.split(b"#", 1)[0].split()
-        if not parts or parts[0] not in _OBJ_ELEMENTS:
+    for lineno, raw, parts in _obj_statements(path):
+        if parts[0] not in _OBJ_ELEMENTS:
             continue
         key = parts[0]
         totals[key] += 1
@@ -89,14 +99,11 @@ def _obj_problem(path: Path) -> str | None:
         if not all(np.isfinite(values)):
             return f"line {lineno}: {name} is not finite: {text!r}"
     if totals[b"v"] == 0:
-        return "the file defines no vertices ('v' lines)" if lines else "the file is empty"
+        return "the file defines no vertices ('v' lines)"
 
     seen = dict.fromkeys(_OBJ_ELEMENTS, 0)  # negative indices count back from here
     faces = 0
-    for lineno, raw in enumerate(lines, 1):
-        parts = raw.split(b"#", 1)[0].split()
-        if not parts:
-            continue
+    for lineno, _, parts in _obj_statements(path):
         if parts[0] in seen:
             seen[parts[0]] += 1
             continue
