@@ -294,7 +294,8 @@ exit status:
   0    done
   1    failed: out of memory, or an internal error (a bug; run again with
        {DEBUG_ENV}=1 for the traceback)
-  2    refused: a bad argument or input file, named on one line
+  2    refused: a bad argument or input file, or no usable GPU; one line
+       names what was wrong
   130  interrupted (Ctrl-C); no half-written output is left
   141  the reader of the output went away (e.g. piped into head)
 """
