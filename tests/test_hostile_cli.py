@@ -288,15 +288,32 @@ def test_a_missing_mesh_is_named(tmp_path: Path) -> None:
 # --- Photo and probe --------------------------------------------------------------------------
 
 
-def test_all_clipped_photo_says_so(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("case", "expected"),
+    [
+        ("skin white", "every skin pixel is clipped"),
+        ("all white, automatic mask", "every skin pixel is clipped"),
+        ("100 skin pixels left", "only 100 of 47777 skin pixels are not clipped"),
+    ],
+)
+def test_clipped_photo_says_so(tmp_path: Path, case: str, expected: str) -> None:
     photo = cv2.imread(str(CAP / "flash.png"), cv2.IMREAD_COLOR)
     skin = cv2.imread(str(CAP / "skin_mask.png"), cv2.IMREAD_GRAYSCALE) > 127
-    photo[skin] = 255
+    mask: dict[str, Path] = {"mask": CAP / "skin_mask.png"}
+    if case == "all white, automatic mask":
+        photo[:] = 255
+        mask = {}
+    else:
+        clip = skin.copy()
+        if case == "100 skin pixels left":
+            ys, xs = np.nonzero(skin)
+            clip[ys[:100], xs[:100]] = False
+        photo[clip] = 255
     clipped = tmp_path / "clipped.png"
     cv2.imwrite(str(clipped), photo)
     out = tmp_path / "asset"
-    res = cli(*_acquire_args(out, photo=clipped, mask=CAP / "skin_mask.png"))
-    _acquire_refused(res, "photo", str(clipped), "every skin pixel is clipped")
+    res = cli(*_acquire_args(out, photo=clipped, **mask))
+    _acquire_refused(res, "photo", str(clipped), expected)
     assert not out.exists()
 
 
