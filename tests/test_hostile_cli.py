@@ -116,6 +116,25 @@ def test_an_internal_error_is_one_line_exit_1_saying_how_to_see_it(monkeypatch, 
     assert "Traceback" in err and "KeyError" in err
 
 
+class PanicException(BaseException):
+    """What a panic in the Rust core raises in Python (pyo3_runtime.PanicException)."""
+
+
+def test_a_panic_in_the_core_is_an_internal_error(monkeypatch, capsys) -> None:
+    def panics(args: object) -> int:
+        raise PanicException("called `Option::unwrap()` on a `None` value")
+
+    monkeypatch.delenv("FACERELIGHT_DEBUG", raising=False)
+    monkeypatch.setattr(cli_module, "cmd_evaluate", panics)
+    try:
+        rc = cli_module.main(["evaluate", "a.png", "b.png"])
+    except PanicException:
+        pytest.fail("main() let the panic through")
+    assert rc == 1
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and "internal error: PanicException" in lines[0], lines
+
+
 def test_an_os_error_is_refused_naming_the_path(monkeypatch, capsys) -> None:
     def denied(args: object) -> int:
         raise PermissionError(13, "Permission denied", "/root/out.png")

@@ -494,7 +494,11 @@ def main(argv: list[str] | None = None) -> int:
     except MemoryError:
         _say(f"{prog}: error: out of memory")
         return 1
-    except Exception as e:
+    except BaseException as e:
+        # A panic in the Rust core reaches Python as pyo3's PanicException,
+        # a BaseException: a bug like any other. SystemExit and the like pass.
+        if not isinstance(e, Exception) and type(e).__name__ != "PanicException":
+            raise
         if debug:
             traceback.print_exc()
         _say(
