@@ -8,8 +8,10 @@ Layout of an asset folder::
     reflectance_map.exr  the Gaussian-sphere reflectance map of the flash photo
     figures/             pictures of each stage, for people
 
-The folder is assembled under a temporary name beside the target and renamed
-in one step, so a failed run leaves nothing half-written.
+``params.json`` carries ``"written_by": "facerelight"``: the mark that lets a
+later save replace the folder (with ``overwrite``) and nothing else. The folder
+is assembled under a temporary name beside the target and renamed in one step,
+so a failed run leaves nothing half-written (see :mod:`facerelight.outputs`).
 """
 
 from __future__ import annotations
@@ -17,8 +19,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +32,7 @@ from .errors import AssetError, InputError
 from .imageio import read_linear, write_exr
 from .lights import Material
 from .mesh import Mesh
+from .outputs import ASSET, WRITTEN_BY, write_folder
 
 __all__ = ["FORMAT_VERSION", "RelightableFace", "write_atomically"]
 
@@ -67,6 +68,7 @@ class RelightableFace:
         m = self.material
         return {
             "format_version": FORMAT_VERSION,
+            "written_by": WRITTEN_BY,
             "material": {
                 "diffuse_rgb": list(m.diffuse),
                 "ambient_rgb": list(m.ambient),
@@ -85,10 +87,22 @@ class RelightableFace:
             "camera": self.camera.to_dict(),
             "reflectance_map": {"file": REFLECTANCE_MAP, "res_deg": self.map_res_deg},
             "files": {"mesh": MESH, "detail": DETAIL},
-            **self.extra,
+            **{k: v for k, v in self.extra.items() if k != "written_by"},
         }
 
-    def save(self, path: str | os.PathLike[str], figures: dict[str, NDArray] | None = None) -> Path:
+    def save(
+        self,
+        path: str | os.PathLike[str],
+        figures: dict[str, NDArray] | None = None,
+        overwrite: bool = False,
+    ) -> Path:
+        """Write the asset folder at ``path`` atomically (see :mod:`facerelight.outputs`).
+
+        A missing or empty ``path`` is written; an existing asset is replaced
+        only with ``overwrite``, and stays whole until the new one is complete;
+        anything else there is never touched (an OutputError).
+        """
+
         def fill(tmp: Path) -> None:
             self.mesh.save_obj(tmp / MESH)
             write_exr(tmp / DETAIL, self.detail)
@@ -102,7 +116,7 @@ class RelightableFace:
                     write_png(tmp / "figures" / f"{name}.png", img)
             (tmp / PARAMS).write_text(json.dumps(_jsonable(self.params()), indent=1))
 
-        return write_atomically(Path(path), fill)
+        return write_atomically(Path(path), fill, overwrite=overwrite)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> RelightableFace:
@@ -222,26 +236,13 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
-def write_atomically(target: Path, fill: Callable[[Path], None]) -> Path:
-    """Runs `fill(tmp_dir)` and then puts tmp_dir at `target` in one rename.
+def write_atomically(target: Path, fill: Callable[[Path], None], overwrite: bool = False) -> Path:
+    """Runs `fill(tmp_dir)` and then puts tmp_dir at `target` in one step.
 
-    An existing `target` folder is replaced only after `fill` succeeded;
-    on any failure the temporary folder is removed and `target` is untouched.
+    `target` may be missing or an empty folder; an existing asset is replaced
+    only with `overwrite`, after `fill` succeeded (swapped in one step, so the
+    old asset stays whole until the new one is complete); anything else is
+    refused. On any failure the temporary folder is removed and `target` is
+    untouched. Debris of an earlier, interrupted write to `target` is removed.
     """
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-    try:
-        fill(tmp)
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
-            old.rmdir()
-            os.replace(target, old)
-            os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return target
+    return write_folder(target, fill, ASSET, "asset", overwrite=overwrite)

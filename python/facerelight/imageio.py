@@ -19,8 +19,10 @@ from numpy.typing import NDArray  # noqa: E402
 
 from .colorspace import srgb_to_linear  # noqa: E402
 from .errors import InputError  # noqa: E402
+from .outputs import OutputError, prepare_file, write_bytes  # noqa: E402
 
 __all__ = ["read_linear", "read_mask", "write_png", "write_exr"]
+__all__ += ["write_jpeg", "write_image", "WRITERS"]
 
 _FLOAT_EXTS = {".exr", ".hdr"}
 
@@ -82,17 +84,64 @@ def _as_rgb(image: NDArray[np.floating], what: str) -> NDArray[np.float32]:
     return np.ascontiguousarray(a)
 
 
-def write_png(path: str | os.PathLike[str], image: NDArray[np.floating]) -> None:
-    """Write a linear RGB(A) float image as an 8-bit sRGB PNG (alpha kept linear)."""
+def _write_with_core(path: str | os.PathLike[str], image: NDArray[np.floating], fmt: str) -> None:
     from . import _core
 
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    _core.write_png(str(path), _as_rgb(image, "image"))
+    # The core writes a temporary file beside the target and renames it.
+    rgb = _as_rgb(image, "image")
+    p = prepare_file(path, "image")
+    try:
+        (_core.write_png if fmt == "png" else _core.write_exr)(str(p), rgb)
+    except OSError as e:
+        if isinstance(e, FileNotFoundError):
+            raise OutputError(f"image: could not write {p}: {e}") from e
+        raise OutputError(f"image: could not write {p} ({e.strerror or e})") from e
+
+
+def write_png(path: str | os.PathLike[str], image: NDArray[np.floating]) -> None:
+    """Write a linear RGB(A) float image as an 8-bit sRGB PNG (alpha kept linear).
+
+    Written atomically; an existing regular file is replaced, a folder or any
+    other thing at ``path`` is refused (OutputError). See :mod:`facerelight.outputs`.
+    """
+    _write_with_core(path, image, "png")
 
 
 def write_exr(path: str | os.PathLike[str], image: NDArray[np.floating]) -> None:
-    """Write a linear RGB(A) float image as a 32-bit float EXR."""
-    from . import _core
+    """Write a linear RGB(A) float image as a 32-bit float EXR (atomically, as
+    :func:`write_png`)."""
+    _write_with_core(path, image, "exr")
 
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    _core.write_exr(str(path), _as_rgb(image, "image"))
+
+JPEG_QUALITY = 95
+
+
+def write_jpeg(path: str | os.PathLike[str], image: NDArray[np.floating]) -> None:
+    """Write a linear RGB float image as an 8-bit sRGB JPEG (quality 95; alpha
+    dropped), atomically as :func:`write_png`."""
+    from .colorspace import linear_to_srgb
+
+    rgb = _as_rgb(image, "image")[:, :, :3]
+    srgb = np.clip(linear_to_srgb(rgb), 0.0, 1.0)
+    bgr = np.ascontiguousarray((srgb * 255.0).round().astype(np.uint8)[:, :, ::-1])
+    ok, data = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:
+        raise OutputError(f"image: OpenCV could not encode {path} as JPEG")
+    write_bytes(path, data.tobytes(), "image")
+
+
+WRITERS = {".png": write_png, ".jpg": write_jpeg, ".jpeg": write_jpeg, ".exr": write_exr}
+"""The image formats written, by file extension."""
+
+
+def write_image(path: str | os.PathLike[str], image: NDArray[np.floating]) -> None:
+    """Write ``image`` in the format its extension names (:data:`WRITERS`); any
+    other extension is refused with the list of those written."""
+    p = Path(path)
+    writer = WRITERS.get(p.suffix.lower())
+    if writer is None:
+        found = f"the extension {p.suffix!r}" if p.suffix else "no extension"
+        raise OutputError(
+            f"image: {p} has {found}; the formats written are {', '.join(sorted(WRITERS))}"
+        )
+    writer(p, image)
