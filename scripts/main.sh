@@ -6,4 +6,4 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 source scripts/env.sh
 out="${1:-out}"
-.venv/bin/facerelight demo --out "$out"
+.venv/bin/facerelight demo --out "$out" --overwrite

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -42,8 +41,13 @@ def cmd_acquire(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from .acquire import AcquireOptions, acquire
+    from .outputs import ASSET, CLI_HINT, check_folder
     from .presets import preset
 
+    inputs = (args.mesh, args.photo, args.camera, args.probe, args.mask, args.landmarks)
+    check_folder(
+        args.output, ASSET, "output", overwrite=args.overwrite, inputs=inputs, hint=CLI_HINT
+    )
     options = preset(args.preset).acquire_options() if args.preset else AcquireOptions()
     if args.map_res is not None:
         options = replace(options, map_res_deg=args.map_res)
@@ -60,7 +64,7 @@ def cmd_acquire(args: argparse.Namespace) -> int:
         options=options,
         progress=_stage,
     )
-    out = a.face.save(args.output, a.figures)
+    out = a.face.save(args.output, a.figures, overwrite=args.overwrite)
     _say(f"  total            {a.timings['total']:6.2f} s")
     _say(f"wrote {out}")
     return 0
@@ -69,10 +73,19 @@ def cmd_acquire(args: argparse.Namespace) -> int:
 def cmd_render(args: argparse.Namespace) -> int:
     from .asset import RelightableFace
     from .camera import Camera
-    from .imageio import write_exr, write_png
+    from .imageio import WRITERS, write_exr, write_image
     from .lights import load_lights
+    from .outputs import CLI_HINT, OutputError, check_file
     from .relight import relight
 
+    # Every output is checked before any work, and before any is written.
+    inputs = (args.asset, args.lights, args.camera)
+    ow = {"overwrite": args.overwrite, "inputs": inputs, "hint": CLI_HINT}
+    check_file(args.output, "output", suffixes=WRITERS, **ow)
+    if args.exr:
+        check_file(args.exr, "--exr", suffixes=[".exr"], **ow)
+        if Path(args.exr).absolute() == Path(args.output).absolute():
+            raise OutputError(f"--exr: {args.exr} is also the -o output; give two names")
     t = time.perf_counter()
     face = RelightableFace.load(args.asset)
     lights, ambient = load_lights(args.lights)
@@ -111,7 +124,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         )
     if args.explain and r.last_plan:
         print(r.last_plan["explain"])
-    write_png(args.output, img)
+    write_image(args.output, img)
     if args.exr:
         write_exr(args.exr, img)
     _say(f"rendered {len(lights)} light(s) in {time.perf_counter() - t:.2f} s -> {args.output}")
@@ -119,8 +132,11 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    import math
+
     from .evaluate import compare
     from .imageio import read_linear, read_mask
+    from .outputs import finite_json
 
     pred = read_linear(args.pred, "pred")
     ref = read_linear(args.ref, "ref")
@@ -129,14 +145,22 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         out["skin"] = compare(pred, ref, read_mask(args.mask, "mask"))
     face = read_mask(args.face_mask, "face mask") if args.face_mask else None
     out["face" if face is not None else "image"] = compare(pred, ref, face)
-    print(json.dumps(out, indent=1))
+    for scores in out.values():
+        if scores["psnr"] == math.inf:
+            # JSON has no infinity: null, and a note that says why.
+            scores["psnr"] = None
+            scores["psnr_note"] = "the images are identical here: PSNR is infinite"
+    print(json.dumps(finite_json(out), indent=1, allow_nan=False))
     return 0
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from .calibrate import calibrate_from_correspondences
     from .camera import Camera
+    from .outputs import CLI_HINT, check_file, write_bytes
 
+    inputs = (args.pairs, args.intrinsics)
+    check_file(args.output, "output", overwrite=args.overwrite, inputs=inputs, hint=CLI_HINT)
     path = Path(args.pairs)
     if not path.is_file():
         raise FileNotFoundError(f"pairs: no such file: {path}")
@@ -150,11 +174,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     K = Camera.load(args.intrinsics).K if args.intrinsics else None
     cam = calibrate_from_correspondences(p3, p2, args.size, K=K)
     Camera.from_dict(cam)  # what is written must load
-    out = Path(args.output)
     # Written beside the target and renamed: never half a file.
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(cam, indent=1))
-    os.replace(tmp, out)
+    out = write_bytes(args.output, json.dumps(cam, indent=1).encode(), "output")
     _say(f"reprojection RMS {cam['reprojection_rms_px']:.3f} px over {len(p2)} pairs -> {out}")
     return 0
 
@@ -223,8 +244,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
+    from .outputs import CLI_HINT, DEMO, check_folder
 
-    run_demo(Path(args.out), progress=_stage, say=_say)
+    check_folder(args.out, DEMO, "--out", overwrite=args.overwrite, hint=CLI_HINT)
+    run_demo(Path(args.out), progress=_stage, say=_say, overwrite=args.overwrite)
     return 0
 
 
@@ -249,14 +272,29 @@ def build_parser() -> argparse.ArgumentParser:
         help="divide the photo by the fitted Phong render, or by the reflectance-map "
         "render (the paper)",
     )
-    a.add_argument("-o", "--output", required=True, help="asset folder to write")
+    a.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="asset folder to write: a new or empty folder, or an earlier asset with --overwrite",
+    )
+    a.add_argument("--overwrite", action="store_true", help="replace an existing asset at -o")
     a.set_defaults(func=cmd_acquire)
 
     r = sub.add_parser("render", help="relight an asset")
     r.add_argument("asset")
     r.add_argument("--lights", required=True, help="LIGHTS.json")
-    r.add_argument("-o", "--output", required=True, help="PNG (8-bit sRGB)")
+    r.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="image to write, in the format its extension names: .png or .jpg/.jpeg "
+        "(8-bit sRGB), .exr (linear float); an existing file only with --overwrite",
+    )
     r.add_argument("--exr", help="also write linear float EXR here")
+    r.add_argument(
+        "--overwrite", action="store_true", help="replace existing files at -o and --exr"
+    )
     r.add_argument("--camera", help="camera JSON (default: the photo's)")
     r.add_argument("--size", type=_size, help="WxH (default: the camera's)")
     r.add_argument(
@@ -295,7 +333,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--size", type=_size, required=True, help="image WxH")
     c.add_argument("--intrinsics", help="a camera JSON whose K is known (only the pose is solved)")
-    c.add_argument("-o", "--output", required=True, help="camera JSON to write")
+    c.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="camera JSON to write (an existing file only with --overwrite)",
+    )
+    c.add_argument("--overwrite", action="store_true", help="replace an existing file at -o")
     c.set_defaults(func=cmd_calibrate)
 
     b = sub.add_parser(
@@ -331,7 +375,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_bench)
 
     d = sub.add_parser("demo", help="the whole pipeline on the bundled sample capture")
-    d.add_argument("--out", default="out", help="output folder")
+    d.add_argument(
+        "--out",
+        default="out",
+        help="output folder: a new or empty folder, or an earlier demo output with --overwrite",
+    )
+    d.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier demo output at --out"
+    )
     d.set_defaults(func=cmd_demo)
     return p
 

@@ -23,6 +23,7 @@ from .data import sample_capture_dir
 from .evaluate import evaluate_images
 from .imageio import read_linear, read_mask, write_png
 from .lights import load_lights
+from .outputs import DEMO, OutputError, check_folder, finite_json, write_folder
 from .relight import flash_light, relight
 from .render import Renderer
 
@@ -45,13 +46,19 @@ def run_demo(
     out: Path,
     progress: Callable[[str, float, str], None] | None = None,
     say: Callable[[str], None] = print,
+    overwrite: bool = False,
 ) -> dict[str, Any]:
+    """Run the main job and write its outputs in the folder ``out``.
+
+    ``out`` may be missing or empty; an earlier demo output there is replaced
+    only with ``overwrite``; any other folder is refused before the work
+    starts. The folder is written whole under a temporary name and put in
+    place in one step (see :mod:`facerelight.outputs`).
+    """
+    out = check_folder(out, DEMO, "out", overwrite=overwrite)
     cap = sample_capture_dir()
-    out.mkdir(parents=True, exist_ok=True)
     say("acquiring the sample capture")
     a = acquire_sample(progress=progress)
-    a.face.save(out / "asset", a.figures)
-    say(f"  total            {a.timings['total']:6.2f} s -> {out / 'asset'}")
     skin = read_mask(cap / "skin_mask.png")
     r = Renderer(size=a.face.camera.size, target="rgba16f")
     scores: dict[str, Any] = {"acquisition_seconds": a.timings, "lights": {}}
@@ -67,10 +74,11 @@ def run_demo(
         f"on unclipped skin ({int((skin & ~unclipped).sum())} clipped pixels left out)"
     )
     rows = []
+    relit: dict[str, NDArray[np.float32]] = {}
     for name in VALIDATION_LIGHTS:
         lights, ambient = load_lights(cap / "lights" / f"{name}.json")
         img = relight(a.face, lights, ambient=ambient, renderer=r)
-        write_png(out / f"relit_{name}.png", img)
+        relit[name] = img
         ref = read_linear(cap / f"{name}.png", "reference")
         s = evaluate_images(img[..., :3], ref, skin, img[..., 3] > 0.5)
         scores["lights"][name] = s
@@ -91,7 +99,21 @@ def run_demo(
             )
         )
     sheet = np.concatenate(rows, axis=0)
-    cv2.imwrite(str(out / "side_by_side.png"), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
-    (out / "scores.json").write_text(json.dumps(scores, indent=1, default=float))
+
+    def fill(tmp: Path) -> None:
+        a.face.save(tmp / "asset", a.figures)
+        for name, img in relit.items():
+            write_png(tmp / f"relit_{name}.png", img)
+        ok, png = cv2.imencode(".png", cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+        if not ok:
+            raise OutputError(f"out: OpenCV could not encode {out / 'side_by_side.png'}")
+        (tmp / "side_by_side.png").write_bytes(png.tobytes())
+        # JSON has no NaN or infinity: such a score is written as null.
+        (tmp / "scores.json").write_text(
+            json.dumps(finite_json(scores), indent=1, default=float, allow_nan=False)
+        )
+
+    write_folder(out, fill, DEMO, "out", overwrite=overwrite)
+    say(f"  total            {a.timings['total']:6.2f} s -> {out / 'asset'}")
     say(f"wrote {out / 'side_by_side.png'} and {out / 'scores.json'}")
     return scores
