@@ -243,10 +243,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import run_demo
     from .outputs import CLI_HINT, DEMO, check_folder
 
+    # Checked before the (slow) imports and the work.
     check_folder(args.out, DEMO, "--out", overwrite=args.overwrite, hint=CLI_HINT)
+    from .demo import run_demo
+
     run_demo(Path(args.out), progress=_stage, say=_say, overwrite=args.overwrite)
     return 0
 

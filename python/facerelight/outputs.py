@@ -282,7 +282,8 @@ def clean_debris(target: str | os.PathLike[str], kind: FolderKind | None = None)
     legacy = _legacy_folder_pattern(t.name) if kind else _legacy_file_pattern(t.name)
     removed: list[Path] = []
     try:
-        entries = list(os.scandir(parent))
+        with os.scandir(parent) as it:
+            entries = list(it)
     except OSError:
         return removed
     for e in entries:
@@ -425,7 +426,8 @@ def check_folder(
                 "(give a new name)"
             )
         try:
-            empty = not any(os.scandir(p))
+            with os.scandir(p) as it:
+                empty = next(it, None) is None
         except OSError as e:
             raise OutputError(f"{what}: cannot read the folder {p} ({e.strerror or e})") from e
         if not empty:
