@@ -549,3 +549,94 @@ def test_a_complete_asset_under_a_temporary_name_is_kept_while_the_target_is_mis
     asset.rename(stash)
     assert clean_debris(asset, ASSET) == []
     assert stash.exists()
+
+
+# -- the library's writers ------------------------------------------------------------
+
+
+def test_save_without_the_one_step_swap_still_replaces_whole(acquisition, asset, monkeypatch):
+    import facerelight.outputs as outputs
+
+    monkeypatch.setattr(outputs, "_renameat2", lambda src, dst, flags: False)
+    (asset / "figures" / "stale.png").write_bytes(PNG_MAGIC)
+    acquisition.face.save(asset, overwrite=True)
+    assert not (asset / "figures").exists()  # the new asset, not a merge of both
+    assert sorted(os.listdir(asset.parent)) == ["face"]
+
+
+def test_ctrl_c_during_save_leaves_the_old_asset(acquisition, asset, monkeypatch):
+    import facerelight.asset as asset_module
+
+    before = snapshot(asset.parent)
+
+    def interrupted(path, image):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(asset_module, "write_exr", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        acquisition.face.save(asset, overwrite=True)
+    assert snapshot(asset.parent) == before
+
+
+def test_a_folder_that_appears_during_the_work_is_not_replaced(tmp_path):
+    from facerelight.outputs import write_folder
+
+    target = tmp_path / "face"
+
+    def fill(tmp: Path) -> None:
+        (tmp / "mesh.obj").write_text("")
+        target.mkdir()
+        (target / "notes.txt").write_text("made meanwhile")
+
+    with pytest.raises(OutputError, match="not a facerelight asset"):
+        write_folder(target, fill, ASSET)
+    assert sorted(os.listdir(tmp_path)) == ["face"]
+    assert (target / "notes.txt").read_text() == "made meanwhile"
+
+
+def test_image_writers_refuse_a_folder_and_an_unknown_extension(tmp_path):
+    from facerelight.imageio import write_exr, write_image, write_png
+
+    img = np.zeros((4, 4, 3), np.float32)
+    folder = tmp_path / "x.png"
+    folder.mkdir()
+    (folder / "keep").write_text("x")
+    before = snapshot(tmp_path)
+    for write in (write_png, write_exr, write_image):
+        with pytest.raises(OutputError, match="folder"):
+            write(folder, img)
+    with pytest.raises(OutputError, match=r"\.jpeg, \.jpg, \.png"):
+        write_image(tmp_path / "x.tiff", img)
+    assert snapshot(tmp_path) == before
+
+
+def test_render_onto_a_symlink_is_refused(asset, tmp_path):
+    real = tmp_path / "real.png"
+    real.write_bytes(b"mine")
+    link = tmp_path / "link.png"
+    link.symlink_to(real)
+    res = cli("render", asset, "--lights", LIGHTS, "-o", link, "--overwrite")
+    assert_clean_error(res, str(link), "symbolic link")
+    assert real.read_bytes() == b"mine" and link.is_symlink()
+
+
+def test_calibrate_with_a_name_too_long(tmp_path):
+    pairs = pairs_file(tmp_path)
+    out = tmp_path / ("c" * 300 + ".json")
+    before = snapshot(tmp_path)
+    res = cli("calibrate", "--pairs", pairs, "--size", "512x512", "-o", out)
+    assert_clean_error(res, "too long")
+    assert snapshot(tmp_path) == before
+
+
+def test_an_asset_is_told_from_other_folders(asset, tmp_path):
+    from facerelight.outputs import is_asset
+
+    assert is_asset(asset)
+    params = json.loads((asset / "params.json").read_text())
+    for bad in ({**params, "format_version": "1"}, {**params, "format_version": True}, [1]):
+        (asset / "params.json").write_text(json.dumps(bad))
+        assert not is_asset(asset), bad
+    (asset / "params.json").write_text("{")
+    assert not is_asset(asset)
+    assert not is_asset(tmp_path / "missing")

@@ -41,6 +41,7 @@ import os
 import random
 import re
 import shutil
+import stat
 import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -242,8 +243,8 @@ def _process_start(pid: int) -> float | None:
     except (PermissionError, OverflowError, ValueError):
         pass
     try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-        ticks = int(stat[stat.rindex(")") + 2 :].split()[19])
+        line = Path(f"/proc/{pid}/stat").read_text()
+        ticks = int(line[line.rindex(")") + 2 :].split()[19])
         boot = next(
             float(line.split()[1])
             for line in Path("/proc/stat").read_text().splitlines()
@@ -318,6 +319,18 @@ def _check_name(p: Path, what: str) -> None:
         raise OutputError(f"{what}: {p} names no file or folder to write; give a new name")
 
 
+def _lstat(p: Path, what: str) -> os.stat_result | None:
+    """``lstat(p)``; None when nothing is there (or a parent is a file)."""
+    try:
+        return os.lstat(p)
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except OSError as e:
+        if e.errno == errno.ENAMETOOLONG:
+            raise OutputError(f"{what}: cannot write {p}: the name is too long") from e
+        raise OutputError(f"{what}: cannot write {p} ({e.strerror or e})") from e
+
+
 def _check_writable(p: Path, what: str) -> None:
     """The nearest existing folder above ``p`` accepts a new entry of ``p``'s name
     (a test file is made and removed: permission bits say nothing for root or on
@@ -379,14 +392,15 @@ def check_file(
     an input folder, and its folder can be written. Returns ``path`` as a Path."""
     p = Path(path)
     _check_name(p, what)
-    if p.is_symlink():
+    st = _lstat(p, what)
+    if st is not None and stat.S_ISLNK(st.st_mode):
         raise OutputError(
             f"{what}: {p} is a symbolic link; give the path it points to, or a new name"
         )
-    exists = p.exists()
-    if exists and p.is_dir():
+    exists = st is not None
+    if st is not None and stat.S_ISDIR(st.st_mode):
         raise OutputError(f"{what}: {p} is a folder; give the name of a file to write")
-    if exists and not p.is_file():
+    if st is not None and not stat.S_ISREG(st.st_mode):
         raise OutputError(f"{what}: {p} is not a regular file; facerelight never replaces it")
     if suffixes is not None:
         ok = sorted({s.lower() for s in suffixes})
@@ -415,12 +429,13 @@ def check_folder(
     Returns ``path`` as a Path."""
     p = Path(path)
     _check_name(p, what)
-    if p.is_symlink():
+    st = _lstat(p, what)
+    if st is not None and stat.S_ISLNK(st.st_mode):
         raise OutputError(
             f"{what}: {p} is a symbolic link; give the folder it points to, or a new name"
         )
-    if p.exists():
-        if not p.is_dir():
+    if st is not None:
+        if not stat.S_ISDIR(st.st_mode):
             raise OutputError(
                 f"{what}: {p} exists and is not a folder; facerelight never replaces it "
                 "(give a new name)"
@@ -465,8 +480,9 @@ def prepare_file(path: str | os.PathLike[str], what: str = "output") -> Path:
     make the parent folders and clean the debris of earlier writes."""
     p = Path(path)
     _check_name(p, what)
-    if os.path.lexists(p) and (p.is_dir() or not p.is_file()):
-        kind = "a folder" if p.is_dir() else "not a regular file"
+    st = _lstat(p, what)
+    if st is not None and not stat.S_ISREG(st.st_mode) and not stat.S_ISLNK(st.st_mode):
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file"
         raise OutputError(f"{what}: {p} is {kind}; facerelight never replaces it")
     _mkdir_parent(p, what)
     clean_debris(p)
