@@ -537,9 +537,13 @@ def test_folder_debris_rule(asset, tmp_path):
     shutil.copytree(asset, old)
     live = parent / f".face.{os.getpid()}-live0000.tmp"
     live.mkdir()
+    probe = parent / f".face.{dead}-probe000.tmp"  # a writability check's empty test file
+    probe.touch()
+    full = parent / f".face.{dead}-full0000.tmp"
+    full.write_text("a file with something in it is not ours to judge")
     removed = clean_debris(asset, ASSET)
-    assert sorted(removed) == sorted([partial, legacy])
-    assert foreign.exists() and old.exists() and live.exists()
+    assert sorted(removed) == sorted([partial, legacy, probe])
+    assert foreign.exists() and old.exists() and live.exists() and full.exists()
 
 
 def test_a_complete_asset_under_a_temporary_name_is_kept_while_the_target_is_missing(

@@ -301,6 +301,9 @@ def clean_debris(target: str | os.PathLike[str], kind: FolderKind | None = None)
                 if e.is_file():
                     p.unlink()
                     removed.append(p)
+            elif e.is_file() and m is not None and p.lstat().st_size == 0:
+                p.unlink()  # the empty test file of a writability check
+                removed.append(p)
             elif e.is_dir() and kind.looks_partial(p):
                 if kind.is_complete(p) and not os.path.lexists(t):
                     continue  # perhaps the only copy of a replaced output
