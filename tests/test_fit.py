@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+import facerelight.fit as fit_module
 from facerelight.colorspace import linear_to_luv
 from facerelight.errors import InputError
 from facerelight.fit import (
@@ -327,20 +329,71 @@ def test_fit_arguments_are_checked() -> None:
         FitBounds(skin=(1.0, 0.5))
 
 
-def test_robustness_study() -> None:
+# Bounds of the 12-start study below, about twice what it measures (percent).
+REL_STD_BOUND = 0.025
+MAX_DEV_BOUND = 0.045
+
+
+class _RecordingRng:
+    """Passed to ``fit_skin`` in place of the study's generator: keeps every start drawn."""
+
+    def __init__(self, rng: np.random.Generator, starts: list[NDArray[np.float64]]) -> None:
+        self._rng, self._starts = rng, starts
+
+    def uniform(self, low: Any, high: Any, size: Any = None) -> NDArray[np.float64]:
+        value = np.asarray(self._rng.uniform(low, high, size), dtype=np.float64)
+        self._starts.append(value.copy())
+        return value
+
+
+def test_robustness_study(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The starts the study draws are recorded as fit_skin receives them.
+    starts: list[NDArray[np.float64]] = []
+    real = fit_module.fit_skin
+
+    def recording(*args: Any, rng: np.random.Generator | None = None, **kw: Any) -> Any:
+        assert rng is not None, "each fit of the study must start at random"
+        return real(*args, rng=_RecordingRng(rng, starts), **kw)
+
+    monkeypatch.setattr(fit_module, "fit_skin", recording)
     samples = make_samples(n=3000, seed=9, noise=0.01)
     study = robustness_study(samples, SHININESS, n_starts=12, seed=1, max_pixels=2000)
     assert study["n_starts"] == 12
     assert study["n_converged"] == 12
     assert study["pixels"] == 2000
     assert study["parameters"] == PARAMETER_NAMES
-    rel = study["rel_std_percent"]
-    assert isinstance(rel, dict)
-    assert set(rel) == set(PARAMETER_NAMES)
-    # The paper reports under 2.5 %; the descent does far better than that.
-    assert max(rel.values()) < 0.5
     values = study["values"]
     assert isinstance(values, np.ndarray)
     assert values.shape == (12, 5)
+
+    # The starts are spread over the bounds: each parameter's range over at least
+    # 60 % of its bounds (measured 72-94 %), and no two starts closer than 5 % of
+    # the bounds' diagonal in bound-relative units (measured 13.7 %).
+    drawn = np.array(starts)
+    assert drawn.shape == (12, 5)
+    bounds = FitBounds()
+    span = bounds.upper - bounds.lower
+    assert np.all(drawn >= bounds.lower) and np.all(drawn <= bounds.upper)
+    spread = (drawn.max(axis=0) - drawn.min(axis=0)) / span
+    assert np.all(spread > 0.6), spread
+    unit = (drawn - bounds.lower) / span
+    gaps = np.linalg.norm(unit[:, None, :] - unit[None, :, :], axis=2)
+    assert gaps[np.triu_indices(12, 1)].min() > 0.05 * math.sqrt(5.0)
+
+    # ... and the converged results agree: relative std and largest deviation from
+    # the mean measured at most 0.012 % and 0.021 % (ambient scale), bounded at
+    # about twice that; each result's range is at most 1.3e-4 of its starts' range.
+    rel = study["rel_std_percent"]
+    dev = study["max_rel_dev_percent"]
+    assert isinstance(rel, dict) and isinstance(dev, dict)
+    assert set(rel) == set(PARAMETER_NAMES)
+    assert max(rel.values()) < REL_STD_BOUND, rel
+    assert max(dev.values()) < MAX_DEV_BOUND, dev
+    result_range = values.max(axis=0) - values.min(axis=0)
+    assert np.all(result_range < 3e-4 * (drawn.max(axis=0) - drawn.min(axis=0)))
+    # The agreement is on the right answer: the staged fit's known bias (the test
+    # above) and the 1 % noise keep it within 3 % on skin and i_s, 12 % on k.
+    error = np.abs(values.mean(axis=0) / TRUTH - 1.0)
+    assert np.all(error[:4] < 0.03) and error[4] < 0.12
     with pytest.raises(InputError, match="n_starts"):
         robustness_study(samples, SHININESS, n_starts=1)
