@@ -54,13 +54,18 @@ CAP, FACE = sample_capture_dir(), sample_face_dir()
 SETS = ("side30", "below20", "two_lights")
 
 
-def noisy_camera(seed: int, noise_px: float = 1.0) -> tuple[Camera, dict[str, Any]]:
-    """The camera calibrated from the landmarks projected exactly, plus noise."""
+def noisy_camera(
+    seed: int, noise_px: float = 1.0, known_k: bool = False
+) -> tuple[Camera, dict[str, Any]]:
+    """The camera calibrated from the landmarks projected exactly, plus noise
+    (``known_k``: the true intrinsics given, only the pose solved)."""
     exact = Camera.load(CAP / "camera.json")
     marks = Landmarks.load(FACE / "james.ljson")
     pixels = exact.project(marks.points)
     noisy = pixels + np.random.default_rng(seed).normal(0.0, noise_px, pixels.shape)
-    fields = calibrate_from_correspondences(marks.points, noisy, exact.size)
+    fields = calibrate_from_correspondences(
+        marks.points, noisy, exact.size, K=exact.K if known_k else None
+    )
     return Camera.from_dict(fields), fields
 
 
@@ -166,19 +171,35 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     a = acquire_with(exact_cam, renderer)
     exact: dict[str, Any] = {"stages": stages(a), "relit": relit_scores(a, renderer)}
     runs = []
-    for seed in parse_seeds(args.seeds):
-        cam, fields = noisy_camera(seed, args.noise)
-        a = acquire_with(cam, renderer)
-        r: dict[str, Any] = {
-            "seed": seed,
-            "camera": camera_errors(cam, exact_cam),
-            "reprojection_rms_px": float(fields["reprojection_rms_px"]),
-            "stages": stages(a),
-            "relit": relit_scores(a, renderer),
+    for known_k in (False, True):
+        for seed in parse_seeds(args.seeds):
+            cam, fields = noisy_camera(seed, args.noise, known_k)
+            a = acquire_with(cam, renderer)
+            r: dict[str, Any] = {
+                "seed": seed,
+                "focal": "known" if known_k else "calibrated",
+                "camera": camera_errors(cam, exact_cam),
+                "reprojection_rms_px": float(fields["reprojection_rms_px"]),
+                "stages": stages(a),
+                "relit": relit_scores(a, renderer),
+            }
+            r["loss_against_exact"] = _losses(exact, r)
+            runs.append(r)
+
+    def summary(focal: str) -> dict[str, Any]:
+        some = [r for r in runs if r["focal"] == focal]
+        psnr_loss = {k: [r["loss_against_exact"]["psnr_db"][k] for r in some] for k in SETS}
+        return {
+            "psnr_loss_db_median": {k: statistics.median(v) for k, v in psnr_loss.items()},
+            "psnr_loss_db_max": {k: max(v) for k, v in psnr_loss.items()},
+            "flash_direction_error_deg_median": statistics.median(
+                r["stages"]["flash_direction_error_deg"] for r in some
+            ),
+            "depth_error_mm_median_abs": statistics.median(
+                abs(r["camera"]["depth_error_mm"]) for r in some
+            ),
         }
-        r["loss_against_exact"] = _losses(exact, r)
-        runs.append(r)
-    psnr_loss = {k: [r["loss_against_exact"]["psnr_db"][k] for r in runs] for k in SETS}
+
     return {
         "what": "acquisition from a camera calibrated on the 68 landmarks with Gaussian noise",
         "command": f"python benches/imperfect_camera.py --seeds {args.seeds} --noise {args.noise}",
@@ -188,16 +209,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "seconds": time.perf_counter() - t0,
         "exact_camera": exact,
         "calibrated": runs,
-        "summary": {
-            "psnr_loss_db_median": {k: statistics.median(v) for k, v in psnr_loss.items()},
-            "psnr_loss_db_max": {k: max(v) for k, v in psnr_loss.items()},
-            "flash_direction_error_deg_median": statistics.median(
-                r["stages"]["flash_direction_error_deg"] for r in runs
-            ),
-            "depth_error_mm_median_abs": statistics.median(
-                abs(r["camera"]["depth_error_mm"]) for r in runs
-            ),
-        },
+        "summary": {"calibrated": summary("calibrated"), "known": summary("known")},
     }
 
 
@@ -220,12 +232,15 @@ def markdown(r: dict[str, Any]) -> str:
         + " / ".join(f"{e['relit'][k]['psnr']:.2f}" for k in SETS)
         + " dB (side30 / below20 / two_lights).",
         "",
-        "| seed | reproj. RMS px | focal error % | rotation ° | centre error mm "
+        "Focal length *calibrated* (what `facerelight calibrate` does without "
+        "`--intrinsics`) and *known* (`--intrinsics`: the true K given, the pose solved).",
+        "",
+        "| focal | seed | reproj. RMS px | focal error % | rotation ° | centre error mm "
         "(depth, + farther) | flash dir. error ° | flash pos. error mm | shininess | i_s | k "
         "| skin rgb max rel. Δ % | PSNR side30 / below20 / two_lights dB "
-        "| PSNR lost dB | ΔE2000 gained |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|",
-        "| exact | — | 0 | 0 | 0 | "
+        "| PSNR lost dB | ΔE2000 gained |",  # per set, against the exact camera
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|",
+        "| exact camera | — | — | 0 | 0 | 0 | "
         f"{e['stages']['flash_direction_error_deg']:.3f} | "
         f"{e['stages']['flash_position_error_mm']:.1f} | {e['stages']['shininess']:.2f} | "
         f"{e['stages']['specular_intensity']:.4f} | {e['stages']['ambient_scale']:.3f} | 0 | "
@@ -235,7 +250,8 @@ def markdown(r: dict[str, Any]) -> str:
     for c in r["calibrated"]:
         s, cam, loss = c["stages"], c["camera"], c["loss_against_exact"]
         lines.append(
-            f"| {c['seed']} | {c['reprojection_rms_px']:.2f} | {100 * cam['focal_rel_error']:.1f} "
+            f"| {c['focal']} | {c['seed']} | {c['reprojection_rms_px']:.2f} "
+            f"| {100 * cam['focal_rel_error']:.1f} "
             f"| {cam['rotation_error_deg']:.3f} | {cam['centre_error_mm']:.1f} "
             f"({cam['depth_error_mm']:+.1f}) "
             f"| {s['flash_direction_error_deg']:.3f} | {s['flash_position_error_mm']:.1f} "
@@ -248,17 +264,17 @@ def markdown(r: dict[str, Any]) -> str:
             + " / ".join(f"{loss['delta_e'][k]:.2f}" for k in SETS)
             + " |"
         )
-    su = r["summary"]
-    lines += [
-        "",
-        "Median PSNR lost over the seeds: "
-        + " / ".join(f"{su['psnr_loss_db_median'][k]:.2f}" for k in SETS)
-        + " dB; largest: "
-        + " / ".join(f"{su['psnr_loss_db_max'][k]:.2f}" for k in SETS)
-        + " dB. Median |depth error| of the calibrated camera: "
-        f"{su['depth_error_mm_median_abs']:.0f} mm; median flash direction error "
-        f"{su['flash_direction_error_deg_median']:.3f}°.",
-    ]
+    for focal, su in r["summary"].items():
+        lines += [
+            "",
+            f"Focal {focal}: median PSNR lost over the seeds "
+            + " / ".join(f"{su['psnr_loss_db_median'][k]:.2f}" for k in SETS)
+            + " dB, largest "
+            + " / ".join(f"{su['psnr_loss_db_max'][k]:.2f}" for k in SETS)
+            + " dB; median |depth error| of the camera "
+            f"{su['depth_error_mm_median_abs']:.0f} mm; median flash direction error "
+            f"{su['flash_direction_error_deg_median']:.3f}°.",
+        ]
     return "\n".join(lines)
 
 
