@@ -1,0 +1,105 @@
+"""Acquisition from a calibrated, imperfect camera instead of the exact ``camera.json``.
+
+The scan's 68 landmarks are projected with the true camera, given 1 px of
+Gaussian noise (seed 0), and calibrated by ``facerelight calibrate`` as a
+user would; the capture is acquired with that camera and relit under the
+``side30`` validation light. ``benches/imperfect_camera.py`` runs the same
+over ten seeds, with the focal length calibrated and known, every stage
+against the exact camera (``benches/results/imperfect_camera.json``); the
+bounds below are set near its seed-0 row. Seed 0 is among the mildest of the
+ten: their median loss on side30 is 3.3 dB, the largest 9.6 dB, the focal
+length and the camera's distance being nearly interchangeable through this
+long lens (about 8 degrees across).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from facerelight.acquire import acquire
+from facerelight.camera import Camera
+from facerelight.data import sample_capture_dir, sample_face_dir
+from facerelight.evaluate import evaluate_images
+from facerelight.imageio import read_linear, read_mask
+from facerelight.landmarks import Landmarks
+from facerelight.lights import load_lights
+from facerelight.relight import relight
+from facerelight.render import Renderer
+
+CAP, FACE = sample_capture_dir(), sample_face_dir()
+# With the exact camera (benches/results/imperfect_camera.json, "exact_camera";
+# the same as benches/acquisition.py): side30 skin PSNR and flash direction error.
+EXACT_SIDE30_DB = 30.71
+EXACT_FLASH_ERROR_DEG = 0.045
+
+
+def test_calibrated_camera_costs_what_the_study_measured(tmp_path: Path) -> None:
+    exact = Camera.load(CAP / "camera.json")
+    marks = Landmarks.load(FACE / "james.ljson")
+    assert marks.points.shape == (68, 3)
+    pixels = exact.project(marks.points)
+    noisy = pixels + np.random.default_rng(0).normal(0.0, 1.0, pixels.shape)
+    pairs = tmp_path / "pairs.json"
+    pairs.write_text(json.dumps({"points_3d": marks.points.tolist(), "points_2d": noisy.tolist()}))
+    cam_path = tmp_path / "camera.json"
+    res = subprocess.run(
+        [sys.executable, "-m", "facerelight.cli", "calibrate", "--pairs", str(pairs)]
+        + ["--size", "512x512", "-o", str(cam_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 0, res.stderr
+    fields = json.loads(cam_path.read_text())
+    cam = Camera.load(cam_path)
+
+    # The camera: 1 px of noise on 68 points leaves a 1.28 px reprojection RMS, but
+    # the calibrated camera sits 69.7 mm farther from the face (focal +2.6 %) and is
+    # turned by 0.29 degrees.
+    assert 1.1 < fields["reprojection_rms_px"] < 1.45
+    depth_error = float(-(cam.centre - exact.centre) @ exact.R[2])
+    assert 55.0 < depth_error < 85.0
+    assert 0.01 < cam.K[0, 0] / exact.K[0, 0] - 1.0 < 0.04
+    turned = math.degrees(math.acos(min(1.0, (float(np.trace(cam.R @ exact.R.T)) - 1.0) / 2.0)))
+    assert 0.2 < turned < 0.4
+
+    renderer = Renderer(size=cam.size, target="rgba16f")  # relight()'s default target
+    a = acquire(
+        FACE / "james.obj",
+        CAP / "flash.png",
+        cam_path,
+        CAP / "probe.png",
+        mask=CAP / "skin_mask.png",
+        landmarks=FACE / "james.ljson",
+        renderer=renderer,
+    )
+    # truth.json only scores the estimate here; the pipeline never reads it.
+    truth = json.loads((CAP / "truth.json").read_text())
+    flash = np.array(truth["flash"]["position"])
+    want = flash - np.array(truth["face_centre"])
+    want /= np.linalg.norm(want)
+    angle = math.degrees(math.acos(float(np.clip(a.face.flash_direction @ want, -1.0, 1.0))))
+    # Flash direction: 0.227 degrees off (0.045 with the exact camera); the flash is
+    # placed at the camera's distance, so its position is off by the depth error.
+    assert 0.15 < angle < 0.30
+    assert angle > 3.0 * EXACT_FLASH_ERROR_DEG
+    assert 55.0 < float(np.linalg.norm(a.face.flash_position - flash)) < 85.0
+    # Shininess 28.5 (10.4 with the exact camera), i_s 0.350 (0.149): the
+    # highlight's width on the reflectance map moves with the pose.
+    assert 22.0 < a.face.material.shininess < 35.0
+    assert 0.30 < a.report["fit"]["specular_intensity"] < 0.40
+
+    lights, ambient = load_lights(CAP / "lights" / "side30.json")
+    img = relight(a.face, lights, ambient=ambient, renderer=renderer)
+    skin = read_mask(CAP / "skin_mask.png")
+    score = evaluate_images(img[..., :3], read_linear(CAP / "side30.png"), skin, img[..., 3] > 0.5)
+    psnr = score["skin"]["psnr"]
+    # Relit under side30: 29.41 dB, 1.29 dB below the exact camera's 30.71.
+    assert 29.15 < psnr < 29.65
+    assert 1.0 < EXACT_SIDE30_DB - psnr < 1.6
