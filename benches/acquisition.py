@@ -7,6 +7,9 @@ SSIM / CIEDE2000), and with --starts N the spread of the fitted
 parameters over N random starts (section 4.2's robustness study).
 
     python benches/acquisition.py --runs 3 --starts 200
+
+With --out DIR it also writes acquisition.json and acquisition.md there,
+with the counts the README quotes (clipped skin pixels, the detail's range).
 """
 
 from __future__ import annotations
@@ -74,11 +77,86 @@ def run(args: argparse.Namespace) -> dict:
     return out
 
 
+def facts() -> dict:
+    """Counts the README quotes, from one more acquisition of the sample."""
+    from facerelight.acquire import _SATURATION_LEVEL
+
+    a = acquire_sample()
+    skin = read_mask(CAP / "skin_mask.png")
+    clipped = skin & (a.photo.max(axis=2) >= _SATURATION_LEVEL)
+    detail = a.face.detail[a.coverage]
+    peak = float(detail.max())
+    return {
+        "skin_pixels": int(skin.sum()),
+        "skin_pixels_clipped": int(clipped.sum()),
+        "saturation_level": _SATURATION_LEVEL,
+        "detail_max": peak,
+        "detail_rgba8_scale": float(2.0 ** math.ceil(math.log2(peak))),
+    }
+
+
+def markdown(r: dict) -> str:
+    from _results import machine
+
+    m = machine()
+    sc, f = r["skin_scores"], r["facts"]
+    lines = [
+        "# Acquisition of the bundled capture against its ground truth",
+        "",
+        f"`{r['command']}` — commit {m['commit']}, {m['date']}, {m['cpus']} CPUs.",
+        "",
+        "| | measured | target |",
+        "|---|---|---|",
+        f"| flash direction error | {r['flash_direction_error_deg']:.3f}° | < 1° |",
+        f"| flash hue error (rg chromaticity) | {r['flash_hue_error_rg']:.4f} | < 0.01 |",
+        f"| acquisition time (median of {r['runs']}) | {r['seconds']['total']:.2f} s | < 5 s |",
+        f"| asset under its own flash, skin PSNR | {sc['flash']['psnr']:.1f} dB "
+        f"({sc['flash_unclipped']['psnr']:.1f} dB on the pixels the photo did not clip) "
+        "| ≥ 35 dB |",
+        "",
+        f"{f['skin_pixels_clipped']} of the {f['skin_pixels']:,} skin pixels reach "
+        f"{f['saturation_level']} in the flash photo (clipped). Detail multipliers reach "
+        f"{f['detail_max']:.1f} (2^k = {f['detail_rgba8_scale']:.0f} for the 8-bit texture).",
+        "",
+        "Seconds per stage (median): " + ", ".join(f"{k} {v:.3f}" for k, v in r["seconds"].items()),
+        "",
+        "Relit against the validation photographs (skin pixels, library defaults):",
+        "",
+        "| light set | PSNR (dB) | SSIM | CIEDE2000 | Lambertian quotient baseline "
+        "| target (+3 dB) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in ("side30", "below20", "two_lights"):
+        s = sc[name]
+        base = s["psnr"] - s["above_baseline_db"]
+        lines.append(
+            f"| {name} | {s['psnr']:.1f} | {s['ssim']:.3f} | {s['delta_e']:.2f} "
+            f"| {base:.1f} | {base + 3.0:.1f} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=3)
     p.add_argument("--starts", type=int, default=0)
-    print(json.dumps(run(p.parse_args()), indent=1, default=float))
+    p.add_argument(
+        "--out",
+        help="also write acquisition.json and acquisition.md there (e.g. benches/results)",
+    )
+    args = p.parse_args()
+    r = run(args)
+    if args.out is not None:
+        from pathlib import Path
+
+        from _results import machine, write
+
+        r["runs"] = args.runs
+        r["command"] = f"python benches/acquisition.py --runs {args.runs} --out {args.out}"
+        r["facts"] = facts()
+        r["meta"] = machine()
+        write("acquisition", r, markdown(r), Path(args.out))
+    print(json.dumps(r, indent=1, default=float))
 
 
 if __name__ == "__main__":
