@@ -48,6 +48,8 @@ def machine(adapter: str | None = None) -> dict[str, Any]:
         "python": sys.version.split()[0],
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
+        # the machine is shared: times taken under a high load are slow
+        "load_average_1min": os.getloadavg()[0],
     }
     if adapter is not None:
         out["adapter"] = adapter

@@ -103,7 +103,8 @@ def markdown(r: dict) -> str:
     lines = [
         "# Acquisition of the bundled capture against its ground truth",
         "",
-        f"`{r['command']}` — commit {m['commit']}, {m['date']}, {m['cpus']} CPUs.",
+        f"`{r['command']}` — commit {m['commit']}, {m['date']}, {m['cpus']} CPUs "
+        f"(load average {m['load_average_1min']:.1f} when written).",
         "",
         "| | measured | target |",
         "|---|---|---|",
