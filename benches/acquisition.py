@@ -79,19 +79,47 @@ def run(args: argparse.Namespace) -> dict:
 
 def facts() -> dict:
     """Counts the README quotes, from one more acquisition of the sample."""
+    import time
+
+    from facerelight import _core
     from facerelight.acquire import _SATURATION_LEVEL
+    from facerelight.render import Renderer
 
     a = acquire_sample()
     skin = read_mask(CAP / "skin_mask.png")
     clipped = skin & (a.photo.max(axis=2) >= _SATURATION_LEVEL)
     detail = a.face.detail[a.coverage]
     peak = float(detail.max())
+    # The G-buffer and the reflectance map as the acquisition builds them.
+    cam, mesh = a.face.camera, a.face.mesh
+    r = Renderer(size=cam.size)
+    g = r.gbuffer(mesh, cam)
+    ys, xs = np.nonzero(g.coverage)
+    reproj = np.abs(cam.project(g.position[ys, xs].astype(np.float64)) - np.c_[xs, ys]).max()
+    samples = skin & g.coverage & ~(a.photo.max(axis=2) >= _SATURATION_LEVEL)
+    n_cam = np.ascontiguousarray((g.normal[samples] @ cam.R.T.astype(np.float32)), np.float32)
+    colours = np.ascontiguousarray(a.photo[samples], np.float32)
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        rm = _core.reflectance_map(n_cam, colours, 1.0)
+        times.append(time.perf_counter() - t0)
+    count = np.asarray(rm["count"])
+    caster = r.upload(mesh)
     return {
         "skin_pixels": int(skin.sum()),
         "skin_pixels_clipped": int(clipped.sum()),
         "saturation_level": _SATURATION_LEVEL,
         "detail_max": peak,
         "detail_rgba8_scale": float(2.0 ** math.ceil(math.log2(peak))),
+        "gbuffer_reprojection_max_px": float(reproj),
+        "map_1deg_samples": int(samples.sum()),
+        "map_1deg_cells_with_samples": int((count > 0).sum()),
+        "map_1deg_samples_per_cell_mean": float(count[count > 0].mean()),
+        "map_1deg_rust_seconds_median": statistics.median(times),
+        "mesh_triangles": int(mesh.triangle_count),
+        "shadow_caster_triangles": int(caster.caster_triangles),
+        "shadow_caster_error_mm": float(caster.caster_error),
     }
 
 
@@ -118,6 +146,13 @@ def markdown(r: dict) -> str:
         f"{f['skin_pixels_clipped']} of the {f['skin_pixels']:,} skin pixels reach "
         f"{f['saturation_level']} in the flash photo (clipped). Detail multipliers reach "
         f"{f['detail_max']:.1f} (2^k = {f['detail_rgba8_scale']:.0f} for the 8-bit texture).",
+        "",
+        f"G-buffer: largest reprojection error {f['gbuffer_reprojection_max_px']:.4f} px. "
+        f"Reflectance map at 1°: {f['map_1deg_samples']:,} samples in "
+        f"{f['map_1deg_cells_with_samples']:,} cells, {f['map_1deg_samples_per_cell_mean']:.1f} "
+        f"a cell; built in {1000 * f['map_1deg_rust_seconds_median']:.0f} ms (Rust, median of 5). "
+        f"Shadow caster (1024² map, within one texel): {f['shadow_caster_triangles']:,} of "
+        f"{f['mesh_triangles']:,} triangles, {f['shadow_caster_error_mm']:.2f} mm.",
         "",
         "Seconds per stage (median): " + ", ".join(f"{k} {v:.3f}" for k, v in r["seconds"].items()),
         "",
