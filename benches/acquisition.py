@@ -117,6 +117,8 @@ def facts() -> dict:
         "map_1deg_cells_with_samples": int((count > 0).sum()),
         "map_1deg_samples_per_cell_mean": float(count[count > 0].mean()),
         "map_1deg_rust_seconds_median": statistics.median(times),
+        "face_pixels": int(g.coverage.sum()),
+        "triangles_seen": int(len(np.unique(g.triangle[g.coverage]))),
         "mesh_triangles": int(mesh.triangle_count),
         "shadow_caster_triangles": int(caster.caster_triangles),
         "shadow_caster_error_mm": float(caster.caster_error),
@@ -147,7 +149,9 @@ def markdown(r: dict) -> str:
         f"{f['saturation_level']} in the flash photo (clipped). Detail multipliers reach "
         f"{f['detail_max']:.1f} (2^k = {f['detail_rgba8_scale']:.0f} for the 8-bit texture).",
         "",
-        f"G-buffer: largest reprojection error {f['gbuffer_reprojection_max_px']:.4f} px. "
+        f"G-buffer: largest reprojection error {f['gbuffer_reprojection_max_px']:.4f} px; "
+        f"{f['face_pixels']:,} face pixels on {f['triangles_seen']:,} triangles seen, "
+        f"{f['face_pixels'] / f['triangles_seen']:.1f} pixels a triangle. "
         f"Reflectance map at 1°: {f['map_1deg_samples']:,} samples in "
         f"{f['map_1deg_cells_with_samples']:,} cells, {f['map_1deg_samples_per_cell_mean']:.1f} "
         f"a cell; built in {1000 * f['map_1deg_rust_seconds_median']:.0f} ms (Rust, median of 5). "
