@@ -6,7 +6,9 @@ for single-channel masks.
 
 from __future__ import annotations
 
+import functools
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -17,55 +19,148 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
+from ._imagecheck import (  # noqa: E402
+    DEFAULT_MAX_PIXELS,
+    MAX_PIXELS_ENV,
+    ImageInfo,
+    decoder_messages,
+    inspect_image,
+    max_pixels,
+    set_max_pixels,
+)
+from ._paths import require_file  # noqa: E402
 from .colorspace import srgb_to_linear  # noqa: E402
 from .errors import InputError  # noqa: E402
 
-__all__ = ["read_linear", "read_mask", "write_png", "write_exr"]
+__all__ = [
+    "read_linear",
+    "read_mask",
+    "write_png",
+    "write_exr",
+    "DEFAULT_MAX_PIXELS",
+    "MAX_PIXELS_ENV",
+    "max_pixels",
+    "set_max_pixels",
+]
 
-_FLOAT_EXTS = {".exr", ".hdr"}
+# Lines OpenCV's log puts before its message ("[ WARN:0@0.034] global loadsave.cpp:279 f ").
+_CV_LOG_PREFIX = re.compile(r"^\[\s*\w+:\d+@[\d.]+\]\s*(global\s+\S+:\d+\s+)?")
+# libpng warnings (an incorrect ICC profile, extra data) leave the pixels whole.
+_HARMLESS = re.compile(r"^libpng warning:")
+_LIBPNG_PREFIX = re.compile(r"^libpng error:\s*")
 
 
-def _read_raw(path: str | os.PathLike[str], what: str) -> NDArray[Any]:
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"{what}: no such file: {p}")
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise InputError(f"{what}: {p} is not an image OpenCV can read")
+def _decoder_said(lines: list[str]) -> str:
+    """What the decoders printed, in a few words for an error message."""
+    said = [
+        _LIBPNG_PREFIX.sub("", _CV_LOG_PREFIX.sub("", ln))
+        for ln in lines
+        if not _HARMLESS.match(ln)
+    ]
+    return "; ".join(said[:2])
+
+
+def _checked(path: str | os.PathLike[str], what: str, budget: int | None) -> tuple[Path, ImageInfo]:
+    """The path of an image file whose header and structure have been checked."""
+    p = require_file(path, what)
+    return p, inspect_image(p, what, budget)
+
+
+def _decode(p: Path, info: ImageInfo, what: str) -> NDArray[Any]:
+    """The file's pixels as OpenCV decodes them (BGR order)."""
+    with decoder_messages() as lines:
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    said = _decoder_said(lines)
+    # libjpeg goes on past corrupt data (filling in grey) and only says so:
+    # any word from the JPEG decoder is a refusal.
+    if img is None or (said and info.format == "JPEG"):
+        raise InputError(
+            f"{what}: {p} is a corrupt {info.format} file: "
+            + (f"the decoder says {said!r}" if said else "it could not be decoded")
+        )
+    if img.shape[:2] != (info.height, info.width):
+        raise InputError(
+            f"{what}: {p} is a corrupt {info.format} file: it decodes to "
+            f"{img.shape[1]}x{img.shape[0]} pixels, its header says {info.width}x{info.height}"
+        )
     return img
 
 
-def read_linear(path: str | os.PathLike[str], what: str = "image") -> NDArray[np.float32]:
+def _read_exr_core(p: Path, what: str) -> NDArray[np.float32]:
+    from . import _core
+
+    try:
+        return np.ascontiguousarray(_core.read_exr(str(p))[:, :, :3])
+    except InputError as e:
+        raise InputError(f"{what}: {e}") from None
+
+
+def read_linear(
+    path: str | os.PathLike[str], what: str = "image", *, max_pixels: int | None = None
+) -> NDArray[np.float32]:
     """Read a colour image as linear RGB float32 ``(H, W, 3)``.
 
-    8- and 16-bit files are taken as sRGB-encoded and decoded; EXR and HDR
-    files are taken as linear already. An alpha channel is dropped.
+    PNG and JPEG files (8 or 16 bits) are taken as sRGB-encoded and decoded;
+    EXR files are taken as linear already. The format is the file's content,
+    whatever its name. An alpha channel is dropped.
+
+    A file whose header declares more than ``max_pixels`` pixels (default: the
+    budget of :func:`set_max_pixels`, ``FACERELIGHT_MAX_PIXELS`` or 64
+    megapixels) is refused before it is decoded; so is a truncated or corrupt
+    file. Both raise :class:`InputError` naming ``what`` and the path.
     """
-    if Path(path).suffix.lower() == ".exr":
-        from . import _core
-
-        if not Path(path).is_file():
-            raise FileNotFoundError(f"{what}: no such file: {path}")
-        out = np.ascontiguousarray(_core.read_exr(str(path))[:, :, :3])
+    p, info = _checked(path, what, max_pixels)
+    if info.format == "EXR":
+        out = _read_exr_core(p, what)
         if not np.all(np.isfinite(out)):
             raise InputError(f"{what}: {path} holds NaN or infinite values")
         return out
-    img = _read_raw(path, what)
-    if img.ndim == 2:
-        img = np.repeat(img[:, :, None], 3, axis=2)
-    img = img[:, :, :3][:, :, ::-1]  # OpenCV is BGR
-    if Path(path).suffix.lower() in _FLOAT_EXTS or img.dtype.kind == "f":
-        out = np.ascontiguousarray(img, dtype=np.float32)
-        if not np.all(np.isfinite(out)):
-            raise InputError(f"{what}: {path} holds NaN or infinite values")
-        return out
-    scale = float(np.iinfo(img.dtype).max)
-    return np.ascontiguousarray(srgb_to_linear(img.astype(np.float32) / scale))
+    img = _decode(p, info, what)
+    if img.dtype not in (np.uint8, np.uint16) or (img.ndim == 3 and img.shape[2] not in (3, 4)):
+        raise InputError(
+            f"{what}: {p} decodes to {img.shape} {img.dtype} pixels; expected 8- or 16-bit "
+            "grey, RGB or RGBA"
+        )
+    return _linear_rgb(img)
 
 
-def read_mask(path: str | os.PathLike[str], what: str = "mask") -> NDArray[np.bool_]:
-    """Read a mask image: a pixel is in the mask when its first channel is above half."""
-    img = _read_raw(path, what)
+@functools.lru_cache(maxsize=2)
+def _srgb_table(dtype: str) -> NDArray[np.float32]:
+    """The linear value of every code of an sRGB-encoded unsigned integer type."""
+    top = np.iinfo(dtype).max
+    return srgb_to_linear(np.arange(top + 1, dtype=np.float32) / float(top))
+
+
+# Pixels converted at a time: the temporaries stay a few MB.
+_BLOCK_PIXELS = 1 << 18
+
+
+def _linear_rgb(img: NDArray[Any]) -> NDArray[np.float32]:
+    """Linear RGB float32 of OpenCV's 8- or 16-bit grey, BGR or BGRA pixels.
+
+    A table lookup, block by block, gives the values srgb_to_linear gives on
+    the whole image, with 12 bytes a pixel for the result and no more: the
+    formula on the whole image held about four times that in temporaries.
+    """
+    table = _srgb_table(img.dtype.str)
+    rgb = img[:, :, None] if img.ndim == 2 else img[:, :, 2::-1]  # OpenCV is BGR
+    h, w = img.shape[:2]
+    out = np.empty((h, w, 3), np.float32)
+    step = max(1, _BLOCK_PIXELS // w)
+    for r in range(0, h, step):
+        out[r : r + step] = table[rgb[r : r + step]]
+    return out
+
+
+def read_mask(
+    path: str | os.PathLike[str], what: str = "mask", *, max_pixels: int | None = None
+) -> NDArray[np.bool_]:
+    """Read a mask image: a pixel is in the mask when its first channel is above half.
+
+    The file is checked as :func:`read_linear` checks it.
+    """
+    p, info = _checked(path, what, max_pixels)
+    img = _decode(p, info, what)
     if img.ndim == 3:
         img = img[:, :, 0] if img.shape[2] < 3 else img[:, :, 2]
     if img.dtype.kind == "f":
