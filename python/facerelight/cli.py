@@ -38,6 +38,28 @@ def _size(text: str | None) -> tuple[int, int] | None:
     return w, h
 
 
+class _MaxPixels(argparse.Action):
+    """``--max-pixels N``: the pixel budget of every image read (imageio.set_max_pixels)."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
+        from ._imagecheck import set_max_pixels
+
+        try:
+            set_max_pixels(values)
+        except FaceRelightError as e:
+            parser.error(f"argument --max-pixels: {e}")
+
+
+def _add_max_pixels(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--max-pixels",
+        action=_MaxPixels,
+        metavar="N",
+        help="refuse an image whose header declares more than N pixels, before decoding it "
+        "(default 64 megapixels, or $FACERELIGHT_MAX_PIXELS)",
+    )
+
+
 def cmd_acquire(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -250,6 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
         "render (the paper)",
     )
     a.add_argument("-o", "--output", required=True, help="asset folder to write")
+    _add_max_pixels(a)
     a.set_defaults(func=cmd_acquire)
 
     r = sub.add_parser("render", help="relight an asset")
@@ -280,6 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="rgba16f",
         help="frame buffer: 8-bit as the paper, or half float (no doubling loss)",
     )
+    _add_max_pixels(r)
     r.set_defaults(func=cmd_render)
 
     e = sub.add_parser("evaluate", help="PSNR, SSIM, CIEDE2000 of a render against a photograph")
@@ -287,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("ref")
     e.add_argument("--mask", help="skin mask")
     e.add_argument("--face-mask", help="face mask (default: the whole image)")
+    _add_max_pixels(e)
     e.set_defaults(func=cmd_evaluate)
 
     c = sub.add_parser("calibrate", help="camera JSON from >= 6 2D-3D point pairs (OpenCV)")
