@@ -9,17 +9,22 @@ The method is that of Paris, Sillion & Quan, "Lightweight Face Relighting"
 
 from __future__ import annotations
 
-from .camera import Camera
-from .errors import (
+from ._environment import prepare as _prepare
+
+# Before anything loads OpenCV or the Vulkan loader.
+_prepare()
+
+from .camera import Camera  # noqa: E402
+from .errors import (  # noqa: E402
     AdapterError,
     AssetError,
     DeviceError,
     FaceRelightError,
     InputError,
 )
-from .lights import MAX_LIGHTS, Light, Material, load_lights
-from .mesh import Mesh
-from .render import GBuffer, Renderer
+from .lights import MAX_LIGHTS, Light, Material, load_lights  # noqa: E402
+from .mesh import Mesh  # noqa: E402
+from .render import GBuffer, Renderer  # noqa: E402
 
 __version__ = "0.1.0"
 
