@@ -17,15 +17,21 @@ Three measures, each over a mask:
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any
 
-import colour
-import cv2
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
+# colour-science warns at import that its plotting needs Matplotlib when that
+# optional package is absent; nothing here plots, so that one warning is dropped.
+with warnings.catch_warnings():
+    warnings.filterwarnings("ignore", message='"Matplotlib" related API features')
+    import colour
 
-from .colorspace import linear_to_srgb
-from .errors import InputError
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+from numpy.typing import ArrayLike, NDArray  # noqa: E402
+
+from .colorspace import linear_to_srgb  # noqa: E402
+from .errors import InputError  # noqa: E402
 
 __all__ = ["compare", "evaluate_images", "ssim_map"]
 
