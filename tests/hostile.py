@@ -68,7 +68,8 @@ def cli(
     out: dict[str, bytes] = {}
 
     def drain(name: str, stream: object) -> None:
-        out[name] = stream.read()  # type: ignore[attr-defined]
+        with stream:  # type: ignore[attr-defined]
+            out[name] = stream.read()  # type: ignore[attr-defined]
 
     readers = [
         threading.Thread(target=drain, args=("stdout", p.stdout)),
