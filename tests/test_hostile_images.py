@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import resource
 import struct
 import subprocess
@@ -209,6 +210,14 @@ def refused(res: CliResult, *names: str) -> str:
     return line
 
 
+def said(error: BaseException, what: str, path: Path, pattern: str) -> None:
+    """The error starts with the input's name, names the path, and says
+    ``pattern`` (searched outside the path, which holds the test's name)."""
+    msg = str(error)
+    assert msg.startswith(f"{what}: ") and str(path) in msg, msg
+    assert re.search(pattern, msg.replace(str(path), "<path>")), msg
+
+
 def acquire_args(photo: Path, probe: Path, out: Path) -> list[str | Path]:
     return [
         "acquire",
@@ -357,9 +366,9 @@ def _cut(data: bytes, at: float) -> bytes:
 @pytest.mark.parametrize(("ext", "at"), TRUNCATIONS)
 def test_truncated_file_is_refused(good, tmp_path, ext, at):
     path = _write(tmp_path, f"cut.{ext}", _cut(good[ext], at))
-    with pytest.raises(InputError, match="truncated|corrupt|not a readable") as e:
+    with pytest.raises(InputError) as e:
         read_linear(path, "photo")
-    assert str(e.value).startswith("photo: ") and str(path) in str(e.value)
+    said(e.value, "photo", path, "truncated|corrupt|not a readable")
 
 
 def _jpeg_scan(data: bytes) -> int:
@@ -422,9 +431,9 @@ CORRUPTIONS = {
 def test_corrupt_file_is_refused(good, tmp_path, case):
     ext, damage, pattern = CORRUPTIONS[case]
     path = _write(tmp_path, f"bad.{ext}", damage(good[ext]))
-    with pytest.raises(InputError, match=pattern) as e:
+    with pytest.raises(InputError) as e:
         read_linear(path, "photo")
-    assert str(e.value).startswith("photo: ") and str(path) in str(e.value)
+    said(e.value, "photo", path, pattern)
 
 
 def test_exr_data_window_declaring_nonsense_is_refused(tmp_path):
@@ -531,7 +540,8 @@ def test_cli_evaluate_refuses_what_is_no_image(tmp_path, bad):
         path.mkdir()
     else:
         path = _write(tmp_path, "pred.png", b"hello\n")
-    refused(cli("evaluate", path, CAP / "flash.png"), "pred", path.name)
+    line = refused(cli("evaluate", path, CAP / "flash.png"), "pred", path.name)
+    assert ("is a folder" if bad == "folder" else "not a PNG, JPEG or EXR image") in line
 
 
 # --- good files read as before ----------------------------------------------
