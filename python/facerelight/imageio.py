@@ -43,21 +43,27 @@ __all__ = [
     "set_max_pixels",
 ]
 
-# Lines OpenCV's log puts before its message ("[ WARN:0@0.034] global loadsave.cpp:279 f ").
-_CV_LOG_PREFIX = re.compile(r"^\[\s*\w+:\d+@[\d.]+\]\s*(global\s+\S+:\d+\s+)?")
-# libpng warnings (an incorrect ICC profile, extra data) leave the pixels whole.
-_HARMLESS = re.compile(r"^libpng warning:")
-_LIBPNG_PREFIX = re.compile(r"^libpng error:\s*")
+# What the decoders print on fd 2 (caught by decoder_messages):
+# OpenCV's log, "[ WARN:0@0.034] global loadsave.cpp:279 f message";
+_CV_LOG = re.compile(r"^\[\s*\w+:\d+@[\d.]+\]\s*(global\s+\S+:\d+\s+)?")
+# libpng's errors, and its warnings (an incorrect ICC profile, extra data),
+# which leave the pixels whole;
+_LIBPNG_ERROR = re.compile(r"^libpng error:\s*")
+_LIBPNG_WARNING = re.compile(r"^libpng warning:")
+# libjpeg's messages, bare; the one about a whole file: a JFIF version it does not know.
+_LIBJPEG_HARMLESS = re.compile(r"^Warning: unknown JFIF revision number")
 
 
-def _decoder_said(lines: list[str]) -> str:
-    """What the decoders printed, in a few words for an error message."""
-    said = [
-        _LIBPNG_PREFIX.sub("", _CV_LOG_PREFIX.sub("", ln))
+def _decoder_said(lines: list[str]) -> tuple[list[str], list[str]]:
+    """What the codecs (libpng's errors, libjpeg) and OpenCV's log said, harmless
+    warnings left out."""
+    log = [_CV_LOG.sub("", ln) for ln in lines if _CV_LOG.match(ln)]
+    codec = [
+        _LIBPNG_ERROR.sub("", ln)
         for ln in lines
-        if not _HARMLESS.match(ln)
+        if not (_CV_LOG.match(ln) or _LIBPNG_WARNING.match(ln) or _LIBJPEG_HARMLESS.match(ln))
     ]
-    return "; ".join(said[:2])
+    return codec, log
 
 
 def _checked(path: str | os.PathLike[str], what: str, budget: int | None) -> tuple[Path, ImageInfo]:
@@ -70,10 +76,11 @@ def _decode(p: Path, info: ImageInfo, what: str) -> NDArray[Any]:
     """The file's pixels as OpenCV decodes them (BGR order)."""
     with decoder_messages() as lines:
         img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    said = _decoder_said(lines)
+    codec, log = _decoder_said(lines)
+    said = "; ".join((codec or log)[:2])
     # libjpeg goes on past corrupt data (filling in grey) and only says so:
-    # any word from the JPEG decoder is a refusal.
-    if img is None or (said and info.format == "JPEG"):
+    # any word from it is a refusal.
+    if img is None or (codec and info.format == "JPEG"):
         raise InputError(
             f"{what}: {p} is a corrupt {info.format} file: "
             + (f"the decoder says {said!r}" if said else "it could not be decoded")
