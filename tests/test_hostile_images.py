@@ -459,6 +459,18 @@ def test_decoder_noise_becomes_the_error(good, tmp_path, capfd):
     assert "libpng" not in str(e.value)  # the library's name is not the user's problem
 
 
+def test_harmless_decoder_warning_is_silent(tmp_path, capfd):
+    """libjpeg warns about a JFIF version it does not know; the pixels are whole."""
+    ok, enc = cv2.imencode(".jpg", _smooth(16, 16, 3))
+    assert ok
+    b = bytearray(enc.tobytes())
+    b[b.find(b"JFIF\0") + 5] = 2  # version 2.01
+    path = _write(tmp_path, "v2.jpg", bytes(b))
+    capfd.readouterr()
+    np.testing.assert_array_equal(read_linear(path), _cv_linear(path))
+    assert capfd.readouterr().err.count("JFIF") == 1  # the test's own decode only
+
+
 CLI_CORRUPT = [
     ("jpg", lambda d: _cut(d, 1 / 3)),  # the issue's case: it was accepted, with a wrong fit
     ("png", _zlib_broken_png),  # libpng printed "libpng error: ..."
@@ -640,7 +652,9 @@ def test_first_render_is_silent_without_xdg_runtime_dir(tmp_path):
     env["TMPDIR"] = str(tmp_path)
     code = (
         "import os, facerelight as fr\n"
-        "r = fr.Renderer(size=(32, 32))\n"
+        f"cam = fr.Camera.load({str(CAP / 'camera.json')!r}).resized(64, 64)\n"
+        "r = fr.Renderer(size=cam.size)\n"
+        f"assert r.gbuffer(fr.Mesh.load({str(MESH)!r}), cam).coverage.any()\n"
         "print(os.environ['XDG_RUNTIME_DIR'])\n"
     )
     res = subprocess.run(
