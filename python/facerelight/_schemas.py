@@ -1,0 +1,427 @@
+"""Strict schemas of the JSON files facerelight reads, checked at the file boundary.
+
+Every JSON input (a lights file, a camera, an asset's ``params.json``, the
+point pairs of ``facerelight calibrate``) is read by :func:`read_json` and
+checked against a pydantic model here; the rest of the package keeps its own
+types (:class:`~facerelight.lights.Light`, :class:`~facerelight.camera.Camera`,
+...), which the loaders build from the checked values.
+
+What is refused, each with the file and the JSON path of the bad value:
+
+* a file too large for what it holds (checked before reading it), one that is
+  not UTF-8 text (a binary file), one nested deeper than :data:`MAX_DEPTH`;
+* ``NaN``, ``Infinity`` (which Python's json module accepts) and numbers that
+  overflow a float;
+* unknown keys, with the nearest valid name (``did you mean 'ambient'?``);
+* a value of the wrong type: no strings for numbers, no booleans for numbers
+  or integers, no floats for integers, no numbers for booleans;
+* lists of the wrong length, values out of range.
+
+This module has no ``from __future__ import annotations``: pydantic reads the
+annotations at run time, and ``X | None`` is not valid there on Python 3.9.
+"""
+
+import difflib
+import json
+import math
+import os
+from pathlib import Path
+from typing import Annotated, Any, Literal, Optional, TypeVar
+
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
+
+from ._paths import require_file
+from .errors import InputError
+
+__all__ = [
+    "MAX_DEPTH",
+    "MAX_BYTES",
+    "read_json",
+    "validate",
+    "plain",
+    "LightSchema",
+    "LightsFile",
+    "CameraSchema",
+    "PairsFile",
+    "ParamsFile",
+]
+
+MAX_DEPTH = 32
+"""Deepest nesting of lists and objects accepted in any JSON input (the
+deepest valid file, a camera's K inside an asset's params.json, has 4)."""
+
+MiB = 1 << 20
+MAX_BYTES = {
+    # At most 8 lights: a pretty-printed lights file is about 2 KB.
+    "lights": 1 * MiB,
+    # A camera is about 1 KB.
+    "camera": 1 * MiB,
+    # About 50 bytes a pair: hundreds of thousands of pairs.
+    "pairs": 16 * MiB,
+    # An acquired asset's params.json is about 4 KB.
+    "asset": 8 * MiB,
+}
+"""Largest file accepted for each kind of JSON input, checked before reading."""
+
+
+# -- reading -----------------------------------------------------------------
+
+
+class _Constant(str):
+    """A ``NaN``/``Infinity``/``-Infinity`` literal as written, kept (rather
+    than turned into a float) so that the check can name where it stands."""
+
+
+def _json_path(path: tuple[Any, ...]) -> str:
+    out = ""
+    for part in path:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += f".{part}" if out else str(part)
+    return out
+
+
+def _show(value: Any, limit: int = 60) -> str:
+    """A value as JSON would write it, cut to ``limit`` characters."""
+    if isinstance(value, _Constant):
+        return str(value)
+    try:
+        text = json.dumps(value, default=repr)
+    except (TypeError, ValueError, RecursionError):
+        text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _check_tree(doc: Any) -> Optional[str]:
+    """The first problem no schema can see: nesting deeper than MAX_DEPTH, a
+    NaN or infinity. Iterative, so that no depth can exhaust the stack."""
+    stack: list[tuple[Any, tuple[Any, ...]]] = [(doc, ())]
+    while stack:
+        value, where = stack.pop()
+        if len(where) > MAX_DEPTH:
+            return f"{_json_path(where[:3])}...: nested deeper than {MAX_DEPTH} levels"
+        at = f"{_json_path(where)}: " if where else ""
+        if isinstance(value, _Constant):
+            return f"{at}expected a finite number, got {value} (which is not valid JSON)"
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"{at}expected a finite number, got one too large for a 64-bit float"
+        if isinstance(value, dict):
+            stack.extend((v, (*where, k)) for k, v in reversed(value.items()))
+        elif isinstance(value, list):
+            stack.extend((v, (*where, i)) for i, v in reversed(list(enumerate(value))))
+    return None
+
+
+def read_json(
+    path: "str | os.PathLike[str]",
+    what: str,
+    *,
+    max_bytes: Optional[int] = None,
+    error: type[Exception] = InputError,
+) -> tuple[Path, Any]:
+    """The path and the parsed contents of the JSON file ``path``, a ``what``.
+
+    A missing file is a FileNotFoundError; a folder, a file over ``max_bytes``
+    (default: ``MAX_BYTES[what]``), a binary file, invalid JSON, nesting
+    deeper than :data:`MAX_DEPTH`, NaN or infinity are ``error`` (InputError
+    unless told), with ``what`` and the path in the message."""
+    try:
+        p = require_file(path, what)
+    except InputError as e:
+        raise error(str(e)) from e
+    limit = MAX_BYTES[what] if max_bytes is None else max_bytes
+    size = p.stat().st_size
+    if size > limit:
+        raise error(
+            f"{what}: {p} is {size / MiB:.1f} MiB; a {what} file is at most {limit / MiB:g} MiB"
+        )
+    with open(p, "rb") as f:
+        raw = f.read(limit + 1)  # a file growing since stat() is still bounded
+    if len(raw) > limit:
+        raise error(f"{what}: {p} is over {limit / MiB:g} MiB; a {what} file is at most that")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise error(
+            f"{what}: {p} is not JSON text (not UTF-8 at byte {e.start}: a binary file?)"
+        ) from None
+    if "\x00" in text:
+        raise error(f"{what}: {p} is not JSON text (it holds NUL bytes: a binary file?)")
+    try:
+        doc = json.loads(text, parse_constant=_Constant)
+    except json.JSONDecodeError as e:
+        raise error(f"{what}: {p} is not valid JSON: {e}") from None
+    except RecursionError:
+        raise error(f"{what}: {p}: nested deeper than {MAX_DEPTH} levels") from None
+    problem = _check_tree(doc)
+    if problem is not None:
+        raise error(f"{what}: {p}: {problem}")
+    return p, doc
+
+
+# -- checking ----------------------------------------------------------------
+
+
+def plain(value: Any) -> Any:
+    """``value`` as JSON would give it: tuples and NumPy arrays as lists, NumPy
+    scalars as Python ones (for dicts built in Python rather than read)."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    tolist = getattr(value, "tolist", None)  # numpy arrays and scalars
+    if callable(tolist) and type(value).__module__ == "numpy":
+        return plain(tolist())
+    return value
+
+
+_TYPES = {
+    "float_type": "a number",
+    "float_parsing": "a number",
+    "int_type": "an integer",
+    "int_parsing": "an integer",
+    "int_from_float": "an integer",
+    "bool_type": "true or false",
+    "bool_parsing": "true or false",
+    "string_type": "a string",
+    "list_type": "a list",
+    "dict_type": "an object",
+    "model_type": "an object",
+    "model_attributes_type": "an object",
+}
+
+
+def _describe(err: Any) -> str:
+    """One pydantic error as ``json.path: what was expected, got what``."""
+    kind, loc, ctx = err["type"], tuple(err["loc"]), err.get("ctx") or {}
+    got = _show(err.get("input"))
+    if kind == "missing":
+        parent = _json_path(loc[:-1])
+        return f"{parent + ': ' if parent else ''}missing key '{loc[-1]}'"
+    if kind == "unknown_key":
+        # Raised by _Schema._known_keys at the object's location.
+        loc = (*loc, ctx["key"])
+        return f"{_json_path(loc)}: unknown key{ctx['hint']}"
+    where = _json_path(loc) or "the file"
+    if kind in _TYPES:
+        return f"{where}: expected {_TYPES[kind]}, got {got}"
+    if kind == "finite_number":
+        return f"{where}: expected a finite number, got {got}"
+    if kind in ("greater_than_equal", "greater_than", "less_than_equal", "less_than"):
+        sign = {"greater_than_equal": ">=", "greater_than": ">"}.get(kind) or (
+            "<=" if kind == "less_than_equal" else "<"
+        )
+        bound = f"{next(iter(ctx.values())):g}"
+        return f"{where}: expected a number {sign} {bound}, got {got}"
+    if kind == "literal_error":
+        return f"{where}: expected {ctx.get('expected')}, got {got}"
+    if kind == "too_long":
+        return f"{where}: at most {ctx.get('max_length')} items, got {ctx.get('actual_length')}"
+    msg = str(err.get("msg", kind))
+    # Our own checks (PydanticCustomError, ValueError) say what is expected.
+    msg = msg.removeprefix("Value error, ")
+    return f"{where}: {msg}"
+
+
+def validate(model: type["_M"], doc: Any, prefix: str, error: type[Exception] = InputError) -> "_M":
+    """``doc`` checked against ``model``; the first problem is an ``error``
+    whose message starts with ``prefix`` (what and which file)."""
+    try:
+        return model.model_validate(doc)
+    except ValidationError as e:
+        errors = e.errors()
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        raise error(f"{prefix}: {_describe(errors[0])}{more}") from None
+
+
+class _Schema(BaseModel):
+    """Strict: no unknown keys, no coercion (strings, booleans), finite numbers."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            known = list(cls.model_fields)
+            for key in data:
+                if key not in known:
+                    close = difflib.get_close_matches(str(key), known, n=1)
+                    hint = (
+                        f"; did you mean '{close[0]}'?"
+                        if close
+                        else f"; expected one of {', '.join(repr(k) for k in known)}"
+                    )
+                    raise PydanticCustomError(
+                        "unknown_key", "unknown key {key}{hint}", {"key": str(key), "hint": hint}
+                    )
+        return data
+
+
+_M = TypeVar("_M", bound=_Schema)
+
+
+def _length(n: int) -> Any:
+    def check(value: Any) -> Any:
+        if isinstance(value, list) and len(value) != n:
+            raise PydanticCustomError(
+                "length",
+                "expected {n} items, got {actual}",
+                {"n": n, "actual": len(value)},
+            )
+        return value
+
+    return BeforeValidator(check)
+
+
+Number = float  # strict: int or float, never a string or a boolean; finite
+NonNegative = Annotated[float, Field(ge=0)]
+Positive = Annotated[float, Field(gt=0)]
+PositiveInt = Annotated[int, Field(gt=0)]
+Vec2 = Annotated[list[Number], _length(2)]
+Vec3 = Annotated[list[Number], _length(3)]
+Colour = Annotated[list[NonNegative], _length(3)]
+Mat3 = Annotated[list[Vec3], _length(3)]
+
+
+# -- lights ------------------------------------------------------------------
+
+
+class LightSchema(_Schema):
+    position: Optional[Vec3] = None
+    direction: Optional[Vec3] = None
+    color: Colour = [1.0, 1.0, 1.0]
+    power: NonNegative = 1.0
+    ambient: Colour = [0.0, 0.0, 0.0]
+    casts_shadow: bool = True
+
+    @model_validator(mode="after")
+    def _placed(self) -> "LightSchema":
+        if self.position is None and self.direction is None:
+            raise PydanticCustomError(
+                "light", "needs a position (point light) or a direction (directional light)"
+            )
+        return self
+
+    @field_validator("direction")
+    @classmethod
+    def _non_zero(cls, v: Optional[list[float]]) -> Optional[list[float]]:
+        if v is not None and not any(v):
+            raise PydanticCustomError("direction", "must be non-zero, got [0, 0, 0]")
+        return v
+
+
+class LightsFile(_Schema):
+    lights: list[LightSchema]
+    ambient: Optional[Colour] = None
+
+
+# -- cameras -----------------------------------------------------------------
+
+
+class CameraSchema(_Schema):
+    image_size: Annotated[list[PositiveInt], _length(2)]
+    K: Mat3
+    R: Mat3
+    t: Vec3
+    units: Optional[str] = None
+    convention: Optional[str] = None
+    reprojection_rms_px: Optional[NonNegative] = None
+    dist_coeffs: Optional[Annotated[list[Number], Field(max_length=14)]] = None
+
+    @field_validator("dist_coeffs")
+    @classmethod
+    def _no_distortion(cls, v: Optional[list[float]]) -> Optional[list[float]]:
+        # Every stage (acquisition's projection of the photo onto the scan, the
+        # renderer, calibrate) is a pinhole camera: refuse distortion rather
+        # than ignore it.
+        if v is not None and any(v):
+            raise PydanticCustomError(
+                "distortion",
+                "lens distortion {v} is not supported: undistort the photograph and the "
+                "probe first (e.g. cv2.undistort with these coefficients) and give the "
+                "camera with no dist_coeffs (or all zeros)",
+                {"v": _show(v)},
+            )
+        return v
+
+
+# -- calibration pairs -------------------------------------------------------
+
+
+class PairsFile(_Schema):
+    points_3d: list[Vec3]
+    points_2d: list[Vec2]
+    units: Optional[str] = None
+
+    @model_validator(mode="after")
+    def _paired(self) -> "PairsFile":
+        if len(self.points_3d) != len(self.points_2d):
+            raise PydanticCustomError(
+                "pairs",
+                "points_3d has {a} points and points_2d {b}; expected one pixel per point",
+                {"a": len(self.points_3d), "b": len(self.points_2d)},
+            )
+        return self
+
+
+# -- an asset's params.json --------------------------------------------------
+
+
+class MaterialSchema(_Schema):
+    diffuse_rgb: Colour
+    ambient_rgb: Optional[Colour] = None
+    specular_intensity: NonNegative
+    shininess: NonNegative
+
+
+class FlashSchema(_Schema):
+    position: Vec3
+    direction: Vec3
+    color: Colour
+    power: Number = 1.0
+    attenuation_distance: NonNegative = 0.0
+
+    @field_validator("power")
+    @classmethod
+    def _unit(cls, v: float) -> float:
+        if v != 1.0:
+            raise PydanticCustomError(
+                "flash_power",
+                "expected 1 (the flash is the unit of light intensity), got {v}",
+                {"v": v},
+            )
+        return v
+
+
+class ReflectanceMapSchema(_Schema):
+    file: Literal["reflectance_map.exr"] = "reflectance_map.exr"
+    res_deg: Positive = 1.0
+
+
+class FilesSchema(_Schema):
+    mesh: Literal["mesh.obj"] = "mesh.obj"
+    detail: Literal["detail.exr"] = "detail.exr"
+
+
+class ParamsFile(_Schema):
+    format_version: int
+    material: MaterialSchema
+    flash: FlashSchema
+    ambient_rgb: Colour
+    eyes: Optional[list[Vec3]] = None
+    camera: CameraSchema
+    reflectance_map: Optional[ReflectanceMapSchema] = None
+    files: Optional[FilesSchema] = None
+    # The acquisition's report, for people: any JSON object (finite numbers).
+    acquisition: Optional[dict[str, Any]] = None
