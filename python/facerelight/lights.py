@@ -3,23 +3,23 @@
 A ``LIGHTS.json`` file (the format of ``data/james_flash/lights/*.json``)::
 
     {"lights": [{"position": [x, y, z], "direction": [dx, dy, dz],
-                 "color": [r, g, b], "power": 1.0}, ...],
-     "ambient": [r, g, b]}          # optional
+                 "color": [r, g, b], "power": 1.0,
+                 "ambient": [r, g, b], "casts_shadow": true}, ...],   # optional
+     "ambient": [r, g, b]}                                         # optional
 
 A light with a ``position`` is a point light there (its ``direction``, towards
 the light, is then only informative); one with only a ``direction`` is
 directional. Intensities are ``color * power`` in flash units: the flash of
 the acquisition has intensity 1. ``ambient``, when present, replaces the
 room's ambient light measured at acquisition; ``"ambient": null`` or ``[0,0,0]``
-removes it.
+removes it. The file is checked strictly: unknown keys, strings or booleans
+for numbers and NaN are refused, naming the file and the bad value's JSON path.
 """
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -88,19 +88,23 @@ class Light:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], what: str = "light") -> Light:
-        if not isinstance(d, dict):
-            raise InputError(f"{what}: expected an object, got {d!r}")
-        unknown = set(d) - {"position", "direction", "color", "power", "ambient", "casts_shadow"}
-        if unknown:
-            raise InputError(f"{what}: unknown field(s) {sorted(unknown)}")
+        """A light from its JSON form (an entry of a lights file's ``"lights"``),
+        checked strictly: unknown keys, strings or booleans for numbers, NaN are
+        refused with ``what`` and the key in the message."""
+        from ._schemas import LightSchema, plain, validate
+
+        return cls._from_schema(validate(LightSchema, plain(d), what), what)
+
+    @classmethod
+    def _from_schema(cls, s: Any, what: str) -> Light:
         try:
             return cls(
-                position=d.get("position"),
-                direction=d.get("direction"),
-                color=d.get("color", (1.0, 1.0, 1.0)),
-                power=float(d.get("power", 1.0)),
-                ambient=d.get("ambient", (0.0, 0.0, 0.0)),
-                casts_shadow=bool(d.get("casts_shadow", True)),
+                position=None if s.position is None else tuple(s.position),
+                direction=None if s.direction is None else tuple(s.direction),
+                color=tuple(s.color),
+                power=s.power,
+                ambient=tuple(s.ambient),
+                casts_shadow=s.casts_shadow,
             )
         except InputError as e:
             raise InputError(f"{what}: {e}") from e
@@ -167,20 +171,19 @@ def lights_array(lights: list[Light]) -> NDArray[np.float32]:
 
 def load_lights(path: str | os.PathLike[str]) -> tuple[list[Light], Any]:
     """Reads a LIGHTS.json; returns the lights and the ``ambient`` entry
-    (``...`` when the file does not mention it, meaning "keep the measured one")."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"lights: no such file: {p}")
-    try:
-        d = json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(f"lights: {p} is not valid JSON: {e}") from e
-    if not isinstance(d, dict) or not isinstance(d.get("lights"), list):
-        raise InputError(f'lights: {p} must hold an object with a "lights" list')
-    lights = [Light.from_dict(x, f"{p}: lights[{i}]") for i, x in enumerate(d["lights"])]
-    if len(lights) > MAX_LIGHTS:
-        raise InputError(f"lights: {p} has {len(lights)} lights; at most {MAX_LIGHTS}")
+    (``...`` when the file does not mention it, meaning "keep the measured one").
+
+    The file is checked strictly (see :mod:`facerelight._schemas`): a missing
+    file is a FileNotFoundError, anything else wrong an InputError that names
+    the file and the JSON path of the bad value."""
+    from ._schemas import LightsFile, read_json, validate
+
+    p, doc = read_json(path, "lights")
+    s = validate(LightsFile, doc, f"lights: {p}")
+    if len(s.lights) > MAX_LIGHTS:
+        raise InputError(f"lights: {p} has {len(s.lights)} lights; at most {MAX_LIGHTS}")
+    lights = [Light._from_schema(x, f"lights: {p}: lights[{i}]") for i, x in enumerate(s.lights)]
     ambient: Any = ...
-    if "ambient" in d:
-        ambient = None if d["ambient"] is None else _vec3(d["ambient"], f"{p}: ambient", True)
+    if "ambient" in s.model_fields_set:
+        ambient = None if s.ambient is None else _vec3(s.ambient, f"{p}: ambient", True)
     return lights, ambient
