@@ -60,38 +60,45 @@ class Camera:
         if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or abs(K[2, 2] - 1) > 1e-12:
             raise InputError("camera.K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
         err = float(np.abs(R.T @ R - np.eye(3)).max())
-        if err > 1e-4 or np.linalg.det(R) < 0:
+        if err > 1e-4:
             raise InputError(
                 f"camera.R: expected a rotation (R^T R = I, det +1); |R^T R - I| = {err:.2e}"
+            )
+        det = float(np.linalg.det(R))
+        if det < 0:
+            raise InputError(
+                f"camera.R: is a reflection (det {det:.3f}), not a rotation (det +1): one "
+                "axis is mirrored, as when converting from another convention by flipping "
+                "a single axis"
             )
 
     # -- files ---------------------------------------------------------------
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Camera:
-        missing = [k for k in ("image_size", "K", "R", "t") if k not in d]
-        if missing:
-            raise InputError(f"camera: missing field(s) {', '.join(missing)}")
-        size = d["image_size"]
-        if not (isinstance(size, (list, tuple)) and len(size) == 2):
-            raise InputError(f"camera.image_size: expected [width, height], got {size!r}")
-        return cls(K=d["K"], R=d["R"], t=d["t"], width=int(size[0]), height=int(size[1]))
+    def from_dict(cls, d: dict[str, Any], what: str = "camera") -> Camera:
+        """A camera from its JSON form (``camera.json``), checked strictly:
+        unknown keys, strings or booleans for numbers, floats for the image
+        size, NaN and lens distortion are refused, naming ``what`` and the key."""
+        from ._schemas import CameraSchema, plain, validate
+
+        return cls._from_schema(validate(CameraSchema, plain(d), what), what)
+
+    @classmethod
+    def _from_schema(cls, s: Any, what: str) -> Camera:
+        w, h = s.image_size
+        try:
+            return cls(K=s.K, R=s.R, t=s.t, width=w, height=h)
+        except InputError as e:
+            raise InputError(f"{what}: {e}") from e
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Camera:
-        p = Path(path)
-        if not p.is_file():
-            raise FileNotFoundError(f"camera: no such file: {p}")
-        try:
-            d = json.loads(p.read_text())
-        except json.JSONDecodeError as e:
-            raise InputError(f"camera: {p} is not valid JSON: {e}") from e
-        if not isinstance(d, dict):
-            raise InputError(f"camera: {p} must hold a JSON object")
-        try:
-            return cls.from_dict(d)
-        except InputError as e:
-            raise InputError(f"{p}: {e}") from e
+        """Reads a ``camera.json``; a missing file is a FileNotFoundError,
+        anything else wrong an InputError naming the file and the bad key."""
+        from ._schemas import read_json
+
+        p, d = read_json(path, "camera")
+        return cls.from_dict(d, f"camera: {p}")
 
     def to_dict(self) -> dict[str, Any]:
         return {
