@@ -15,7 +15,6 @@ in one step, so a failed run leaves nothing half-written.
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import tempfile
@@ -106,60 +105,39 @@ class RelightableFace:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> RelightableFace:
-        """Loads and checks an asset; anything missing or inconsistent is an AssetError."""
+        """Loads and checks an asset; anything missing or inconsistent is an AssetError.
+
+        ``params.json`` is checked strictly (see :mod:`facerelight._schemas`):
+        unknown keys, strings or booleans for numbers and NaN are refused,
+        naming the file and the JSON path of the bad value."""
+        from ._schemas import ParamsFile, read_json, validate
+
         root = Path(path)
         if not root.is_dir():
             raise AssetError(f"asset: {root} is not a folder (expected a relightable-face asset)")
         pfile = root / PARAMS
-        if not pfile.is_file():
+        if not pfile.exists():
             raise AssetError(f"asset: {root} has no {PARAMS}")
-        try:
-            p = json.loads(pfile.read_text())
-        except json.JSONDecodeError as e:
-            raise AssetError(f"asset: {pfile} is not valid JSON: {e}") from e
+        pfile, p = read_json(pfile, "asset", error=AssetError)
         if not isinstance(p, dict):
             raise AssetError(f"asset: {pfile} must hold a JSON object")
         version = p.get("format_version")
-        if version != FORMAT_VERSION:
+        if type(version) is not int or version != FORMAT_VERSION:
             raise AssetError(
                 f"asset: {pfile} has format_version {version!r}; this facerelight reads "
                 f"version {FORMAT_VERSION}"
             )
-
-        def get(*keys: str) -> Any:
-            d: Any = p
-            for k in keys:
-                if not isinstance(d, dict) or k not in d:
-                    raise AssetError(f"asset: {pfile} lacks {'.'.join(keys)}")
-                d = d[k]
-            return d
-
-        def vec(*keys: str, n: int = 3, nonneg: bool = False) -> NDArray[np.float64]:
-            v = get(*keys)
-            try:
-                a = np.asarray(v, dtype=np.float64)
-            except (TypeError, ValueError) as e:
-                raise AssetError(f"asset: {'.'.join(keys)} must be {n} numbers, got {v!r}") from e
-            if a.shape != (n,) or not np.all(np.isfinite(a)) or (nonneg and np.any(a < 0)):
-                raise AssetError(f"asset: {'.'.join(keys)} must be {n} finite numbers, got {v!r}")
-            return a
-
-        def number(*keys: str) -> float:
-            v = get(*keys)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise AssetError(f"asset: {'.'.join(keys)} must be a number >= 0, got {v!r}")
-            return float(v)
-
-        diffuse = vec("material", "diffuse_rgb", nonneg=True)
-        ambient_m = p["material"].get("ambient_rgb", diffuse.tolist())
+        s = validate(ParamsFile, p, f"asset: {pfile}", AssetError)
+        m = s.material
+        ambient_m = m.diffuse_rgb if m.ambient_rgb is None else m.ambient_rgb
         try:
             material = Material(
-                ambient=ambient_m,
-                diffuse=tuple(diffuse),
-                specular=(number("material", "specular_intensity"),) * 3,
-                shininess=number("material", "shininess"),
+                ambient=(ambient_m[0], ambient_m[1], ambient_m[2]),
+                diffuse=(m.diffuse_rgb[0], m.diffuse_rgb[1], m.diffuse_rgb[2]),
+                specular=(m.specular_intensity,) * 3,
+                shininess=m.shininess,
             )
-            camera = Camera.from_dict(get("camera"))
+            camera = Camera._from_schema(s.camera, "camera")
         except InputError as e:
             raise AssetError(f"asset: {pfile}: {e}") from e
         for name in (MESH, DETAIL):
@@ -175,38 +153,24 @@ class RelightableFace:
         if np.any(detail < 0):
             raise AssetError(f"asset: {root / DETAIL} holds negative multipliers")
         rmap = None
-        rm = p.get("reflectance_map") or {}
         if (root / REFLECTANCE_MAP).is_file():
             rmap = read_linear(root / REFLECTANCE_MAP, "reflectance map")
-        eyes = p.get("eyes") or []
-        if not isinstance(eyes, list) or any(
-            np.asarray(e, dtype=float).shape != (3,) for e in eyes
-        ):
-            raise AssetError(f"asset: eyes must be a list of [x, y, z] centres, got {eyes!r}")
-        known = {
-            "format_version",
-            "material",
-            "flash",
-            "ambient_rgb",
-            "eyes",
-            "camera",
-            "reflectance_map",
-            "files",
-        }
+        known = set(ParamsFile.model_fields) - {"acquisition"}
+        f = s.flash
         return cls(
             mesh=mesh,
             detail=detail,
             material=material,
-            flash_position=vec("flash", "position"),
-            flash_direction=vec("flash", "direction"),
-            flash_rgb=vec("flash", "color", nonneg=True),
-            ambient_rgb=vec("ambient_rgb", nonneg=True),
+            flash_position=np.asarray(f.position, dtype=np.float64),
+            flash_direction=np.asarray(f.direction, dtype=np.float64),
+            flash_rgb=np.asarray(f.color, dtype=np.float64),
+            ambient_rgb=np.asarray(s.ambient_rgb, dtype=np.float64),
             camera=camera,
-            eyes=[list(map(float, e)) for e in eyes],
+            eyes=[list(e) for e in s.eyes or []],
             reflectance_map=rmap,
-            map_res_deg=float(rm.get("res_deg", 1.0)),
+            map_res_deg=1.0 if s.reflectance_map is None else s.reflectance_map.res_deg,
             extra={k: v for k, v in p.items() if k not in known},
-            attenuation_distance=float(p["flash"].get("attenuation_distance", 0.0)),
+            attenuation_distance=f.attenuation_distance,
         )
 
 
