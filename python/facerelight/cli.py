@@ -134,21 +134,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    from ._schemas import PairsFile, read_json, validate
     from .calibrate import calibrate_from_correspondences
     from .camera import Camera
 
-    path = Path(args.pairs)
-    if not path.is_file():
-        raise FileNotFoundError(f"pairs: no such file: {path}")
-    try:
-        pairs = json.loads(path.read_text())
-        p3, p2 = pairs["points_3d"], pairs["points_2d"]
-    except (json.JSONDecodeError, KeyError, TypeError) as e:
-        raise FaceRelightError(
-            f'pairs: {path} must be JSON with "points_3d" (N x 3) and "points_2d" (N x 2): {e}'
-        ) from e
+    # Checked strictly: {"points_3d": N x 3, "points_2d": N x 2, "units": optional}.
+    path, doc = read_json(args.pairs, "pairs")
+    pairs = validate(PairsFile, doc, f"pairs: {path}")
+    p3, p2 = pairs.points_3d, pairs.points_2d
     K = Camera.load(args.intrinsics).K if args.intrinsics else None
-    cam = calibrate_from_correspondences(p3, p2, args.size, K=K)
+    units = {} if pairs.units is None else {"units": pairs.units}
+    cam = calibrate_from_correspondences(p3, p2, args.size, K=K, **units)
     Camera.from_dict(cam)  # what is written must load
     out = Path(args.output)
     # Written beside the target and renamed: never half a file.
