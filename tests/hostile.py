@@ -69,6 +69,7 @@ def cli(
 
     def drain(name: str, stream: object) -> None:
         out[name] = stream.read()  # type: ignore[attr-defined]
+        stream.close()  # type: ignore[attr-defined]
 
     readers = [
         threading.Thread(target=drain, args=("stdout", p.stdout)),
