@@ -53,6 +53,7 @@ __all__ = [
     "CameraSchema",
     "PairsFile",
     "ParamsFile",
+    "load_pairs",
 ]
 
 MAX_DEPTH = 32
@@ -81,13 +82,21 @@ class _Constant(str):
     than turned into a float) so that the check can name where it stands."""
 
 
+def _key(key: Any) -> str:
+    """A key as written in a message: escaped, never over a line."""
+    return json.dumps(str(key))[1:-1][:40]
+
+
 def _json_path(path: tuple[Any, ...]) -> str:
+    """``lights[2].power``; a key that is not a plain name as ``["a b"]``."""
     out = ""
     for part in path:
         if isinstance(part, int):
             out += f"[{part}]"
-        else:
+        elif str(part).isidentifier():
             out += f".{part}" if out else str(part)
+        else:
+            out += f'["{_key(part)}"]'
     return out
 
 
@@ -207,11 +216,11 @@ def _describe(err: Any) -> str:
     got = _show(err.get("input"))
     if kind == "missing":
         parent = _json_path(loc[:-1])
-        return f"{parent + ': ' if parent else ''}missing key '{loc[-1]}'"
+        return f"{parent + ': ' if parent else ''}missing key '{_key(loc[-1])}'"
     if kind == "unknown_key":
         # Raised by _Schema._known_keys at the object's location.
-        loc = (*loc, ctx["key"])
-        return f"{_json_path(loc)}: unknown key{ctx['hint']}"
+        parent = _json_path(loc)
+        return f"{parent + ': ' if parent else ''}unknown key '{_key(ctx['key'])}'{ctx['hint']}"
     where = _json_path(loc) or "the file"
     if kind in _TYPES:
         return f"{where}: expected {_TYPES[kind]}, got {got}"
@@ -373,6 +382,12 @@ class PairsFile(_Schema):
                 {"a": len(self.points_3d), "b": len(self.points_2d)},
             )
         return self
+
+
+def load_pairs(path: "str | os.PathLike[str]") -> PairsFile:
+    """The point pairs of ``facerelight calibrate --pairs``, checked."""
+    p, doc = read_json(path, "pairs")
+    return validate(PairsFile, doc, f"pairs: {p}")
 
 
 # -- an asset's params.json --------------------------------------------------

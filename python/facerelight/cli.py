@@ -134,13 +134,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from ._schemas import PairsFile, read_json, validate
+    from ._schemas import load_pairs
     from .calibrate import calibrate_from_correspondences
     from .camera import Camera
 
     # Checked strictly: {"points_3d": N x 3, "points_2d": N x 2, "units": optional}.
-    path, doc = read_json(args.pairs, "pairs")
-    pairs = validate(PairsFile, doc, f"pairs: {path}")
+    pairs = load_pairs(args.pairs)
     p3, p2 = pairs.points_3d, pairs.points_2d
     K = Camera.load(args.intrinsics).K if args.intrinsics else None
     units = {} if pairs.units is None else {"units": pairs.units}
