@@ -366,6 +366,19 @@ def test_reflection_and_non_rotation_messages() -> None:
         fr.Camera(K=np.eye(3), R=2 * np.eye(3), t=np.zeros(3), width=4, height=4)
 
 
+@pytest.mark.parametrize("width", [1.5, True, float("nan"), "512"])
+def test_camera_size_must_be_whole(width: Any) -> None:
+    """int() would truncate 1.5 and make True a 1-pixel image."""
+    with pytest.raises(InputError, match="image size must be whole numbers"):
+        fr.Camera(K=np.eye(3), R=np.eye(3), t=np.zeros(3), width=width, height=4)
+
+
+def test_camera_size_whole_numbers_of_any_type() -> None:
+    for width in (512, np.int64(512), 512.0):
+        cam = fr.Camera(K=np.eye(3), R=np.eye(3), t=np.zeros(3), width=width, height=4)
+        assert cam.width == 512 and type(cam.width) is int
+
+
 def test_light_from_dict_names_what() -> None:
     with pytest.raises(InputError, match=r"spot: casts_shadow: expected true or false"):
         Light.from_dict({"direction": [0, 0, 1], "casts_shadow": 0}, "spot")

@@ -50,6 +50,15 @@ class Camera:
         object.__setattr__(self, "K", _matrix(self.K, (3, 3), "camera.K"))
         object.__setattr__(self, "R", _matrix(self.R, (3, 3), "camera.R"))
         object.__setattr__(self, "t", _matrix(self.t, (3,), "camera.t"))
+        for side in (self.width, self.height):
+            # int(1.5) would truncate and int(True) be 1: whole numbers only.
+            whole = isinstance(side, (int, np.integer, float, np.floating)) and not isinstance(
+                side, (bool, np.bool_)
+            )
+            if not whole or not math.isfinite(side) or side != int(side):
+                raise InputError(
+                    f"camera: image size must be whole numbers, got {self.width!r}x{self.height!r}"
+                )
         if int(self.width) <= 0 or int(self.height) <= 0:
             raise InputError(f"camera: image size must be positive, got {self.width}x{self.height}")
         object.__setattr__(self, "width", int(self.width))
