@@ -66,10 +66,10 @@ MAX_BYTES = {
     "lights": 1 * MiB,
     # A camera is about 1 KB.
     "camera": 1 * MiB,
-    # About 50 bytes a pair: hundreds of thousands of pairs.
-    "pairs": 16 * MiB,
+    # About 50 bytes a pair: tens of thousands of pairs.
+    "pairs": 4 * MiB,
     # An acquired asset's params.json is about 4 KB.
-    "asset": 8 * MiB,
+    "asset": 4 * MiB,
 }
 """Largest file accepted for each kind of JSON input, checked before reading."""
 
@@ -111,23 +111,78 @@ def _show(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def _is_unicode(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:  # "\ud800" in JSON gives a lone surrogate
+        return False
+    return True
+
+
+class _DuplicateKey(Exception):
+    pass
+
+
+def _object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object; a key given twice (json keeps the last) is refused."""
+    d = dict(pairs)
+    if len(d) != len(pairs):
+        seen: set[str] = set()
+        for k, _ in pairs:
+            if k in seen:
+                raise _DuplicateKey(k)
+            seen.add(k)
+    return d
+
+
+def _int(text: str) -> Any:
+    """Integers as json reads them, but one of more than 19 characters becomes a
+    float (infinite past 1e308, then refused): int() refuses over 4300 digits
+    with a ValueError, and no valid input holds such an integer."""
+    return int(text) if len(text) <= 19 else float(text)
+
+
 def _check_tree(doc: Any) -> Optional[str]:
     """The first problem no schema can see: nesting deeper than MAX_DEPTH, a
-    NaN or infinity. Iterative, so that no depth can exhaust the stack."""
-    stack: list[tuple[Any, tuple[Any, ...]]] = [(doc, ())]
+    NaN or infinity, a lone surrogate. One pass over iterators, one per level
+    (no recursion, memory bounded by the depth), the path kept as a list."""
+    stack: list[Any] = [iter(((None, doc),))]
+    path: list[Any] = []  # path[i]: the key of the current item at depth i + 1
     while stack:
-        value, where = stack.pop()
-        if len(where) > MAX_DEPTH:
-            return f"{_json_path(where[:3])}...: nested deeper than {MAX_DEPTH} levels"
-        at = f"{_json_path(where)}: " if where else ""
-        if isinstance(value, _Constant):
-            return f"{at}expected a finite number, got {value} (which is not valid JSON)"
-        if isinstance(value, float) and not math.isfinite(value):
-            return f"{at}expected a finite number, got one too large for a 64-bit float"
-        if isinstance(value, dict):
-            stack.extend((v, (*where, k)) for k, v in reversed(value.items()))
-        elif isinstance(value, list):
-            stack.extend((v, (*where, i)) for i, v in reversed(list(enumerate(value))))
+        depth = len(stack) - 1  # of the items of stack[-1]
+        for key, value in stack[-1]:
+            if depth:
+                del path[depth - 1 :]
+                path.append(key)
+            if depth > MAX_DEPTH:
+                return f"{_json_path(tuple(path[:3]))}...: nested deeper than {MAX_DEPTH} levels"
+            kind = type(value)
+            if kind is list:
+                if value:
+                    stack.append(iter(enumerate(value)))
+                    break
+            elif kind is dict:
+                for k in value:
+                    if isinstance(k, str) and not k.isascii() and not _is_unicode(k):
+                        at = _json_path(tuple(path[:depth]))
+                        return (
+                            f"{at + ': ' if at else ''}a key with a lone surrogate "
+                            f"({_key(k)}): not valid Unicode"
+                        )
+                if value:
+                    stack.append(iter(value.items()))
+                    break
+            elif kind is _Constant or kind is float or kind is str:
+                at = _json_path(tuple(path[:depth]))
+                at = f"{at}: " if at else ""
+                if kind is _Constant:
+                    return f"{at}expected a finite number, got {value} (which is not valid JSON)"
+                if kind is float and not math.isfinite(value):
+                    return f"{at}expected a finite number, got one too large for a 64-bit float"
+                if kind is str and not value.isascii() and not _is_unicode(value):
+                    return f"{at}a string with a lone surrogate ({_show(value)}): not valid Unicode"
+        else:
+            stack.pop()
     return None
 
 
@@ -159,7 +214,7 @@ def read_json(
     if len(raw) > limit:
         raise error(f"{what}: {p} is over {limit / MiB:g} MiB; a {what} file is at most that")
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark is allowed
     except UnicodeDecodeError as e:
         raise error(
             f"{what}: {p} is not JSON text (not UTF-8 at byte {e.start}: a binary file?)"
@@ -167,9 +222,11 @@ def read_json(
     if "\x00" in text:
         raise error(f"{what}: {p} is not JSON text (it holds NUL bytes: a binary file?)")
     try:
-        doc = json.loads(text, parse_constant=_Constant)
+        doc = json.loads(text, parse_constant=_Constant, parse_int=_int, object_pairs_hook=_object)
     except json.JSONDecodeError as e:
         raise error(f"{what}: {p} is not valid JSON: {e}") from None
+    except _DuplicateKey as e:
+        raise error(f"{what}: {p}: key '{_key(e.args[0])}' given twice in one object") from None
     except RecursionError:
         raise error(f"{what}: {p}: nested deeper than {MAX_DEPTH} levels") from None
     problem = _check_tree(doc)
@@ -220,7 +277,7 @@ def _describe(err: Any) -> str:
     if kind == "unknown_key":
         # Raised by _Schema._known_keys at the object's location.
         parent = _json_path(loc)
-        return f"{parent + ': ' if parent else ''}unknown key '{_key(ctx['key'])}'{ctx['hint']}"
+        return f"{parent + ': ' if parent else ''}unknown key '{ctx['key']}'{ctx['hint']}"
     where = _json_path(loc) or "the file"
     if kind in _TYPES:
         return f"{where}: expected {_TYPES[kind]}, got {got}"
@@ -245,6 +302,9 @@ def _describe(err: Any) -> str:
 def validate(model: type["_M"], doc: Any, prefix: str, error: type[Exception] = InputError) -> "_M":
     """``doc`` checked against ``model``; the first problem is an ``error``
     whose message starts with ``prefix`` (what and which file)."""
+    problem = _check_tree(doc)
+    if problem is not None:
+        raise error(f"{prefix}: {problem}")
     try:
         return model.model_validate(doc)
     except ValidationError as e:
@@ -272,7 +332,7 @@ class _Schema(BaseModel):
                         else f"; expected one of {', '.join(repr(k) for k in known)}"
                     )
                     raise PydanticCustomError(
-                        "unknown_key", "unknown key {key}{hint}", {"key": str(key), "hint": hint}
+                        "unknown_key", "unknown key {key}{hint}", {"key": _key(key), "hint": hint}
                     )
         return data
 
@@ -293,14 +353,18 @@ def _length(n: int) -> Any:
     return BeforeValidator(check)
 
 
+# Stop a list at its first bad item: a file of a million bad items gives one
+# error, not a million (gigabytes of them).
+_FAST = Field(fail_fast=True)
+
 Number = float  # strict: int or float, never a string or a boolean; finite
 NonNegative = Annotated[float, Field(ge=0)]
 Positive = Annotated[float, Field(gt=0)]
 PositiveInt = Annotated[int, Field(gt=0)]
-Vec2 = Annotated[list[Number], _length(2)]
-Vec3 = Annotated[list[Number], _length(3)]
-Colour = Annotated[list[NonNegative], _length(3)]
-Mat3 = Annotated[list[Vec3], _length(3)]
+Vec2 = Annotated[list[Number], _FAST, _length(2)]
+Vec3 = Annotated[list[Number], _FAST, _length(3)]
+Colour = Annotated[list[NonNegative], _FAST, _length(3)]
+Mat3 = Annotated[list[Vec3], _FAST, _length(3)]
 
 
 # -- lights ------------------------------------------------------------------
@@ -331,7 +395,7 @@ class LightSchema(_Schema):
 
 
 class LightsFile(_Schema):
-    lights: list[LightSchema]
+    lights: Annotated[list[LightSchema], _FAST]
     ambient: Optional[Colour] = None
 
 
@@ -339,14 +403,14 @@ class LightsFile(_Schema):
 
 
 class CameraSchema(_Schema):
-    image_size: Annotated[list[PositiveInt], _length(2)]
+    image_size: Annotated[list[PositiveInt], _FAST, _length(2)]
     K: Mat3
     R: Mat3
     t: Vec3
     units: Optional[str] = None
     convention: Optional[str] = None
     reprojection_rms_px: Optional[NonNegative] = None
-    dist_coeffs: Optional[Annotated[list[Number], Field(max_length=14)]] = None
+    dist_coeffs: Optional[Annotated[list[Number], _FAST, Field(max_length=14)]] = None
 
     @field_validator("dist_coeffs")
     @classmethod
@@ -369,8 +433,8 @@ class CameraSchema(_Schema):
 
 
 class PairsFile(_Schema):
-    points_3d: list[Vec3]
-    points_2d: list[Vec2]
+    points_3d: Annotated[list[Vec3], _FAST]
+    points_2d: Annotated[list[Vec2], _FAST]
     units: Optional[str] = None
 
     @model_validator(mode="after")
@@ -434,7 +498,7 @@ class ParamsFile(_Schema):
     material: MaterialSchema
     flash: FlashSchema
     ambient_rgb: Colour
-    eyes: Optional[list[Vec3]] = None
+    eyes: Optional[Annotated[list[Vec3], _FAST]] = None
     camera: CameraSchema
     reflectance_map: Optional[ReflectanceMapSchema] = None
     files: Optional[FilesSchema] = None
