@@ -133,6 +133,10 @@ NAN = float("nan")
 BINARY = bytes(range(256)) * 4  # not UTF-8
 DEEP = "[" * 100_000 + "]" * 100_000
 FOLDER = "<folder>"
+# int() refuses more than 4300 digits with a ValueError of its own.
+BIG_INT = '{"lights": [{"direction": [0, 0, 1], "power": 1' + "0" * 5000 + "}]}"
+# Every item bad: validation stops at the first (not 300,000 errors, gigabytes).
+MANY_BAD = '{"lights": [' + ",".join(["[]"] * 300_000) + "]}"
 
 CLI_CASES: list[tuple[str, str, Damage, tuple[str, ...]]] = [
     # lights files (render ASSET --lights BAD)
@@ -150,6 +154,9 @@ CLI_CASES: list[tuple[str, str, Damage, tuple[str, ...]]] = [
     ("lights", "truncated", lambda d: json.dumps(d)[:40], ("not valid JSON",)),
     ("lights", "too_large", lambda d: {**d, "pad": " " * (2 << 20)}, ("MiB",)),
     ("lights", "folder", lambda d: FOLDER, ("folder",)),
+    ("lights", "int_5000_digits", _text(BIG_INT), ("lights[0].power", "too large")),
+    ("lights", "duplicate_key", _text('{"lights": [], "lights": []}'), ("'lights'", "twice")),
+    ("lights", "top_level_list", lambda d: [d], ("expected an object",)),
     # cameras (render ASSET --lights GOOD --camera BAD)
     ("camera", "K_strings", _set("K.0.0", "3660.97"), ("K[0][0]", "number")),
     ("camera", "t_strings", _set("t", ["0", "0", "0"]), ("t[0]",)),
@@ -161,6 +168,7 @@ CLI_CASES: list[tuple[str, str, Damage, tuple[str, ...]]] = [
     ("camera", "t_infinity", _set("t.2", float("inf")), ("t[2]", "Infinity")),
     ("camera", "binary", _bytes(BINARY), ("binary",)),
     ("camera", "folder", lambda d: FOLDER, ("folder",)),
+    ("camera", "lone_surrogate", lambda d: {**d, "\ud800": 1}, ("surrogate", "\\ud800")),
     # calibration pairs (calibrate --pairs BAD --size 512x512 -o OUT)
     ("pairs", "binary", _bytes(BINARY), ("binary",)),
     ("pairs", "nested_100000", _text(DEEP), ("nested",)),
@@ -225,6 +233,18 @@ def test_cli_refuses_bad_json(
     assert_clean_error(res, bad.name, *names)
     assert snapshot(tmp_path) == before  # nothing written, nothing changed
     assert res.max_rss_mb < 1024
+
+
+def test_cli_many_bad_items_stop_at_the_first(asset: Path, tmp_path: Path) -> None:
+    """300,000 bad lights: one error, in bounded memory (collecting every
+    item's error took 550 MB and 8 s for this 1 MB file; the 4 MB pairs
+    limit would have taken gigabytes)."""
+    bad = tmp_path / "many.json"
+    bad.write_text(MANY_BAD)
+    res = cli("render", asset, "--lights", bad, "-o", tmp_path / "o.png")
+    line = assert_clean_error(res, "many.json", "lights[0]", "expected an object")
+    assert "more" not in line
+    assert res.max_rss_mb < 300, res.max_rss_mb
 
 
 def test_cli_valid_pairs_still_calibrate(tmp_path: Path) -> None:
@@ -393,6 +413,12 @@ def test_size_limit_is_checked_before_parsing(tmp_path: Path) -> None:
         out.truncate(MAX_BYTES["camera"] + 1)  # sparse: all NUL bytes
     with pytest.raises(InputError, match=r"camera: .*huge\.json is 1\.0 MiB; .*at most 1 MiB"):
         fr.Camera.load(f)
+
+
+def test_byte_order_mark_is_allowed(tmp_path: Path) -> None:
+    f = tmp_path / "bom.json"
+    f.write_bytes(b"\xef\xbb\xbf" + json.dumps(_lights_doc()).encode())
+    assert len(load_lights(f)[0]) == 3
 
 
 def test_nul_bytes_and_missing_files(tmp_path: Path) -> None:
