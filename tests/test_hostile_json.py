@@ -378,6 +378,21 @@ def test_camera_from_dict_keeps_python_inputs() -> None:
     assert fr.Camera.from_dict({**cam.to_dict(), "dist_coeffs": [0.0] * 5}).size == cam.size
 
 
+@pytest.mark.parametrize(
+    "coeffs,ok",
+    [([0.0] * 5, True), ([[0, 0, 0, 0, 0]], True), ([], True), ([[0.1, 0, 0, 0, 0]], False)],
+)
+def test_dist_coeffs_zero_or_refused(coeffs: Any, ok: bool) -> None:
+    """No distortion, as a list or as OpenCV's one row, is accepted; any
+    other is refused rather than ignored."""
+    d = {**_camera_doc(), "dist_coeffs": coeffs}
+    if ok:
+        assert fr.Camera.from_dict(d).size == (512, 512)
+    else:
+        with pytest.raises(InputError, match=r"dist_coeffs: lens distortion .* undistort"):
+            fr.Camera.from_dict(d)
+
+
 def test_reflection_and_non_rotation_messages() -> None:
     flip = np.diag([1.0, -1.0, 1.0])
     with pytest.raises(InputError, match=r"camera\.R: is a reflection \(det -1"):

@@ -402,6 +402,13 @@ class LightsFile(_Schema):
 # -- cameras -----------------------------------------------------------------
 
 
+def _one_row(value: Any) -> Any:
+    """OpenCV writes distortion as one row, [[k1, k2, p1, p2, k3]]: flattened."""
+    if isinstance(value, list) and len(value) == 1 and isinstance(value[0], list):
+        return value[0]
+    return value
+
+
 class CameraSchema(_Schema):
     image_size: Annotated[list[PositiveInt], _FAST, _length(2)]
     K: Mat3
@@ -410,7 +417,9 @@ class CameraSchema(_Schema):
     units: Optional[str] = None
     convention: Optional[str] = None
     reprojection_rms_px: Optional[NonNegative] = None
-    dist_coeffs: Optional[Annotated[list[Number], _FAST, Field(max_length=14)]] = None
+    dist_coeffs: Optional[
+        Annotated[list[Number], _FAST, Field(max_length=14), BeforeValidator(_one_row)]
+    ] = None
 
     @field_validator("dist_coeffs")
     @classmethod
