@@ -54,6 +54,7 @@ __all__ = [
     "PairsFile",
     "ParamsFile",
     "load_pairs",
+    "read_ljson",
 ]
 
 MAX_DEPTH = 32
@@ -70,6 +71,8 @@ MAX_BYTES = {
     "pairs": 4 * MiB,
     # An acquired asset's params.json is about 4 KB.
     "asset": 4 * MiB,
+    # menpo LJSON: 68 landmarks are about 10 KB; dense sets of thousands fit.
+    "landmarks": 8 * MiB,
 }
 """Largest file accepted for each kind of JSON input, checked before reading."""
 
@@ -278,25 +281,28 @@ def _describe(err: Any) -> str:
         # Raised by _Schema._known_keys at the object's location.
         parent = _json_path(loc)
         return f"{parent + ': ' if parent else ''}unknown key '{ctx['key']}'{ctx['hint']}"
-    where = _json_path(loc) or "the file"
+    where = _json_path(loc)
+    at = f"{where}: " if where else ""  # nothing for the whole document
     if kind in _TYPES:
-        return f"{where}: expected {_TYPES[kind]}, got {got}"
+        return f"{at}expected {_TYPES[kind]}, got {got}"
     if kind == "finite_number":
-        return f"{where}: expected a finite number, got {got}"
+        return f"{at}expected a finite number, got {got}"
     if kind in ("greater_than_equal", "greater_than", "less_than_equal", "less_than"):
         sign = {"greater_than_equal": ">=", "greater_than": ">"}.get(kind) or (
             "<=" if kind == "less_than_equal" else "<"
         )
         bound = f"{next(iter(ctx.values())):g}"
-        return f"{where}: expected a number {sign} {bound}, got {got}"
+        return f"{at}expected a number {sign} {bound}, got {got}"
     if kind == "literal_error":
-        return f"{where}: expected {ctx.get('expected')}, got {got}"
+        return f"{at}expected {ctx.get('expected')}, got {got}"
+    if kind == "too_short":
+        return f"{at}at least {ctx.get('min_length')} items, got {ctx.get('actual_length')}"
     if kind == "too_long":
-        return f"{where}: at most {ctx.get('max_length')} items, got {ctx.get('actual_length')}"
+        return f"{at}at most {ctx.get('max_length')} items, got {ctx.get('actual_length')}"
     msg = str(err.get("msg", kind))
     # Our own checks (PydanticCustomError, ValueError) say what is expected.
     msg = msg.removeprefix("Value error, ")
-    return f"{where}: {msg}"
+    return f"{at}{msg}"
 
 
 def validate(model: type["_M"], doc: Any, prefix: str, error: type[Exception] = InputError) -> "_M":
@@ -337,7 +343,7 @@ class _Schema(BaseModel):
         return data
 
 
-_M = TypeVar("_M", bound=_Schema)
+_M = TypeVar("_M", bound=BaseModel)
 
 
 def _length(n: int) -> Any:
@@ -513,3 +519,46 @@ class ParamsFile(_Schema):
     files: Optional[FilesSchema] = None
     # The acquisition's report, for people: any JSON object (finite numbers).
     acquisition: Optional[dict[str, Any]] = None
+
+
+# -- menpo LJSON landmarks ---------------------------------------------------
+# A format of another project: its other fields (connectivity, ...) are
+# ignored, but what is read is checked as strictly as our own files.
+
+
+class _Open(BaseModel):
+    model_config = ConfigDict(extra="ignore", strict=True, allow_inf_nan=False)
+
+
+class _LjsonPoints(_Open):
+    points: Annotated[list[Optional[Vec3]], _FAST]  # null: a missing point
+
+
+class _LjsonLabel(_Open):
+    label: str
+    mask: Annotated[list[Annotated[int, Field(ge=0)]], _FAST]
+
+
+class _LjsonGroup(_Open):
+    landmarks: _LjsonPoints
+    labels: Annotated[list[_LjsonLabel], _FAST] = []
+
+
+class _LjsonV3(_Open):
+    groups: Annotated[dict[str, Any], Field(min_length=1)]
+
+
+def read_ljson(
+    path: "str | os.PathLike[str]",
+) -> tuple[Path, list[Optional[list[float]]], list[tuple[str, list[int]]]]:
+    """The points (None where missing) and the labelled groups of a menpo
+    LJSON file: version 3 (the first of its groups) or version 2."""
+    p, doc = read_json(path, "landmarks")
+    prefix = f"landmarks: {p}"
+    if isinstance(doc, dict) and "groups" in doc:  # version 3
+        groups = validate(_LjsonV3, doc, prefix).groups
+        name, first = next(iter(groups.items()))
+        group = validate(_LjsonGroup, first, f"{prefix}: {_json_path(('groups', name))}")
+    else:  # version 2: the group's fields at the top level
+        group = validate(_LjsonGroup, doc, prefix)
+    return p, group.landmarks.points, [(x.label, x.mask) for x in group.labels]
