@@ -28,8 +28,9 @@ from hypothesis import strategies as st
 import facerelight as fr
 from facerelight._schemas import MAX_BYTES, MAX_DEPTH, load_pairs, read_json
 from facerelight.asset import RelightableFace
-from facerelight.data import sample_capture_dir
+from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.errors import AssetError, InputError
+from facerelight.landmarks import _ALIASES, Landmarks
 from facerelight.lights import Light, Material, load_lights
 from hostile import assert_clean_error, cli, snapshot
 
@@ -233,6 +234,88 @@ def test_cli_refuses_bad_json(
     assert_clean_error(res, bad.name, *names)
     assert snapshot(tmp_path) == before  # nothing written, nothing changed
     assert res.max_rss_mb < 1024
+
+
+FACE_DIR = sample_face_dir()
+
+
+def _ljson_doc() -> dict[str, Any]:
+    return json.loads((FACE_DIR / "james.ljson").read_text())
+
+
+@pytest.mark.parametrize(
+    "damage,names",
+    [
+        (_bytes(BINARY), ("binary",)),
+        (_text(DEEP), ("nested",)),
+        (_set("groups.LJSON.landmarks.points.4", ["1", "2", "3"]), ("points[4][0]",)),
+        (lambda d: {"groups": {"LJSON": {"labels": []}}}, ("missing key 'landmarks'",)),
+    ],
+    ids=["binary", "nested_100000", "point_strings", "no_points"],
+)
+def test_cli_refuses_bad_landmarks(damage: Damage, names: tuple[str, ...], tmp_path: Path) -> None:
+    """acquire --landmarks: menpo's format keeps its other fields, but what
+    is read is checked; refused before any acquisition work."""
+    bad = tmp_path / "bad.ljson"
+    _write(bad, damage(_ljson_doc()))
+    out = tmp_path / "asset"
+    res = cli(
+        "acquire",
+        "--mesh",
+        FACE_DIR / "james.obj",
+        "--photo",
+        CAP / "flash.png",
+        "--camera",
+        CAP / "camera.json",
+        "--probe",
+        CAP / "probe.png",
+        "--landmarks",
+        bad,
+        "-o",
+        out,
+    )
+    # acquire says "acquiring" first; then the one line of the refusal.
+    assert "Traceback" not in res.stderr and res.rc == 2, res.stderr
+    assert res.lines[:-1] == ["acquiring"], res.stderr
+    for n in ("bad.ljson", *names):
+        assert n in res.lines[-1], (n, res.lines[-1])
+    assert not out.exists()
+
+
+def test_bundled_landmarks_load_as_written() -> None:
+    marks = Landmarks.load(FACE_DIR / "james.ljson")
+    group = _ljson_doc()["groups"]["LJSON"]
+    np.testing.assert_array_equal(marks.points, np.asarray(group["landmarks"]["points"]))
+    assert {k: v.tolist() for k, v in marks.groups.items()} == {
+        _ALIASES.get(x["label"], x["label"]): x["mask"] for x in group["labels"]
+    }
+
+
+@pytest.mark.parametrize(
+    "doc,pattern",
+    [
+        (
+            {"landmarks": {"points": [[1, 2, 3], None]}, "labels": [{"label": "x"}]},
+            r"labels\[0\]: missing key 'mask'",
+        ),
+        (
+            {"landmarks": {"points": [[1, 2, 3]]}, "labels": [{"label": "x", "mask": [1.0]}]},
+            r"mask\[0\]: expected an integer",
+        ),
+        (
+            {"landmarks": {"points": [[1, 2, 3]]}, "labels": [{"label": "x", "mask": [3]}]},
+            r"group x refers past",
+        ),
+        ({"groups": {}}, r"groups: at least 1 items"),
+        ({"landmarks": {"points": []}}, r"holds no points"),
+    ],
+)
+def test_landmarks_api_refusals(doc: Any, pattern: str, tmp_path: Path) -> None:
+    f = tmp_path / "marks.ljson"
+    f.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=pattern) as e:
+        Landmarks.load(f)
+    assert "marks.ljson" in str(e.value)
 
 
 def test_cli_many_bad_items_stop_at_the_first(asset: Path, tmp_path: Path) -> None:
@@ -576,6 +659,12 @@ def test_fuzz_camera(doc: Any, fuzz_dir: Path) -> None:
 @given(doc=_json | _mutated(_pairs_doc()))
 def test_fuzz_pairs(doc: Any, fuzz_dir: Path) -> None:
     _check_loader(load_pairs, fuzz_dir / "pairs.json", doc, InputError)
+
+
+@_FUZZ
+@given(doc=_json | _mutated(_ljson_doc()))
+def test_fuzz_landmarks(doc: Any, fuzz_dir: Path) -> None:
+    _check_loader(Landmarks.load, fuzz_dir / "marks.ljson", doc, InputError)
 
 
 @_FUZZ

@@ -6,10 +6,8 @@ Only what the pipeline needs: the points and the named groups, with the eyes
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,30 +31,21 @@ class Landmarks:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Landmarks:
-        p = Path(path)
-        if not p.is_file():
-            raise FileNotFoundError(f"landmarks: no such file: {p}")
-        try:
-            d = json.loads(p.read_text())
-        except json.JSONDecodeError as e:
-            raise InputError(f"landmarks: {p} is not valid JSON: {e}") from e
-        try:
-            if "groups" in d:  # version 3: several groups, take the first
-                group = next(iter(d["groups"].values()))
-                pts, labels = group["landmarks"]["points"], group.get("labels", [])
-            else:  # version 2
-                pts, labels = d["landmarks"]["points"], d.get("labels", [])
-            points = np.array([[np.nan] * 3 if q is None else q for q in pts], dtype=np.float64)
-        except (KeyError, TypeError, ValueError, StopIteration) as e:
-            raise InputError(f"landmarks: {p} is not menpo LJSON: {e}") from e
-        if points.ndim != 2 or points.shape[1] != 3:
-            raise InputError(f"landmarks: expected 3D points, got shape {points.shape}")
+        """Reads menpo LJSON (version 2 or 3); a missing file is a
+        FileNotFoundError, anything else wrong an InputError naming the file
+        and the JSON path of the bad value."""
+        from ._schemas import read_ljson
+
+        p, pts, labels = read_ljson(path)
+        points = np.array([[np.nan] * 3 if q is None else q for q in pts], dtype=np.float64)
+        if len(points) == 0:
+            raise InputError(f"landmarks: {p} holds no points")
         groups: dict[str, NDArray[np.intp]] = {}
-        for label in labels:
-            name = _ALIASES.get(label["label"], label["label"])
-            idx = np.asarray(label["mask"], dtype=np.intp)
-            if idx.size and (idx.min() < 0 or idx.max() >= len(points)):
-                raise InputError(f"landmarks: group {name} refers past the last point")
+        for label, mask in labels:
+            name = _ALIASES.get(label, label)
+            idx = np.asarray(mask, dtype=np.intp)
+            if idx.size and idx.max() >= len(points):
+                raise InputError(f"landmarks: {p}: group {name} refers past the last point")
             groups[name] = idx
         return cls(points=points, groups=groups)
 
