@@ -509,7 +509,9 @@ def test_size_limit_is_checked_before_parsing(tmp_path: Path) -> None:
     f = tmp_path / "huge.json"
     with open(f, "wb") as out:
         out.truncate(MAX_BYTES["camera"] + 1)  # sparse: all NUL bytes
-    with pytest.raises(InputError, match=r"camera: .*huge\.json is 1\.0 MiB; .*at most 1 MiB"):
+    with pytest.raises(
+        InputError, match=r"camera: .*huge\.json is 1\.0 MiB, over the limit of 1 MiB"
+    ):
         fr.Camera.load(f)
 
 

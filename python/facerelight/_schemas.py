@@ -58,8 +58,8 @@ __all__ = [
 ]
 
 MAX_DEPTH = 32
-"""Deepest nesting of lists and objects accepted in any JSON input (the
-deepest valid file, a camera's K inside an asset's params.json, has 4)."""
+"""Deepest nesting of lists and objects accepted in any JSON input (valid
+files have at most 6 levels: a point in menpo LJSON; 4 in params.json)."""
 
 MiB = 1 << 20
 MAX_BYTES = {
@@ -209,13 +209,11 @@ def read_json(
     limit = MAX_BYTES[what] if max_bytes is None else max_bytes
     size = p.stat().st_size
     if size > limit:
-        raise error(
-            f"{what}: {p} is {size / MiB:.1f} MiB; a {what} file is at most {limit / MiB:g} MiB"
-        )
+        raise error(f"{what}: {p} is {size / MiB:.1f} MiB, over the limit of {limit / MiB:g} MiB")
     with open(p, "rb") as f:
         raw = f.read(limit + 1)  # a file growing since stat() is still bounded
     if len(raw) > limit:
-        raise error(f"{what}: {p} is over {limit / MiB:g} MiB; a {what} file is at most that")
+        raise error(f"{what}: {p} is over the limit of {limit / MiB:g} MiB")
     try:
         text = raw.decode("utf-8-sig")  # a byte-order mark is allowed
     except UnicodeDecodeError as e:
@@ -232,6 +230,8 @@ def read_json(
         raise error(f"{what}: {p}: key '{_key(e.args[0])}' given twice in one object") from None
     except RecursionError:
         raise error(f"{what}: {p}: nested deeper than {MAX_DEPTH} levels") from None
+    except ValueError as e:  # any other refusal of json's own
+        raise error(f"{what}: {p} is not valid JSON: {e}") from None
     problem = _check_tree(doc)
     if problem is not None:
         raise error(f"{what}: {p}: {problem}")
