@@ -510,6 +510,9 @@ class FilesSchema(_Schema):
 
 class ParamsFile(_Schema):
     format_version: int
+    # The mark of an asset written by facerelight (outputs.WRITTEN_BY); assets
+    # of earlier releases lack it.
+    written_by: Optional[Literal["facerelight"]] = None
     material: MaterialSchema
     flash: FlashSchema
     ambient_rgb: Colour
