@@ -46,7 +46,12 @@ def start_cli(
     cwd: str | os.PathLike[str] | None = None,
     env: dict[str, str] | None = None,
 ) -> subprocess.Popen[bytes]:
-    """Start ``python -m facerelight.cli ARGS`` with stdout and stderr piped."""
+    """Start ``python -m facerelight.cli ARGS`` with stdout and stderr piped.
+
+    SIGINT is set back to its default in the child, so Ctrl-C tests hold when
+    the test run itself was started with SIGINT ignored (a background job of
+    a non-interactive shell): Python then installs its KeyboardInterrupt.
+    """
     return subprocess.Popen(
         [sys.executable, "-m", "facerelight.cli", *map(str, args)],
         cwd=cwd,
@@ -54,7 +59,12 @@ def start_cli(
         stdin=subprocess.DEVNULL,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
+        preexec_fn=_default_sigint,
     )
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def cli(
