@@ -186,7 +186,7 @@ def ambient_rule(
     try:
         yield
     finally:
-        acquire_module.fit_skin = original  # type: ignore[assignment]
+        acquire_module.fit_skin = original
 
 
 def light_angles(
@@ -241,7 +241,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         ),
     }
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     sets = [("sweep", name, SWEEP) for name in SWEEP_LIGHTS]
     sets += [("validation", name, CAP) for name in VALIDATION_LIGHTS]
     relight_seconds = []
