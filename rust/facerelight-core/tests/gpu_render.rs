@@ -353,3 +353,51 @@ fn queued_readbacks_come_back_in_order_while_later_frames_draw() {
     let last = centre(&r.read_back().expect("readback"));
     assert!((last - 0.5).abs() <= 1.0 / 255.0, "{last}");
 }
+
+/// Sizes over the device's limits are refused before anything is made,
+/// with an input error that names the argument and the limit.
+#[test]
+fn sizes_over_the_device_limits_are_refused_naming_the_limit() {
+    use facerelight_core::error::Error;
+    let Some(ctx) = context() else { return };
+    let limits = ctx.device.limits();
+    let max_side = limits.max_texture_dimension_2d;
+    let input = |e: Option<Error>| -> String {
+        match e {
+            Some(Error::Input(e)) => e.to_string(),
+            Some(other) => panic!("expected an input error, got {other}"),
+            None => panic!("expected an error"),
+        }
+    };
+    let wide = input(Renderer::new(Arc::clone(&ctx), max_side + 1, 1, TargetFormat::Rgba8).err());
+    assert!(wide.starts_with("size:"), "{wide}");
+    assert!(wide.contains(&max_side.to_string()), "{wide}");
+    assert!(wide.contains("max_texture_dimension_2d"), "{wide}");
+
+    // Half floats: 8 bytes a pixel, so this side's readback buffer is just
+    // over the device's largest buffer.
+    let side = ((limits.max_buffer_size / 8) as f64).sqrt() as u32 + 1;
+    if side <= max_side {
+        let big =
+            input(Renderer::new(Arc::clone(&ctx), side, side, TargetFormat::Rgba16Float).err());
+        assert!(big.starts_with("size:"), "{big}");
+        assert!(big.contains("max_buffer_size"), "{big}");
+        assert!(big.contains(&limits.max_buffer_size.to_string()), "{big}");
+    }
+
+    let mut r = Renderer::new(Arc::clone(&ctx), 8, 8, TargetFormat::Rgba8).expect("renderer");
+    let side = ((limits.max_buffer_size / 16) as f64).sqrt() as u32 + 1;
+    if side <= max_side {
+        let g = input(r.gbuffer(&quad(), &camera(side)).err());
+        assert!(g.starts_with("camera:"), "{g}");
+        assert!(
+            g.contains("G-buffer") && g.contains("max_buffer_size"),
+            "{g}"
+        );
+    }
+    // The renderer still draws after the refusals.
+    let g = r
+        .gbuffer(&quad(), &camera(8))
+        .expect("a G-buffer within the limits");
+    assert!(g.triangle.iter().any(|&t| t != u32::MAX));
+}

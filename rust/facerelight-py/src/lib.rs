@@ -365,6 +365,28 @@ impl Gpu {
         Ok(Gpu { ctx: Arc::new(ctx) })
     }
 
+    /// Refuses, naming `arg`, a `width` x `height` image this device cannot
+    /// draw: `kind` "rgba8" or "rgba16f" (a renderer's frame) or "gbuffer".
+    fn check_size(&self, arg: &str, width: u32, height: u32, kind: &str) -> PyResult<()> {
+        let ctx = &self.ctx;
+        let checked = match kind {
+            "gbuffer" => core::render::check_gbuffer_size(ctx, arg, width, height),
+            target => core::TargetFormat::parse(target)
+                .and_then(|f| core::render::check_frame_size(ctx, arg, width, height, f)),
+        };
+        checked.map_err(|e| to_py(e.into()))
+    }
+
+    /// The device's limits that bound image sizes: max_texture_dimension_2d
+    /// and max_buffer_size (bytes).
+    fn limits<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let l = self.ctx.device.limits();
+        d.set_item("max_texture_dimension_2d", l.max_texture_dimension_2d)?;
+        d.set_item("max_buffer_size", l.max_buffer_size)?;
+        Ok(d)
+    }
+
     /// The adapter: name, backend, device_type, driver.
     fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);

@@ -164,7 +164,7 @@ impl GpuContext {
         let uncaptured_in_cb = Arc::clone(&uncaptured);
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
             if let Ok(mut slot) = uncaptured_in_cb.lock() {
-                slot.get_or_insert_with(|| e.to_string());
+                slot.get_or_insert_with(|| one_line(&e));
             }
         }));
         device.set_device_lost_callback(move |reason, message| {
@@ -246,17 +246,64 @@ impl GpuContext {
         self.check_lost()
     }
 
-    /// Runs `f` inside a validation error scope and turns a captured error
-    /// into [`GpuError::Validation`].
+    /// Runs `f` inside validation and out-of-memory error scopes and turns
+    /// a captured error into [`GpuError::Validation`] (one line). Scopes
+    /// are per thread: errors of other threads' calls are not caught here.
     pub fn scoped<T>(&self, what: &'static str, f: impl FnOnce() -> T) -> Result<T, GpuError> {
-        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let memory = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let out = f();
-        match pollster::block_on(scope.pop()) {
+        let invalid = pollster::block_on(validation.pop());
+        let out_of_memory = pollster::block_on(memory.pop());
+        match invalid.or(out_of_memory) {
             Some(err) => Err(GpuError::Validation {
                 what,
-                message: err.to_string(),
+                message: one_line(&err),
             }),
             None => Ok(out),
         }
+    }
+}
+
+/// A wgpu error on one line: wgpu's text spreads the error and its causes
+/// over several indented lines under headings ("Validation Error",
+/// "Caused by:"); the causes are kept, joined with ": ".
+pub fn one_line(err: &wgpu::Error) -> String {
+    let text = err.to_string();
+    let parts: Vec<&str> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| {
+            !matches!(
+                *l,
+                "" | "Caused by:" | "Validation Error" | "Internal Error"
+            )
+        })
+        .collect();
+    if parts.is_empty() {
+        text.trim().to_string()
+    } else {
+        parts.join(": ")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::one_line;
+
+    #[test]
+    fn wgpu_errors_are_reported_on_one_line() {
+        let e = wgpu::Error::Validation {
+            source: Box::new(std::fmt::Error),
+            description: "Validation Error\n\nCaused by:\n  In Device::create_buffer, label = \
+                          'Staging::buffer'\n    Buffer size 269907456 is greater than the \
+                          maximum buffer size (268435456)\n"
+                .into(),
+        };
+        assert_eq!(
+            one_line(&e),
+            "In Device::create_buffer, label = 'Staging::buffer': Buffer size 269907456 is \
+             greater than the maximum buffer size (268435456)"
+        );
     }
 }

@@ -289,6 +289,9 @@ pub struct GBuffer {
 /// A triangle id that no mesh has: the G-buffer's background.
 pub const NO_TRIANGLE: u32 = u32::MAX;
 
+/// Bytes a pixel of each G-buffer readback (four f32: normal or position).
+const GBUFFER_BYTES_PER_PIXEL: u32 = 16;
+
 struct Target {
     color: wgpu::Texture,
     color_view: wgpu::TextureView,
@@ -358,7 +361,93 @@ fn check_size(ctx: &GpuContext, arg: &str, width: u32, height: u32) -> Result<()
     if width == 0 || height == 0 || width > max || height > max {
         return Err(InputError::new(
             arg,
-            format!("size must be within 1..={max} on each side, got {width}x{height}"),
+            format!(
+                "expected 1..={max} pixels on each side (this GPU's \
+                 max_texture_dimension_2d), got {width}x{height}"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Mebibytes, for messages.
+fn mib(bytes: u64) -> String {
+    format!("{:.0} MiB", bytes as f64 / f64::from(1u32 << 20))
+}
+
+/// `check_size`, and the readback buffer of a `width` x `height` image of
+/// `bytes_per_pixel` (`what`) within the device's largest buffer.
+fn check_image_size(
+    ctx: &GpuContext,
+    arg: &str,
+    width: u32,
+    height: u32,
+    bytes_per_pixel: u32,
+    what: &str,
+) -> Result<(), InputError> {
+    check_size(ctx, arg, width, height)?;
+    let max = ctx.device.limits().max_buffer_size;
+    let bytes_for =
+        |w: u32, h: u32| u64::from(readback::padded_row_bytes(w, bytes_per_pixel)) * u64::from(h);
+    let bytes = bytes_for(width, height);
+    if bytes > max {
+        // The largest square image whose buffer fits, for the message.
+        let mut side = ((max / u64::from(bytes_per_pixel)) as f64).sqrt() as u32;
+        while side > 0 && bytes_for(side, side) > max {
+            side -= 1;
+        }
+        return Err(InputError::new(
+            arg,
+            format!(
+                "{width}x{height} is too large for this GPU: {what} ({bytes_per_pixel} bytes a \
+                 pixel) would take {}, over the device's limit of {} per buffer \
+                 (max_buffer_size = {max} bytes); at most {side}x{side}, or as many pixels in \
+                 another shape",
+                mib(bytes),
+                mib(max),
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Refuses, naming `arg`, a `width` x `height` frame on `format` that the
+/// device cannot hold: a side over its largest texture, or a readback
+/// buffer over its largest buffer. [`Renderer::new`] checks this first.
+pub fn check_frame_size(
+    ctx: &GpuContext,
+    arg: &str,
+    width: u32,
+    height: u32,
+    format: TargetFormat,
+) -> Result<(), InputError> {
+    let what = format!("an {} frame's readback buffer", format.name());
+    check_image_size(ctx, arg, width, height, format.bytes_per_pixel(), &what)
+}
+
+/// [`check_frame_size`] for a G-buffer ([`Renderer::gbuffer`]).
+pub fn check_gbuffer_size(
+    ctx: &GpuContext,
+    arg: &str,
+    width: u32,
+    height: u32,
+) -> Result<(), InputError> {
+    let what = "each G-buffer readback buffer";
+    check_image_size(ctx, arg, width, height, GBUFFER_BYTES_PER_PIXEL, what)
+}
+
+/// Checks that `bytes` of `what` fit in one buffer of the device.
+fn check_buffer(ctx: &GpuContext, arg: &str, what: &str, bytes: u64) -> Result<(), InputError> {
+    let max = ctx.device.limits().max_buffer_size;
+    if bytes > max {
+        return Err(InputError::new(
+            arg,
+            format!(
+                "too large for this GPU: {what} would take {}, over the device's limit of {} \
+                 per buffer (max_buffer_size = {max} bytes)",
+                mib(bytes),
+                mib(max),
+            ),
         ));
     }
     Ok(())
@@ -556,9 +645,30 @@ impl Renderer {
         shadows: ShadowOptions,
     ) -> Result<Self, Error> {
         let shadow_map_size = shadows.map_size;
-        check_size(&ctx, "size", width, height)?;
+        check_frame_size(&ctx, "size", width, height, format)?;
         check_size(&ctx, "shadow_map_size", shadow_map_size, shadow_map_size)?;
         caster::check_error_texels(shadows.caster_error_texels)?;
+        // Anything the checks above missed is a one-line error, not wgpu's text.
+        let ctx2 = Arc::clone(&ctx);
+        ctx2.scoped("Renderer creation", move || {
+            Self::create(ctx, width, height, format, shadows)
+        })??
+        .ready()
+    }
+
+    fn ready(self) -> Result<Self, Error> {
+        self.ctx.wait("pipeline creation")?;
+        Ok(self)
+    }
+
+    fn create(
+        ctx: Arc<GpuContext>,
+        width: u32,
+        height: u32,
+        format: TargetFormat,
+        shadows: ShadowOptions,
+    ) -> Result<Self, Error> {
+        let shadow_map_size = shadows.map_size;
         let device = &ctx.device;
         let phong = PhongPass::new(device, format.wgpu());
         let doubling = DoublingPass::new(device, format.wgpu());
@@ -600,7 +710,7 @@ impl Renderer {
         };
         let eye_bind_group = bind(&phong.eye_uniform_buf);
         let target = Target::new(&ctx, width, height, format);
-        let renderer = Renderer {
+        Ok(Renderer {
             no_detail,
             eye_bind_group,
             ctx,
@@ -620,9 +730,7 @@ impl Renderer {
             sampler,
             eyes: None,
             surface: None,
-        };
-        renderer.ctx.wait("pipeline creation")?;
-        Ok(renderer)
+        })
     }
 
     pub fn context(&self) -> &Arc<GpuContext> {
@@ -648,6 +756,18 @@ impl Renderer {
         bounds: Bounds,
         samples: Vec<([f32; 3], [f32; 3])>,
     ) -> Result<GpuMesh, Error> {
+        check_buffer(
+            &self.ctx,
+            "positions",
+            &format!("{} vertices", vertices.len()),
+            std::mem::size_of_val(vertices) as u64,
+        )?;
+        check_buffer(
+            &self.ctx,
+            "indices",
+            &format!("{} triangles", indices.len()),
+            std::mem::size_of_val(indices) as u64,
+        )?;
         let device = &self.ctx.device;
         let vertex_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("GpuMesh::vertex_buf"),
@@ -1531,7 +1651,7 @@ impl Renderer {
     pub fn gbuffer(&mut self, mesh: &Mesh, camera: &Camera) -> Result<GBuffer, Error> {
         camera.validate()?;
         mesh.validate()?;
-        check_size(&self.ctx, "camera", camera.width, camera.height)?;
+        check_gbuffer_size(&self.ctx, "camera", camera.width, camera.height)?;
         if mesh.triangle_count() >= MAX_GBUFFER_TRIANGLES {
             return Err(InputError::new(
                 "indices",
@@ -1539,6 +1659,12 @@ impl Renderer {
             )
             .into());
         }
+        check_buffer(
+            &self.ctx,
+            "indices",
+            &format!("the G-buffer's {} triangles", mesh.triangle_count()),
+            (mesh.triangle_count() * 3 * std::mem::size_of::<GBufferVertex>()) as u64,
+        )?;
         let ctx = Arc::clone(&self.ctx);
         let device = &ctx.device;
         let pass = self.gbuffer.get_or_insert_with(|| GBufferPass::new(device));
@@ -1556,11 +1682,32 @@ impl Renderer {
             .collect();
         let vertex_count = u32::try_from(vertices.len())
             .map_err(|_| InputError::new("indices", "too many triangles for one draw"))?;
-        let vertex_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("GBufferPass::vertex_buf"),
-            contents: bytemuck::cast_slice(&vertices),
-            usage: wgpu::BufferUsages::VERTEX,
-        });
+        let (w, h) = (camera.width, camera.height);
+        let usage = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+        let (vertex_buf, normal, position, depth_tex, stagings) =
+            ctx.scoped("G-buffer creation", || {
+                (
+                    device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: Some("GBufferPass::vertex_buf"),
+                        contents: bytemuck::cast_slice(&vertices),
+                        usage: wgpu::BufferUsages::VERTEX,
+                    }),
+                    texture_2d(device, "GBuffer::normal", w, h, NORMAL_FORMAT, usage),
+                    texture_2d(device, "GBuffer::position", w, h, POSITION_FORMAT, usage),
+                    texture_2d(
+                        device,
+                        "GBuffer::depth",
+                        w,
+                        h,
+                        DEPTH_FORMAT,
+                        wgpu::TextureUsages::RENDER_ATTACHMENT,
+                    ),
+                    [
+                        Staging::new(device, w, h, GBUFFER_BYTES_PER_PIXEL),
+                        Staging::new(device, w, h, GBUFFER_BYTES_PER_PIXEL),
+                    ],
+                )
+            })?;
         let bounds = mesh.bounds();
         let depth = camera.depth_range_for(bounds.centre(), bounds.radius());
         let r = camera.rotation();
@@ -1575,18 +1722,6 @@ impl Renderer {
         };
         ctx.queue
             .write_buffer(&pass.uniform_buf, 0, bytemuck::bytes_of(&frame));
-        let (w, h) = (camera.width, camera.height);
-        let usage = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let normal = texture_2d(device, "GBuffer::normal", w, h, NORMAL_FORMAT, usage);
-        let position = texture_2d(device, "GBuffer::position", w, h, POSITION_FORMAT, usage);
-        let depth_tex = texture_2d(
-            device,
-            "GBuffer::depth",
-            w,
-            h,
-            DEPTH_FORMAT,
-            wgpu::TextureUsages::RENDER_ATTACHMENT,
-        );
         let views = [&normal, &position].map(|t| t.create_view(&Default::default()));
         let depth_view = depth_tex.create_view(&Default::default());
         let attachments: Vec<Option<wgpu::RenderPassColorAttachment>> = views
@@ -1603,10 +1738,6 @@ impl Renderer {
                 })
             })
             .collect();
-        let stagings = [
-            Staging::new(device, w, h, 16),
-            Staging::new(device, w, h, 16),
-        ];
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("Renderer::gbuffer"),
         });
