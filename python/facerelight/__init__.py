@@ -17,10 +17,12 @@ _prepare()
 from .camera import Camera  # noqa: E402
 from .errors import (  # noqa: E402
     AdapterError,
+    ArgumentTypeError,
     AssetError,
     DeviceError,
     FaceRelightError,
     InputError,
+    RendererBusyError,
 )
 from .lights import MAX_LIGHTS, Light, Material, load_lights  # noqa: E402
 from .mesh import Mesh  # noqa: E402
@@ -30,6 +32,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AdapterError",
+    "ArgumentTypeError",
     "AssetError",
     "Camera",
     "DeviceError",
@@ -41,5 +44,6 @@ __all__ = [
     "Material",
     "Mesh",
     "Renderer",
+    "RendererBusyError",
     "load_lights",
 ]

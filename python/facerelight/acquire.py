@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
+from ._checks import check_image_arg, check_optional, check_path_or, type_error
 from .asset import RelightableFace
 from .camera import Camera
 from .errors import InputError
@@ -40,7 +41,7 @@ from .landmarks import Landmarks
 from .lights import Material
 from .mesh import Mesh
 from .probe import ProbeWarning, analyse_probe, probe_figure
-from .render import Renderer
+from .render import Renderer, check_frame_size
 from .shininess import estimate_shininess
 from .skin import auto_skin_mask
 
@@ -177,6 +178,32 @@ def _highlight_lat_lon(
     return math.degrees(math.asin(-h[1])), math.degrees(math.atan2(h[0], -h[2]))
 
 
+def _check_args(
+    mesh: Any,
+    photo: Any,
+    camera: Any,
+    probe: Any,
+    mask: Any,
+    landmarks: Any,
+    options: Any,
+    progress: Any,
+    renderer: Any,
+) -> None:
+    """acquire()'s arguments are of the types it takes (see _checks)."""
+    check_path_or(mesh, "mesh", Mesh)
+    check_path_or(camera, "camera", Camera)
+    check_image_arg(photo, "photo")
+    check_image_arg(probe, "probe")
+    if mask is not None:
+        check_image_arg(mask, "mask")
+    if landmarks is not None:
+        check_path_or(landmarks, "landmarks", Landmarks)
+    check_optional(options, "options", AcquireOptions, "an AcquireOptions or None")
+    if progress is not None and not callable(progress):
+        raise type_error("progress", "a callable (stage, seconds, note) or None", progress)
+    check_optional(renderer, "renderer", Renderer, "a facerelight.Renderer or None")
+
+
 def acquire(
     mesh: Mesh | str | os.PathLike[str],
     photo: Any,
@@ -193,7 +220,12 @@ def acquire(
 
     ``fallback_flash_rgb`` is the flash colour to use when the probe shows no
     halo around its highlight (see :func:`~facerelight.probe.analyse_probe`).
+
+    The G-buffer is drawn at the camera's image size, which the GPU bounds
+    (see :func:`~facerelight.render.check_frame_size`): a size over its
+    limits is refused before any work.
     """
+    _check_args(mesh, photo, camera, probe, mask, landmarks, options, progress, renderer)
     opts = options or AcquireOptions()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -207,6 +239,7 @@ def acquire(
             progress(stage, timings[stage], note)
 
     cam = camera if isinstance(camera, Camera) else Camera.load(camera)
+    check_frame_size(cam.size, "camera image_size", "gbuffer")
     face_mesh = mesh if isinstance(mesh, Mesh) else Mesh.load(mesh)
     img = _load_photo(photo, cam)
     probe_img = (

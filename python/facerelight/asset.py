@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._checks import check_optional, check_path
 from .camera import Camera
 from .errors import AssetError, InputError
 from .imageio import read_linear, write_exr
@@ -101,6 +102,8 @@ class RelightableFace:
         only with ``overwrite``, and stays whole until the new one is complete;
         anything else there is never touched (an OutputError).
         """
+        path = check_path(path, "path")
+        check_optional(figures, "figures", dict, "a dict of name: image, or None")
 
         def fill(tmp: Path) -> None:
             self.mesh.save_obj(tmp / MESH)
@@ -126,6 +129,7 @@ class RelightableFace:
         naming the file and the JSON path of the bad value."""
         from ._schemas import ParamsFile, read_json, validate
 
+        path = check_path(path, "path")
         root = Path(path)
         if not root.is_dir():
             raise AssetError(f"asset: {root} is not a folder (expected a relightable-face asset)")

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._checks import check_path
 from .errors import InputError
 
 __all__ = ["Camera"]
@@ -106,6 +107,7 @@ class Camera:
         anything else wrong an InputError naming the file and the bad key."""
         from ._schemas import read_json
 
+        path = check_path(path, "path")
         p, d = read_json(path, "camera")
         return cls.from_dict(d, f"camera: {p}")
 

@@ -155,7 +155,9 @@ def cmd_render(args: argparse.Namespace) -> int:
     from .imageio import WRITERS, write_exr, write_image
     from .lights import load_lights
     from .outputs import CLI_HINT, OutputError, check_file
+    from .presets import preset as get_preset
     from .relight import relight
+    from .render import check_frame_size
 
     # Every output is checked before any work, and before any is written.
     inputs = (args.asset, args.lights, args.camera)
@@ -165,6 +167,9 @@ def cmd_render(args: argparse.Namespace) -> int:
         check_file(args.exr, "--exr", suffixes=[".exr"], **ow)
         if Path(args.exr).absolute() == Path(args.output).absolute():
             raise OutputError(f"--exr: {args.exr} is also the -o output; give two names")
+    if args.size:  # within the GPU's limits, before any work
+        target = get_preset(args.preset).target if args.preset else args.target
+        check_frame_size(args.size, "--size", target)
     t = time.perf_counter()
     face = RelightableFace.load(args.asset)
     lights, ambient = load_lights(args.lights)
@@ -257,6 +262,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import bench, frontal_camera, load_for_bench, ring_of_lights
     from .data import sample_face_obj
+    from .render import check_frame_size
+
+    if args.size:  # within the GPU's limits, before any work
+        check_frame_size(args.size, "--size", args.target)
 
     if args.asset and args.mesh:
         raise FaceRelightError("bench: give an ASSET or --mesh, not both")

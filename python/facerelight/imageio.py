@@ -19,6 +19,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
+from ._checks import check_path  # noqa: E402
 from ._imagecheck import (  # noqa: E402
     DEFAULT_MAX_PIXELS,
     MAX_PIXELS_ENV,
@@ -120,6 +121,7 @@ def read_linear(
     megapixels) is refused before it is decoded; so is a truncated or corrupt
     file. Both raise :class:`InputError` naming ``what`` and the path.
     """
+    path = check_path(path, "path")
     p, info = _checked(path, what, max_pixels)
     if info.format == "EXR":
         out = _read_exr_core(p, what)
@@ -170,6 +172,7 @@ def read_mask(
 
     The file is checked as :func:`read_linear` checks it.
     """
+    path = check_path(path, "path")
     p, info = _checked(path, what, max_pixels)
     img = _decode(p, info, what)
     if img.ndim == 3:
@@ -189,6 +192,7 @@ def _as_rgb(image: NDArray[np.floating], what: str) -> NDArray[np.float32]:
 
 
 def _write_with_core(path: str | os.PathLike[str], image: NDArray[np.floating], fmt: str) -> None:
+    path = check_path(path, "path")
     from . import _core
 
     # The core writes a temporary file beside the target and renames it.
@@ -223,6 +227,7 @@ JPEG_QUALITY = 95
 def write_jpeg(path: str | os.PathLike[str], image: NDArray[np.floating]) -> None:
     """Write a linear RGB float image as an 8-bit sRGB JPEG (quality 95; alpha
     dropped), atomically as :func:`write_png`."""
+    path = check_path(path, "path")
     from .colorspace import linear_to_srgb
 
     rgb = _as_rgb(image, "image")[:, :, :3]
@@ -241,7 +246,7 @@ WRITERS = {".png": write_png, ".jpg": write_jpeg, ".jpeg": write_jpeg, ".exr": w
 def write_image(path: str | os.PathLike[str], image: NDArray[np.floating]) -> None:
     """Write ``image`` in the format its extension names (:data:`WRITERS`); any
     other extension is refused with the list of those written."""
-    p = Path(path)
+    p = check_path(path, "path")
     writer = WRITERS.get(p.suffix.lower())
     if writer is None:
         found = f"the extension {p.suffix!r}" if p.suffix else "no extension"

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ._checks import check_path
 from .errors import InputError
 
 __all__ = ["Landmarks"]
@@ -36,6 +37,7 @@ class Landmarks:
         and the JSON path of the bad value."""
         from ._schemas import read_ljson
 
+        path = check_path(path, "path")
         p, pts, labels = read_ljson(path)
         points = np.array([[np.nan] * 3 if q is None else q for q in pts], dtype=np.float64)
         if len(points) == 0:

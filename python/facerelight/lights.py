@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._checks import check_flag, check_number, check_path
 from .errors import InputError
 
 __all__ = ["Light", "Material", "load_lights", "lights_array", "MAX_LIGHTS"]
@@ -59,6 +60,9 @@ class Light:
     attenuation_distance: float = 0.0
 
     def __post_init__(self) -> None:
+        for name in ("power", "attenuation_distance"):
+            check_number(getattr(self, name), f"light.{name}")
+        check_flag(self.casts_shadow, "light.casts_shadow")
         if self.position is None and self.direction is None:
             raise InputError("light: needs a position (point light) or a direction")
         if self.position is not None:
@@ -130,6 +134,7 @@ class Material:
     shininess: float = 1.0
 
     def __post_init__(self) -> None:
+        check_number(self.shininess, "material.shininess")
         for name in ("ambient", "diffuse", "specular"):
             object.__setattr__(self, name, _vec3(getattr(self, name), f"material.{name}", True))
         if not np.isfinite(self.shininess) or self.shininess < 0:
@@ -178,6 +183,7 @@ def load_lights(path: str | os.PathLike[str]) -> tuple[list[Light], Any]:
     the file and the JSON path of the bad value."""
     from ._schemas import LightsFile, read_json, validate
 
+    path = check_path(path, "path")
     p, doc = read_json(path, "lights")
     s = validate(LightsFile, doc, f"lights: {p}")
     if len(s.lights) > MAX_LIGHTS:

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._checks import check_path
 from ._paths import require_file
 from .errors import InputError
 
@@ -205,7 +206,7 @@ class Mesh:
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Mesh:
         """Loads OBJ (in Rust) or any format trimesh reads (PLY, STL, OFF, GLB...)."""
-        p = require_file(path, "mesh")
+        p = require_file(check_path(path, "path"), "mesh")
         if p.suffix.lower() == ".obj":
             from . import _core
 

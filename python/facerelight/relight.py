@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._checks import check_flag, check_instance, check_lights, check_optional, check_size
 from .asset import RelightableFace
 from .camera import Camera
 from .lights import Light
@@ -84,6 +85,14 @@ def relight(
     size and caster, PCF and mesh resolution instead. `shading` (``auto``, ``forward``,
     ``deferred``) schedules per-pixel lighting; ``auto`` lets the frame
     planner pick the cheaper."""
+    check_instance(face, "face", RelightableFace)
+    lights = check_lights(lights)
+    check_optional(camera, "camera", Camera, "a facerelight.Camera or None")
+    size = None if size is None else check_size(size, "size")
+    check_optional(renderer, "renderer", Renderer, "a facerelight.Renderer or None")
+    check_optional(preset, "preset", str, '"fast", "balanced", "accurate" or None')
+    for name, flag in {"shadows": shadows, "eyes": eyes}.items():
+        check_flag(flag, name)
     if preset is not None:
         from .presets import preset as get_preset
 
@@ -106,27 +115,32 @@ def relight(
     )
     r = renderer or Renderer(size=cam.size, target=target)
     lights = in_face_units(face, lights)
-    if getattr(face, "_detail_renderer", None) is not r:
-        face._detail_handle = r.upload_detail(face.detail)  # type: ignore[attr-defined]
-        face._detail_renderer = r  # type: ignore[attr-defined]
-        if face.eyes:
-            centres, forward = eye_centres(face)
-            r.set_eyes(centres, forward)
-        else:
-            r.set_eyes(np.zeros((0, 3)), (0.0, 0.0, 1.0))
-    out = r.render(
-        face.mesh,
-        cam,
-        lights,
-        face.material,
-        ambient=amb,
-        detail=face._detail_handle,  # type: ignore[attr-defined]
-        doubling_passes=doubling_passes,
-        shadows=shadows,
-        pcf_radius=pcf_radius,
-        eyes=eyes and bool(face.eyes),
-        lighting=lighting,
-        shading=shading,
-    )
+    # The renderer's eyes are this face's for the frame, even when other
+    # threads relight other faces on the same renderer.
+    with r._lock:
+        if getattr(face, "_detail_renderer", None) is not r or r._eyes_of is not face:
+            if getattr(face, "_detail_renderer", None) is not r:
+                face._detail_handle = r.upload_detail(face.detail)  # type: ignore[attr-defined]
+                face._detail_renderer = r  # type: ignore[attr-defined]
+            if face.eyes:
+                centres, forward = eye_centres(face)
+                r.set_eyes(centres, forward)
+            else:
+                r.set_eyes(np.zeros((0, 3)), (0.0, 0.0, 1.0))
+            r._eyes_of = face
+        out = r.render(
+            face.mesh,
+            cam,
+            lights,
+            face.material,
+            ambient=amb,
+            detail=face._detail_handle,  # type: ignore[attr-defined]
+            doubling_passes=doubling_passes,
+            shadows=shadows,
+            pcf_radius=pcf_radius,
+            eyes=eyes and bool(face.eyes),
+            lighting=lighting,
+            shading=shading,
+        )
     assert out is not None
     return out

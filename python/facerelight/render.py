@@ -19,13 +19,26 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
+from ._checks import (
+    check_choice,
+    check_flag,
+    check_instance,
+    check_int,
+    check_lights,
+    check_number,
+    check_optional,
+    check_size,
+    check_vector,
+    type_error,
+)
 from .camera import Camera
-from .errors import InputError
+from .errors import InputError, RendererBusyError
 from .lights import MAX_LIGHTS, Light, Material, lights_array
 from .mesh import Mesh
 
 __all__ = [
     "Renderer",
+    "check_frame_size",
     "GBuffer",
     "gpu",
     "TARGETS",
@@ -57,6 +70,8 @@ _gpu_lock = threading.Lock()
 
 def gpu(adapter: str | None = None) -> Any:
     """The process-wide GPU device for `adapter` (None: from FACERELIGHT_ADAPTER)."""
+    if adapter is not None and not isinstance(adapter, str):
+        raise type_error("adapter", '"auto", "hardware", "software" or None', adapter)
     key = adapter or ""
     with _gpu_lock:
         if key not in _gpus:
@@ -82,13 +97,17 @@ class GBuffer:
     NO_TRIANGLE = 0xFFFFFFFF
 
 
-def _size(size: Any) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in size)
-    except (TypeError, ValueError) as e:
-        raise InputError(f"size: expected (width, height), got {size!r}") from e
-    if w <= 0 or h <= 0:
-        raise InputError(f"size: width and height must be positive, got {w}x{h}")
+def check_frame_size(
+    size: Any, arg: str = "size", target: str = "rgba8", adapter: str | None = None
+) -> tuple[int, int]:
+    """Refuses, naming `arg`, a (width, height) this GPU cannot draw: a
+    side over its largest texture (``max_texture_dimension_2d``) or a
+    readback buffer over its largest buffer (``max_buffer_size``, 256 MiB
+    on most devices). `target` is a :data:`TARGETS` entry, or ``"gbuffer"``
+    for :meth:`Renderer.gbuffer` at that size. Nothing is drawn."""
+    w, h = check_size(size, arg)
+    check_choice(target, "target", (*TARGETS, "gbuffer"))
+    gpu(adapter).check_size(arg, w, h, target)
     return w, h
 
 
@@ -143,6 +162,24 @@ class Renderer:
     m / 2^k (2^k the smallest power of two at or above the largest
     multiplier) stored as its square root, so the steps, 2 sqrt(m 2^k) / 255,
     are finest on dim multipliers; a software rasterizer samples it faster.
+
+    `size` is bounded by the GPU: each side by its largest texture, and the
+    frame's readback by its largest buffer (256 MiB on most devices: 8192²
+    on ``rgba8``, 5792² on ``rgba16f``); a size over either is refused at
+    once with an :class:`InputError` naming ``size`` and the limit (see
+    :func:`check_frame_size`).
+
+    Threads: one renderer may be shared by several threads. Every call
+    into the GPU (:meth:`render`, :meth:`plan`, :meth:`upload`,
+    :meth:`upload_detail`, :meth:`set_eyes`, :meth:`gbuffer` and each
+    frame of :meth:`stream`) holds the renderer's lock, so frames from
+    several threads are drawn one after another, each exactly as if it
+    were drawn alone; the GIL is released while a frame draws.
+    :attr:`last_plan` is the plan of the last frame of any thread. A
+    :meth:`stream` may run while other threads call :meth:`render`, but a
+    renderer runs one stream at a time: a second one is refused with
+    :class:`~facerelight.errors.RendererBusyError`. For frames truly in
+    parallel, make one renderer per thread (they share the GPU device).
     """
 
     def __init__(
@@ -154,32 +191,30 @@ class Renderer:
         shadow_caster_error: float = 1.0,
         detail_format: str = "rgba16f",
     ) -> None:
-        if target not in TARGETS:
-            raise InputError(f"target: expected one of {TARGETS}, got {target!r}")
-        if detail_format not in DETAIL_FORMATS:
-            raise InputError(
-                f"detail_format: expected one of {DETAIL_FORMATS}, got {detail_format!r}"
-            )
-        if isinstance(shadow_caster_error, bool) or not isinstance(
-            shadow_caster_error, (int, float)
-        ):
-            raise InputError(
-                f"shadow_caster_error: expected a number of texels, got {shadow_caster_error!r}"
-            )
-        self._size = _size(size)
+        self._size = check_size(size, "size")
+        check_choice(target, "target", TARGETS)
+        check_choice(detail_format, "detail_format", DETAIL_FORMATS)
+        map_size = check_int(shadow_map_size, "shadow_map_size")
+        caster_error = check_number(shadow_caster_error, "shadow_caster_error")
         self._gpu = gpu(adapter)
         self._inner = _core.Renderer(
             self._gpu,
             self._size[0],
             self._size[1],
             target,
-            int(shadow_map_size),
-            float(shadow_caster_error),
+            map_size,
+            caster_error,
             detail_format,
         )
         self.last_plan: dict[str, Any] | None = None
         self._meshes: weakref.WeakKeyDictionary[Mesh, Any] = weakref.WeakKeyDictionary()
         self.target = target
+        # Held around every call into the core (see the class docstring);
+        # reentrant, so relight() can hold it across set_eyes and render.
+        self._lock = threading.RLock()
+        self._streaming = False
+        # The face whose eyes set_eyes last placed (see relight.relight).
+        self._eyes_of: Any = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -188,7 +223,8 @@ class Renderer:
     @property
     def detail_format(self) -> str:
         """How this renderer stores detail textures (:data:`DETAIL_FORMATS`)."""
-        return str(self._inner.detail_format)
+        with self._lock:
+            return str(self._inner.detail_format)
 
     @property
     def adapter(self) -> dict[str, str]:
@@ -197,18 +233,24 @@ class Renderer:
 
     def upload(self, mesh: Mesh) -> Any:
         """Uploads `mesh` once; later renders of the same object reuse it."""
-        if not isinstance(mesh, Mesh):
-            raise InputError(f"mesh: expected a facerelight.Mesh, got {type(mesh).__name__}")
-        handle = self._meshes.get(mesh)
-        if handle is None:
-            handle = self._inner.upload_mesh(mesh.positions, mesh.normals, mesh.uvs, mesh.indices)
-            self._meshes[mesh] = handle
-        return handle
+        check_instance(mesh, "mesh", Mesh)
+        with self._lock:
+            handle = self._meshes.get(mesh)
+            if handle is None:
+                handle = self._inner.upload_mesh(
+                    mesh.positions, mesh.normals, mesh.uvs, mesh.indices
+                )
+                self._meshes[mesh] = handle
+            return handle
 
     def upload_detail(self, texture: ArrayLike) -> DetailHandle:
         """Uploads a detail texture (H, W, 3) of linear RGB multipliers, stored
         as this renderer's ``detail_format``."""
-        return DetailHandle(self._inner.upload_detail(check_detail(texture)))
+        if not isinstance(texture, np.ndarray):
+            check_vector(texture, "detail")
+        detail = check_detail(texture)
+        with self._lock:
+            return DetailHandle(self._inner.upload_detail(detail))
 
     def set_eyes(
         self,
@@ -218,11 +260,17 @@ class Renderer:
     ) -> None:
         """Eye highlights (section 5): a specular hemisphere of `radius` per
         centre (world), facing `forward`. An empty list removes them."""
-        c = np.asarray(centres, dtype=np.float32).reshape(-1, 3)
-        f = np.asarray(forward, dtype=np.float64)
+        c = check_vector(centres, "centres").astype(np.float32)
+        if c.size % 3:
+            raise InputError(f"centres: expected (N, 3) points, got shape {c.shape}")
+        c = c.reshape(-1, 3)
+        f = check_vector(forward, "forward")
         if f.shape != (3,) or not np.all(np.isfinite(f)) or not np.any(f):
             raise InputError(f"forward: expected a non-zero 3-vector, got {forward!r}")
-        self._inner.set_eyes(np.ascontiguousarray(c), [float(v) for v in f], float(radius))
+        r = check_number(radius, "radius")
+        with self._lock:
+            self._inner.set_eyes(np.ascontiguousarray(c), [float(v) for v in f], r)
+            self._eyes_of = None
 
     def _args(
         self,
@@ -236,29 +284,32 @@ class Renderer:
         pcf_radius: int,
         shading: str = "auto",
     ) -> tuple[Any, ...]:
-        lights = list(lights)
+        check_instance(mesh, "mesh", Mesh)
+        lights = check_lights(lights)
+        check_optional(material, "material", Material, "a facerelight.Material or None")
         if len(lights) > MAX_LIGHTS:
             raise InputError(f"lights: at most {MAX_LIGHTS} lights, got {len(lights)}")
         if doubling_passes is not None:
-            n = int(doubling_passes)
-            if n < 0 or n > MAX_DOUBLING_PASSES or n != doubling_passes:
+            n = check_int(doubling_passes, "doubling_passes")
+            if n < 0 or n > MAX_DOUBLING_PASSES:
                 raise InputError(
                     f"doubling_passes: expected an integer in [0, {MAX_DOUBLING_PASSES}], "
                     f"got {doubling_passes!r}"
                 )
-        if lighting not in LIGHTING:
-            raise InputError(f"lighting: expected one of {LIGHTING}, got {lighting!r}")
-        if shading not in SHADING:
-            raise InputError(f"shading: expected one of {SHADING}, got {shading!r}")
-        if int(pcf_radius) != pcf_radius or not 0 <= pcf_radius <= 4:
+        check_choice(lighting, "lighting", LIGHTING)
+        check_choice(shading, "shading", SHADING)
+        pcf = check_int(pcf_radius, "pcf_radius")
+        if not 0 <= pcf <= 4:
             raise InputError(f"pcf_radius: expected an integer in [0, 4], got {pcf_radius!r}")
-        amb = np.asarray(ambient, dtype=np.float32)
+        amb = check_vector(ambient, "ambient").astype(np.float32)
         if amb.shape != (3,) or not np.all(np.isfinite(amb)) or np.any(amb < 0):
             raise InputError(f"ambient: expected 3 finite values >= 0, got {ambient!r}")
         handle = None
         if isinstance(detail, DetailHandle):
             handle = detail._inner
         elif detail is not None:
+            if not isinstance(detail, np.ndarray):
+                check_vector(detail, "detail")
             handle = self._inner.upload_detail(check_detail(detail))
         return (
             self.upload(mesh),
@@ -302,6 +353,7 @@ class Renderer:
         defers it where that is cheaper. :attr:`last_plan` tells which passes
         ran and why.
         """
+        check_flag(readback, "readback")
         return self._draw(
             mesh=mesh,
             camera=camera,
@@ -343,38 +395,48 @@ class Renderer:
     ) -> NDArray[Any] | None:
         """One frame; `readback` is ``"now"`` (read it), ``"none"`` (wait
         for it) or ``"queue"`` (copy it for ``_inner.read_back``, no wait)."""
-        if not isinstance(camera, Camera):
-            raise InputError(f"camera: expected a facerelight.Camera, got {type(camera).__name__}")
-        if dtype not in READBACK_DTYPES:
-            raise InputError(f"dtype: expected one of {READBACK_DTYPES}, got {dtype!r}")
+        check_instance(camera, "camera", Camera)
+        check_choice(dtype, "dtype", READBACK_DTYPES)
+        flags = {"shadows": shadows, "eyes": eyes, "force_all_passes": force_all_passes}
+        for name, value in {**flags, "cull": cull}.items():
+            check_flag(value, name)
         if camera.size != self._size:
             camera = camera.resized(*self._size)
-        gm, handle, la, amb, mat = self._args(
-            mesh, lights, material, ambient, detail, doubling_passes, lighting, pcf_radius, shading
-        )
-        out, plan = self._inner.render(
-            gm,
-            handle,
-            camera.K,
-            camera.R,
-            camera.t,
-            la,
-            amb,
-            mat,
-            doubling_passes,
-            lighting,
-            bool(shadows),
-            int(pcf_radius),
-            bool(eyes),
-            bool(force_all_passes),
-            readback == "now",
-            bool(cull),
-            shading,
-            dtype == "native",
-            readback == "queue",
-        )
-        self.last_plan = dict(plan)
-        return None if out is None else self._image(out)
+        with self._lock:
+            gm, handle, la, amb, mat = self._args(
+                mesh,
+                lights,
+                material,
+                ambient,
+                detail,
+                doubling_passes,
+                lighting,
+                pcf_radius,
+                shading,
+            )
+            out, plan = self._inner.render(
+                gm,
+                handle,
+                camera.K,
+                camera.R,
+                camera.t,
+                la,
+                amb,
+                mat,
+                doubling_passes,
+                lighting,
+                bool(shadows),
+                int(pcf_radius),
+                bool(eyes),
+                bool(force_all_passes),
+                readback == "now",
+                bool(cull),
+                shading,
+                dtype == "native",
+                readback == "queue",
+            )
+            self.last_plan = dict(plan)
+            return None if out is None else self._image(out)
 
     @staticmethod
     def _image(out: Any) -> NDArray[Any]:
@@ -398,16 +460,26 @@ class Renderer:
         allowed. Frames are drawn as they are pulled: a frame's arguments are
         read once the previous frame's image is asked for.
         """
-        if dtype not in READBACK_DTYPES:
-            raise InputError(f"dtype: expected one of {READBACK_DTYPES}, got {dtype!r}")
+        check_choice(dtype, "dtype", READBACK_DTYPES)
+        if isinstance(frames, (str, bytes, Mapping)) or not isinstance(frames, Iterable):
+            raise type_error("frames", "an iterable of dicts of render() arguments", frames)
         params = inspect.signature(self.render).parameters
         names = set(params) - {"readback", "dtype"}
         defaults = {
             n: p.default for n, p in params.items() if n in names and p.default is not p.empty
         }
         pending = 0
+        with self._lock:
+            if self._streaming:
+                raise RendererBusyError(
+                    "stream: this renderer is already running a stream (in this thread or "
+                    "another); finish or close that one first, or make one Renderer per stream"
+                )
+            self._streaming = True
         try:
             for i, frame in enumerate(frames):
+                if not isinstance(frame, Mapping):
+                    raise type_error(f"frames[{i}]", "a dict of render() arguments", frame)
                 kw = {**common, **frame}
                 unknown = set(kw) - names
                 if unknown:
@@ -423,13 +495,22 @@ class Renderer:
                 pending += 1
                 if pending == 2:
                     pending -= 1
-                    yield self._image(self._inner.read_back(dtype == "native"))
+                    yield self._read_back(dtype)
             while pending:
                 pending -= 1
-                yield self._image(self._inner.read_back(dtype == "native"))
+                yield self._read_back(dtype)
         finally:
             # Stopped early (or failed): later renders start with an empty queue.
-            self._inner.drop_queued_readbacks()
+            with self._lock:
+                self._inner.drop_queued_readbacks()
+                self._streaming = False
+
+    def _read_back(self, dtype: str) -> NDArray[Any]:
+        """The oldest frame a stream queued (renders of other threads take
+        their own frame, the newest, and leave the stream's queued)."""
+        with self._lock:
+            out = self._inner.read_back(dtype == "native")
+        return self._image(out)
 
     def plan(
         self,
@@ -452,11 +533,25 @@ class Renderer:
         ((light, layer, redrawn) triples), ``eyes``, ``passes`` ((name, runs,
         reason) triples) and ``explain`` (the same as text).
         """
-        gm, handle, la, amb, mat = self._args(
-            mesh, lights, material, ambient, detail, doubling_passes, lighting, pcf_radius, shading
-        )
-        return dict(
-            self._inner.plan(
+        for name, value in {
+            "shadows": shadows,
+            "eyes": eyes,
+            "force_all_passes": force_all_passes,
+        }.items():
+            check_flag(value, name)
+        with self._lock:
+            gm, handle, la, amb, mat = self._args(
+                mesh,
+                lights,
+                material,
+                ambient,
+                detail,
+                doubling_passes,
+                lighting,
+                pcf_radius,
+                shading,
+            )
+            plan = self._inner.plan(
                 gm,
                 handle,
                 la,
@@ -470,22 +565,23 @@ class Renderer:
                 bool(force_all_passes),
                 shading,
             )
-        )
+        return dict(plan)
 
     def gbuffer(self, mesh: Mesh, camera: Camera) -> GBuffer:
         """The G-buffer of `mesh` in `camera`'s pose, at the camera's image size."""
-        if not isinstance(mesh, Mesh):
-            raise InputError(f"mesh: expected a facerelight.Mesh, got {type(mesh).__name__}")
-        d = self._inner.gbuffer(
-            mesh.positions,
-            mesh.normals,
-            mesh.indices,
-            camera.K,
-            camera.R,
-            camera.t,
-            camera.width,
-            camera.height,
-        )
+        check_instance(mesh, "mesh", Mesh)
+        check_instance(camera, "camera", Camera)
+        with self._lock:
+            d = self._inner.gbuffer(
+                mesh.positions,
+                mesh.normals,
+                mesh.indices,
+                camera.K,
+                camera.R,
+                camera.t,
+                camera.width,
+                camera.height,
+            )
         return GBuffer(
             normal=d["normal"],
             position=d["position"],

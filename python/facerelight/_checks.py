@@ -1,0 +1,175 @@
+"""Type checks at the public entry points.
+
+A wrong type (None, a number or bytes for a path, a string for a material,
+a list of something other than lights) is refused where the user passed it,
+with an :class:`~facerelight.errors.ArgumentTypeError` that names the
+argument, instead of a TypeError or AttributeError from deep inside.
+"""
+
+from __future__ import annotations
+
+import numbers
+import os
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from .errors import ArgumentTypeError, InputError
+
+__all__ = [
+    "describe",
+    "type_error",
+    "check_path",
+    "check_instance",
+    "check_optional",
+    "check_path_or",
+    "check_image_arg",
+    "check_lights",
+    "check_size",
+    "check_flag",
+    "check_choice",
+    "check_int",
+    "check_number",
+    "check_vector",
+]
+
+T = TypeVar("T")
+
+_REPR_CHARS = 40
+
+
+def describe(value: Any) -> str:
+    """What was given, for messages: the type and a short repr."""
+    if value is None:
+        return "None"
+    if value is ...:
+        return "Ellipsis"
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape} and dtype {value.dtype}"
+    text = repr(value)
+    if len(text) > _REPR_CHARS:
+        text = text[: _REPR_CHARS - 3] + "..."
+    return f"{type(value).__name__} {text}"
+
+
+def type_error(arg: str, expected: str, value: Any) -> ArgumentTypeError:
+    return ArgumentTypeError(f"{arg}: expected {expected}, got {describe(value)}")
+
+
+def check_path(value: Any, arg: str) -> Path:
+    """``value`` as a Path when it is a str or an ``os.PathLike`` of str."""
+    if isinstance(value, str):
+        if not value:
+            raise InputError(f"{arg}: expected a path, got an empty string")
+        return Path(value)
+    if isinstance(value, os.PathLike):
+        fs = os.fspath(value)
+        if isinstance(fs, str):
+            return Path(fs)
+    raise type_error(arg, "a path (str or os.PathLike)", value)
+
+
+def check_instance(value: Any, arg: str, cls: type[T], expected: str | None = None) -> T:
+    if not isinstance(value, cls):
+        raise type_error(arg, expected or f"a {cls.__module__.split('.')[0]}.{cls.__name__}", value)
+    return value
+
+
+def check_optional(value: Any, arg: str, cls: type[T], expected: str | None = None) -> T | None:
+    return None if value is None else check_instance(value, arg, cls, expected)
+
+
+def check_path_or(value: Any, arg: str, cls: type[T]) -> T | Path:
+    """An instance of ``cls`` as it is, or a path to load it from."""
+    if isinstance(value, cls):
+        return value
+    try:
+        return check_path(value, arg)
+    except ArgumentTypeError:
+        raise type_error(arg, f"a facerelight.{cls.__name__} or a path to one", value) from None
+
+
+def check_image_arg(value: Any, arg: str) -> Path | Any:
+    """A path to an image, or an image as an array of real numbers."""
+    if isinstance(value, (str, os.PathLike)):
+        return check_path(value, arg)
+    if isinstance(value, np.ndarray) and value.dtype.kind in "fiub":
+        return value
+    if isinstance(value, (list, tuple)):
+        return value
+    raise type_error(arg, "a path to an image or an array of pixels", value)
+
+
+def check_lights(value: Any, arg: str = "lights") -> list[Any]:
+    """A list (or any iterable but a string or a mapping) of Light objects."""
+    from .lights import Light
+
+    if isinstance(value, Light):
+        raise type_error(arg, "a list of facerelight.Light (wrap one light in a list)", value)
+    if value is None or isinstance(value, (str, bytes, dict)) or not hasattr(value, "__iter__"):
+        raise type_error(arg, "a list of facerelight.Light", value)
+    lights = list(value)
+    for i, light in enumerate(lights):
+        if not isinstance(light, Light):
+            raise type_error(f"{arg}[{i}]", "a facerelight.Light", light)
+    return lights
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (numbers.Integral, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def check_size(value: Any, arg: str = "size") -> tuple[int, int]:
+    """(width, height): two positive integers (no floats, no booleans)."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+        raise type_error(arg, "(width, height), two integers", value)
+    if not all(_is_int(v) for v in value):
+        raise type_error(arg, "(width, height) as integers (no floats or booleans)", value)
+    w, h = int(value[0]), int(value[1])
+    if w <= 0 or h <= 0:
+        raise InputError(f"{arg}: width and height must be positive, got {w}x{h}")
+    return w, h
+
+
+def check_flag(value: Any, arg: str) -> bool:
+    """True or False (0 and 1 pass too); a string such as "no" is refused
+    rather than taken as true."""
+    if isinstance(value, (bool, np.bool_)) or (_is_int(value) and value in (0, 1)):
+        return bool(value)
+    raise type_error(arg, "True or False", value)
+
+
+def check_choice(value: Any, arg: str, choices: tuple[str, ...]) -> str:
+    """One of the strings ``choices``: another type is an ArgumentTypeError,
+    another string an InputError."""
+    if not isinstance(value, str):
+        raise type_error(arg, f"one of {choices}", value)
+    if value not in choices:
+        raise InputError(f"{arg}: expected one of {choices}, got {value!r}")
+    return value
+
+
+def check_int(value: Any, arg: str) -> int:
+    """An integer (a float or a boolean is refused)."""
+    if not _is_int(value):
+        raise type_error(arg, "an integer", value)
+    return int(value)
+
+
+def check_number(value: Any, arg: str) -> float:
+    """A real number (a boolean or a string is refused)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Real, np.number)):
+        raise type_error(arg, "a number", value)
+    return float(value)
+
+
+def check_vector(value: Any, arg: str) -> Any:
+    """Something numpy reads as real numbers: a list, a tuple or an array."""
+    if value is None or isinstance(value, (str, bytes, dict)):
+        raise type_error(arg, "numbers (a list, a tuple or an array)", value)
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise type_error(arg, "numbers (a list, a tuple or an array)", value) from None
+    return a
