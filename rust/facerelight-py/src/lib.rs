@@ -400,6 +400,18 @@ impl GpuMesh {
     fn caster_error(&self) -> f32 {
         self.inner.caster.error
     }
+
+    /// The shadow caster's triangles, (T, 3) uint32 indices into the mesh's
+    /// positions (the caster keeps the mesh's vertices).
+    #[getter]
+    fn caster_indices<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<u32>>> {
+        let indices = &self.inner.caster.indices;
+        Ok(
+            Array2::from_shape_vec((indices.len() / 3, 3), indices.clone())
+                .map_err(|e| input("caster_indices", e.to_string()))?
+                .into_pyarray(py),
+        )
+    }
 }
 
 #[pyclass(module = "facerelight._core", frozen)]

@@ -30,6 +30,9 @@ pub struct ShadowCaster {
     pub(crate) index_count: u32,
     /// Triangles drawn into each shadow map.
     pub triangles: usize,
+    /// The caster's triangles (indices into the mesh's positions), kept so
+    /// that its departure from the mesh can be measured.
+    pub indices: Vec<u32>,
     /// meshoptimizer's estimate of the caster's largest departure from the
     /// mesh, in the mesh's units (0 when it is the mesh itself).
     pub error: f32,
@@ -102,6 +105,7 @@ pub(crate) fn build(
         index_buf,
         index_count,
         triangles: kept.len() / 3,
+        indices: kept,
         error,
     })
 }
