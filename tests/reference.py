@@ -1,6 +1,7 @@
 """Independent numpy references for the renderer tests: a ray caster that
 finds, for every pixel centre, the triangle point it sees, the Phong
-equation of section 4 evaluated there, and shadow rays towards a light."""
+equation of section 4 evaluated there (with the point lights' inverse-square
+fall-off), and shadow rays towards a light."""
 
 from __future__ import annotations
 
@@ -8,6 +9,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from facerelight import Camera, Light, Material, Mesh
+
+# The renderer's convention: a light within this cosine of the surface's
+# plane (n.l <= 1e-4, 0.006 degrees from grazing) adds nothing.
+GRAZING_COSINE = 1e-4
 
 
 def pixel_rays(camera: Camera) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -65,7 +70,13 @@ def raycast(mesh: Mesh, camera: Camera) -> dict[str, NDArray]:
     assert mesh.normals is not None
     N = mesh.normals.astype(np.float64)
     normal = np.einsum("hwk,hwkc->hwc", bary, N[idx])
-    out = {"hit": hit, "triangle": tri_id, "position": position, "normal": normal}
+    out = {
+        "hit": hit,
+        "triangle": tri_id,
+        "barycentric": bary,
+        "position": position,
+        "normal": normal,
+    }
     if mesh.uvs is not None:
         out["uv"] = np.einsum("hwk,hwkc->hwc", bary, mesh.uvs.astype(np.float64)[idx])
     return out
@@ -79,9 +90,12 @@ def phong(
     material: Material,
     ambient: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> NDArray[np.float64]:
-    """I = A_l A_m + sum over lights of A_l A_m + D_l D_m (l.n) + S_l S_m (r.v)^s.
+    """I = A_l A_m + sum over lights of A_l A_m + f (D_l D_m (l.n) + S_l S_m (r.v)^s).
 
-    Zero-length normals (pixels that hit nothing) give the ambient term only.
+    f is the fall-off (d0 / d)^2 of a point light with an attenuation distance
+    d0 > 0 at distance d, else 1. A light adds its diffuse and specular terms
+    only where n.l > GRAZING_COSINE. Zero-length normals (pixels that hit
+    nothing) give the ambient term only.
     """
     with np.errstate(divide="ignore", invalid="ignore"):
         n = np.nan_to_num(normal / np.linalg.norm(normal, axis=-1, keepdims=True))
@@ -93,20 +107,25 @@ def phong(
     )
     out = np.broadcast_to(np.asarray(ambient) * am, position.shape).copy()
     for light in lights:
+        falloff: NDArray[np.float64] | float = 1.0
         if light.position is not None:
             l_vec = np.asarray(light.position) - position
         else:
             l_vec = np.broadcast_to(np.asarray(light.direction, dtype=np.float64), position.shape)
+        distance = np.linalg.norm(l_vec, axis=-1, keepdims=True)
         with np.errstate(divide="ignore", invalid="ignore"):
-            l_vec = np.nan_to_num(l_vec / np.linalg.norm(l_vec, axis=-1, keepdims=True))
+            l_vec = np.nan_to_num(l_vec / distance)
+            if light.position is not None and light.attenuation_distance > 0.0:
+                # At d = 0 the light is on the point: l = 0, nothing is added.
+                falloff = np.where(distance > 0, (light.attenuation_distance / distance) ** 2, 0.0)
         ndl = np.sum(n * l_vec, axis=-1, keepdims=True)
         r = 2 * ndl * n - l_vec
         rdv = np.clip(np.sum(r * v, axis=-1, keepdims=True), 0.0, None)
         spec = np.where(rdv > 0, rdv, 0.0) ** material.shininess if material.shininess > 0 else 1.0
-        lit = ndl > 0
+        lit = ndl > GRAZING_COSINE
         i = light.intensity
         out += np.asarray(light.ambient) * am
-        out += np.where(lit, i * dm * ndl + i * sm * spec, 0.0)
+        out += np.where(lit, falloff * (i * dm * ndl + i * sm * spec), 0.0)
     return out
 
 

@@ -3,6 +3,8 @@ numpy ray caster, the detail texture, doubling-pass precision, G-buffer."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -49,6 +51,59 @@ def test_sphere_matches_numpy_phong(sphere_setup):
     # 36k-triangle sphere: errors well under one 8-bit step.
     assert np.median(err) < 1e-3
     assert np.percentile(err, 99.5) < 4e-3
+
+
+# A point light 420 mm from the sphere's centre, holding its intensity at
+# 400 mm: over the visible side the fall-off (d0 / d)^2 runs from 0.93 to 1.16.
+FALLOFF_LIGHT = fr.Light(
+    position=(150.0, 100.0, 380.0), color=(0.9, 0.85, 0.8), attenuation_distance=400.0
+)
+
+
+def test_point_light_falls_off_as_the_inverse_square(sphere_setup):
+    """The fall-off that acquisition and relighting turn on by default, on
+    the GPU against the reference; without it the reference misses by far."""
+    mesh, cam, lights, material = sphere_setup
+    lit = [FALLOFF_LIGHT, lights[1]]
+    r = fr.Renderer(size=cam.size, target="rgba16f")
+    img = r.render(mesh, cam, lit, material, ambient=(0.05, 0.04, 0.03))
+    ref = raycast(mesh, cam)
+    inside = _interior(ref["hit"])
+    expected = phong(ref["position"], ref["normal"], cam.centre, lit, material, (0.05, 0.04, 0.03))
+    err = np.abs(img[..., :3][inside] - expected[inside])
+    # Measured: median 1.2e-4, 99.5th percentile 4.8e-4.
+    assert np.median(err) < 3e-4
+    assert np.percentile(err, 99.5) < 1.5e-3
+    # The case exercises the fall-off: with none, or with 1 / d instead of
+    # 1 / d^2, the reference is far off the render.
+    pos, nrm = ref["position"], ref["normal"]
+    constant = dataclasses.replace(FALLOFF_LIGHT, attenuation_distance=0.0)
+    bare = phong(pos, nrm, cam.centre, [constant], material)
+    others = expected - phong(pos, nrm, cam.centre, [FALLOFF_LIGHT], material)
+    d = np.linalg.norm(np.asarray(FALLOFF_LIGHT.position) - pos, axis=-1, keepdims=True)
+    for wrong in (others + bare, others + bare * (400.0 / d)):
+        assert np.percentile(np.abs(img[..., :3][inside] - wrong[inside]), 75) > 0.01
+
+
+def test_phong_flash_matches_the_reference_with_its_falloff():
+    """fit.phong_flash, the model the fit and the detail texture use, is the
+    reference's Phong equation for the skin material, fall-off included."""
+    from facerelight.fit import phong_flash
+
+    rng = np.random.default_rng(5)
+    n = rng.normal(size=(2000, 3))
+    p = rng.uniform(-80.0, 80.0, size=(2000, 3))
+    eye, flash = np.array([20.0, -10.0, 600.0]), np.array([-150.0, 90.0, 500.0])
+    rgb, ambient, skin = (1.0, 0.9, 0.8), (0.05, 0.06, 0.07), (0.6, 0.45, 0.35)
+    material = fr.Material.skin(skin, specular_intensity=0.3, shininess=7.0)
+    for d0 in (0.0, 250.0, 900.0):
+        light = fr.Light(position=tuple(flash), color=rgb, attenuation_distance=d0)
+        want = phong(p, n, eye, [light], material, ambient)
+        got = phong_flash(n, p, eye, flash, rgb, ambient, skin, 0.3, 7.0, d0)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    # The distances vary enough that a missing or wrong fall-off shows.
+    d = np.linalg.norm(flash - p, axis=1)
+    assert (250.0 / d).max() ** 2 / (250.0 / d).min() ** 2 > 2.0
 
 
 def test_sample_face_matches_numpy_phong(face, photo_camera, float_renderer):
