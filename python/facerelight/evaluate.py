@@ -26,8 +26,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from .colorspace import linear_to_srgb
 from .errors import InputError
+from .lights import Light
 
-__all__ = ["compare", "evaluate_images", "ssim_map"]
+__all__ = ["compare", "evaluate_images", "lambertian_baseline", "ssim_map"]
 
 SSIM_SIGMA = 1.5
 SSIM_WINDOW = 11
@@ -36,6 +37,8 @@ SSIM_K2 = 0.03
 DYNAMIC_RANGE = 1.0  # sRGB-encoded values span [0, 1]
 # CIE D65 white, CIE 1931 2-degree observer: the white point of sRGB.
 D65_XY = np.array([0.3127, 0.3290])
+# The Lambertian quotient's flash shading is floored at this (grazing pixels).
+_LAMBERT_FLOOR = 1e-3
 
 
 def _image(value: ArrayLike, what: str) -> NDArray[np.float32]:
@@ -132,3 +135,70 @@ def evaluate_images(
     skin = _mask(skin_mask, shape, "skin_mask")
     face = _mask(face_mask, shape, "face_mask")
     return {"skin": compare(p, r, skin), "face": compare(p, r, face)}
+
+
+def _lambert(
+    normal: NDArray[np.float64], position: NDArray[np.float64], light: Light, d0: float
+) -> NDArray[np.float64]:
+    """Lambert shading intensity * max(n.l, 0), times (d0 / d)^2 for a point light."""
+    if light.position is not None:
+        to_light = np.asarray(light.position, dtype=np.float64) - position
+        d2 = np.maximum(np.sum(to_light * to_light, axis=-1, keepdims=True), 1e-12)
+        l_dir = to_light / np.sqrt(d2)
+        scale = d0 * d0 / d2
+    else:
+        d = np.asarray(light.direction, dtype=np.float64)
+        l_dir = np.broadcast_to(d / np.linalg.norm(d), position.shape)
+        scale = np.ones(position.shape[:-1] + (1,))
+    cos = np.maximum(np.sum(normal * l_dir, axis=-1, keepdims=True), 0.0)
+    return np.asarray(light.intensity * cos * scale, dtype=np.float64)
+
+
+def lambertian_baseline(
+    photo: ArrayLike,
+    normal: ArrayLike,
+    position: ArrayLike,
+    coverage: ArrayLike,
+    flash: Light,
+    lights: list[Light],
+    attenuation_distance: float | None = None,
+) -> NDArray[np.float32]:
+    """The quotient-image baseline a relighting method has to beat: the flash
+    photo times the ratio of Lambert shadings, under `lights` over under
+    `flash`, per pixel of `coverage` (0 elsewhere).
+
+    ``normal`` and ``position`` (H, W, 3) are the true world normals and points
+    (a :class:`~facerelight.render.GBuffer`'s). Point lights, the flash
+    included, fall off as (d0 / d)^2, d0 = `attenuation_distance` or, by
+    default, the flash's mean distance to the covered points: in the flash
+    units of :func:`facerelight.relight.relight`. Directional lights do not
+    fall off. No shadows, highlights or ambient: a matte surface under the
+    true lights. Where the flash grazes the surface its shading is floored at
+    1e-3 of its largest over `coverage`.
+    """
+    p = _image(photo, "photo").astype(np.float64)
+    n = np.asarray(normal, dtype=np.float64)
+    x = np.asarray(position, dtype=np.float64)
+    if n.shape != p.shape or x.shape != p.shape:
+        raise InputError(
+            f"normal, position: expected the photo's shape {p.shape}, got {n.shape}, {x.shape}"
+        )
+    cov = _mask(coverage, (p.shape[0], p.shape[1]), "coverage")
+    if flash.position is None:
+        raise InputError("flash: expected a point light (with a position)")
+    if attenuation_distance is None:
+        to_flash = np.asarray(flash.position, dtype=np.float64) - x[cov]
+        d0 = float(np.linalg.norm(to_flash, axis=-1).mean())
+    else:
+        d0 = float(attenuation_distance)
+    if not (math.isfinite(d0) and d0 > 0.0):
+        raise InputError(f"attenuation_distance: expected a finite value > 0, got {d0}")
+    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    n = np.where(length > 0, n / np.where(length > 0, length, 1.0), 0.0)
+    under_flash = _lambert(n, x, flash, d0)
+    floor = _LAMBERT_FLOOR * under_flash[cov].max(axis=0)
+    relit = np.zeros_like(p)
+    for light in lights:
+        relit += _lambert(n, x, light, d0)
+    out = p * relit / np.maximum(under_flash, floor)
+    return np.where(cov[..., None], out, 0.0).astype(np.float32)
