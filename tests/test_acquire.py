@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
 
+import cv2
 import numpy as np
 import pytest
 
@@ -13,8 +15,8 @@ import facerelight as fr
 from facerelight.acquire import AcquireOptions, acquire
 from facerelight.asset import RelightableFace
 from facerelight.data import sample_capture_dir, sample_face_dir
-from facerelight.evaluate import evaluate_images
-from facerelight.imageio import read_linear, read_mask
+from facerelight.evaluate import compare, evaluate_images, lambertian_baseline
+from facerelight.imageio import read_linear, read_mask, write_png
 from facerelight.lights import load_lights
 from facerelight.relight import flash_light, relight
 
@@ -79,23 +81,84 @@ def test_asset_round_trip_and_flash_rerender(acquisition, tmp_path):
     img = relight(face, [flash_light(face)])
     skin = read_mask(CAP / "skin_mask.png")
     s = evaluate_images(img[..., :3], acquisition.photo, skin, img[..., 3] > 0.5)
-    # Measured 33.3 dB with the Phong-referenced detail texture.
-    assert s["skin"]["psnr"] > 32.0
+    # The detail texture is the photo over phong_flash, so this checks the
+    # GPU's Phong (fall-off, flash position and colour, ambient) and the
+    # detail's uv lookup against that numpy model; measured 53.56 dB.
+    assert s["skin"]["psnr"] >= 53.0
 
 
-# The issue's targets: 3 dB above the Lambertian quotient-image baseline
-# (26.5 / 29.5 / 25.4 dB, true lights and normals, no shadows or highlights).
-TARGET_SKIN_PSNR_DB = {"side30": 29.5, "below20": 32.5, "two_lights": 28.4}
+VALIDATION_SETS = ("below20", "side30", "two_lights")
+# The issue's target: this far above the Lambertian quotient-image baseline.
+ABOVE_BASELINE_DB = 3.0
 
 
-@pytest.mark.parametrize("name", sorted(TARGET_SKIN_PSNR_DB))
-def test_relit_against_validation_photos(acquisition, name):
+@pytest.fixture(scope="module")
+def true_gbuffer():
+    """The scan's G-buffer in the photo's pose: the true normals and points."""
+    cam = fr.Camera.load(CAP / "camera.json")
+    return fr.Renderer(size=cam.size).gbuffer(fr.Mesh.load(FACE / "james.obj"), cam)
+
+
+def _true_flash() -> fr.Light:
+    flash = json.loads((CAP / "truth.json").read_text())["flash"]
+    return fr.Light(position=flash["position"], color=flash["color"], power=flash["power"])
+
+
+def _baseline_psnr(acquisition, gbuffer, name: str) -> float:
+    lights, _ = load_lights(CAP / "lights" / f"{name}.json")
+    img = lambertian_baseline(
+        acquisition.photo, gbuffer.normal, gbuffer.position, gbuffer.coverage, _true_flash(), lights
+    )
+    ref = read_linear(CAP / f"{name}.png")
+    skin = read_mask(CAP / "skin_mask.png")
+    return evaluate_images(img, ref, skin, gbuffer.coverage)["skin"]["psnr"]
+
+
+@pytest.mark.parametrize("name", VALIDATION_SETS)
+def test_relit_against_validation_photos(acquisition, true_gbuffer, name):
+    """3 dB above the flash photo times the Lambert shading ratio under the
+    true lights and normals (measured: baselines 29.58 / 26.21 / 25.49 dB,
+    relit 33.93 / 30.71 / 30.27 dB for below20 / side30 / two_lights)."""
     lights, ambient = load_lights(CAP / "lights" / f"{name}.json")
     img = relight(acquisition.face, lights, ambient=ambient)
     ref = read_linear(CAP / f"{name}.png")
     skin = read_mask(CAP / "skin_mask.png")
     s = evaluate_images(img[..., :3], ref, skin, img[..., 3] > 0.5)
-    assert s["skin"]["psnr"] >= TARGET_SKIN_PSNR_DB[name]
+    baseline = _baseline_psnr(acquisition, true_gbuffer, name)
+    assert 24.0 < baseline < 31.0
+    assert s["skin"]["psnr"] >= baseline + ABOVE_BASELINE_DB
+
+
+def test_lambertian_baseline_is_exact_on_a_lambertian_sphere():
+    """On a matte sphere without ambient the quotient image is the truth:
+    the flash render times the shading ratio is the render under the new
+    lights (point lights with their 1 / d^2 fall-off, a directional one)."""
+    from reference import phong, raycast, uv_sphere
+
+    sphere = uv_sphere(50.0, (0.0, 0.0, 0.0), rings=48, segments=96)
+    cam = fr.Camera.look_at(eye=(0, 0, 400), target=(0, 0, 0), fov_y_deg=20, size=(64, 64))
+    ref = raycast(sphere, cam)
+    matte = fr.Material(ambient=(0, 0, 0), diffuse=(0.7, 0.5, 0.4), specular=(0, 0, 0))
+    d0 = 400.0
+    flash = fr.Light(position=(10.0, 20.0, 400.0), color=(1.0, 0.95, 0.9))
+    new = [
+        fr.Light(position=(300.0, -50.0, 200.0), color=(0.9, 0.9, 1.0), power=0.7),
+        fr.Light(direction=(-1.0, 1.0, 1.0), color=(1.0, 0.8, 0.6), power=0.2),
+    ]
+
+    def shade(lights):
+        # The reference's fall-off, at the same d0 for every point light.
+        lights = [dataclasses.replace(x, attenuation_distance=d0 * x.is_point) for x in lights]
+        return phong(ref["position"], ref["normal"], cam.centre, lights, matte)
+
+    photo, want = shade([flash]), shade(new)
+    got = lambertian_baseline(photo, ref["normal"], ref["position"], ref["hit"], flash, new, d0)
+    lit = ref["hit"] & (photo.min(axis=-1) > 1e-2)
+    assert lit.sum() > 1000
+    np.testing.assert_allclose(got[lit], want[lit], rtol=1e-5, atol=1e-6)
+    assert not got[~ref["hit"]].any()
+    with pytest.raises(fr.InputError, match="normal"):
+        lambertian_baseline(photo, ref["normal"][:10], ref["position"], ref["hit"], flash, new)
 
 
 def test_flash_rerender_on_unclipped_skin(acquisition):
@@ -105,7 +168,29 @@ def test_flash_rerender_on_unclipped_skin(acquisition):
     img = relight(face, [flash_light(face)])
     skin = read_mask(CAP / "skin_mask.png") & (acquisition.photo.max(axis=2) < 0.98)
     s = evaluate_images(img[..., :3], acquisition.photo, skin, img[..., 3] > 0.5)
-    assert s["skin"]["psnr"] >= 35.0
+    # Measured 68.65 dB (the clipped pixels' filled detail costs the rest).
+    assert s["skin"]["psnr"] >= 68.0
+
+
+def test_flash_rerender_predicts_held_back_pixels(acquisition):
+    """What the flash re-render does not get by construction: every other
+    pixel of the photo (a one-pixel checkerboard) is held back, marked as
+    clipped, so the fit never sees it and its detail is filled from its
+    neighbours; re-rendered under the flash, the asset predicts those pixels
+    from the ones it kept. Measured 36.0 dB on the held-back skin (69.7 dB on
+    the kept half, which the detail texture holds by construction)."""
+    photo = acquisition.photo
+    yy, xx = np.mgrid[0 : photo.shape[0], 0 : photo.shape[1]]
+    held = (yy + xx) % 2 == 1
+    a = _acquire(photo=np.where(held[..., None], np.float32(1.0), photo))
+    img = relight(a.face, [flash_light(a.face)])
+    clean = read_mask(CAP / "skin_mask.png") & (photo.max(axis=2) < 0.98)
+    face = img[..., 3] > 0.5
+    predicted = evaluate_images(img[..., :3], photo, clean & held, face)["skin"]
+    kept = evaluate_images(img[..., :3], photo, clean & ~held, face)["skin"]
+    assert predicted["pixels"] > 20000
+    assert predicted["psnr"] >= 35.5
+    assert kept["psnr"] >= 69.0
 
 
 def test_hole_fill_stays_within_its_surroundings():
@@ -121,10 +206,56 @@ def test_hole_fill_stays_within_its_surroundings():
     assert out[holes].min() >= img[~holes].min() and out[holes].max() <= img[~holes].max()
 
 
-def test_both_detail_references_run():
+def _unfilled(a, reference):
+    """Covered pixels where the detail is photo / reference as it stands:
+    not clipped in the photo (filled), not at the clip of the multipliers."""
+    d = a.face.detail
+    return (
+        a.coverage
+        & (a.photo.max(axis=2) < 0.98)
+        & (reference.min(axis=2) > 1e-3)
+        & (d.max(axis=2) < d[a.coverage].max())
+    )
+
+
+def test_both_detail_references_are_photo_over_their_reference(acquisition):
+    """The detail texture is the photo over the reference each option names:
+    the reflectance-map render ("map", the paper's) or the fitted Phong
+    render ("phong", phong_flash with the fitted parameters)."""
+    from facerelight.fit import phong_flash
+
     a = _acquire(options=AcquireOptions(detail_reference="map", map_res_deg=2.0))
-    assert np.isfinite(a.face.detail).all()
-    assert a.face.map_res_deg == 2.0
+    assert a.face.map_res_deg == 2.0 and a.report["detail_reference"] == "map"
+    ok = _unfilled(a, a.shaded)
+    assert ok.sum() > 0.9 * (a.skin_mask & (a.photo.max(axis=2) < 0.98)).sum()
+    np.testing.assert_allclose(
+        a.face.detail[ok], (a.photo / np.maximum(a.shaded, 1e-4))[ok], rtol=1e-5
+    )
+
+    b = acquisition
+    m, g = b.face.material, fr.Renderer(size=b.face.camera.size).gbuffer(b.face.mesh, b.face.camera)
+    phong = np.zeros_like(b.photo)
+    phong[g.coverage] = phong_flash(
+        g.normal[g.coverage],
+        g.position[g.coverage],
+        b.face.camera.centre,
+        b.face.flash_position,
+        b.face.flash_rgb,
+        b.face.ambient_rgb,
+        m.diffuse,
+        m.specular[0],
+        m.shininess,
+        b.face.attenuation_distance,
+    )
+    ok = _unfilled(b, phong) & g.coverage
+    assert b.report["detail_reference"] == "phong"
+    assert ok.sum() > 0.9 * (b.skin_mask & (b.photo.max(axis=2) < 0.98)).sum()
+    np.testing.assert_allclose(
+        b.face.detail[ok], (b.photo / np.maximum(phong, 1e-4))[ok], rtol=1e-4
+    )
+    # The two references are different images.
+    both = ok & _unfilled(a, a.shaded) & b.skin_mask
+    assert np.median(np.abs(a.shaded[both] - phong[both]) / phong[both]) > 0.01
 
 
 def test_automatic_skin_mask():
@@ -136,8 +267,6 @@ def test_automatic_skin_mask():
 
 
 def test_bad_inputs_name_the_input(tmp_path):
-    from facerelight.imageio import write_png
-
     with pytest.raises(fr.InputError, match="photo"):
         _acquire(photo=np.zeros((100, 100, 3), np.float32))
     white = np.ones((512, 512), bool)
@@ -156,10 +285,10 @@ def test_bad_inputs_name_the_input(tmp_path):
     cam = json.loads((CAP / "camera.json").read_text())
     cam["t"][0] = float("nan")
     bad = tmp_path / "cam.json"
-    bad.write_text(json.dumps(cam).replace("NaN", "NaN"))
+    bad.write_text(json.dumps(cam))
+    assert "NaN" in bad.read_text()
     with pytest.raises(fr.InputError, match="camera"):
         _acquire(camera=bad)
-    write_png(tmp_path / "x.png", np.zeros((8, 8, 3), np.float32))
 
 
 def test_cli_leaves_nothing_on_failure(tmp_path, capsys):
@@ -237,9 +366,19 @@ def test_cli_acquire_render_evaluate(tmp_path, capsys):
     assert read_linear(png).shape == (256, 256, 3)
     assert read_linear(tmp_path / "side30.exr").shape == (256, 256, 3)
     capsys.readouterr()
-    assert main(["evaluate", str(png), str(png)]) == 0
+    photo, mask = CAP / "side30.png", CAP / "skin_mask.png"
+    small = tmp_path / "side30_photo.png"
+    write_png(small, cv2.resize(read_linear(photo), (256, 256), interpolation=cv2.INTER_AREA))
+    small_mask = tmp_path / "skin256.png"
+    skin256 = cv2.resize(read_mask(mask).astype(np.uint8), (256, 256)) > 0
+    write_png(small_mask, np.repeat(skin256[..., None], 3, axis=2).astype(np.float32))
+    assert main(["evaluate", str(png), str(small), "--mask", str(small_mask)]) == 0
     scores = json.loads(capsys.readouterr().out)
-    assert scores["image"]["ssim"] == pytest.approx(1.0)
+    want = compare(read_linear(png), read_linear(small), read_mask(small_mask))
+    assert scores["skin"] == pytest.approx(want)
+    assert scores["image"] == pytest.approx(compare(read_linear(png), read_linear(small)))
+    # The relit render is near the photo, not equal to it.
+    assert 25.0 < scores["skin"]["psnr"] < 40.0
 
 
 def test_corrupt_assets_are_refused(acquisition, tmp_path):
@@ -298,22 +437,53 @@ def test_cli_calibrate_from_point_pairs(tmp_path, capsys):
     assert not (tmp_path / "x.json").exists()
 
 
-@pytest.mark.parametrize("name", ["fast", "balanced", "accurate"])
-def test_presets_render_the_face(acquisition, name):
+# The presets as the README's table gives them: renderer, relight and
+# acquisition settings.
+DOCUMENTED_PRESETS = {
+    "fast": ({"shadow_map_size": 1024}, {"pcf_radius": 0}, {"map_res_deg": 5.0, "max_iter": 50}),
+    "balanced": (
+        {"shadow_map_size": 2048},
+        {"pcf_radius": 1},
+        {"map_res_deg": 5.0, "max_iter": 50},
+    ),
+    "accurate": (
+        {"shadow_map_size": 2048},
+        {"pcf_radius": 1},
+        {"map_res_deg": 2.0, "max_iter": 200},
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(DOCUMENTED_PRESETS))
+def test_presets_acquire_and_render_the_face(name):
+    """Each preset's acquisition runs with its knobs, and relight(preset=)
+    without a renderer draws what the documented settings draw."""
     from facerelight.presets import preset
 
-    p = preset(name)
+    renderer_kw, relight_kw, acquire_kw = DOCUMENTED_PRESETS[name]
+    a = _acquire(options=preset(name).acquire_options())
+    assert a.report["map_res_deg"] == acquire_kw["map_res_deg"]
+    assert a.report["fit"]["iterations"] <= acquire_kw["max_iter"]
     lights, ambient = load_lights(CAP / "lights" / "side30.json")
-    r = fr.Renderer(size=(256, 256), **p.renderer_kwargs())
-    img = relight(
-        acquisition.face, lights, ambient=ambient, renderer=r, preset=name, size=(256, 256)
+    size = (256, 256)
+    img = relight(a.face, lights, ambient=ambient, preset=name, size=size)
+    r = fr.Renderer(size=size, target="rgba16f", **renderer_kw)
+    want = relight(
+        a.face, lights, ambient=ambient, renderer=r, size=size, shadows=True, **relight_kw
     )
-    assert np.isfinite(img).all() and (img[..., 3] > 0.5).sum() > 5000
+    np.testing.assert_array_equal(img, want)
     ran = {n for n, runs, _ in r.last_plan["passes"] if runs}
-    assert ("shadow 0" in ran) == p.shadows
-    assert r.target == p.target
-    a = preset(name).acquire_options()
-    assert a.map_res_deg == p.map_res_deg
+    assert "shadow 0" in ran
+    # A different PCF radius or map size would draw another picture.
+    other = relight(
+        a.face,
+        lights,
+        ambient=ambient,
+        renderer=fr.Renderer(size=size, target="rgba16f", shadow_map_size=512),
+        size=size,
+        pcf_radius=1 - relight_kw["pcf_radius"],
+    )
+    assert np.abs(other - img).max() > 0.01
     with pytest.raises(ValueError, match="preset"):
         preset("slowest")
 
