@@ -3,7 +3,9 @@
 Prints JSON: the flash direction and hue against the capture's ground
 truth, each stage's seconds (median of --runs), the asset rendered back
 under its own flash and under the three validation lights (skin PSNR /
-SSIM / CIEDE2000), and with --starts N the spread of the fitted
+SSIM / CIEDE2000, each with the Lambertian quotient baseline it is held to:
+the flash photo times the Lambert shading ratio under the true lights and
+the scan's G-buffer normals), and with --starts N the spread of the fitted
 parameters over N random starts (section 4.2's robustness study).
 
     python benches/acquisition.py --runs 3 --starts 200
@@ -18,15 +20,16 @@ import statistics
 
 import numpy as np
 
+from facerelight import Light, Renderer
 from facerelight.acquire import acquire_sample
 from facerelight.data import sample_capture_dir
-from facerelight.evaluate import evaluate_images
+from facerelight.evaluate import evaluate_images, lambertian_baseline
 from facerelight.imageio import read_linear, read_mask
 from facerelight.lights import load_lights
 from facerelight.relight import flash_light, relight
 
 CAP = sample_capture_dir()
-LAMBERTIAN_BASELINE_DB = {"side30": 26.5, "below20": 29.5, "two_lights": 25.4}
+VALIDATION_SETS = ("side30", "below20", "two_lights")
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -49,12 +52,18 @@ def run(args: argparse.Namespace) -> dict:
     scores["flash_unclipped"] = evaluate_images(
         img[..., :3], a.photo, unclipped, img[..., 3] > 0.5
     )["skin"]
-    for name in LAMBERTIAN_BASELINE_DB:
+    # The baseline: true flash, true lights, the scan's normals in the photo's pose.
+    g = Renderer(size=a.face.camera.size).gbuffer(a.face.mesh, a.face.camera)
+    f = truth["flash"]
+    flash = Light(position=f["position"], color=f["color"], power=f["power"])
+    for name in VALIDATION_SETS:
         lights, ambient = load_lights(CAP / "lights" / f"{name}.json")
         img = relight(a.face, lights, ambient=ambient)
         ref = read_linear(CAP / f"{name}.png")
         s = evaluate_images(img[..., :3], ref, skin, img[..., 3] > 0.5)["skin"]
-        s["above_baseline_db"] = s["psnr"] - LAMBERTIAN_BASELINE_DB[name]
+        base = lambertian_baseline(a.photo, g.normal, g.position, g.coverage, flash, lights)
+        s["lambertian_baseline_psnr"] = evaluate_images(base, ref, skin, g.coverage)["skin"]["psnr"]
+        s["above_baseline_db"] = s["psnr"] - s["lambertian_baseline_psnr"]
         scores[name] = s
     out = {
         "flash_direction_error_deg": angle,
