@@ -182,25 +182,57 @@ def test_doubling_restores_range_and_halves_precision(face, photo_camera, render
         # Every value is a multiple of the 8-bit step times 2^n ...
         steps = got * 255.0 / 2**n
         assert np.abs(steps - np.round(steps)).max() < 1e-3
-        # ... and lies within half such a step of the exact image.
-        assert np.abs(got - ref).max() <= 2**n / 255.0 / 2 + 2e-3
+        # ... and lies within half such a step of the exact image (known to
+        # one half-float spacing), which truncation would not ...
+        step = 2**n / 255.0
+        bound = step / 2 + np.spacing(ref.astype(np.float16)).astype(np.float64) + 1e-7
+        err = np.abs(got - ref)
+        assert np.all(err <= bound), (n, float((err - bound).max()))
+        assert np.any(np.abs(np.floor(ref / step + 1e-6) * step - ref) > bound)
+        # ... and reaches nearly half a step at every n (measured 0.51 to 0.56).
+        assert err.max() >= 0.45 * step, (n, float(err.max() / step))
         rms.append(float(np.sqrt(np.mean((got - ref) ** 2))))
     bits_lost = np.log2(np.array(rms[1:]) / rms[0])
     # The paper: "each of these doubling passes divides the colour precision by two".
     np.testing.assert_allclose(bits_lost, [1, 2, 3], atol=0.35)
 
 
-def test_overexposure_clamps_once_at_the_end(face, photo_camera, float_renderer):
-    """A light of intensity 3 with n = 2: values above 1 clamp only after the passes."""
+def test_overexposure_clamps_once_at_the_end(face, photo_camera, renderer, float_renderer):
+    """A light of intensity 3 with n = 2 over a detail texture of 0.5 (left
+    half) and 1 (right): the float target keeps values above 1; the 8-bit one
+    clamps the product shade x detail once, at the end, so skin lit to 1.5
+    under a multiplier of 0.5 reads 0.75, not min(1.5, 1) x 0.5 = 0.5."""
     lights = [fr.Light(position=(-24.1, 49.3, 2478.4), power=3.0)]
-    material = fr.Material.skin((0.3, 0.3, 0.3), 0.0, 1.0)
-    once = float_renderer.render(face, photo_camera, lights, material, doubling_passes=2)
+    material = fr.Material.skin((0.5, 0.5, 0.5), 0.0, 1.0)
+    detail = np.ones((64, 64, 3), np.float32)
+    detail[:, :32] = 0.5
+    left = np.zeros((64, 64, 3), np.float32)
+    left[:, :32] = 1.0
+    kw = dict(doubling_passes=2, detail=detail)
+    once = float_renderer.render(face, photo_camera, lights, material, **kw)
+    clamped = renderer.render(face, photo_camera, lights, material, **kw)
     lights1 = [fr.Light(position=(-24.1, 49.3, 2478.4), power=1.0)]
     base = float_renderer.render(face, photo_camera, lights1, material, doubling_passes=0)
+    half = float_renderer.render(face, photo_camera, lights1, material, detail=left)[..., 0]
     covered = base[..., 3] > 0.5
-    np.testing.assert_allclose(
-        once[..., :3][covered], 3 * base[..., :3][covered], rtol=3e-3, atol=2e-3
-    )
+    shade = 3 * base[..., :3]
+    # Away from the texture's seam between 0.5 and 1.
+    dimmed = covered & (half > 0.999 * base[..., 0])
+    full = covered & (half < 1e-3)
+    np.testing.assert_allclose(once[dimmed][:, :3], 0.5 * shade[dimmed], rtol=3e-3, atol=2e-3)
+    np.testing.assert_allclose(once[full][:, :3], shade[full], rtol=3e-3, atol=2e-3)
+    assert (shade[full] > 1.05).mean() > 0.3 and (shade[dimmed] > 1.05).mean() > 0.3
+    want = np.minimum(once[..., :3], 1.0)
+    step = 4 / 255.0
+    err = np.abs(clamped[..., :3] - want)[covered]
+    bound = step / 2 + np.spacing(want[covered].astype(np.float16)).astype(np.float64) + 1e-7
+    assert np.all(err <= bound)
+    # Clamping before the multiplier would be off by at least 0.1 - a step
+    # where shade > 1.2.
+    early = np.minimum(shade, 1.0) * np.where(dimmed[..., None], 0.5, 1.0)
+    over = dimmed[..., None] & (shade > 1.2)
+    assert over.sum() > 1000
+    assert np.abs(clamped[..., :3] - early)[over].min() > 0.1 - step
 
 
 def test_gbuffer_reprojects_onto_pixel_centres(face, photo_camera, renderer):

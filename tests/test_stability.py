@@ -378,19 +378,32 @@ def test_doubling_passes_cost_one_bit_each() -> None:
             got, exact, used = _doubling_pair(n, power, scale)
             assert used == n
             err = np.abs(got - exact)
+            bound = half_step_bound(exact, step)
+            assert np.all(err <= bound), f"n = {n}: {float((err - bound).max())} over the bound"
+            # Truncating instead of rounding would not pass.
+            truncated = np.floor(exact / step + 1e-6) * step
+            assert np.any(np.abs(truncated - exact) > bound), n
             worst = max(worst, float(err.max()))
             # Below the final clamp every value is a whole number of steps.
             below = got < 1.0
             steps = got[below] / step
             assert np.abs(steps - np.round(steps)).max() < 1e-3
-        assert worst <= 0.5 * step + HALF_TOLERANCE, f"n = {n}: max error {worst}"
         max_err.append(worst)
-    print("doubling passes n, max |8-bit - float|, bound 2^n/255/2:")
+    print("doubling passes n, max |8-bit - float|, half a step 2^n/255/2:")
     for n, e in enumerate(max_err):
-        print(f"  n={n}: {e:.5f}  (bound {0.5 * 2**n * ONE_CODE:.5f})")
-    # Each pass loses a bit: from n = 3 on, the error is at least half its bound.
-    for n in range(3, MAX_DOUBLING_PASSES + 1):
-        assert max_err[n] >= 0.25 * 2**n * ONE_CODE, (n, max_err[n])
+        print(f"  n={n}: {e:.5f}  (half a step {0.5 * 2**n * ONE_CODE:.5f})")
+    # Each pass loses a bit: at every n the error reaches nearly half a step
+    # of 2^n / 255 (measured 0.4995 to 0.60 of a step), so it grows as 2^n.
+    for n in range(MAX_DOUBLING_PASSES + 1):
+        assert max_err[n] >= 0.45 * 2**n * ONE_CODE, (n, max_err[n])
+
+
+def half_step_bound(exact: NDArray[np.floating], step: float) -> NDArray[np.float64]:
+    """Half a step of the 8-bit image, plus the float image's own rounding: one
+    half-float spacing at its value (lavapipe's half-float writes are within
+    a spacing, not always half of one)."""
+    e = np.asarray(exact, dtype=np.float64)
+    return 0.5 * step + np.spacing(np.abs(e).astype(np.float16)).astype(np.float64) + 1e-7
 
 
 @pytest.mark.parametrize("k", [0, 3, 8])
@@ -398,7 +411,7 @@ def test_planned_passes_keep_the_same_bound(k: int) -> None:
     """With the passes left to the planner, detail multipliers of 2^k still fit."""
     got, exact, used = _doubling_pair(None, 1.0, 2.0**k / _DETAIL_TOP)
     assert used <= MAX_DOUBLING_PASSES
-    assert float(np.abs(got - exact).max()) <= 0.5 * 2.0**used * ONE_CODE + HALF_TOLERANCE
+    assert np.all(np.abs(got - exact) <= half_step_bound(exact, 2.0**used * ONE_CODE))
 
 
 # --- The detail texture where the shaded face goes to 0 (footnote 1) ---------------------------
