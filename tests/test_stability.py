@@ -39,6 +39,7 @@ from facerelight.shininess import (
     inflection_residual,
     shininess_from_zeta,
 )
+from reference import phong, raycast
 
 CAP = sample_capture_dir()
 FACE = sample_face_dir()
@@ -48,6 +49,7 @@ SIZE = (64, 64)
 ONE_CODE = 1.0 / 255.0
 # Half floats carry 11 significant bits: values up to about 2 are within this.
 HALF_TOLERANCE = 2e-3
+_HALF_MAX = float(np.finfo(np.float16).max)
 
 
 def _tolerance(target: str) -> float:
@@ -214,6 +216,17 @@ def _light_cases() -> dict[str, list[fr.Light]]:
     }
     every = [light for lights in cases.values() for light in lights]
     cases["eight_at_once"] = every[: fr.MAX_LIGHTS]
+    # Lit, and at the edges: 1.15 degrees above grazing (n.l = 0.02, light
+    # of 10 so that it shows), directional and from a distant point light;
+    # a near point light whose fall-off (d0 / d)^2 runs from 1.8 to 0.35
+    # over the square, with its highlight on it.
+    cases["near_grazing_lit"] = [fr.Light(direction=(1.0, 0.0, 0.02), power=10.0)]
+    cases["near_grazing_point_lit"] = [
+        fr.Light(position=(1e4, 0.0, 200.0), power=10.0, attenuation_distance=1e4)
+    ]
+    cases["near_point_falloff"] = [
+        fr.Light(position=(80.0, 40.0, 200.0), attenuation_distance=200.0)
+    ]
     return cases
 
 
@@ -245,17 +258,49 @@ def test_behind_reflection_case_has_negative_r_dot_v() -> None:
     assert l_dir[2] > 0.0  # but the light is above the surface: n.l > 0
 
 
+@functools.cache
+def _quad_rays() -> dict[str, NDArray]:
+    return raycast(_quad(), _quad_camera())
+
+
+def _reference_render(lights: list[fr.Light], material: fr.Material, lighting: str) -> NDArray:
+    """The numpy reference of a render of the square: Phong per pixel centre,
+    or per vertex interpolated over the triangles (Gouraud)."""
+    ref, eye = _quad_rays(), _quad_camera().centre
+    if lighting == "pixel":
+        return phong(ref["position"], ref["normal"], eye, lights, material, _SCENE_AMBIENT)
+    mesh = _quad()
+    at_vertices = phong(
+        mesh.positions.astype(np.float64),
+        np.asarray(mesh.normals, dtype=np.float64),
+        eye,
+        lights,
+        material,
+        _SCENE_AMBIENT,
+    )
+    corners = mesh.indices.astype(np.int64)[np.maximum(ref["triangle"], 0)]
+    return np.einsum("hwk,hwkc->hwc", ref["barycentric"], at_vertices[corners])
+
+
 @pytest.mark.parametrize("shininess", SHININESS)
 @pytest.mark.parametrize("target", TARGETS)
 def test_extreme_lights_render_finite_images(target: str, shininess: float) -> None:
+    """Every case, lit or not, in every mode, gives the reference's image
+    (no occluder: shadows change nothing), and where no light reaches, the
+    ambient image."""
+    from scipy.ndimage import binary_erosion
+
     r = _renderer(target)
     mesh, cam = _quad(), _quad_camera()
     material = _material(shininess)
     ambient_only = r.render(mesh, cam, [], material, ambient=_SCENE_AMBIENT)
-    assert ambient_only is not None
     covered = ambient_only[..., 3] > 0.5
     assert covered.sum() > 0.3 * covered.size
+    # Away from the square's edges, where the ray caster and the rasterizer
+    # may disagree on coverage.
+    inside = binary_erosion(covered & _quad_rays()["hit"], iterations=1)
     tol = _tolerance(target)
+    lit_cases = 0
     for name, lights in _light_cases().items():
         for lighting, shadows in _MODES:
             img = r.render(
@@ -267,7 +312,6 @@ def test_extreme_lights_render_finite_images(target: str, shininess: float) -> N
                 lighting=lighting,
                 shadows=shadows,
             )
-            assert img is not None
             where = f"{name}, {lighting} lighting, shadows={shadows}"
             assert np.all(np.isfinite(img)), f"NaN or Inf with {where}"
             assert img.min() >= 0.0, where
@@ -277,6 +321,23 @@ def test_extreme_lights_render_finite_images(target: str, shininess: float) -> N
             if name in _UNLIT:
                 err = float(np.abs(img - ambient_only)[covered].max())
                 assert err <= tol, f"{where}: light added {err} where none reaches"
+            want = _reference_render(lights, material, lighting)[inside]
+            got = img[..., :3][inside]
+            if target == "rgba8":
+                n = r.last_plan["doubling_passes"]
+                want = np.minimum(want, 1.0)
+                bound = 0.5 * 2.0**n * ONE_CODE + 1e-4 + 1e-4 * want
+            else:
+                # A light on a vertex lights it past the half floats' range.
+                want = np.minimum(want, _HALF_MAX)
+                with np.errstate(over="ignore"):  # the spacing past the largest is inf
+                    spacing = np.spacing(want.astype(np.float16)).astype(np.float64)
+                bound = spacing + 1e-4 + 1e-4 * want
+            err = np.abs(got - want) - bound
+            assert err.max() <= 0.0, f"{where}: {float(err.max())} off the reference"
+            lit_cases += bool(np.abs(want - ambient_only[..., :3][inside]).max() > 0.05)
+    # The lit cases do light the square.
+    assert lit_cases >= 3 * len(_MODES), lit_cases
 
 
 @pytest.mark.parametrize(
@@ -300,7 +361,6 @@ def test_no_specular_where_the_reflection_points_away(target: str, shininess: fl
             kw: dict[str, Any] = dict(ambient=_SCENE_AMBIENT, lighting=lighting, shadows=shadows)
             shiny = r.render(mesh, cam, lights, _material(shininess), **kw)
             matte = r.render(mesh, cam, lights, _material(shininess, specular=0.0), **kw)
-            assert shiny is not None and matte is not None
             err = float(np.abs(shiny - matte).max())
             assert err <= tol, f"{name}, {lighting}: specular {err} behind the reflection"
 
@@ -357,10 +417,8 @@ def _doubling_pair(
     r8 = _renderer("rgba8", _DOUBLING_SIZE)
     r16 = _renderer("rgba16f", _DOUBLING_SIZE)
     img8 = r8.render(mesh, cam, lights, material, detail=detail, doubling_passes=n)
-    assert r8.last_plan is not None
     used = int(r8.last_plan["doubling_passes"])
     exact = r16.render(mesh, cam, lights, material, detail=detail, doubling_passes=0)
-    assert img8 is not None and exact is not None
     assert np.all(np.isfinite(img8)) and np.all(np.isfinite(exact))
     assert np.all(exact[..., 3] > 0.5)
     return img8[..., :3], np.clip(exact[..., :3], 0.0, 1.0), used
@@ -677,7 +735,6 @@ def test_tiny_and_degenerate_meshes_render(target: str) -> None:
                 img = r.render(
                     mesh, cam, lights, material, (0.1,) * 3, lighting=lighting, shadows=shadows
                 )
-                assert img is not None
                 assert np.all(np.isfinite(img)), (name, cam_name, lighting)
                 covered = int((img[..., 3] > 0.5).sum())
                 if cam_name == "edge-on" or name not in ("one_triangle", "zero_normals"):
@@ -710,7 +767,7 @@ def test_a_million_triangles_render_at_128() -> None:
     material = fr.Material(specular=(0.3,) * 3, shininess=20.0)
     for target in TARGETS:
         img = _renderer(target, (128, 128)).render(mesh, cam, lights, material)
-        assert img is not None and np.all(np.isfinite(img))
+        assert np.all(np.isfinite(img))
         assert (img[..., 3] > 0.5).mean() > 0.2
         assert img[..., :3].max() > 0.1
     gb = _renderer("rgba8", (128, 128)).gbuffer(mesh, cam)
