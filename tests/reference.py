@@ -132,16 +132,17 @@ def phong(
 def segments_blocked(
     mesh: Mesh, origins: NDArray[np.float64], target: NDArray[np.float64], chunk: int = 64
 ) -> NDArray[np.bool_]:
-    """For each origin (N, 3), whether the segment to `target` (3,) crosses a
-    triangle of `mesh` (Moller-Trumbore; hits within 1e-4 of either end are
-    ignored, so a point does not block itself)."""
+    """For each origin (N, 3), whether the segment to `target` (3,), or to its
+    own target (N, 3), crosses a triangle of `mesh` (Moller-Trumbore; hits
+    within 1e-4 of either end are ignored, so a point does not block itself)."""
     tri = mesh.positions.astype(np.float64)[mesh.indices.astype(np.int64)]
     a = tri[:, 0]
     e1, e2 = tri[:, 1] - a, tri[:, 2] - a
+    targets = np.broadcast_to(np.asarray(target, dtype=np.float64), origins.shape)
     blocked = np.zeros(len(origins), dtype=bool)
     for s in range(0, len(origins), chunk):
         o = origins[s : s + chunk]
-        d = target[None, :] - o
+        d = targets[s : s + chunk] - o
         p = np.cross(d[:, None, :], e2[None])
         det = np.einsum("rtk,tk->rt", p, e1)
         ok = np.abs(det) > 1e-12
@@ -154,6 +155,24 @@ def segments_blocked(
         hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-4) & (t < 1 - 1e-4)
         blocked[s : s + chunk] = hit.any(axis=1)
     return blocked
+
+
+def surface_distance(
+    points: NDArray[np.float64], positions: NDArray, indices: NDArray, candidates: int = 64
+) -> NDArray[np.float64]:
+    """Distance from each point (N, 3) to the surface of the triangles
+    `indices` over `positions`: exact point-triangle distances to the
+    `candidates` triangles whose centroids are nearest."""
+    from scipy.spatial import cKDTree
+    from trimesh.triangles import closest_point
+
+    tri = np.asarray(positions, dtype=np.float64)[np.asarray(indices, dtype=np.int64)]
+    k = min(candidates, len(tri))
+    _, near = cKDTree(tri.mean(axis=1)).query(points, k=k)
+    near = np.asarray(near).reshape(len(points), k)
+    q = np.repeat(points, k, axis=0)
+    closest = closest_point(tri[near.ravel()], q)
+    return np.linalg.norm(closest - q, axis=1).reshape(len(points), k).min(axis=1)
 
 
 def uv_sphere(radius: float, centre: tuple[float, float, float], rings: int, segments: int) -> Mesh:

@@ -12,7 +12,7 @@ import pytest
 import facerelight as fr
 from facerelight.data import sample_capture_dir
 from facerelight.lights import load_lights
-from reference import segments_blocked, uv_sphere
+from reference import segments_blocked, surface_distance, uv_sphere
 
 FLASH = (-24.1, 49.3, 2478.4)
 SIDE = (1225.9, -10.7, 2143.5)
@@ -116,50 +116,113 @@ def test_no_shadow_acne_under_the_flash(face, photo_camera, float_renderer):
     assert np.mean(rel < 0.01) > 0.995
 
 
-@pytest.mark.parametrize("caster_error", [0.0, 1.0])
-def test_shadows_match_ray_casting_under_the_validation_lights(face, photo_camera, caster_error):
-    """Each light of the capture's validation sets alone: the shadow map's
-    verdict at points facing the light against a shadow ray cast on the mesh
-    itself. No acne: lit points come out lit (one stray point in a thousand
-    allowed). Little light leaks: points in shadow come out lit only where
-    the 1.5-texel normal offset reaches past a shadow's edge. Both with the
-    full mesh as caster and with the default caster simplified within one
-    texel; the lights' maps are drawn after 0, 62, 1 and 40 redraws of other
-    positions, so in depth slices 0, 63, 1 and 42 over what those left."""
+# Where a lit point is shadowed by the map within this many shadow-map texels
+# of a shadow's edge (a shadow ray from a point that far aside is blocked), it
+# is the map's resolution, not acne.
+EDGE_TEXELS = 1.0
+
+
+def _shadow_verdicts(face, photo_camera, caster_error):
+    """Each light of the capture's validation sets alone, and two directional
+    lights: the shadow map's verdict at points facing the light against a
+    shadow ray cast on the mesh itself. Points: 1,500 at random and every
+    one within 5.7 degrees of grazing (n.l < 0.1). The point lights' maps are
+    drawn after 0, 62, 1 and 40 redraws of other positions, so in depth
+    slices 0, 63, 1 and 42 over what those left. Per light: (name, points,
+    grazing points, fraction in shadow, acne points, leak fraction over the
+    random points)."""
     size = (256, 256)
     cam = photo_camera.resized(*size)
     r = fr.Renderer(size=size, target="rgba16f", shadow_caster_error=caster_error)
     g = r.gbuffer(face, cam)
+    lo, hi = face.bounds
+    texel = float(np.linalg.norm(hi - lo)) / 1024
     white = fr.Material(ambient=(0, 0, 0), diffuse=(1, 1, 1), specular=(0, 0, 0))
     rng = np.random.default_rng(7)
-    checked = 0
-    redraws_before = iter((0, 62, 1, 40))
+    cases = []
     for name in ("side30", "below20", "two_lights"):
         lights, _ = load_lights(sample_capture_dir() / "lights" / f"{name}.json")
-        for light in lights:
-            for k in range(next(redraws_before)):
-                x, y, z = light.position
-                moved = dataclasses.replace(light, position=(x + 0.5 * (k + 1), y, z))
-                r.render(face, cam, [moved], white, shadows=True)
-            plain = r.render(face, cam, [light], white)[..., 0]
-            shadowed = r.render(face, cam, [light], white, shadows=True)[..., 0]
+        cases += [(name, light) for light in lights]
+    cases += [
+        ("directional side", fr.Light(direction=(0.5, 0.0, 0.866))),
+        ("directional above left", fr.Light(direction=(-0.6, 0.5, 0.6))),
+    ]
+    redraws_before = iter((0, 62, 1, 40, 0, 0))
+    out = []
+    for name, light in cases:
+        for k in range(next(redraws_before)):
+            x, y, z = light.position
+            moved = dataclasses.replace(light, position=(x + 0.5 * (k + 1), y, z))
+            r.render(face, cam, [moved], white, shadows=True)
+        plain = r.render(face, cam, [light], white)[..., 0]
+        shadowed = r.render(face, cam, [light], white, shadows=True)[..., 0]
+        if light.is_point:
             to_light = np.asarray(light.position, np.float64) - g.position
             to_light /= np.linalg.norm(to_light, axis=-1, keepdims=True)
-            facing = (g.normal * to_light).sum(axis=-1) > 0.1
-            ys, xs = np.nonzero(g.coverage & facing & (plain > 1e-3))
-            pick = rng.choice(len(ys), size=min(1000, len(ys)), replace=False)
-            ys, xs = ys[pick], xs[pick]
-            in_shadow = segments_blocked(
-                face, g.position[ys, xs].astype(np.float64), np.asarray(light.position)
-            )
-            lit = shadowed[ys, xs] / plain[ys, xs] > 0.5
-            assert in_shadow.mean() > 0.02, name  # the test sees shadows at all
-            acne = np.mean(~in_shadow & ~lit)
-            leak = np.mean(in_shadow & lit)
-            assert acne <= 1e-3, (name, caster_error, acne)
-            assert leak <= 0.015, (name, caster_error, leak)
-            checked += 1
-    assert checked == 4
+        else:
+            d = np.asarray(light.direction, np.float64)
+            to_light = np.broadcast_to(d / np.linalg.norm(d), g.position.shape)
+        n_dot_l = (g.normal * to_light).sum(axis=-1)
+        # Every point the light reaches, however grazing (the shader's cut is 1e-4).
+        ys, xs = np.nonzero(g.coverage & (n_dot_l > 1e-4) & (plain > 0))
+        grazing = n_dot_l[ys, xs] < 0.1
+        sampled = np.zeros(len(ys), bool)
+        sampled[rng.choice(len(ys), size=min(1500, len(ys)), replace=False)] = True
+        keep = sampled | grazing
+        ys, xs, sampled, grazing = ys[keep], xs[keep], sampled[keep], grazing[keep]
+        origins = g.position[ys, xs].astype(np.float64)
+        dirs = to_light[ys, xs]
+
+        def blocked(o, dirs=dirs, light=light):
+            target = np.asarray(light.position) if light.is_point else o + 1e4 * dirs
+            return segments_blocked(face, o, target)
+
+        in_shadow = blocked(origins)
+        lit = shadowed[ys, xs] / plain[ys, xs] > 0.5
+        acne = np.flatnonzero(~in_shadow & ~lit)
+        if len(acne):
+            # Shadow rays from EDGE_TEXELS aside, across the light's direction.
+            d = dirs[acne]
+            a = np.cross(d, [0.0, 1.0, 0.0])
+            a /= np.linalg.norm(a, axis=1, keepdims=True)
+            b = np.cross(d, a)
+            near_edge = np.zeros(len(acne), bool)
+            for side in (a, -a, b, -b):
+                near_edge |= blocked(origins[acne] + EDGE_TEXELS * texel * side, d)
+            acne = acne[~near_edge]
+        # Over the random points: near grazing the mesh's own faces block
+        # rays the interpolated normal says face the light (the terminator),
+        # which the normal offset lets through.
+        leak = float(np.mean((in_shadow & lit)[sampled]))
+        out.append((name, len(ys), int(grazing.sum()), float(in_shadow.mean()), len(acne), leak))
+    return out
+
+
+@pytest.mark.parametrize("caster_error", [0.0, 1.0])
+def test_shadows_match_ray_casting(face, photo_camera, caster_error):
+    """No acne: every lit point away from a shadow's edge comes out lit,
+    grazing points included. Little light leaks: points in shadow come out
+    lit only where the 1.5-texel normal offset reaches past a shadow's edge
+    (measured at most 1.8 %). Both with the full mesh as caster and with the
+    default caster; point and directional lights (the sample: 2,072 to 2,627
+    points a light, 612 to 1,213 of them grazing)."""
+    verdicts = _shadow_verdicts(face, photo_camera, caster_error)
+    assert len(verdicts) == 6
+    for name, points, grazing, in_shadow, acne, leak in verdicts:
+        where = (name, caster_error)
+        assert points > 1500 and grazing > 50, where
+        assert in_shadow > 0.02, where  # the test sees shadows at all
+        assert acne == 0, (*where, acne)
+        assert leak <= 0.02, (*where, leak)
+
+
+def test_a_caster_two_texels_off_shows_acne(face, photo_camera):
+    """The check above finds acne where there is some: a caster simplified
+    within two texels shadows lit points away from any shadow edge
+    (measured 5 of the 14,603 points: 3 under side30, 2 under two_lights'
+    second light; none with the full mesh or the default caster)."""
+    verdicts = _shadow_verdicts(face, photo_camera, 2.0)
+    assert sum(acne for *_, acne, _ in verdicts) >= 4, verdicts
 
 
 def test_shadow_caster_is_simplified_within_its_bound(face):
@@ -169,10 +232,38 @@ def test_shadow_caster_is_simplified_within_its_bound(face):
     assert whole.caster_triangles == whole.triangle_count == face.triangle_count
     assert whole.caster_error == 0.0
     assert 0 < simplified.caster_triangles < 0.8 * face.triangle_count
-    # Within one texel of a 1024-texel map over the bounding sphere.
+    assert len(simplified.caster_indices) == simplified.caster_triangles
+    np.testing.assert_array_equal(whole.caster_indices.shape, face.indices.shape)
+    # The simplifier's own estimate: one texel of a 1024-texel map over the
+    # bounding sphere.
     lo, hi = face.bounds
-    texel = np.linalg.norm(hi - lo) / 1024
+    texel = float(np.linalg.norm(hi - lo)) / 1024
     assert 0.0 < simplified.caster_error <= texel * 1.001
+    # The distance measured both ways: from every vertex of the mesh to the
+    # caster's surface, and from seven points on each caster triangle to the
+    # mesh's. Measured: 99 % of points within 0.99 texel, the farthest 2.12
+    # texels (0.88 mm) off: the estimate is not a bound on the distance.
+    positions = face.positions.astype(np.float64)
+    caster = simplified.caster_indices
+    # Centre, edge midpoints and three points between (barycentric, sixths).
+    weights = np.array(
+        [[2, 2, 2], [3, 3, 0], [0, 3, 3], [3, 0, 3], [4, 1, 1], [1, 4, 1], [1, 1, 4]]
+    )
+    weights = weights / 6.0
+    on_caster = np.einsum("sk,tkc->tsc", weights, positions[caster.astype(np.int64)])
+    distance = (
+        np.concatenate(
+            [
+                surface_distance(positions, positions, caster),
+                surface_distance(on_caster.reshape(-1, 3), positions, face.indices),
+            ]
+        )
+        / texel
+    )
+    assert np.percentile(distance, 99) <= 1.0
+    assert distance.max() <= 2.25
+    # The full mesh is its own caster.
+    assert surface_distance(positions[:500], positions, whole.caster_indices).max() < 1e-6
     plan = coarse.plan(face, [fr.Light(position=SIDE)], SKIN, shadows=True)
     why = dict((n, w) for n, _, w in plan["passes"])["shadow 0"]
     assert f"caster of {simplified.caster_triangles} of its {face.triangle_count}" in why
