@@ -203,9 +203,9 @@ def test_shadows_match_ray_casting(face, photo_camera, caster_error):
     """No acne: every lit point away from a shadow's edge comes out lit,
     grazing points included. Little light leaks: points in shadow come out
     lit only where the 1.5-texel normal offset reaches past a shadow's edge
-    (measured at most 1.8 %). Both with the full mesh as caster and with the
-    default caster; point and directional lights (the sample: 2,072 to 2,627
-    points a light, 612 to 1,213 of them grazing)."""
+    (measured 0.9 to 1.9 % of the random points). Both with the full mesh as
+    caster and with the default caster; point and directional lights (the
+    sample: 2,072 to 2,627 points a light, 612 to 1,213 of them grazing)."""
     verdicts = _shadow_verdicts(face, photo_camera, caster_error)
     assert len(verdicts) == 6
     for name, points, grazing, in_shadow, acne, leak in verdicts:
