@@ -1,6 +1,7 @@
 """Independent numpy references for the renderer tests: a ray caster that
 finds, for every pixel centre, the triangle point it sees, the Phong
-equation of section 4 evaluated there, and shadow rays towards a light."""
+equation of section 4 evaluated there (with the point lights' inverse-square
+fall-off), and shadow rays towards a light."""
 
 from __future__ import annotations
 
@@ -8,6 +9,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from facerelight import Camera, Light, Material, Mesh
+
+# The renderer's convention: a light within this cosine of the surface's
+# plane (n.l <= 1e-4, 0.006 degrees from grazing) adds nothing.
+GRAZING_COSINE = 1e-4
 
 
 def pixel_rays(camera: Camera) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -65,7 +70,13 @@ def raycast(mesh: Mesh, camera: Camera) -> dict[str, NDArray]:
     assert mesh.normals is not None
     N = mesh.normals.astype(np.float64)
     normal = np.einsum("hwk,hwkc->hwc", bary, N[idx])
-    out = {"hit": hit, "triangle": tri_id, "position": position, "normal": normal}
+    out = {
+        "hit": hit,
+        "triangle": tri_id,
+        "barycentric": bary,
+        "position": position,
+        "normal": normal,
+    }
     if mesh.uvs is not None:
         out["uv"] = np.einsum("hwk,hwkc->hwc", bary, mesh.uvs.astype(np.float64)[idx])
     return out
@@ -79,9 +90,12 @@ def phong(
     material: Material,
     ambient: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> NDArray[np.float64]:
-    """I = A_l A_m + sum over lights of A_l A_m + D_l D_m (l.n) + S_l S_m (r.v)^s.
+    """I = A_l A_m + sum over lights of A_l A_m + f (D_l D_m (l.n) + S_l S_m (r.v)^s).
 
-    Zero-length normals (pixels that hit nothing) give the ambient term only.
+    f is the fall-off (d0 / d)^2 of a point light with an attenuation distance
+    d0 > 0 at distance d, else 1. A light adds its diffuse and specular terms
+    only where n.l > GRAZING_COSINE. Zero-length normals (pixels that hit
+    nothing) give the ambient term only.
     """
     with np.errstate(divide="ignore", invalid="ignore"):
         n = np.nan_to_num(normal / np.linalg.norm(normal, axis=-1, keepdims=True))
@@ -93,36 +107,42 @@ def phong(
     )
     out = np.broadcast_to(np.asarray(ambient) * am, position.shape).copy()
     for light in lights:
+        falloff: NDArray[np.float64] | float = 1.0
         if light.position is not None:
             l_vec = np.asarray(light.position) - position
         else:
             l_vec = np.broadcast_to(np.asarray(light.direction, dtype=np.float64), position.shape)
+        distance = np.linalg.norm(l_vec, axis=-1, keepdims=True)
         with np.errstate(divide="ignore", invalid="ignore"):
-            l_vec = np.nan_to_num(l_vec / np.linalg.norm(l_vec, axis=-1, keepdims=True))
+            l_vec = np.nan_to_num(l_vec / distance)
+            if light.position is not None and light.attenuation_distance > 0.0:
+                # At d = 0 the light is on the point: l = 0, nothing is added.
+                falloff = np.where(distance > 0, (light.attenuation_distance / distance) ** 2, 0.0)
         ndl = np.sum(n * l_vec, axis=-1, keepdims=True)
         r = 2 * ndl * n - l_vec
         rdv = np.clip(np.sum(r * v, axis=-1, keepdims=True), 0.0, None)
         spec = np.where(rdv > 0, rdv, 0.0) ** material.shininess if material.shininess > 0 else 1.0
-        lit = ndl > 0
+        lit = ndl > GRAZING_COSINE
         i = light.intensity
         out += np.asarray(light.ambient) * am
-        out += np.where(lit, i * dm * ndl + i * sm * spec, 0.0)
+        out += np.where(lit, falloff * (i * dm * ndl + i * sm * spec), 0.0)
     return out
 
 
 def segments_blocked(
     mesh: Mesh, origins: NDArray[np.float64], target: NDArray[np.float64], chunk: int = 64
 ) -> NDArray[np.bool_]:
-    """For each origin (N, 3), whether the segment to `target` (3,) crosses a
-    triangle of `mesh` (Moller-Trumbore; hits within 1e-4 of either end are
-    ignored, so a point does not block itself)."""
+    """For each origin (N, 3), whether the segment to `target` (3,), or to its
+    own target (N, 3), crosses a triangle of `mesh` (Moller-Trumbore; hits
+    within 1e-4 of either end are ignored, so a point does not block itself)."""
     tri = mesh.positions.astype(np.float64)[mesh.indices.astype(np.int64)]
     a = tri[:, 0]
     e1, e2 = tri[:, 1] - a, tri[:, 2] - a
+    targets = np.broadcast_to(np.asarray(target, dtype=np.float64), origins.shape)
     blocked = np.zeros(len(origins), dtype=bool)
     for s in range(0, len(origins), chunk):
         o = origins[s : s + chunk]
-        d = target[None, :] - o
+        d = targets[s : s + chunk] - o
         p = np.cross(d[:, None, :], e2[None])
         det = np.einsum("rtk,tk->rt", p, e1)
         ok = np.abs(det) > 1e-12
@@ -135,6 +155,24 @@ def segments_blocked(
         hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-4) & (t < 1 - 1e-4)
         blocked[s : s + chunk] = hit.any(axis=1)
     return blocked
+
+
+def surface_distance(
+    points: NDArray[np.float64], positions: NDArray, indices: NDArray, candidates: int = 64
+) -> NDArray[np.float64]:
+    """Distance from each point (N, 3) to the surface of the triangles
+    `indices` over `positions`: exact point-triangle distances to the
+    `candidates` triangles whose centroids are nearest."""
+    from scipy.spatial import cKDTree
+    from trimesh.triangles import closest_point
+
+    tri = np.asarray(positions, dtype=np.float64)[np.asarray(indices, dtype=np.int64)]
+    k = min(candidates, len(tri))
+    _, near = cKDTree(tri.mean(axis=1)).query(points, k=k)
+    near = np.asarray(near).reshape(len(points), k)
+    q = np.repeat(points, k, axis=0)
+    closest = closest_point(tri[near.ravel()], q)
+    return np.linalg.norm(closest - q, axis=1).reshape(len(points), k).min(axis=1)
 
 
 def uv_sphere(radius: float, centre: tuple[float, float, float], rings: int, segments: int) -> Mesh:

@@ -3,6 +3,8 @@ numpy ray caster, the detail texture, doubling-pass precision, G-buffer."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -49,6 +51,59 @@ def test_sphere_matches_numpy_phong(sphere_setup):
     # 36k-triangle sphere: errors well under one 8-bit step.
     assert np.median(err) < 1e-3
     assert np.percentile(err, 99.5) < 4e-3
+
+
+# A point light 420 mm from the sphere's centre, holding its intensity at
+# 400 mm: over the visible side the fall-off (d0 / d)^2 runs from 0.93 to 1.16.
+FALLOFF_LIGHT = fr.Light(
+    position=(150.0, 100.0, 380.0), color=(0.9, 0.85, 0.8), attenuation_distance=400.0
+)
+
+
+def test_point_light_falls_off_as_the_inverse_square(sphere_setup):
+    """The fall-off that acquisition and relighting turn on by default, on
+    the GPU against the reference; without it the reference misses by far."""
+    mesh, cam, lights, material = sphere_setup
+    lit = [FALLOFF_LIGHT, lights[1]]
+    r = fr.Renderer(size=cam.size, target="rgba16f")
+    img = r.render(mesh, cam, lit, material, ambient=(0.05, 0.04, 0.03))
+    ref = raycast(mesh, cam)
+    inside = _interior(ref["hit"])
+    expected = phong(ref["position"], ref["normal"], cam.centre, lit, material, (0.05, 0.04, 0.03))
+    err = np.abs(img[..., :3][inside] - expected[inside])
+    # Measured: median 1.2e-4, 99.5th percentile 4.8e-4.
+    assert np.median(err) < 3e-4
+    assert np.percentile(err, 99.5) < 1.5e-3
+    # The case exercises the fall-off: with none, or with 1 / d instead of
+    # 1 / d^2, the reference is far off the render.
+    pos, nrm = ref["position"], ref["normal"]
+    constant = dataclasses.replace(FALLOFF_LIGHT, attenuation_distance=0.0)
+    bare = phong(pos, nrm, cam.centre, [constant], material)
+    others = expected - phong(pos, nrm, cam.centre, [FALLOFF_LIGHT], material)
+    d = np.linalg.norm(np.asarray(FALLOFF_LIGHT.position) - pos, axis=-1, keepdims=True)
+    for wrong in (others + bare, others + bare * (400.0 / d)):
+        assert np.percentile(np.abs(img[..., :3][inside] - wrong[inside]), 75) > 0.01
+
+
+def test_phong_flash_matches_the_reference_with_its_falloff():
+    """fit.phong_flash, the model the fit and the detail texture use, is the
+    reference's Phong equation for the skin material, fall-off included."""
+    from facerelight.fit import phong_flash
+
+    rng = np.random.default_rng(5)
+    n = rng.normal(size=(2000, 3))
+    p = rng.uniform(-80.0, 80.0, size=(2000, 3))
+    eye, flash = np.array([20.0, -10.0, 600.0]), np.array([-150.0, 90.0, 500.0])
+    rgb, ambient, skin = (1.0, 0.9, 0.8), (0.05, 0.06, 0.07), (0.6, 0.45, 0.35)
+    material = fr.Material.skin(skin, specular_intensity=0.3, shininess=7.0)
+    for d0 in (0.0, 250.0, 900.0):
+        light = fr.Light(position=tuple(flash), color=rgb, attenuation_distance=d0)
+        want = phong(p, n, eye, [light], material, ambient)
+        got = phong_flash(n, p, eye, flash, rgb, ambient, skin, 0.3, 7.0, d0)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    # The distances vary enough that a missing or wrong fall-off shows.
+    d = np.linalg.norm(flash - p, axis=1)
+    assert (250.0 / d).max() ** 2 / (250.0 / d).min() ** 2 > 2.0
 
 
 def test_sample_face_matches_numpy_phong(face, photo_camera, float_renderer):
@@ -127,25 +182,57 @@ def test_doubling_restores_range_and_halves_precision(face, photo_camera, render
         # Every value is a multiple of the 8-bit step times 2^n ...
         steps = got * 255.0 / 2**n
         assert np.abs(steps - np.round(steps)).max() < 1e-3
-        # ... and lies within half such a step of the exact image.
-        assert np.abs(got - ref).max() <= 2**n / 255.0 / 2 + 2e-3
+        # ... and lies within half such a step of the exact image (known to
+        # one half-float spacing), which truncation would not ...
+        step = 2**n / 255.0
+        bound = step / 2 + np.spacing(ref.astype(np.float16)).astype(np.float64) + 1e-7
+        err = np.abs(got - ref)
+        assert np.all(err <= bound), (n, float((err - bound).max()))
+        assert np.any(np.abs(np.floor(ref / step + 1e-6) * step - ref) > bound)
+        # ... and reaches nearly half a step at every n (measured 0.51 to 0.56).
+        assert err.max() >= 0.45 * step, (n, float(err.max() / step))
         rms.append(float(np.sqrt(np.mean((got - ref) ** 2))))
     bits_lost = np.log2(np.array(rms[1:]) / rms[0])
     # The paper: "each of these doubling passes divides the colour precision by two".
     np.testing.assert_allclose(bits_lost, [1, 2, 3], atol=0.35)
 
 
-def test_overexposure_clamps_once_at_the_end(face, photo_camera, float_renderer):
-    """A light of intensity 3 with n = 2: values above 1 clamp only after the passes."""
+def test_overexposure_clamps_once_at_the_end(face, photo_camera, renderer, float_renderer):
+    """A light of intensity 3 with n = 2 over a detail texture of 0.5 (left
+    half) and 1 (right): the float target keeps values above 1; the 8-bit one
+    clamps the product shade x detail once, at the end, so skin lit to 1.5
+    under a multiplier of 0.5 reads 0.75, not min(1.5, 1) x 0.5 = 0.5."""
     lights = [fr.Light(position=(-24.1, 49.3, 2478.4), power=3.0)]
-    material = fr.Material.skin((0.3, 0.3, 0.3), 0.0, 1.0)
-    once = float_renderer.render(face, photo_camera, lights, material, doubling_passes=2)
+    material = fr.Material.skin((0.5, 0.5, 0.5), 0.0, 1.0)
+    detail = np.ones((64, 64, 3), np.float32)
+    detail[:, :32] = 0.5
+    left = np.zeros((64, 64, 3), np.float32)
+    left[:, :32] = 1.0
+    kw = dict(doubling_passes=2, detail=detail)
+    once = float_renderer.render(face, photo_camera, lights, material, **kw)
+    clamped = renderer.render(face, photo_camera, lights, material, **kw)
     lights1 = [fr.Light(position=(-24.1, 49.3, 2478.4), power=1.0)]
     base = float_renderer.render(face, photo_camera, lights1, material, doubling_passes=0)
+    half = float_renderer.render(face, photo_camera, lights1, material, detail=left)[..., 0]
     covered = base[..., 3] > 0.5
-    np.testing.assert_allclose(
-        once[..., :3][covered], 3 * base[..., :3][covered], rtol=3e-3, atol=2e-3
-    )
+    shade = 3 * base[..., :3]
+    # Away from the texture's seam between 0.5 and 1.
+    dimmed = covered & (half > 0.999 * base[..., 0])
+    full = covered & (half < 1e-3)
+    np.testing.assert_allclose(once[dimmed][:, :3], 0.5 * shade[dimmed], rtol=3e-3, atol=2e-3)
+    np.testing.assert_allclose(once[full][:, :3], shade[full], rtol=3e-3, atol=2e-3)
+    assert (shade[full] > 1.05).mean() > 0.3 and (shade[dimmed] > 1.05).mean() > 0.3
+    want = np.minimum(once[..., :3], 1.0)
+    step = 4 / 255.0
+    err = np.abs(clamped[..., :3] - want)[covered]
+    bound = step / 2 + np.spacing(want[covered].astype(np.float16)).astype(np.float64) + 1e-7
+    assert np.all(err <= bound)
+    # Clamping before the multiplier would be off by at least 0.1 - a step
+    # where shade > 1.2.
+    early = np.minimum(shade, 1.0) * np.where(dimmed[..., None], 0.5, 1.0)
+    over = dimmed[..., None] & (shade > 1.2)
+    assert over.sum() > 1000
+    assert np.abs(clamped[..., :3] - early)[over].min() > 0.1 - step
 
 
 def test_gbuffer_reprojects_onto_pixel_centres(face, photo_camera, renderer):
