@@ -61,7 +61,7 @@ from numpy.typing import NDArray
 import facerelight.acquire as acquire_module
 from facerelight.acquire import Acquisition, acquire_sample
 from facerelight.data import sample_capture_dir
-from facerelight.evaluate import evaluate_images
+from facerelight.evaluate import evaluate_images, lambertian_baseline
 from facerelight.fit import FitBounds, FitResult, FitSamples
 from facerelight.imageio import read_linear, read_mask
 from facerelight.lights import Light, load_lights
@@ -95,65 +95,6 @@ _PROBE_K_SPAN = 1e-9
 # Photo values at or above this (linear) are clipped: they hold no detail to
 # give back under the flash (as the demo and benches/acquisition.py).
 CLIPPED = 0.98
-# Where the flash grazes the surface its Lambert shading is floored at this
-# fraction of its largest over the face (the quotient would blow up).
-_LAMBERT_FLOOR = 1e-3
-
-try:  # the shared definition, where this checkout has it
-    from facerelight.evaluate import (  # type: ignore[attr-defined]
-        lambertian_baseline as _shared_baseline,
-    )
-except ImportError:  # pragma: no cover - depends on the checkout
-    _shared_baseline = None
-
-
-def _lambert(
-    normal: NDArray[np.float64], position: NDArray[np.float64], light: Light, d0: float
-) -> NDArray[np.float64]:
-    """intensity * max(n.l, 0), times (d0 / d)^2 for a point light."""
-    if light.position is not None:
-        to_light = np.asarray(light.position, dtype=np.float64) - position
-        d2 = np.maximum(np.sum(to_light * to_light, axis=-1, keepdims=True), 1e-12)
-        l_dir = to_light / np.sqrt(d2)
-        scale = d0 * d0 / d2
-    else:
-        assert light.direction is not None
-        d = np.asarray(light.direction, dtype=np.float64)
-        l_dir = np.broadcast_to(d / np.linalg.norm(d), position.shape)
-        scale = np.ones(position.shape[:-1] + (1,))
-    cos = np.maximum(np.sum(normal * l_dir, axis=-1, keepdims=True), 0.0)
-    return np.asarray(light.intensity * cos * scale, dtype=np.float64)
-
-
-def lambertian_baseline(
-    photo: NDArray[np.floating],
-    normal: NDArray[np.floating],
-    position: NDArray[np.floating],
-    coverage: NDArray[np.bool_],
-    flash: Light,
-    lights: list[Light],
-) -> NDArray[np.float32]:
-    """The flash photo times (Lambert shading under `lights` / under `flash`)
-    over `coverage`, 0 elsewhere. Point lights, the flash included, fall off
-    as (d0 / d)^2 with d0 the flash's mean distance to the face (the flash
-    units of :func:`facerelight.relight.relight`); no shadows, highlights or
-    ambient. :func:`facerelight.evaluate.lambertian_baseline` where present."""
-    if _shared_baseline is not None:
-        return np.asarray(
-            _shared_baseline(photo, normal, position, coverage, flash, lights), np.float32
-        )
-    p = np.asarray(photo, dtype=np.float64)
-    n = np.asarray(normal, dtype=np.float64)
-    x = np.asarray(position, dtype=np.float64)
-    assert flash.position is not None
-    d0 = float(np.linalg.norm(np.asarray(flash.position) - x[coverage], axis=-1).mean())
-    length = np.linalg.norm(n, axis=-1, keepdims=True)
-    n = np.where(length > 0, n / np.where(length > 0, length, 1.0), 0.0)
-    under_flash = _lambert(n, x, flash, d0)
-    floor = _LAMBERT_FLOOR * under_flash[coverage].max(axis=0)
-    relit = sum((_lambert(n, x, light, d0) for light in lights), np.zeros_like(p))
-    out = p * relit / np.maximum(under_flash, floor)
-    return np.where(coverage[..., None], out, 0.0).astype(np.float32)
 
 
 @contextlib.contextmanager
@@ -294,11 +235,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "material": face.params()["material"],
         "flash_direction": face.flash_direction.tolist(),
         "face_centre": face_centre.tolist(),
-        "baseline_function": (
-            "facerelight.evaluate.lambertian_baseline"
-            if _shared_baseline is not None
-            else "benches/light_sweep.py"
-        ),
+        "baseline_function": "facerelight.evaluate.lambertian_baseline",
         "acquisition_seconds": statistics.median(x.timings["total"] for x in acquisitions),
         "relight_seconds_median": statistics.median(relight_seconds),
         "runs": args.runs,
