@@ -171,11 +171,14 @@ def cmd_render(args: argparse.Namespace) -> int:
         target = get_preset(args.preset).target if args.preset else args.target
         check_frame_size(args.size, "--size", target)
     t = time.perf_counter()
-    face = RelightableFace.load(args.asset)
+    # The small files first: a bad lights or camera file is refused before
+    # the asset (mesh and textures) is read.
     lights, ambient = load_lights(args.lights)
+    user_camera = Camera.load(args.camera) if args.camera else None
+    face = RelightableFace.load(args.asset)
     from .render import Renderer
 
-    cam = Camera.load(args.camera) if args.camera else face.camera
+    cam = user_camera if user_camera is not None else face.camera
     if args.size:
         cam = cam.resized(*args.size)
     if args.preset:
