@@ -79,7 +79,16 @@ def _checked(path: str | os.PathLike[str], what: str, budget: int | None) -> tup
 def _decode(p: Path, info: ImageInfo, what: str) -> NDArray[Any]:
     """The file's pixels as OpenCV decodes them (BGR order)."""
     with decoder_messages() as lines:
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        try:
+            name = str(p)
+            name.encode()
+        except UnicodeEncodeError:
+            # A name that is not UTF-8 (bytes kept as surrogates) crashes
+            # OpenCV's imread outright: decode the file's bytes instead.
+            data = np.fromfile(p, dtype=np.uint8)
+            img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+        else:
+            img = cv2.imread(name, cv2.IMREAD_UNCHANGED)
     codec, log = _decoder_said(lines)
     said = "; ".join((codec or log)[:2])
     # libjpeg goes on past corrupt data (filling in grey) and only says so:

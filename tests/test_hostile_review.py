@@ -1,0 +1,52 @@
+"""Hostile inputs found by trying the merged CLI as a new user would: names
+that are not UTF-8, damaged assets, masks and images that do not match, a
+closed or full stdout, and the like.
+
+Each case checks what a user sees: the exit status, one line that names the
+input, no traceback, and nothing destroyed or half-written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+from facerelight.data import sample_capture_dir
+from hostile import assert_clean_error, cli
+
+CAP = sample_capture_dir()
+LIGHTS = CAP / "lights" / "side30.json"
+
+
+def _not_utf8(folder: Path, stem: bytes, suffix: str) -> str:
+    """A path under ``folder`` whose name is not valid UTF-8, as Python holds
+    it (the bad byte kept as a surrogate)."""
+    return os.fsdecode(os.fsencode(folder) + b"/" + stem + b"\xff" + suffix.encode())
+
+
+# -- names that are not UTF-8 --------------------------------------------------------------------
+
+
+def test_an_image_whose_name_is_not_utf8_reads_as_any_other(tmp_path: Path) -> None:
+    # OpenCV's imread crashes the interpreter (SIGSEGV) on such a name.
+    odd = _not_utf8(tmp_path, b"flash", ".png")
+    shutil.copyfile(CAP / "flash.png", odd)
+    res = cli("evaluate", odd, CAP / "side30.png")
+    assert res.rc == 0, (res.rc, res.stderr)
+    same = cli("evaluate", CAP / "flash.png", CAP / "side30.png")
+    assert json.loads(res.stdout) == json.loads(same.stdout)
+
+
+def test_a_corrupt_jpeg_whose_name_is_not_utf8_is_refused(tmp_path: Path) -> None:
+    # Its header is sound: only the decoder can tell, so decoding is reached.
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", cv2.imread(str(CAP / "flash.png")))
+    data = buf.tobytes()
+    sos = data.find(b"\xff\xda")
+    at = sos + 2 + int.from_bytes(data[sos + 2 : sos + 4], "big") + 200
+    odd = _not_utf8(tmp_path, b"garbled", ".jpg")
+    Path(odd).write_bytes(data[:at] + bytes(range(1, 255)) * 4 + data[at + 1016 :])
+    assert_clean_error(cli("evaluate", odd, CAP / "side30.png"), "pred", "corrupt JPEG")
