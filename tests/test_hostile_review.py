@@ -13,11 +13,30 @@ import os
 import shutil
 from pathlib import Path
 
+import pytest
+
 from facerelight.data import sample_capture_dir
-from hostile import assert_clean_error, cli
+from hostile import assert_clean_error, cli, snapshot
 
 CAP = sample_capture_dir()
 LIGHTS = CAP / "lights" / "side30.json"
+
+
+@pytest.fixture(scope="module")
+def shared_asset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One acquired asset, for all the tests: copy it before changing it."""
+    from facerelight.acquire import acquire_sample
+
+    a = acquire_sample()
+    return a.face.save(tmp_path_factory.mktemp("shared") / "face", a.figures)
+
+
+@pytest.fixture
+def asset(shared_asset: Path, tmp_path: Path) -> Path:
+    """A private copy of the shared asset."""
+    dst = tmp_path / "assets" / "face"
+    shutil.copytree(shared_asset, dst)
+    return dst
 
 
 def _not_utf8(folder: Path, stem: bytes, suffix: str) -> str:
@@ -50,3 +69,26 @@ def test_a_corrupt_jpeg_whose_name_is_not_utf8_is_refused(tmp_path: Path) -> Non
     odd = _not_utf8(tmp_path, b"garbled", ".jpg")
     Path(odd).write_bytes(data[:at] + bytes(range(1, 255)) * 4 + data[at + 1016 :])
     assert_clean_error(cli("evaluate", odd, CAP / "side30.png"), "pred", "corrupt JPEG")
+
+
+# -- assets damaged in one file -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", ["render", "bench"])
+def test_a_png_in_place_of_the_detail_exr_is_refused(asset: Path, command: str) -> None:
+    # Read by its content, it would give 8-bit sRGB values as multipliers.
+    shutil.copyfile(CAP / "flash.png", asset / "detail.exr")
+    before = snapshot(asset.parent)
+    out = asset.parent.parent / "out.png"
+    args = ["-o", out, "--lights", LIGHTS] if command == "render" else ["--frames", "1"]
+    assert_clean_error(cli(command, asset, *args), str(asset / "detail.exr"), "not an EXR file")
+    assert not out.exists()
+    assert snapshot(asset.parent) == before
+
+
+def test_a_folder_in_place_of_the_mesh_is_named_as_such(asset: Path, tmp_path: Path) -> None:
+    (asset / "mesh.obj").unlink()
+    (asset / "mesh.obj").mkdir()
+    res = cli("render", asset, "--lights", LIGHTS, "-o", tmp_path / "out.png")
+    line = assert_clean_error(res, str(asset / "mesh.obj"), "is a folder")
+    assert "missing" not in line

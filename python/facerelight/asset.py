@@ -40,6 +40,7 @@ PARAMS = "params.json"
 MESH = "mesh.obj"
 DETAIL = "detail.exr"
 REFLECTANCE_MAP = "reflectance_map.exr"
+EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 
 @dataclass
@@ -155,8 +156,18 @@ class RelightableFace:
         except InputError as e:
             raise AssetError(f"asset: {pfile}: {e}") from e
         for name in (MESH, DETAIL):
+            if (root / name).is_dir():
+                raise AssetError(f"asset: {root / name} is a folder; expected a file")
             if not (root / name).is_file():
                 raise AssetError(f"asset: {root} is missing {name}")
+        with open(root / DETAIL, "rb") as f:
+            # The detail multipliers are linear floats: an 8-bit image put in
+            # their place would read as other, wrong multipliers.
+            if f.read(4) != EXR_MAGIC:
+                raise AssetError(
+                    f"asset: {root / DETAIL} is not an EXR file (the detail texture "
+                    "facerelight writes is one)"
+                )
         try:
             mesh = Mesh.load(root / MESH)
             detail = read_linear(root / DETAIL, "detail")
