@@ -160,10 +160,10 @@ class RelightableFace:
                 raise AssetError(f"asset: {root / name} is a folder; expected a file")
             if not (root / name).is_file():
                 raise AssetError(f"asset: {root} is missing {name}")
-        with open(root / DETAIL, "rb") as f:
+        with open(root / DETAIL, "rb") as fh:
             # The detail multipliers are linear floats: an 8-bit image put in
             # their place would read as other, wrong multipliers.
-            if f.read(4) != EXR_MAGIC:
+            if fh.read(4) != EXR_MAGIC:
                 raise AssetError(
                     f"asset: {root / DETAIL} is not an EXR file (the detail texture "
                     "facerelight writes is one)"
