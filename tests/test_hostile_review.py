@@ -92,3 +92,39 @@ def test_a_folder_in_place_of_the_mesh_is_named_as_such(asset: Path, tmp_path: P
     res = cli("render", asset, "--lights", LIGHTS, "-o", tmp_path / "out.png")
     line = assert_clean_error(res, str(asset / "mesh.obj"), "is a folder")
     assert "missing" not in line
+
+
+# -- evaluate: images and masks that do not match ------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("flag", "case", "expected"),
+    [
+        ("--mask", "small", "mask: {path} is 300x200; the images are 512x512"),
+        ("--face-mask", "small", "face mask: {path} is 300x200; the images are 512x512"),
+        ("--mask", "black", "mask: {path} is all black"),
+        ("--face-mask", "black", "face mask: {path} is all black"),
+    ],
+    ids=["mask-small", "face-mask-small", "mask-black", "face-mask-black"],
+)
+def test_evaluate_names_the_mask_that_does_not_fit(
+    tmp_path: Path, flag: str, case: str, expected: str
+) -> None:
+    import cv2
+
+    skin = cv2.imread(str(CAP / "skin_mask.png"), cv2.IMREAD_GRAYSCALE)
+    path = tmp_path / f"{case} mask.png"
+    cv2.imwrite(str(path), skin[:200, :300] if case == "small" else skin * 0)
+    res = cli("evaluate", CAP / "flash.png", CAP / "side30.png", flag, path)
+    line = assert_clean_error(res, expected.format(path=path))
+    if flag == "--face-mask":
+        assert "error: mask:" not in line  # the other flag's name
+
+
+def test_evaluate_names_both_images_of_other_sizes(tmp_path: Path) -> None:
+    import cv2
+
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), cv2.imread(str(CAP / "flash.png"))[:100, :120])
+    res = cli("evaluate", small, CAP / "side30.png")
+    assert_clean_error(res, f"pred: {small} is 120x100", f"ref: {CAP / 'side30.png'} is 512x512")

@@ -213,16 +213,34 @@ def cmd_render(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import math
 
+    from .errors import InputError
     from .evaluate import compare
     from .imageio import read_linear, read_mask
     from .outputs import finite_json
 
+    def wxh(a: np.ndarray) -> str:
+        return f"{a.shape[1]}x{a.shape[0]}"
+
     pred = read_linear(args.pred, "pred")
     ref = read_linear(args.ref, "ref")
+    if pred.shape != ref.shape:
+        raise InputError(
+            f"pred: {args.pred} is {wxh(pred)} but ref: {args.ref} is {wxh(ref)}; "
+            "expected two images of one size"
+        )
+    masks: dict[str, np.ndarray] = {}
+    # Checked here, where the files' names are known.
+    for what, path in (("mask", args.mask), ("face mask", args.face_mask)):
+        if path:
+            m = masks[what] = read_mask(path, what)
+            if m.shape != pred.shape[:2]:
+                raise InputError(f"{what}: {path} is {wxh(m)}; the images are {wxh(pred)}")
+            if not m.any():
+                raise InputError(f"{what}: {path} is all black: no pixel is in the mask")
     out: dict[str, Any] = {}
-    if args.mask:
-        out["skin"] = compare(pred, ref, read_mask(args.mask, "mask"))
-    face = read_mask(args.face_mask, "face mask") if args.face_mask else None
+    if "mask" in masks:
+        out["skin"] = compare(pred, ref, masks["mask"])
+    face = masks.get("face mask")
     out["face" if face is not None else "image"] = compare(pred, ref, face)
     for scores in out.values():
         if scores["psnr"] == math.inf:
