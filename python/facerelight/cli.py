@@ -201,11 +201,13 @@ def cmd_render(args: argparse.Namespace) -> int:
             lighting=args.lighting,
             shading=args.shading,
         )
-    if args.explain and r.last_plan:
-        print(r.last_plan["explain"])
     write_image(args.output, img)
     if args.exr:
         write_exr(args.exr, img)
+    # Printed once the files are written: a reader that goes away early
+    # (| head) does not cost the render.
+    if args.explain and r.last_plan:
+        print(r.last_plan["explain"])
     _say(f"rendered {len(lights)} light(s) in {time.perf_counter() - t:.2f} s -> {args.output}")
     return 0
 
