@@ -11,6 +11,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -128,3 +130,73 @@ def test_evaluate_names_both_images_of_other_sizes(tmp_path: Path) -> None:
     cv2.imwrite(str(small), cv2.imread(str(CAP / "flash.png"))[:100, :120])
     res = cli("evaluate", small, CAP / "side30.png")
     assert_clean_error(res, f"pred: {small} is 120x100", f"ref: {CAP / 'side30.png'} is 512x512")
+
+
+# -- stdout closed, full, or a pipe whose reader left ---------------------------------------------
+
+
+def _run_cli(*args: str | Path, stdout: int | None, unbuffered: bool = True) -> tuple[int, str]:
+    """Run the CLI with the given stdout (None: started with fd 1 closed)."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1" if unbuffered else "")
+    p = subprocess.Popen(
+        [sys.executable, "-m", "facerelight.cli", *map(str, args)],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL if stdout is None else stdout,
+        stderr=subprocess.PIPE,
+        env=env,
+        preexec_fn=(lambda: os.close(1)) if stdout is None else None,
+    )
+    _, err = p.communicate(timeout=300)
+    return p.returncode, err.decode()
+
+
+def _one_line(rc: int, err: str, *names: str, want_rc: int = 2) -> None:
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    assert rc == want_rc, (rc, err)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    for n in names:
+        assert n in lines[0], (n, lines[0])
+
+
+def test_scores_printed_to_a_closed_stdout_are_an_error_naming_stdout() -> None:
+    # Was: exit 1, "internal error: AttributeError: 'NoneType' object has no attribute 'flush'".
+    rc, err = _run_cli("evaluate", CAP / "flash.png", CAP / "side30.png", stdout=None)
+    _one_line(rc, err, "facerelight evaluate: error: stdout", "closed")
+
+
+def test_a_render_with_stdout_closed_still_renders(asset: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out.png"
+    rc, err = _run_cli("render", asset, "--lights", LIGHTS, "-o", out, stdout=None)
+    assert rc == 0, err
+    assert out.is_file()
+
+
+@pytest.mark.parametrize("unbuffered", [True, False])
+def test_a_full_stdout_is_named(unbuffered: bool) -> None:
+    # Was: "error: [Errno 28] No space left on device", and with a buffered
+    # stdout a second report ("Exception ignored ...") and exit 120 at exit.
+    with open("/dev/full", "wb") as full:
+        rc, err = _run_cli(
+            "evaluate",
+            CAP / "flash.png",
+            CAP / "side30.png",
+            stdout=full.fileno(),
+            unbuffered=unbuffered,
+        )
+    _one_line(rc, err, "facerelight evaluate: error: stdout: No space left on device")
+
+
+def test_explain_into_a_pipe_closed_early_still_writes_the_image(
+    asset: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "out.png"
+    r, w = os.pipe()
+    os.close(r)  # the reader (| head) is gone before anything is printed
+    try:
+        rc, err = _run_cli("render", asset, "--lights", LIGHTS, "-o", out, "--explain", stdout=w)
+    finally:
+        os.close(w)
+    assert rc == 141, err
+    assert "Traceback" not in err, err
+    assert out.is_file()

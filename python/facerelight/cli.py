@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import math
 import os
@@ -554,11 +555,64 @@ def _one_line(e: BaseException) -> str:
     return " ".join(text.split())
 
 
+def _discard_stdout(stream: Any) -> None:
+    """Point the file descriptor of ``stream`` at /dev/null."""
+    try:
+        fd = stream.fileno()
+    except (AttributeError, OSError, ValueError):
+        return  # not a real file (a test's capture): nothing flushes it at exit
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
+
+
+class _Stdout:
+    """stdout as the commands see it: a failed write (a full disk, ``>/dev/full``)
+    names stdout, and a stdout the CLI was started without (``>&-``) is an
+    error as soon as something is printed; a closed pipe stays BrokenPipeError."""
+
+    def __init__(self, inner: Any) -> None:
+        self._inner = inner
+
+    def _do(self, op: Callable[[], Any]) -> Any:
+        if self._inner is None:
+            raise OSError(errno.EBADF, "closed, so the output has nowhere to go", "stdout")
+        try:
+            return op()
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            if e.filename is not None:
+                raise
+            # What is left in the buffer must not fail again at exit.
+            _discard_stdout(self._inner)
+            raise OSError(e.errno, e.strerror, "stdout") from e
+
+    def write(self, text: str) -> int:
+        return int(self._do(lambda: self._inner.write(text)))
+
+    def flush(self) -> None:
+        if self._inner is not None:
+            self._do(self._inner.flush)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Runs one command; returns the exit status (see EXIT_STATUS). Never raises
     and never prints a traceback unless FACERELIGHT_DEBUG is set."""
-    prog = "facerelight"
     debug = os.environ.get(DEBUG_ENV, "") not in ("", "0")
+    given_stdout = sys.stdout
+    sys.stdout = _Stdout(given_stdout)
+    try:
+        return _run(argv, debug)
+    finally:
+        sys.stdout = given_stdout
+
+
+def _run(argv: list[str] | None, debug: bool) -> int:
+    prog = "facerelight"
     try:
         # stdout is flushed here so that a closed pipe is found while the
         # error can still be handled, not by the interpreter at exit.
@@ -577,8 +631,7 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         # Whoever read stdout is gone; the interpreter's own flush at exit must
         # not fail on it again.
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
+        _discard_stdout(sys.stdout)
         return 141
     except (FaceRelightError, OSError) as e:
         if debug:
