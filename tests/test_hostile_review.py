@@ -200,3 +200,53 @@ def test_explain_into_a_pipe_closed_early_still_writes_the_image(
     assert rc == 141, err
     assert "Traceback" not in err, err
     assert out.is_file()
+
+
+# -- calibrate: pairs the solver cannot use --------------------------------------------------
+
+
+def _pairs(tmp_path: Path, name: str, n: int = 30, scale_u: float = 1.0) -> Path:
+    import numpy as np
+
+    import facerelight as fr
+    from facerelight.data import sample_face_obj
+
+    cam = fr.Camera.load(CAP / "camera.json")
+    pts = fr.Mesh.load(sample_face_obj()).positions.astype(np.float64)
+    pts = pts[:: len(pts) // n][:n]
+    uv = cam.project(pts)
+    uv[:, 0] *= scale_u
+    path = tmp_path / name
+    path.write_text(json.dumps({"points_3d": pts.tolist(), "points_2d": uv.tolist()}))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("n", "expected"),
+    [(5, "at least 6 correspondences"), (1, "at least 6 correspondences")],
+)
+def test_calibrate_names_the_pairs_the_solver_refuses(
+    tmp_path: Path, n: int, expected: str
+) -> None:
+    pairs = _pairs(tmp_path, "few pairs.json", n)
+    out = tmp_path / "cam.json"
+    res = cli("calibrate", "--pairs", pairs, "--size", "512x512", "-o", out)
+    assert_clean_error(res, f"pairs: {pairs}", expected)
+    assert not out.exists()
+
+
+def test_calibrate_refuses_pixels_outside_the_image(tmp_path: Path) -> None:
+    # Was: exit 0 and a camera.json with 'reprojection RMS 16144046.931 px'.
+    pairs = _pairs(tmp_path, "far.json", scale_u=1e6)
+    out = tmp_path / "cam.json"
+    res = cli("calibrate", "--pairs", pairs, "--size", "512x512", "-o", out)
+    assert_clean_error(res, f"pairs: {pairs}", "points_2d[0]", "outside the 512x512 image")
+    assert not out.exists()
+
+
+def test_calibrate_refuses_a_size_smaller_than_the_pixels(tmp_path: Path) -> None:
+    pairs = _pairs(tmp_path, "pairs.json")
+    out = tmp_path / "cam.json"
+    res = cli("calibrate", "--pairs", pairs, "--size", "100x100", "-o", out)
+    assert_clean_error(res, str(pairs), "outside the 100x100 image of --size")
+    assert not out.exists()

@@ -258,6 +258,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from ._schemas import load_pairs
     from .calibrate import calibrate_from_correspondences
     from .camera import Camera
+    from .errors import InputError
     from .outputs import CLI_HINT, check_file, write_bytes
 
     inputs = (args.pairs, args.intrinsics)
@@ -267,7 +268,19 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     p3, p2 = pairs.points_3d, pairs.points_2d
     K = Camera.load(args.intrinsics).K if args.intrinsics else None
     units = {} if pairs.units is None else {"units": pairs.units}
-    cam = calibrate_from_correspondences(p3, p2, args.size, K=K, **units)
+    w, h = args.size
+    off = [i for i, (u, v) in enumerate(p2) if not (-0.5 <= u <= w - 0.5 and -0.5 <= v <= h - 0.5)]
+    if off:
+        # A pixel the camera cannot have seen: the pairs or --size are wrong.
+        u, v = p2[off[0]]
+        raise InputError(
+            f"pairs: {args.pairs}: points_2d[{off[0]}] = [{u:g}, {v:g}] is outside the "
+            f"{w}x{h} image of --size ({len(off)} of {len(p2)} points are)"
+        )
+    try:
+        cam = calibrate_from_correspondences(p3, p2, args.size, K=K, **units)
+    except InputError as e:
+        raise InputError(f"pairs: {args.pairs}: {e}") from e
     Camera.from_dict(cam)  # what is written must load
     # Written beside the target and renamed: never half a file.
     out = write_bytes(args.output, json.dumps(cam, indent=1).encode(), "output")
