@@ -250,3 +250,34 @@ def test_calibrate_refuses_a_size_smaller_than_the_pixels(tmp_path: Path) -> Non
     res = cli("calibrate", "--pairs", pairs, "--size", "100x100", "-o", out)
     assert_clean_error(res, str(pairs), "outside the 100x100 image of --size")
     assert not out.exists()
+
+
+# -- a bad pixel budget in the environment ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", ["render", "bench"])
+def test_a_bad_budget_in_the_environment_is_not_blamed_on_the_asset(
+    asset: Path, tmp_path: Path, command: str
+) -> None:
+    # Was: "error: asset: ASSET: FACERELIGHT_MAX_PIXELS: expected ...".
+    out = tmp_path / "out.png"
+    args = ["-o", out, "--lights", LIGHTS] if command == "render" else ["--frames", "1"]
+    res = cli(command, asset, *args, env={"FACERELIGHT_MAX_PIXELS": "lots"})
+    line = assert_clean_error(res, f"{command}: error: FACERELIGHT_MAX_PIXELS", "'lots'")
+    assert "asset" not in line
+    assert not out.exists()
+
+
+def test_a_bad_budget_in_the_environment_does_not_stop_calibrate(tmp_path: Path) -> None:
+    pairs = _pairs(tmp_path, "pairs.json")
+    res = cli(
+        "calibrate",
+        "--pairs",
+        pairs,
+        "--size",
+        "512x512",
+        "-o",
+        tmp_path / "cam.json",
+        env={"FACERELIGHT_MAX_PIXELS": "lots"},
+    )
+    assert res.rc == 0, res.stderr

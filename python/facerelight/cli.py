@@ -635,6 +635,12 @@ def _run(argv: list[str] | None, debug: bool) -> int:
             sys.stdout.flush()
             return e.code if isinstance(e.code, int) else 2
         prog = f"facerelight {args.command}"
+        if args.command != "calibrate":  # every other command may read images
+            from ._imagecheck import max_pixels
+
+            # A bad FACERELIGHT_MAX_PIXELS is said as such before any work,
+            # not inside the refusal of the first image read.
+            max_pixels()
         status = int(args.func(args))
         sys.stdout.flush()
         return status
