@@ -10,15 +10,18 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from facerelight.data import sample_capture_dir
-from hostile import assert_clean_error, cli, snapshot
+from hostile import assert_clean_error, cli, snapshot, start_cli
 
 CAP = sample_capture_dir()
 LIGHTS = CAP / "lights" / "side30.json"
@@ -281,3 +284,65 @@ def test_a_bad_budget_in_the_environment_does_not_stop_calibrate(tmp_path: Path)
         env={"FACERELIGHT_MAX_PIXELS": "lots"},
     )
     assert res.rc == 0, res.stderr
+
+
+# -- SIGTERM -----------------------------------------------------------------------------------
+
+
+def _acquire_args(out: Path, *extra: str) -> list[str]:
+    from facerelight.data import sample_face_obj
+
+    return [
+        "acquire", "--mesh", str(sample_face_obj()), "--photo", str(CAP / "flash.png"),
+        "--camera", str(CAP / "camera.json"), "--probe", str(CAP / "probe.png"),
+        "-o", str(out), *extra,
+    ]  # fmt: skip
+
+
+def test_sigterm_during_acquire_is_143_with_one_line_and_writes_nothing(tmp_path: Path) -> None:
+    # Was: killed by the signal (-15), not a word said.
+    out = tmp_path / "asset"
+    p = start_cli(*_acquire_args(out))
+    assert p.stderr is not None
+    seen: list[str] = []
+    while True:
+        line = p.stderr.readline().decode()
+        assert line, f"the run ended before it could be terminated: {seen}"
+        seen.append(line)
+        if line.strip().startswith("probe"):
+            break
+    p.send_signal(signal.SIGTERM)
+    _, rest = p.communicate(timeout=120)
+    assert p.returncode == 143, (p.returncode, rest)
+    lines = [ln for ln in rest.decode().splitlines() if ln.strip()]
+    progress = [ln for ln in lines if ln.startswith("  ")]
+    assert lines[len(progress) :] == ["facerelight acquire: terminated"], lines
+    assert os.listdir(tmp_path) == []
+
+
+def test_sigterm_during_save_leaves_the_old_asset_and_no_debris(asset: Path) -> None:
+    # Was: the half-built '.face.PID-XXXXXXXX.tmp' folder left beside the
+    # asset until the next write to it.
+    before = snapshot(asset)
+    pattern = re.compile(r"\.face\.\d+-[a-z0-9_]{8}\.tmp")
+    p = start_cli(*_acquire_args(asset, "--overwrite", "--preset", "fast"))
+    landed = False
+    deadline = time.monotonic() + 240
+    try:
+        while p.poll() is None and time.monotonic() < deadline:
+            with os.scandir(asset.parent) as it:  # the folder, not the writability probe
+                hit = any(pattern.fullmatch(e.name) and e.is_dir() for e in it)
+            if hit:
+                p.send_signal(signal.SIGTERM)
+                landed = True
+                break
+            time.sleep(0.001)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert landed, "the acquisition ended before its save could be terminated"
+    assert p.returncode == 143, (p.returncode, err)
+    assert snapshot(asset) == before
+    assert os.listdir(asset.parent) == ["face"]

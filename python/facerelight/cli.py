@@ -7,6 +7,7 @@ import errno
 import json
 import math
 import os
+import signal
 import sys
 import time
 import traceback
@@ -374,6 +375,7 @@ exit status:
   2    refused: a bad argument or input file, or no usable GPU; one line
        names what was wrong
   130  interrupted (Ctrl-C); no half-written output is left
+  143  terminated (SIGTERM); no half-written output is left
   141  the reader of the output went away (e.g. piped into head)
 """
 
@@ -612,6 +614,15 @@ class _Stdout:
         return getattr(self._inner, name)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as a kind of Ctrl-C: whatever cleans up after an
+    interrupted write cleans up after it too."""
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise _Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     """Runs one command; returns the exit status (see EXIT_STATUS). Never raises
     and never prints a traceback unless FACERELIGHT_DEBUG is set."""
@@ -619,9 +630,15 @@ def main(argv: list[str] | None = None) -> int:
     given_stdout = sys.stdout
     sys.stdout = _Stdout(given_stdout)
     try:
+        given_sigterm = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread: signals stay as they are
+        given_sigterm = None
+    try:
         return _run(argv, debug)
     finally:
         sys.stdout = given_stdout
+        if given_sigterm is not None:
+            signal.signal(signal.SIGTERM, given_sigterm)
 
 
 def _run(argv: list[str] | None, debug: bool) -> int:
@@ -644,6 +661,9 @@ def _run(argv: list[str] | None, debug: bool) -> int:
         status = int(args.func(args))
         sys.stdout.flush()
         return status
+    except _Terminated:
+        _say(f"{prog}: terminated")
+        return 143
     except KeyboardInterrupt:
         _say(f"{prog}: interrupted")
         return 130
