@@ -346,3 +346,31 @@ def test_sigterm_during_save_leaves_the_old_asset_and_no_debris(asset: Path) -> 
     assert p.returncode == 143, (p.returncode, err)
     assert snapshot(asset) == before
     assert os.listdir(asset.parent) == ["face"]
+
+
+# -- numbers past float32 -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "expected"),
+    [
+        ("power", 1e308, "light.color x power: 1e+308"),
+        ("position", [1e300, 0, 0], "light.position: 1e+300"),
+        ("color", [1e30, 1, 1], "light.color x power: 1e+40"),  # with power 1e10
+    ],
+)
+def test_a_light_past_float32_is_refused_naming_the_file(
+    asset: Path, tmp_path: Path, key: str, value: object, expected: str
+) -> None:
+    # Was: numpy's "RuntimeWarning: overflow encountered in cast" and then
+    # "lights[0]: expected finite values >= 0, found inf", no file named.
+    doc = json.loads(LIGHTS.read_text())
+    doc["lights"][0][key] = value
+    if key == "color":
+        doc["lights"][0]["power"] = 1e10
+    lights = tmp_path / "bright.json"
+    lights.write_text(json.dumps(doc))
+    out = tmp_path / "out.png"
+    res = cli("render", asset, "--lights", lights, "-o", out)
+    assert_clean_error(res, f"lights: {lights}: lights[0]", expected, "float32")
+    assert not out.exists()

@@ -30,6 +30,7 @@ from .errors import InputError
 __all__ = ["Light", "Material", "load_lights", "lights_array", "MAX_LIGHTS"]
 
 MAX_LIGHTS = 8
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 def _vec3(value: Any, what: str, nonneg: bool = False) -> tuple[float, float, float]:
@@ -77,6 +78,20 @@ class Light:
             )
         if not np.isfinite(self.power) or self.power < 0:
             raise InputError(f"light.power: expected a finite value >= 0, got {self.power}")
+        # The core takes float32: a value past its range would be inf there.
+        for name, values in (
+            ("light.position", self.position or ()),
+            ("light.direction", self.direction or ()),
+            ("light.ambient", self.ambient),
+            ("light.color x power", tuple(self.intensity)),
+            ("light.attenuation_distance", (self.attenuation_distance,)),
+        ):
+            big = [v for v in values if abs(v) > _FLOAT32_MAX]
+            if big:
+                raise InputError(
+                    f"{name}: {big[0]:g} is past the renderer's float32 range "
+                    f"(at most {_FLOAT32_MAX:.4g})"
+                )
 
     @property
     def is_point(self) -> bool:
