@@ -374,3 +374,23 @@ def test_a_light_past_float32_is_refused_naming_the_file(
     res = cli("render", asset, "--lights", lights, "-o", out)
     assert_clean_error(res, f"lights: {lights}: lights[0]", expected, "float32")
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("key", "expected"), [("K", "camera.K: 1e+300"), ("t", "camera.t: 1e+300")]
+)
+def test_a_camera_past_float32_is_refused_naming_the_file(
+    asset: Path, tmp_path: Path, key: str, expected: str
+) -> None:
+    # Was: exit 0 and an image of nothing (inf in the renderer's float32).
+    doc = json.loads((CAP / "camera.json").read_text())
+    if key == "K":
+        doc["K"][0][0] = 1e300
+    else:
+        doc["t"][2] = 1e300
+    camera = tmp_path / "far camera.json"
+    camera.write_text(json.dumps(doc))
+    out = tmp_path / "out.png"
+    res = cli("render", asset, "--lights", LIGHTS, "--camera", camera, "-o", out)
+    assert_clean_error(res, f"camera: {camera}", expected, "float32")
+    assert not out.exists()

@@ -21,6 +21,7 @@ from .errors import InputError
 
 __all__ = ["Camera"]
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 CONVENTION = "OpenCV: x right, y down, z forward; pixel (0,0) centre at (0,0); x_img ~ K (R X + t)"
 
 
@@ -33,6 +34,13 @@ def _matrix(value: Any, shape: tuple[int, ...], what: str) -> NDArray[np.float64
         raise InputError(f"{what}: expected shape {shape}, got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise InputError(f"{what}: holds NaN or infinite values: {a.tolist()}")
+    big = np.abs(a) > _FLOAT32_MAX
+    if np.any(big):
+        # The renderer takes float32: such a value would be inf there.
+        raise InputError(
+            f"{what}: {float(a[big][0]):g} is past the renderer's float32 range "
+            f"(at most {_FLOAT32_MAX:.4g})"
+        )
     return a
 
 
