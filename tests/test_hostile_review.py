@@ -394,3 +394,33 @@ def test_a_camera_past_float32_is_refused_naming_the_file(
     res = cli("render", asset, "--lights", LIGHTS, "--camera", camera, "-o", out)
     assert_clean_error(res, f"camera: {camera}", expected, "float32")
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("key", "path"),
+    [
+        ("material.shininess", "material.shininess"),
+        ("material.diffuse_rgb.0", "material.diffuse_rgb[0]"),
+        ("ambient_rgb.0", "ambient_rgb[0]"),
+        ("eyes.0.0", "eyes[0][0]"),
+        ("flash.attenuation_distance", "flash.attenuation_distance"),
+    ],
+)
+def test_an_asset_past_float32_is_refused_naming_the_value(
+    asset: Path, tmp_path: Path, key: str, path: str
+) -> None:
+    # Was: numpy's "RuntimeWarning: overflow encountered in cast" (two lines)
+    # and a message naming no file, for the eyes a misleading one ("forward:
+    # expected a non-zero 3-vector").
+    params = asset / "params.json"
+    doc = json.loads(params.read_text())
+    *parents, last = (int(k) if k.isdigit() else k for k in key.split("."))
+    d = doc
+    for k in parents:
+        d = d[k]
+    d[last] = 1e300
+    params.write_text(json.dumps(doc))
+    out = tmp_path / "out.png"
+    res = cli("render", asset, "--lights", LIGHTS, "-o", out)
+    assert_clean_error(res, f"asset: {params}: {path}: 1e+300", "float32")
+    assert not out.exists()

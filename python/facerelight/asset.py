@@ -41,6 +41,7 @@ MESH = "mesh.obj"
 DETAIL = "detail.exr"
 REFLECTANCE_MAP = "reflectance_map.exr"
 EXR_MAGIC = b"\x76\x2f\x31\x01"
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 @dataclass
@@ -143,6 +144,14 @@ class RelightableFace:
                 f"version {FORMAT_VERSION}"
             )
         s = validate(ParamsFile, p, f"asset: {pfile}", AssetError)
+        for key in ("material", "flash", "ambient_rgb", "eyes", "camera"):
+            # The renderer takes float32: such a value would be inf there.
+            big = _past_float32(p.get(key), key)
+            if big is not None:
+                raise AssetError(
+                    f"asset: {pfile}: {big[0]}: {big[1]} is past the renderer's float32 "
+                    f"range (at most {_FLOAT32_MAX:.4g})"
+                )
         m = s.material
         ambient_m = m.diffuse_rgb if m.ambient_rgb is None else m.ambient_rgb
         try:
@@ -197,6 +206,24 @@ class RelightableFace:
             extra={k: v for k, v in p.items() if k not in known},
             attenuation_distance=f.attenuation_distance,
         )
+
+
+def _past_float32(value: Any, path: str) -> tuple[str, int | float] | None:
+    """The JSON path and value of the first number in ``value`` past float32's range."""
+    if isinstance(value, dict):
+        items: Any = ((f"{path}.{k}", v) for k, v in value.items())
+    elif isinstance(value, list):
+        items = ((f"{path}[{i}]", v) for i, v in enumerate(value))
+    else:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if abs(value) > _FLOAT32_MAX:
+                return path, value
+        return None
+    for sub, v in items:
+        found = _past_float32(v, sub)
+        if found is not None:
+            return found
+    return None
 
 
 def _jsonable(x: Any) -> Any:
