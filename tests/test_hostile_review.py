@@ -289,13 +289,13 @@ def test_a_bad_budget_in_the_environment_does_not_stop_calibrate(tmp_path: Path)
 # -- SIGTERM -----------------------------------------------------------------------------------
 
 
-def _acquire_args(out: Path, *extra: str) -> list[str]:
+def _acquire_args(out: Path, *extra: str | Path, photo: Path = CAP / "flash.png") -> list[str]:
     from facerelight.data import sample_face_obj
 
     return [
-        "acquire", "--mesh", str(sample_face_obj()), "--photo", str(CAP / "flash.png"),
+        "acquire", "--mesh", str(sample_face_obj()), "--photo", str(photo),
         "--camera", str(CAP / "camera.json"), "--probe", str(CAP / "probe.png"),
-        "-o", str(out), *extra,
+        "-o", str(out), *map(str, extra),
     ]  # fmt: skip
 
 
@@ -423,4 +423,61 @@ def test_an_asset_past_float32_is_refused_naming_the_value(
     out = tmp_path / "out.png"
     res = cli("render", asset, "--lights", LIGHTS, "-o", out)
     assert_clean_error(res, f"asset: {params}: {path}: 1e+300", "float32")
+    assert not out.exists()
+
+
+# -- acquire: a photo or mask that does not fit ----------------------------------------------------
+
+
+def _acquire_refused(res: object, *names: str) -> str:
+    """assert_clean_error for acquire, whose progress lines come first."""
+    from dataclasses import replace
+
+    lines = res.lines  # type: ignore[attr-defined]
+    progress = [ln for ln in lines if ln == "acquiring" or ln.startswith("  ")]
+    rest = "\n".join(lines[len(progress) :])
+    return assert_clean_error(replace(res, stderr=rest), *names)  # type: ignore[type-var]
+
+
+def test_acquire_names_the_photo_and_camera_of_other_sizes(tmp_path: Path) -> None:
+    import cv2
+
+    photo = tmp_path / "half size.png"
+    cv2.imwrite(str(photo), cv2.resize(cv2.imread(str(CAP / "flash.png")), (256, 256)))
+    out = tmp_path / "asset"
+    res = cli(*_acquire_args(out, photo=photo))
+    _acquire_refused(res, f"photo: {photo} is 256x256", str(CAP / "camera.json"), "512x512")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("case", "expected"),
+    [
+        ("small", "is 300x200 but the photo is 512x512"),
+        ("black", "is empty"),
+        ("white", "covers the whole image"),
+    ],
+)
+def test_acquire_names_the_mask_it_refuses(tmp_path: Path, case: str, expected: str) -> None:
+    import cv2
+
+    skin = cv2.imread(str(CAP / "skin_mask.png"), cv2.IMREAD_GRAYSCALE)
+    mask = tmp_path / f"{case} mask.png"
+    img = {"small": skin[:200, :300], "black": skin * 0, "white": skin * 0 + 255}[case]
+    cv2.imwrite(str(mask), img)
+    out = tmp_path / "asset"
+    res = cli(*_acquire_args(out), "--mask", mask)
+    _acquire_refused(res, f"mask: {mask} {expected}")
+    assert not out.exists()
+
+
+def test_acquire_without_a_mask_on_a_dark_photo_blames_the_photo(tmp_path: Path) -> None:
+    # Was: "mask: too few bright pixels ...", for a mask the user never gave.
+    import cv2
+
+    photo = tmp_path / "dark.png"
+    cv2.imwrite(str(photo), cv2.imread(str(CAP / "flash.png")) * 0)
+    out = tmp_path / "asset"
+    res = cli(*_acquire_args(out, photo=photo))
+    _acquire_refused(res, f"photo: {photo}: no skin found automatically", "--mask")
     assert not out.exists()

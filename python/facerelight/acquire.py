@@ -113,7 +113,9 @@ class Acquisition:
     fit_samples: FitSamples | None = None
 
 
-def _load_photo(photo: Any, camera: Camera) -> NDArray[np.float32]:
+def _load_photo(
+    photo: Any, camera: Camera, camera_file: str | os.PathLike[str] | None = None
+) -> NDArray[np.float32]:
     img = (
         read_linear(photo, "photo")
         if isinstance(photo, (str, os.PathLike))
@@ -123,8 +125,10 @@ def _load_photo(photo: Any, camera: Camera) -> NDArray[np.float32]:
         raise InputError(f"photo: expected an (H, W, 3) colour image, got shape {img.shape}")
     img = np.ascontiguousarray(img[:, :, :3], dtype=np.float32)
     if img.shape[:2] != (camera.height, camera.width):
+        shown = f" {photo}" if isinstance(photo, (str, os.PathLike)) else ""
+        of = f" (in {camera_file})" if camera_file is not None else ""
         raise InputError(
-            f"photo: is {img.shape[1]}x{img.shape[0]} but the camera's image_size is "
+            f"photo:{shown} is {img.shape[1]}x{img.shape[0]} but the camera's image_size{of} is "
             f"{camera.width}x{camera.height}"
         )
     if not np.all(np.isfinite(img)) or np.any(img < 0):
@@ -208,7 +212,7 @@ def acquire(
 
     cam = camera if isinstance(camera, Camera) else Camera.load(camera)
     face_mesh = mesh if isinstance(mesh, Mesh) else Mesh.load(mesh)
-    img = _load_photo(photo, cam)
+    img = _load_photo(photo, cam, None if isinstance(camera, Camera) else camera)
     probe_img = (
         read_linear(probe, "probe")
         if isinstance(probe, (str, os.PathLike))
@@ -243,7 +247,17 @@ def acquire(
     done("gbuffer", f"{int(coverage.sum())} face pixels")
 
     if mask is None:
-        skin = auto_skin_mask(img, coverage, cam, marks)
+        try:
+            skin = auto_skin_mask(img, coverage, cam, marks)
+        except InputError as e:
+            if not isinstance(photo, (str, os.PathLike)):
+                raise
+            # No mask was given: what failed is finding skin in the photo.
+            raise InputError(
+                f"photo: {photo}: no skin found automatically: "
+                f"{str(e).removeprefix('mask: ')}; paint a skin mask and give it "
+                "(facerelight acquire --mask; in Python, mask=)"
+            ) from e
         mask_source = "automatic"
     else:
         m = (
@@ -251,14 +265,18 @@ def acquire(
             if isinstance(mask, (str, os.PathLike))
             else np.asarray(mask, bool)
         )
+        shown = f" {mask}" if isinstance(mask, (str, os.PathLike)) else ""
         if m.shape != coverage.shape:
             raise InputError(
-                f"mask: is {m.shape[1]}x{m.shape[0]} but the photo is {cam.width}x{cam.height}"
+                f"mask:{shown} is {m.shape[1]}x{m.shape[0]} but the photo is "
+                f"{cam.width}x{cam.height}"
             )
         if not m.any():
-            raise InputError("mask: is empty (no skin painted)")
+            raise InputError(f"mask:{shown} is empty (no skin painted)")
         if m.mean() > _MAX_MASK_FRACTION:
-            raise InputError("mask: covers the whole image (all white?); paint only the skin")
+            raise InputError(
+                f"mask:{shown} covers the whole image (all white?); paint only the skin"
+            )
         skin = m & coverage
         mask_source = "given"
     if skin.sum() < _MIN_SKIN_PIXELS:
