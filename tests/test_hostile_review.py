@@ -481,3 +481,24 @@ def test_acquire_without_a_mask_on_a_dark_photo_blames_the_photo(tmp_path: Path)
     res = cli(*_acquire_args(out, photo=photo))
     _acquire_refused(res, f"photo: {photo}: no skin found automatically", "--mask")
     assert not out.exists()
+
+
+# -- small messages ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", ["render", "bench"])
+def test_a_missing_asset_is_said_to_be_missing(tmp_path: Path, command: str) -> None:
+    # Was: "asset: NAME is not a folder", for a path that is nothing at all.
+    missing = tmp_path / "no asset"
+    args = ["--lights", LIGHTS, "-o", tmp_path / "out.png"] if command == "render" else []
+    line = assert_clean_error(cli(command, missing, *args), "no such folder", str(missing))
+    assert "not a folder" not in line
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [(["--eyes"], "--eyes needs an asset"), (["--mesh", "x.obj", "ASSET"], "not both")],
+)
+def test_bench_refusals_say_bench_once(args: list[str], expected: str) -> None:
+    line = assert_clean_error(cli("bench", "--frames", "1", *args), expected)
+    assert line.count("bench") == 1, line

@@ -129,6 +129,8 @@ class RelightableFace:
         from ._schemas import ParamsFile, read_json, validate
 
         root = Path(path)
+        if not os.path.lexists(root):
+            raise AssetError(f"asset: no such folder: {root}")
         if not root.is_dir():
             raise AssetError(f"asset: {root} is not a folder (expected a relightable-face asset)")
         pfile = root / PARAMS

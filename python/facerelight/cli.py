@@ -294,7 +294,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from .data import sample_face_obj
 
     if args.asset and args.mesh:
-        raise FaceRelightError("bench: give an ASSET or --mesh, not both")
+        raise FaceRelightError("give an ASSET or --mesh, not both")
     mesh, camera, detail, material, eyes = load_for_bench(
         args.asset, args.mesh or (None if args.asset else str(sample_face_obj()))
     )
@@ -311,7 +311,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if not args.eyes:
         eyes = None
     elif eyes is None:
-        raise FaceRelightError("bench: --eyes needs an asset with eye centres")
+        raise FaceRelightError("--eyes needs an asset with eye centres")
     result = bench(
         mesh,
         cam,
