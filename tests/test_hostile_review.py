@@ -502,3 +502,25 @@ def test_a_missing_asset_is_said_to_be_missing(tmp_path: Path, command: str) -> 
 def test_bench_refusals_say_bench_once(args: list[str], expected: str) -> None:
     line = assert_clean_error(cli("bench", "--frames", "1", *args), expected)
     assert line.count("bench") == 1, line
+
+
+# -- --size past any GPU -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", ["render", "bench", "calibrate"])
+@pytest.mark.parametrize("size", ["99999999999999999999x1", "5000000000x1", "512x65537"])
+def test_a_size_past_any_gpu_is_refused_while_parsing(
+    asset: Path, tmp_path: Path, command: str, size: str
+) -> None:
+    # Was: exit 1, "internal error: OverflowError: Python int too large to
+    # convert to C long" (render, bench) or OpenCV's overload text (calibrate).
+    out = tmp_path / ("out.png" if command == "render" else "cam.json")
+    args = {
+        "render": [asset, "--lights", LIGHTS, "-o", out],
+        "bench": ["--frames", "1"],
+        "calibrate": ["--pairs", CAP / "camera.json", "-o", out],
+    }[command]
+    res = cli(command, *args, "--size", size)
+    line = assert_clean_error(res, "argument --size", "at most 65536", size)
+    assert line.count("--size") == 1, line
+    assert not out.exists()

@@ -32,15 +32,25 @@ def _stage(stage: str, seconds: float, note: str) -> None:
     _say(f"  {stage:<16} {seconds:6.2f} s  {note}")
 
 
+# No GPU's textures go past this on a side (wgpu's limit is the adapter's, at
+# most 16384 on many): larger sizes are refused while parsing, not by an
+# integer conversion deep inside (OverflowError past 2^32).
+_MAX_SIDE = 65536
+
+
 def _size(text: str | None) -> tuple[int, int] | None:
     if text is None:
         return None
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError as e:
-        raise argparse.ArgumentTypeError(f"--size: expected WxH, got {text!r}") from e
+        raise argparse.ArgumentTypeError(f"expected WxH, got {text!r}") from e
     if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"--size: width and height must be positive, got {text!r}")
+        raise argparse.ArgumentTypeError(f"width and height must be positive, got {text!r}")
+    if w > _MAX_SIDE or h > _MAX_SIDE:
+        raise argparse.ArgumentTypeError(
+            f"width and height must be at most {_MAX_SIDE}, got {text!r}"
+        )
     return w, h
 
 
