@@ -524,3 +524,19 @@ def test_a_size_past_any_gpu_is_refused_while_parsing(
     line = assert_clean_error(res, "argument --size", "at most 65536", size)
     assert line.count("--size") == 1, line
     assert not out.exists()
+
+
+@pytest.mark.parametrize("width", [5_000_000_000, 65537])
+def test_a_camera_image_size_past_any_gpu_is_refused_naming_the_file(
+    asset: Path, tmp_path: Path, width: int
+) -> None:
+    # Was (past 2^32): exit 1, "internal error: OverflowError: out of range
+    # integral type conversion attempted".
+    doc = json.loads((CAP / "camera.json").read_text())
+    doc["image_size"] = [width, 512]
+    camera = tmp_path / "wide.json"
+    camera.write_text(json.dumps(doc))
+    out = tmp_path / "out.png"
+    res = cli("render", asset, "--lights", LIGHTS, "--camera", camera, "-o", out)
+    assert_clean_error(res, f"camera: {camera}", "image_size", "at most 65536", f"{width}x512")
+    assert not out.exists()

@@ -22,6 +22,10 @@ from .errors import InputError
 __all__ = ["Camera"]
 
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
+# No GPU's textures go past this on a side (the adapter's own limit, 16384 on
+# many, is the renderer's to check): larger sizes are refused here, not by an
+# integer conversion deep inside (OverflowError past 2^32).
+MAX_IMAGE_SIDE = 65536
 CONVENTION = "OpenCV: x right, y down, z forward; pixel (0,0) centre at (0,0); x_img ~ K (R X + t)"
 
 
@@ -69,6 +73,11 @@ class Camera:
                 )
         if int(self.width) <= 0 or int(self.height) <= 0:
             raise InputError(f"camera: image size must be positive, got {self.width}x{self.height}")
+        if int(self.width) > MAX_IMAGE_SIDE or int(self.height) > MAX_IMAGE_SIDE:
+            raise InputError(
+                f"camera.image_size: expected at most {MAX_IMAGE_SIDE} on each side, got "
+                f"{self.width}x{self.height}"
+            )
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
         K, R = self.K, self.R

@@ -17,6 +17,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from .camera import MAX_IMAGE_SIDE
 from .errors import FaceRelightError
 from .lights import MAX_LIGHTS
 from .render import DETAIL_FORMATS, MAX_DOUBLING_PASSES, SHADING
@@ -32,10 +33,8 @@ def _stage(stage: str, seconds: float, note: str) -> None:
     _say(f"  {stage:<16} {seconds:6.2f} s  {note}")
 
 
-# No GPU's textures go past this on a side (wgpu's limit is the adapter's, at
-# most 16384 on many): larger sizes are refused while parsing, not by an
-# integer conversion deep inside (OverflowError past 2^32).
-_MAX_SIDE = 65536
+# See camera.MAX_IMAGE_SIDE: larger sizes are refused while parsing.
+_MAX_SIDE = MAX_IMAGE_SIDE
 
 
 def _size(text: str | None) -> tuple[int, int] | None:
