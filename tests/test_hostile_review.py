@@ -91,6 +91,21 @@ def test_a_png_in_place_of_the_detail_exr_is_refused(asset: Path, command: str) 
     assert snapshot(asset.parent) == before
 
 
+@pytest.mark.parametrize("name", ["mesh.obj", "detail.exr"])
+def test_a_device_or_fifo_in_place_of_an_asset_file_is_named_as_such(
+    asset: Path, tmp_path: Path, name: str
+) -> None:
+    # Was: "asset: ASSET is missing mesh.obj", of a name that is there.
+    (asset / name).unlink()
+    if name == "mesh.obj":
+        (asset / name).symlink_to("/dev/zero")
+    else:
+        os.mkfifo(asset / name)
+    res = cli("render", asset, "--lights", LIGHTS, "-o", tmp_path / "out.png")
+    line = assert_clean_error(res, str(asset / name), "not a regular file")
+    assert "missing" not in line
+
+
 def test_a_folder_in_place_of_the_mesh_is_named_as_such(asset: Path, tmp_path: Path) -> None:
     (asset / "mesh.obj").unlink()
     (asset / "mesh.obj").mkdir()

@@ -169,6 +169,8 @@ class RelightableFace:
         for name in (MESH, DETAIL):
             if (root / name).is_dir():
                 raise AssetError(f"asset: {root / name} is a folder; expected a file")
+            if (root / name).exists() and not (root / name).is_file():
+                raise AssetError(f"asset: {root / name} is not a regular file")
             if not (root / name).is_file():
                 raise AssetError(f"asset: {root} is missing {name}")
         with open(root / DETAIL, "rb") as fh:
