@@ -555,3 +555,30 @@ def test_a_camera_image_size_past_any_gpu_is_refused_naming_the_file(
     res = cli("render", asset, "--lights", LIGHTS, "--camera", camera, "-o", out)
     assert_clean_error(res, f"camera: {camera}", "image_size", "at most 65536", f"{width}x512")
     assert not out.exists()
+
+
+# -- a file that cannot be read -----------------------------------------------------------
+
+# A regular file whose reads fail with EIO: what a failing disk gives (and,
+# for a user other than root, a file without read permission gives at open).
+UNREADABLE = "/proc/self/mem"
+
+
+@pytest.mark.parametrize(
+    ("what", "args"),
+    [
+        ("pred", ["evaluate", UNREADABLE, CAP / "side30.png"]),
+        ("lights", ["render", "ASSET", "--lights", UNREADABLE, "-o", "OUT"]),
+        ("camera", ["render", "ASSET", "--lights", LIGHTS, "--camera", UNREADABLE, "-o", "OUT"]),
+        ("pairs", ["calibrate", "--pairs", UNREADABLE, "--size", "8x8", "-o", "OUT"]),
+    ],
+)
+def test_a_read_error_names_the_input(
+    asset: Path, tmp_path: Path, what: str, args: list[str | Path]
+) -> None:
+    # Was: "error: [Errno 5] Input/output error", no input named.
+    out = tmp_path / "out.png"
+    given = [asset if a == "ASSET" else out if a == "OUT" else a for a in args]
+    res = cli(*given)
+    assert_clean_error(res, f"{what}: could not read {UNREADABLE}", "Input/output error")
+    assert not out.exists()

@@ -156,6 +156,13 @@ def inspect_image(path: str | os.PathLike[str], what: str, budget: int | None = 
     """
     limit = max_pixels() if budget is None else _parse_budget(budget, "max_pixels")
     p = Path(path)
+    try:
+        return _inspect(p, what, limit)
+    except OSError as e:  # a read error (EIO) names no file of its own
+        raise InputError(f"{what}: could not read {p} ({e.strerror or e})") from e
+
+
+def _inspect(p: Path, what: str, limit: int) -> ImageInfo:
     size = p.stat().st_size
     with open(p, "rb") as f:
         head = f.read(16)

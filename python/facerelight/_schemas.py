@@ -207,11 +207,15 @@ def read_json(
     except InputError as e:
         raise error(str(e)) from e
     limit = MAX_BYTES[what] if max_bytes is None else max_bytes
-    size = p.stat().st_size
+    try:
+        size = p.stat().st_size
+        if size <= limit:
+            with open(p, "rb") as f:
+                raw = f.read(limit + 1)  # a file growing since stat() is still bounded
+    except OSError as e:  # a read error (EIO) names no file of its own
+        raise error(f"{what}: could not read {p} ({e.strerror or e})") from e
     if size > limit:
         raise error(f"{what}: {p} is {size / MiB:.1f} MiB, over the limit of {limit / MiB:g} MiB")
-    with open(p, "rb") as f:
-        raw = f.read(limit + 1)  # a file growing since stat() is still bounded
     if len(raw) > limit:
         raise error(f"{what}: {p} is over the limit of {limit / MiB:g} MiB")
     try:
