@@ -582,3 +582,31 @@ def test_a_read_error_names_the_input(
     res = cli(*given)
     assert_clean_error(res, f"{what}: could not read {UNREADABLE}", "Input/output error")
     assert not out.exists()
+
+
+# -- meshes with nothing to see -----------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "expected"),
+    [
+        ("point.obj", "v 0 0 0\nv 0 0 0\nv 0 0 0\nf 1 2 3\n", "its triangle has no area"),
+        ("line.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n", "its triangle has no area"),
+        ("same corner.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 1 1\n" * 3, "all 3 triangles"),
+        (
+            "point.ply",
+            "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+            "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+            "end_header\n0 0 0\n0 0 0\n0 0 0\n3 0 1 2\n",
+            "its triangle has no area",
+        ),
+    ],
+)
+def test_a_mesh_without_area_is_refused(
+    tmp_path: Path, name: str, text: str, expected: str
+) -> None:
+    # Was, for bench: exit 1, "internal error: ZeroDivisionError: float
+    # division by zero"; for acquire: "mesh: misses the photo".
+    path = tmp_path / name
+    path.write_text(text)
+    assert_clean_error(cli("bench", "--mesh", path, "--frames", "1"), str(path), expected)

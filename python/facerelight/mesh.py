@@ -219,7 +219,7 @@ class Mesh:
                     raise
                 raise InputError(f"mesh: {p}: {problem}") from e
             uvs = d["uvs"] if np.any(d["uvs"]) else None
-            return cls(d["positions"], d["indices"], d["normals"], uvs)
+            return _with_area(cls(d["positions"], d["indices"], d["normals"], uvs), p)
         import trimesh
 
         try:
@@ -234,9 +234,10 @@ class Mesh:
             uv = np.asarray(visual.uv, dtype=np.float32)
             uvs = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
         try:
-            return cls(np.asarray(loaded.vertices), np.asarray(loaded.faces), None, uvs)
+            mesh = cls(np.asarray(loaded.vertices), np.asarray(loaded.faces), None, uvs)
         except InputError as e:
             raise InputError(f"mesh: {p}: {e}") from e
+        return _with_area(mesh, p)
 
     def save_obj(self, path: str | os.PathLike[str], mtl_name: str | None = None) -> None:
         """Writes an OBJ with normals and (v-up) texture coordinates."""
@@ -254,3 +255,17 @@ class Mesh:
         else:
             lines += [f"f {a}//{a} {b}//{b} {c}//{c}" for a, b, c in idx]
         p.write_text("\n".join(lines) + "\n")
+
+
+def _with_area(mesh: Mesh, p: Path) -> Mesh:
+    """``mesh``, refused when none of its triangles has an area: nothing of it
+    can be seen, and a camera framed on it divides by its size of 0."""
+    tri = mesh.positions.astype(np.float64)[mesh.indices.reshape(-1, 3)]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    if not np.any(cross):
+        n = len(tri)
+        raise InputError(
+            f"mesh: {p}: {'its triangle has' if n == 1 else f'all {n} triangles have'} no "
+            "area (their corners coincide or lie on one line)"
+        )
+    return mesh
