@@ -610,3 +610,23 @@ def test_a_mesh_without_area_is_refused(
     path = tmp_path / name
     path.write_text(text)
     assert_clean_error(cli("bench", "--mesh", path, "--frames", "1"), str(path), expected)
+
+
+def test_acquire_names_the_mesh_that_misses_the_photo(tmp_path: Path) -> None:
+    # A thousand times too large (a unit mixed up): the camera sits inside it.
+    from facerelight.data import sample_face_obj
+
+    lines = []
+    for ln in sample_face_obj().read_text().splitlines():
+        if ln.startswith("v "):
+            x, y, z = (float(v) * 1000 for v in ln.split()[1:4])
+            ln = f"v {x} {y} {z}"
+        lines.append(ln)
+    mesh = tmp_path / "x1000.obj"
+    mesh.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "asset"
+    args = _acquire_args(out)
+    args[args.index("--mesh") + 1] = str(mesh)
+    res = cli(*args)
+    _acquire_refused(res, f"mesh: {mesh} misses the photo", str(CAP / "camera.json"))
+    assert not out.exists()

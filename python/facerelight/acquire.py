@@ -240,9 +240,11 @@ def acquire(
     g = r.gbuffer(face_mesh, cam)
     coverage = g.coverage
     if coverage.sum() < _MIN_FACE_PIXELS:
+        shown = f" {mesh}" if isinstance(mesh, (str, os.PathLike)) else ""
+        of = f" {camera}" if isinstance(camera, (str, os.PathLike)) else ""
         raise InputError(
-            f"mesh: misses the photo: it covers {int(coverage.sum())} pixels of the "
-            f"{cam.width}x{cam.height} image (check the camera and the mesh's units)"
+            f"mesh:{shown} misses the photo: it covers {int(coverage.sum())} pixels of the "
+            f"{cam.width}x{cam.height} image (check the camera{of} and the mesh's units)"
         )
     done("gbuffer", f"{int(coverage.sum())} face pixels")
 
