@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from facerelight.data import sample_capture_dir
@@ -629,4 +630,18 @@ def test_acquire_names_the_mesh_that_misses_the_photo(tmp_path: Path) -> None:
     args[args.index("--mesh") + 1] = str(mesh)
     res = cli(*args)
     _acquire_refused(res, f"mesh: {mesh} misses the photo", str(CAP / "camera.json"))
+    assert not out.exists()
+
+
+def test_acquire_names_an_exr_photo_with_negative_values(tmp_path: Path) -> None:
+    from facerelight import _core
+    from facerelight.imageio import read_linear
+
+    img = read_linear(CAP / "flash.png")
+    img[5, 5, 1] = -1.0
+    photo = tmp_path / "negative.exr"
+    _core.write_exr(str(photo), np.ascontiguousarray(img))
+    out = tmp_path / "asset"
+    res = cli(*_acquire_args(out, photo=photo))
+    _acquire_refused(res, f"photo: {photo} holds", "negative")
     assert not out.exists()

@@ -132,7 +132,8 @@ def _load_photo(
             f"{camera.width}x{camera.height}"
         )
     if not np.all(np.isfinite(img)) or np.any(img < 0):
-        raise InputError("photo: holds NaN, infinite or negative values")
+        shown = f" {photo}" if isinstance(photo, (str, os.PathLike)) else ""
+        raise InputError(f"photo:{shown} holds NaN, infinite or negative values")
     return img
 
 
