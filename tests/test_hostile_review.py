@@ -645,3 +645,39 @@ def test_acquire_names_an_exr_photo_with_negative_values(tmp_path: Path) -> None
     res = cli(*_acquire_args(out, photo=photo))
     _acquire_refused(res, f"photo: {photo} holds", "negative")
     assert not out.exists()
+
+
+# -- an earlier output holding a file of the user's ----------------------------------------
+
+
+@pytest.mark.parametrize("extra", ["notes.txt", "figures/todo.txt"])
+def test_acquire_overwrite_never_deletes_a_users_file_in_the_asset(asset: Path, extra: str) -> None:
+    # Was: exit 0, the asset replaced whole and notes.txt gone with it.
+    (asset / extra).write_text("the user's own notes")
+    before = snapshot(asset.parent)
+    res = cli(*_acquire_args(asset, "--overwrite", "--preset", "fast"))
+    assert_clean_error(res, str(asset), f"also holds {extra}", "never deletes")
+    assert snapshot(asset.parent) == before
+
+
+def test_save_overwrite_never_deletes_a_users_file_in_the_asset(asset: Path) -> None:
+    from facerelight.asset import RelightableFace
+    from facerelight.outputs import OutputError
+
+    (asset / "notes.txt").write_text("mine")
+    before = snapshot(asset.parent)
+    with pytest.raises(OutputError, match="also holds notes.txt"):
+        RelightableFace.load(asset).save(asset, overwrite=True)
+    assert snapshot(asset.parent) == before
+
+
+def test_demo_overwrite_names_the_users_file_it_keeps(asset: Path, tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    out.mkdir()
+    shutil.copytree(asset, out / "asset")
+    (out / "scores.json").write_text("{}")
+    (out / "asset" / "mine.txt").write_text("mine")
+    before = snapshot(out)
+    res = cli("demo", "--out", out, "--overwrite")
+    assert_clean_error(res, str(out), "also holds asset/mine.txt")
+    assert snapshot(out) == before

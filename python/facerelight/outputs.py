@@ -140,6 +140,9 @@ class FolderKind:
     """What it is, with its article: "a facerelight asset"."""
     is_complete: Callable[[Path], bool]
     looks_partial: Callable[[Path], bool]
+    foreign: Callable[[Path], list[str]] = lambda folder: []
+    """For a folder of this kind but for some entries of the user's: their
+    names (replacing the folder would delete them); else nothing."""
 
 
 ASSET_FILES = frozenset({"params.json", "mesh.obj", "detail.exr", "reflectance_map.exr"})
@@ -194,16 +197,43 @@ def _partial_figures(folder: Path) -> bool:
     return _only(folder, lambda e: _is_file_named(e, lambda n: n.endswith(".png")))
 
 
+def _asset_entry(e: os.DirEntry[str]) -> bool:
+    if e.name == ASSET_FIGURES and e.is_dir() and not e.is_symlink():
+        return _partial_figures(Path(e.path))
+    return _is_file_named(e, lambda n: n in ASSET_FILES)
+
+
 def _partial_asset(folder: Path) -> bool:
-    def ok(e: os.DirEntry[str]) -> bool:
-        if e.name == ASSET_FIGURES and e.is_dir() and not e.is_symlink():
-            return _partial_figures(Path(e.path))
-        return _is_file_named(e, lambda n: n in ASSET_FILES)
-
-    return not folder.is_symlink() and _only(folder, ok)
+    return not folder.is_symlink() and _only(folder, _asset_entry)
 
 
-ASSET = FolderKind("a facerelight asset", is_asset, _partial_asset)
+def _not_passing(folder: Path, allowed: Callable[[os.DirEntry[str]], bool]) -> list[str]:
+    try:
+        with os.scandir(folder) as it:
+            return sorted(e.name for e in it if not allowed(e))
+    except OSError:
+        return []
+
+
+def _complete_asset(folder: Path) -> bool:
+    """An asset facerelight wrote that holds nothing else: replacing it loses
+    nothing of the user's."""
+    return is_asset(folder) and _partial_asset(folder)
+
+
+def _foreign_in_asset(folder: Path) -> list[str]:
+    if not is_asset(folder):
+        return []
+    found = _not_passing(folder, _asset_entry)
+    figures = folder / ASSET_FIGURES
+    if ASSET_FIGURES in found and figures.is_dir() and not figures.is_symlink():
+        pngs = lambda e: _is_file_named(e, lambda n: n.endswith(".png"))  # noqa: E731
+        found.remove(ASSET_FIGURES)
+        found += [f"{ASSET_FIGURES}/{n}" for n in _not_passing(figures, pngs)]
+    return found
+
+
+ASSET = FolderKind("a facerelight asset", _complete_asset, _partial_asset, _foreign_in_asset)
 
 _DEMO_FILES = re.compile(r"relit_[A-Za-z0-9_]+\.png|side_by_side\.png|scores\.json")
 
@@ -217,16 +247,28 @@ def _is_demo(folder: Path) -> bool:
     )
 
 
+def _demo_entry(e: os.DirEntry[str]) -> bool:
+    if e.name == "asset" and e.is_dir() and not e.is_symlink():
+        return _partial_asset(Path(e.path))
+    return _is_file_named(e, lambda n: _DEMO_FILES.fullmatch(n) is not None)
+
+
 def _partial_demo(folder: Path) -> bool:
-    def ok(e: os.DirEntry[str]) -> bool:
-        if e.name == "asset" and e.is_dir() and not e.is_symlink():
-            return _partial_asset(Path(e.path))
-        return _is_file_named(e, lambda n: _DEMO_FILES.fullmatch(n) is not None)
-
-    return not folder.is_symlink() and _only(folder, ok)
+    return not folder.is_symlink() and _only(folder, _demo_entry)
 
 
-DEMO = FolderKind("a facerelight demo output", _is_demo, _partial_demo)
+def _foreign_in_demo(folder: Path) -> list[str]:
+    if folder.is_symlink() or not (folder / "scores.json").is_file():
+        return []
+    if not is_asset(folder / "asset"):
+        return []
+    found = _not_passing(folder, _demo_entry)
+    return (
+        [f"asset/{n}" for n in _foreign_in_asset(folder / "asset")] if found == ["asset"] else found
+    )
+
+
+DEMO = FolderKind("a facerelight demo output", _is_demo, _partial_demo, _foreign_in_demo)
 
 
 # -- is the process that made a temporary name gone? -------------------------
@@ -449,6 +491,14 @@ def check_folder(
         except OSError as e:
             raise OutputError(f"{what}: cannot read the folder {p} ({e.strerror or e})") from e
         if not empty:
+            foreign = [] if kind.is_complete(p) else kind.foreign(p)
+            if foreign:
+                listed = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+                raise OutputError(
+                    f"{what}: {p} is {kind.description} but also holds {listed}, which "
+                    "facerelight did not write and never deletes (move it out, or give a new "
+                    "name)"
+                )
             if not kind.is_complete(p):
                 raise OutputError(
                     f"{what}: {p} is a folder that is not {kind.description}; facerelight "
