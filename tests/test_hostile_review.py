@@ -591,6 +591,31 @@ def test_a_read_error_names_the_input(
 @pytest.mark.parametrize(
     ("name", "text", "expected"),
     [
+        ("big.obj", "v 1e39 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "line 1: vertex 1 is past float32"),
+        (
+            "big.ply",
+            "ply\nformat ascii 1.0\nelement vertex 3\nproperty double x\nproperty double y\n"
+            "property double z\nelement face 1\nproperty list uchar int vertex_indices\n"
+            "end_header\n1e39 0 0\n1 0 0\n0 1 0\n3 0 1 2\n",
+            "row 0 is past float32",
+        ),
+    ],
+)
+def test_a_vertex_past_float32_is_refused_in_one_line(
+    tmp_path: Path, name: str, text: str, expected: str
+) -> None:
+    # Was (OBJ): "big.obj: positions: vertex 0 is not finite: [inf, 0.0, 0.0]"
+    # without "mesh:" and in the core's numbering; (PLY) numpy's two-line
+    # RuntimeWarning first, and "not finite" of a finite 1e39.
+    path = tmp_path / name
+    path.write_text(text)
+    res = cli("bench", "--mesh", path, "--frames", "1")
+    assert_clean_error(res, f"mesh: {path}", expected)
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "expected"),
+    [
         ("point.obj", "v 0 0 0\nv 0 0 0\nv 0 0 0\nf 1 2 3\n", "its triangle has no area"),
         ("line.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n", "its triangle has no area"),
         ("same corner.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 1 1\n" * 3, "all 3 triangles"),

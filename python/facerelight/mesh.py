@@ -21,6 +21,8 @@ from .errors import InputError
 
 __all__ = ["Mesh", "as_float_array", "as_index_array"]
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
 
 def as_float_array(
     value: Any, cols: int, what: str, allow_empty: bool = False
@@ -33,11 +35,17 @@ def as_float_array(
         raise InputError(f"{what}: expected shape (N, {cols}), got {a.shape}")
     if a.shape[0] == 0 and not allow_empty:
         raise InputError(f"{what}: is empty")
-    out = np.ascontiguousarray(a, dtype=np.float32)
+    with np.errstate(over="ignore"):  # past float32: inf, said below (no numpy warning)
+        out = np.ascontiguousarray(a, dtype=np.float32)
     bad = ~np.isfinite(out).all(axis=1)
     if bad.any():
         i = int(np.argmax(bad))
-        raise InputError(f"{what}: row {i} is not finite: {a[i].tolist()} ({int(bad.sum())} rows)")
+        problem = (
+            f"is past float32's range (at most {_FLOAT32_MAX:.4g})"
+            if np.isfinite(a[i]).all()
+            else "is not finite"
+        )
+        raise InputError(f"{what}: row {i} {problem}: {a[i].tolist()} ({int(bad.sum())} rows)")
     return out
 
 
@@ -98,6 +106,12 @@ def _obj_problem(path: Path) -> str | None:
             )
         if not all(np.isfinite(values)):
             return f"line {lineno}: {name} is not finite: {text!r}"
+        if any(abs(v) > _FLOAT32_MAX for v in values):
+            # Read as float32, as the renderer takes it: it would be inf.
+            return (
+                f"line {lineno}: {name} is past float32's range (at most "
+                f"{_FLOAT32_MAX:.4g}): {text!r}"
+            )
     if totals[b"v"] == 0:
         return "the file defines no vertices ('v' lines)"
 
