@@ -22,6 +22,11 @@ from .errors import InputError
 
 __all__ = ["Camera"]
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+# No GPU's textures go past this on a side (the adapter's own limit, 16384 on
+# many, is the renderer's to check): larger sizes are refused here, not by an
+# integer conversion deep inside (OverflowError past 2^32).
+MAX_IMAGE_SIDE = 65536
 CONVENTION = "OpenCV: x right, y down, z forward; pixel (0,0) centre at (0,0); x_img ~ K (R X + t)"
 
 
@@ -34,6 +39,13 @@ def _matrix(value: Any, shape: tuple[int, ...], what: str) -> NDArray[np.float64
         raise InputError(f"{what}: expected shape {shape}, got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise InputError(f"{what}: holds NaN or infinite values: {a.tolist()}")
+    big = np.abs(a) > _FLOAT32_MAX
+    if np.any(big):
+        # The renderer takes float32: such a value would be inf there.
+        raise InputError(
+            f"{what}: {float(a[big][0]):g} is past the renderer's float32 range "
+            f"(at most {_FLOAT32_MAX:.4g})"
+        )
     return a
 
 
@@ -62,6 +74,11 @@ class Camera:
                 )
         if int(self.width) <= 0 or int(self.height) <= 0:
             raise InputError(f"camera: image size must be positive, got {self.width}x{self.height}")
+        if int(self.width) > MAX_IMAGE_SIDE or int(self.height) > MAX_IMAGE_SIDE:
+            raise InputError(
+                f"camera.image_size: expected at most {MAX_IMAGE_SIDE} on each side, got "
+                f"{self.width}x{self.height}"
+            )
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
         K, R = self.K, self.R

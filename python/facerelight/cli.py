@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import math
 import os
+import signal
 import sys
 import time
 import traceback
@@ -15,6 +17,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from .camera import MAX_IMAGE_SIDE
 from .errors import FaceRelightError
 from .lights import MAX_LIGHTS
 from .render import DETAIL_FORMATS, MAX_DOUBLING_PASSES, SHADING
@@ -30,15 +33,23 @@ def _stage(stage: str, seconds: float, note: str) -> None:
     _say(f"  {stage:<16} {seconds:6.2f} s  {note}")
 
 
+# See camera.MAX_IMAGE_SIDE: larger sizes are refused while parsing.
+_MAX_SIDE = MAX_IMAGE_SIDE
+
+
 def _size(text: str | None) -> tuple[int, int] | None:
     if text is None:
         return None
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError as e:
-        raise argparse.ArgumentTypeError(f"--size: expected WxH, got {text!r}") from e
+        raise argparse.ArgumentTypeError(f"expected WxH, got {text!r}") from e
     if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"--size: width and height must be positive, got {text!r}")
+        raise argparse.ArgumentTypeError(f"width and height must be positive, got {text!r}")
+    if w > _MAX_SIDE or h > _MAX_SIDE:
+        raise argparse.ArgumentTypeError(
+            f"width and height must be at most {_MAX_SIDE}, got {text!r}"
+        )
     return w, h
 
 
@@ -209,11 +220,13 @@ def cmd_render(args: argparse.Namespace) -> int:
             lighting=args.lighting,
             shading=args.shading,
         )
-    if args.explain and r.last_plan:
-        print(r.last_plan["explain"])
     write_image(args.output, img)
     if args.exr:
         write_exr(args.exr, img)
+    # Printed once the files are written: a reader that goes away early
+    # (| head) does not cost the render.
+    if args.explain and r.last_plan:
+        print(r.last_plan["explain"])
     _say(f"rendered {len(lights)} light(s) in {time.perf_counter() - t:.2f} s -> {args.output}")
     return 0
 
@@ -221,16 +234,34 @@ def cmd_render(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import math
 
+    from .errors import InputError
     from .evaluate import compare
     from .imageio import read_linear, read_mask
     from .outputs import finite_json
 
+    def wxh(a: np.ndarray) -> str:
+        return f"{a.shape[1]}x{a.shape[0]}"
+
     pred = read_linear(args.pred, "pred")
     ref = read_linear(args.ref, "ref")
+    if pred.shape != ref.shape:
+        raise InputError(
+            f"pred: {args.pred} is {wxh(pred)} but ref: {args.ref} is {wxh(ref)}; "
+            "expected two images of one size"
+        )
+    masks: dict[str, np.ndarray] = {}
+    # Checked here, where the files' names are known.
+    for what, path in (("mask", args.mask), ("face mask", args.face_mask)):
+        if path:
+            m = masks[what] = read_mask(path, what)
+            if m.shape != pred.shape[:2]:
+                raise InputError(f"{what}: {path} is {wxh(m)}; the images are {wxh(pred)}")
+            if not m.any():
+                raise InputError(f"{what}: {path} is all black: no pixel is in the mask")
     out: dict[str, Any] = {}
-    if args.mask:
-        out["skin"] = compare(pred, ref, read_mask(args.mask, "mask"))
-    face = read_mask(args.face_mask, "face mask") if args.face_mask else None
+    if "mask" in masks:
+        out["skin"] = compare(pred, ref, masks["mask"])
+    face = masks.get("face mask")
     out["face" if face is not None else "image"] = compare(pred, ref, face)
     for scores in out.values():
         if scores["psnr"] == math.inf:
@@ -245,6 +276,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from ._schemas import load_pairs
     from .calibrate import calibrate_from_correspondences
     from .camera import Camera
+    from .errors import InputError
     from .outputs import CLI_HINT, check_file, write_bytes
 
     inputs = (args.pairs, args.intrinsics)
@@ -254,7 +286,19 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     p3, p2 = pairs.points_3d, pairs.points_2d
     K = Camera.load(args.intrinsics).K if args.intrinsics else None
     units = {} if pairs.units is None else {"units": pairs.units}
-    cam = calibrate_from_correspondences(p3, p2, args.size, K=K, **units)
+    w, h = args.size
+    off = [i for i, (u, v) in enumerate(p2) if not (-0.5 <= u <= w - 0.5 and -0.5 <= v <= h - 0.5)]
+    if off:
+        # A pixel the camera cannot have seen: the pairs or --size are wrong.
+        u, v = p2[off[0]]
+        raise InputError(
+            f"pairs: {args.pairs}: points_2d[{off[0]}] = [{u:g}, {v:g}] is outside the "
+            f"{w}x{h} image of --size ({len(off)} of {len(p2)} points are)"
+        )
+    try:
+        cam = calibrate_from_correspondences(p3, p2, args.size, K=K, **units)
+    except InputError as e:
+        raise InputError(f"pairs: {args.pairs}: {e}") from e
     Camera.from_dict(cam)  # what is written must load
     # Written beside the target and renamed: never half a file.
     out = write_bytes(args.output, json.dumps(cam, indent=1).encode(), "output")
@@ -271,7 +315,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         check_frame_size(args.size, "--size", args.target)
 
     if args.asset and args.mesh:
-        raise FaceRelightError("bench: give an ASSET or --mesh, not both")
+        raise FaceRelightError("give an ASSET or --mesh, not both")
     mesh, camera, detail, material, eyes = load_for_bench(
         args.asset, args.mesh or (None if args.asset else str(sample_face_obj()))
     )
@@ -288,7 +332,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if not args.eyes:
         eyes = None
     elif eyes is None:
-        raise FaceRelightError("bench: --eyes needs an asset with eye centres")
+        raise FaceRelightError("--eyes needs an asset with eye centres")
     result = bench(
         mesh,
         cam,
@@ -352,6 +396,7 @@ exit status:
   2    refused: a bad argument or input file, or no usable GPU; one line
        names what was wrong
   130  interrupted (Ctrl-C); no half-written output is left
+  143  terminated (SIGTERM); no half-written output is left
   141  the reader of the output went away (e.g. piped into head)
 """
 
@@ -546,11 +591,79 @@ def _one_line(e: BaseException) -> str:
     return " ".join(text.split())
 
 
+def _discard_stdout(stream: Any) -> None:
+    """Point the file descriptor of ``stream`` at /dev/null."""
+    try:
+        fd = stream.fileno()
+    except (AttributeError, OSError, ValueError):
+        return  # not a real file (a test's capture): nothing flushes it at exit
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
+
+
+class _Stdout:
+    """stdout as the commands see it: a failed write (a full disk, ``>/dev/full``)
+    names stdout, and a stdout the CLI was started without (``>&-``) is an
+    error as soon as something is printed; a closed pipe stays BrokenPipeError."""
+
+    def __init__(self, inner: Any) -> None:
+        self._inner = inner
+
+    def _do(self, op: Callable[[], Any]) -> Any:
+        if self._inner is None:
+            raise OSError(errno.EBADF, "closed, so the output has nowhere to go", "stdout")
+        try:
+            return op()
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            if e.filename is not None:
+                raise
+            # What is left in the buffer must not fail again at exit.
+            _discard_stdout(self._inner)
+            raise OSError(e.errno, e.strerror, "stdout") from e
+
+    def write(self, text: str) -> int:
+        return int(self._do(lambda: self._inner.write(text)))
+
+    def flush(self) -> None:
+        if self._inner is not None:
+            self._do(self._inner.flush)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as a kind of Ctrl-C: whatever cleans up after an
+    interrupted write cleans up after it too."""
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise _Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     """Runs one command; returns the exit status (see EXIT_STATUS). Never raises
     and never prints a traceback unless FACERELIGHT_DEBUG is set."""
-    prog = "facerelight"
     debug = os.environ.get(DEBUG_ENV, "") not in ("", "0")
+    given_stdout = sys.stdout
+    sys.stdout = _Stdout(given_stdout)
+    try:
+        given_sigterm = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread: signals stay as they are
+        given_sigterm = None
+    try:
+        return _run(argv, debug)
+    finally:
+        sys.stdout = given_stdout
+        if given_sigterm is not None:
+            signal.signal(signal.SIGTERM, given_sigterm)
+
+
+def _run(argv: list[str] | None, debug: bool) -> int:
+    prog = "facerelight"
     try:
         # stdout is flushed here so that a closed pipe is found while the
         # error can still be handled, not by the interpreter at exit.
@@ -560,17 +673,25 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout.flush()
             return e.code if isinstance(e.code, int) else 2
         prog = f"facerelight {args.command}"
+        if args.command != "calibrate":  # every other command may read images
+            from ._imagecheck import max_pixels
+
+            # A bad FACERELIGHT_MAX_PIXELS is said as such before any work,
+            # not inside the refusal of the first image read.
+            max_pixels()
         status = int(args.func(args))
         sys.stdout.flush()
         return status
+    except _Terminated:
+        _say(f"{prog}: terminated")
+        return 143
     except KeyboardInterrupt:
         _say(f"{prog}: interrupted")
         return 130
     except BrokenPipeError:
         # Whoever read stdout is gone; the interpreter's own flush at exit must
         # not fail on it again.
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
+        _discard_stdout(sys.stdout)
         return 141
     except (FaceRelightError, OSError) as e:
         if debug:

@@ -22,6 +22,8 @@ from .errors import InputError
 
 __all__ = ["Mesh", "as_float_array", "as_index_array"]
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
 
 def as_float_array(
     value: Any, cols: int, what: str, allow_empty: bool = False
@@ -34,11 +36,17 @@ def as_float_array(
         raise InputError(f"{what}: expected shape (N, {cols}), got {a.shape}")
     if a.shape[0] == 0 and not allow_empty:
         raise InputError(f"{what}: is empty")
-    out = np.ascontiguousarray(a, dtype=np.float32)
+    with np.errstate(over="ignore"):  # past float32: inf, said below (no numpy warning)
+        out = np.ascontiguousarray(a, dtype=np.float32)
     bad = ~np.isfinite(out).all(axis=1)
     if bad.any():
         i = int(np.argmax(bad))
-        raise InputError(f"{what}: row {i} is not finite: {a[i].tolist()} ({int(bad.sum())} rows)")
+        problem = (
+            f"is past float32's range (at most {_FLOAT32_MAX:.4g})"
+            if np.isfinite(a[i]).all()
+            else "is not finite"
+        )
+        raise InputError(f"{what}: row {i} {problem}: {a[i].tolist()} ({int(bad.sum())} rows)")
     return out
 
 
@@ -99,6 +107,12 @@ def _obj_problem(path: Path) -> str | None:
             )
         if not all(np.isfinite(values)):
             return f"line {lineno}: {name} is not finite: {text!r}"
+        if any(abs(v) > _FLOAT32_MAX for v in values):
+            # Read as float32, as the renderer takes it: it would be inf.
+            return (
+                f"line {lineno}: {name} is past float32's range (at most "
+                f"{_FLOAT32_MAX:.4g}): {text!r}"
+            )
     if totals[b"v"] == 0:
         return "the file defines no vertices ('v' lines)"
 
@@ -220,7 +234,7 @@ class Mesh:
                     raise
                 raise InputError(f"mesh: {p}: {problem}") from e
             uvs = d["uvs"] if np.any(d["uvs"]) else None
-            return cls(d["positions"], d["indices"], d["normals"], uvs)
+            return _with_area(cls(d["positions"], d["indices"], d["normals"], uvs), p)
         import trimesh
 
         try:
@@ -235,9 +249,10 @@ class Mesh:
             uv = np.asarray(visual.uv, dtype=np.float32)
             uvs = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
         try:
-            return cls(np.asarray(loaded.vertices), np.asarray(loaded.faces), None, uvs)
+            mesh = cls(np.asarray(loaded.vertices), np.asarray(loaded.faces), None, uvs)
         except InputError as e:
             raise InputError(f"mesh: {p}: {e}") from e
+        return _with_area(mesh, p)
 
     def save_obj(self, path: str | os.PathLike[str], mtl_name: str | None = None) -> None:
         """Writes an OBJ with normals and (v-up) texture coordinates."""
@@ -255,3 +270,17 @@ class Mesh:
         else:
             lines += [f"f {a}//{a} {b}//{b} {c}//{c}" for a, b, c in idx]
         p.write_text("\n".join(lines) + "\n")
+
+
+def _with_area(mesh: Mesh, p: Path) -> Mesh:
+    """``mesh``, refused when none of its triangles has an area: nothing of it
+    can be seen, and a camera framed on it divides by its size of 0."""
+    tri = mesh.positions.astype(np.float64)[mesh.indices.reshape(-1, 3)]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    if not np.any(cross):
+        n = len(tri)
+        raise InputError(
+            f"mesh: {p}: {'its triangle has' if n == 1 else f'all {n} triangles have'} no "
+            "area (their corners coincide or lie on one line)"
+        )
+    return mesh
