@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,30 +42,52 @@ def _env(extra: dict[str, str] | None) -> dict[str, str]:
     return env
 
 
+# The CLI as ``python -m facerelight.cli`` runs it, with one addition: on its
+# way out the process writes its own peak RSS (VmHWM: the high-water mark of
+# its address space since exec) to the file that _HWM_FILE names. wait4's
+# ru_maxrss cannot serve alone: Linux folds the forking parent's high-water
+# mark into it at exec, so a child of a large pytest process would read as
+# large as pytest.
+_HWM_FILE = "FACERELIGHT_TEST_HWM_FILE"
+_BOOT = f"""
+import atexit, os, runpy, sys
+
+def _hwm():
+    dest = os.environ.get({_HWM_FILE!r})
+    if dest:
+        with open("/proc/self/status") as f:
+            kib = next(ln.split()[1] for ln in f if ln.startswith("VmHWM:"))
+        with open(dest, "w") as f:
+            f.write(kib)
+
+atexit.register(_hwm)
+sys.argv[0] = "facerelight"
+runpy.run_module("facerelight.cli", run_name="__main__", alter_sys=True)
+"""
+
+# A test run started with SIGINT ignored (a background job of a
+# non-interactive shell) would pass that on to every CLI it starts, and
+# Python keeps an ignored SIGINT: the Ctrl-C tests need the default handler
+# here, which exec turns back into the default in the child.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def start_cli(
     *args: str | os.PathLike[str],
     cwd: str | os.PathLike[str] | None = None,
     env: dict[str, str] | None = None,
 ) -> subprocess.Popen[bytes]:
-    """Start ``python -m facerelight.cli ARGS`` with stdout and stderr piped.
-
-    SIGINT is set back to its default in the child, so Ctrl-C tests hold when
-    the test run itself was started with SIGINT ignored (a background job of
-    a non-interactive shell): Python then installs its KeyboardInterrupt.
-    """
+    """Start the CLI (as ``python -m facerelight.cli ARGS``) with stdout and
+    stderr piped."""
     return subprocess.Popen(
-        [sys.executable, "-m", "facerelight.cli", *map(str, args)],
+        [sys.executable, "-c", _BOOT, *map(str, args)],
         cwd=cwd,
         env=_env(env),
         stdin=subprocess.DEVNULL,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
-        preexec_fn=_default_sigint,
     )
-
-
-def _default_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def cli(
@@ -73,7 +96,22 @@ def cli(
     env: dict[str, str] | None = None,
     timeout: float = 300.0,
 ) -> CliResult:
-    """Run the CLI to completion and measure its own peak RSS (``wait4``)."""
+    """Run the CLI to completion and measure its own peak RSS: the VmHWM it
+    reports on exit, or wait4's upper bound where it could not report (killed)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        hwm = Path(tmp) / "hwm"
+        res = _run(args, cwd, {**(env or {}), _HWM_FILE: str(hwm)}, timeout)
+        if hwm.is_file() and hwm.read_text().strip():
+            res.max_rss_mb = int(hwm.read_text()) / 1024.0
+        return res
+
+
+def _run(
+    args: tuple[str | os.PathLike[str], ...],
+    cwd: str | os.PathLike[str] | None,
+    env: dict[str, str],
+    timeout: float,
+) -> CliResult:
     p = start_cli(*args, cwd=cwd, env=env)
     out: dict[str, bytes] = {}
 
@@ -100,7 +138,7 @@ def cli(
         rc=p.returncode,
         stdout=out["stdout"].decode(errors="replace"),
         stderr=out["stderr"].decode(errors="replace"),
-        max_rss_mb=usage.ru_maxrss / 1024.0,  # Linux reports KiB
+        max_rss_mb=usage.ru_maxrss / 1024.0,  # Linux reports KiB; an upper bound
     )
 
 
