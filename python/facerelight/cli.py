@@ -415,7 +415,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     p = _Parser(prog="facerelight", description=__doc__)
+    p.add_argument("--version", action="version", version=f"facerelight {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     a = sub.add_parser("acquire", help="build a relightable face from a capture")
