@@ -140,6 +140,12 @@ def check_flag(value: Any, arg: str) -> bool:
     raise type_error(arg, "True or False", value)
 
 
+def check_flags(**flags: Any) -> None:
+    """:func:`check_flag` on each keyword argument, named by its keyword."""
+    for arg, value in flags.items():
+        check_flag(value, arg)
+
+
 def check_choice(value: Any, arg: str, choices: tuple[str, ...]) -> str:
     """One of the strings ``choices``: another type is an ArgumentTypeError,
     another string an InputError."""

@@ -20,7 +20,7 @@ import numpy as np
 from .camera import MAX_IMAGE_SIDE
 from .errors import FaceRelightError
 from .lights import MAX_LIGHTS
-from .render import DETAIL_FORMATS, MAX_DOUBLING_PASSES, SHADING
+from .render import DETAIL_FORMATS, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS, SHADING
 
 __all__ = ["main"]
 
@@ -33,10 +33,6 @@ def _stage(stage: str, seconds: float, note: str) -> None:
     _say(f"  {stage:<16} {seconds:6.2f} s  {note}")
 
 
-# See camera.MAX_IMAGE_SIDE: larger sizes are refused while parsing.
-_MAX_SIDE = MAX_IMAGE_SIDE
-
-
 def _size(text: str | None) -> tuple[int, int] | None:
     if text is None:
         return None
@@ -46,9 +42,9 @@ def _size(text: str | None) -> tuple[int, int] | None:
         raise argparse.ArgumentTypeError(f"expected WxH, got {text!r}") from e
     if w <= 0 or h <= 0:
         raise argparse.ArgumentTypeError(f"width and height must be positive, got {text!r}")
-    if w > _MAX_SIDE or h > _MAX_SIDE:
+    if w > MAX_IMAGE_SIDE or h > MAX_IMAGE_SIDE:
         raise argparse.ArgumentTypeError(
-            f"width and height must be at most {_MAX_SIDE}, got {text!r}"
+            f"width and height must be at most {MAX_IMAGE_SIDE}, got {text!r}"
         )
     return w, h
 
@@ -232,8 +228,6 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    import math
-
     from .errors import InputError
     from .evaluate import compare
     from .imageio import read_linear, read_mask
@@ -385,8 +379,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 # Set (to anything but "" or "0") to print the traceback of any error.
 DEBUG_ENV = "FACERELIGHT_DEBUG"
-# The renderer's PCF kernel radius, in shadow-map texels (Renderer checks the same bound).
-_MAX_PCF_RADIUS = 4
 
 EXIT_STATUS = f"""\
 exit status:
@@ -544,9 +536,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--eyes", action="store_true", help="eye highlights (asset with eyes)")
     b.add_argument(
         "--pcf",
-        type=_int_in(0, _MAX_PCF_RADIUS),
+        type=_int_in(0, MAX_PCF_RADIUS),
         default=0,
-        help=f"PCF radius in texels, 0 to {_MAX_PCF_RADIUS}",
+        help=f"PCF radius in texels, 0 to {MAX_PCF_RADIUS}",
     )
     b.add_argument(
         "--caster-error",

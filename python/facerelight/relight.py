@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._checks import check_flag, check_instance, check_lights, check_optional, check_size
+from ._checks import check_flags, check_instance, check_lights, check_optional, check_size
 from .asset import RelightableFace
 from .camera import Camera
 from .lights import Light
@@ -91,8 +91,7 @@ def relight(
     size = None if size is None else check_size(size, "size")
     check_optional(renderer, "renderer", Renderer, "a facerelight.Renderer or None")
     check_optional(preset, "preset", str, '"fast", "balanced", "accurate" or None')
-    for name, flag in {"shadows": shadows, "eyes": eyes}.items():
-        check_flag(flag, name)
+    check_flags(shadows=shadows, eyes=eyes)
     if preset is not None:
         from .presets import preset as get_preset
 
@@ -118,10 +117,10 @@ def relight(
     # The renderer's eyes are this face's for the frame, even when other
     # threads relight other faces on the same renderer.
     with r._lock:
-        if getattr(face, "_detail_renderer", None) is not r or r._eyes_of is not face:
-            if getattr(face, "_detail_renderer", None) is not r:
-                face._detail_handle = r.upload_detail(face.detail)  # type: ignore[attr-defined]
-                face._detail_renderer = r  # type: ignore[attr-defined]
+        if getattr(face, "_detail_renderer", None) is not r:
+            face._detail_handle = r.upload_detail(face.detail)  # type: ignore[attr-defined]
+            face._detail_renderer = r  # type: ignore[attr-defined]
+        if r._eyes_of is not face:
             if face.eyes:
                 centres, forward = eye_centres(face)
                 r.set_eyes(centres, forward)

@@ -22,6 +22,7 @@ from . import _core
 from ._checks import (
     check_choice,
     check_flag,
+    check_flags,
     check_instance,
     check_int,
     check_lights,
@@ -47,6 +48,7 @@ __all__ = [
     "READBACK_DTYPES",
     "DETAIL_FORMATS",
     "MAX_DOUBLING_PASSES",
+    "MAX_PCF_RADIUS",
 ]
 
 TARGETS = ("rgba8", "rgba16f")
@@ -62,6 +64,8 @@ READBACK_DTYPES = ("float32", "native")
 DETAIL_FORMATS = ("rgba16f", "rgba8")
 CORNEA_RADIUS_MM = 7.8
 MAX_DOUBLING_PASSES = int(_core.MAX_DOUBLING_PASSES)
+# The widest PCF kernel, in shadow-map texels either side.
+MAX_PCF_RADIUS = 4
 DEFAULT_SIZE = (512, 512)
 
 _gpus: dict[str, Any] = {}
@@ -299,8 +303,10 @@ class Renderer:
         check_choice(lighting, "lighting", LIGHTING)
         check_choice(shading, "shading", SHADING)
         pcf = check_int(pcf_radius, "pcf_radius")
-        if not 0 <= pcf <= 4:
-            raise InputError(f"pcf_radius: expected an integer in [0, 4], got {pcf_radius!r}")
+        if not 0 <= pcf <= MAX_PCF_RADIUS:
+            raise InputError(
+                f"pcf_radius: expected an integer in [0, {MAX_PCF_RADIUS}], got {pcf_radius!r}"
+            )
         amb = check_vector(ambient, "ambient").astype(np.float32)
         if amb.shape != (3,) or not np.all(np.isfinite(amb)) or np.any(amb < 0):
             raise InputError(f"ambient: expected 3 finite values >= 0, got {ambient!r}")
@@ -308,9 +314,7 @@ class Renderer:
         if isinstance(detail, DetailHandle):
             handle = detail._inner
         elif detail is not None:
-            if not isinstance(detail, np.ndarray):
-                check_vector(detail, "detail")
-            handle = self._inner.upload_detail(check_detail(detail))
+            handle = self.upload_detail(detail)._inner
         return (
             self.upload(mesh),
             handle,
@@ -397,9 +401,7 @@ class Renderer:
         for it) or ``"queue"`` (copy it for ``_inner.read_back``, no wait)."""
         check_instance(camera, "camera", Camera)
         check_choice(dtype, "dtype", READBACK_DTYPES)
-        flags = {"shadows": shadows, "eyes": eyes, "force_all_passes": force_all_passes}
-        for name, value in {**flags, "cull": cull}.items():
-            check_flag(value, name)
+        check_flags(shadows=shadows, eyes=eyes, force_all_passes=force_all_passes, cull=cull)
         if camera.size != self._size:
             camera = camera.resized(*self._size)
         with self._lock:
@@ -533,12 +535,7 @@ class Renderer:
         ((light, layer, redrawn) triples), ``eyes``, ``passes`` ((name, runs,
         reason) triples) and ``explain`` (the same as text).
         """
-        for name, value in {
-            "shadows": shadows,
-            "eyes": eyes,
-            "force_all_passes": force_all_passes,
-        }.items():
-            check_flag(value, name)
+        check_flags(shadows=shadows, eyes=eyes, force_all_passes=force_all_passes)
         with self._lock:
             gm, handle, la, amb, mat = self._args(
                 mesh,
