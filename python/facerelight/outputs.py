@@ -491,7 +491,8 @@ def check_folder(
         except OSError as e:
             raise OutputError(f"{what}: cannot read the folder {p} ({e.strerror or e})") from e
         if not empty:
-            foreign = [] if kind.is_complete(p) else kind.foreign(p)
+            complete = kind.is_complete(p)
+            foreign = [] if complete else kind.foreign(p)
             if foreign:
                 listed = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
                 raise OutputError(
@@ -499,7 +500,7 @@ def check_folder(
                     "facerelight did not write and never deletes (move it out, or give a new "
                     "name)"
                 )
-            if not kind.is_complete(p):
+            if not complete:
                 raise OutputError(
                     f"{what}: {p} is a folder that is not {kind.description}; facerelight "
                     "never replaces it (give a new name)"
