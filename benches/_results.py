@@ -58,7 +58,7 @@ def machine(adapter: str | None = None) -> dict[str, Any]:
 
 def adapter_name() -> str:
     """The Vulkan adapter a default Renderer picks."""
-    from facerelight.render import Renderer
+    from facerelight.rendering.renderer import Renderer
 
     return str(Renderer(size=(8, 8)).adapter.get("name", "unknown"))
 

@@ -24,12 +24,12 @@ import statistics
 import numpy as np
 
 from facerelight import Light, Renderer
-from facerelight.acquire import acquire_sample
+from facerelight.acquisition.pipeline import acquire_sample
 from facerelight.data import sample_capture_dir
 from facerelight.evaluate import evaluate_images, lambertian_baseline
-from facerelight.imageio import read_linear, read_mask
+from facerelight.io.images import read_linear, read_mask
 from facerelight.lights import load_lights
-from facerelight.relight import flash_light, relight
+from facerelight.rendering.relight import flash_light, relight
 
 CAP = sample_capture_dir()
 VALIDATION_SETS = ("side30", "below20", "two_lights")
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> dict:
         "ambient_scale": a.report["fit"]["ambient_scale"],
     }
     if args.starts:
-        from facerelight.fit import robustness_study
+        from facerelight.acquisition.fit import robustness_study
 
         assert a.fit_samples is not None
         study = robustness_study(a.fit_samples, a.face.material.shininess, n_starts=args.starts)
@@ -91,8 +91,8 @@ def facts() -> dict:
     import time
 
     from facerelight import _core
-    from facerelight.acquire import _SATURATION_LEVEL
-    from facerelight.render import Renderer
+    from facerelight.acquisition.pipeline import _SATURATION_LEVEL
+    from facerelight.rendering.renderer import Renderer
 
     a = acquire_sample()
     skin = read_mask(CAP / "skin_mask.png")

@@ -1,7 +1,7 @@
 """Section 4.2's robustness study on the bundled capture: the fit from N random starts.
 
 The capture is acquired once (library defaults); its skin samples are then
-fitted ``--starts`` times by :func:`facerelight.fit.robustness_study`, each
+fitted ``--starts`` times by :func:`facerelight.acquisition.fit.robustness_study`, each
 fit from a start drawn uniformly in the parameter bounds, on ``--pixels``
 evenly spread skin pixels. The starts the study actually used are recorded
 (their spread over the bounds is part of the result: a study whose starts
@@ -25,9 +25,9 @@ import numpy as np
 from _results import RESULTS, machine, write
 from numpy.typing import NDArray
 
-import facerelight.fit as fit_module
-from facerelight.acquire import acquire_sample
-from facerelight.fit import PARAMETER_NAMES, FitBounds, robustness_study
+import facerelight.acquisition.fit as fit_module
+from facerelight.acquisition.fit import PARAMETER_NAMES, FitBounds, robustness_study
+from facerelight.acquisition.pipeline import acquire_sample
 
 
 class _RecordingRng:

@@ -42,13 +42,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from facerelight import Camera, Mesh
-from facerelight.bench import frontal_camera, ring_of_lights
 from facerelight.data import sample_capture_dir, sample_face_dir, sample_face_obj
-from facerelight.imageio import read_linear
-from facerelight.landmarks import Landmarks
+from facerelight.io.images import read_linear
+from facerelight.io.landmarks import Landmarks
 from facerelight.lights import Light, Material
-from facerelight.relight import EYE_APEX_OFFSET_MM
-from facerelight.render import CORNEA_RADIUS_MM, Renderer
+from facerelight.rendering.bench import frontal_camera, ring_of_lights
+from facerelight.rendering.relight import EYE_APEX_OFFSET_MM
+from facerelight.rendering.renderer import CORNEA_RADIUS_MM, Renderer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from peer_gl import PeerRenderer  # noqa: E402
@@ -84,7 +84,7 @@ POWER_EIGHT_LIGHTS = 0.45
 MOVE_FRACTION = 0.01
 MOVE_STEP_RAD = 0.1
 # The hemisphere centres go this far behind the eye landmarks, towards the
-# back of the head (as facerelight.relight.eye_centres places them).
+# back of the head (as facerelight.rendering.relight.eye_centres places them).
 EYE_CENTRE_DEPTH_MM = CORNEA_RADIUS_MM - EYE_APEX_OFFSET_MM
 
 

@@ -4,7 +4,7 @@ Every other accuracy figure uses the capture's ``camera.json``, which equals
 the render's truth. A user calibrates instead, from a few feature points:
 here the scan's 68 landmarks (``data/james/james.ljson``) are projected
 with the true camera, given ``--noise`` px of Gaussian noise per axis
-(seeded), and calibrated by :func:`facerelight.calibrate.calibrate_from_correspondences`
+(seeded), and calibrated by :func:`facerelight.acquisition.calibrate.calibrate_from_correspondences`
 (what ``facerelight calibrate`` runs), the focal length unknown. The capture
 is acquired with that camera and relit, from it, under the three validation
 lights; every stage is compared with the same acquisition from the exact
@@ -39,16 +39,16 @@ import numpy as np
 from _results import RESULTS, adapter_name, machine, write
 from numpy.typing import NDArray
 
-from facerelight.acquire import Acquisition, acquire
-from facerelight.calibrate import calibrate_from_correspondences
+from facerelight.acquisition.calibrate import calibrate_from_correspondences
+from facerelight.acquisition.pipeline import Acquisition, acquire
 from facerelight.camera import Camera
 from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.evaluate import evaluate_images
-from facerelight.imageio import read_linear, read_mask
-from facerelight.landmarks import Landmarks
+from facerelight.io.images import read_linear, read_mask
+from facerelight.io.landmarks import Landmarks
 from facerelight.lights import load_lights
-from facerelight.relight import relight
-from facerelight.render import Renderer
+from facerelight.rendering.relight import relight
+from facerelight.rendering.renderer import Renderer
 
 CAP, FACE = sample_capture_dir(), sample_face_dir()
 SETS = ("side30", "below20", "two_lights")

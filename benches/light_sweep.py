@@ -58,15 +58,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-import facerelight.acquire as acquire_module
-from facerelight.acquire import Acquisition, acquire_sample
+import facerelight.acquisition.pipeline as acquire_module
+from facerelight.acquisition.fit import FitBounds, FitResult, FitSamples
+from facerelight.acquisition.pipeline import Acquisition, acquire_sample
 from facerelight.data import sample_capture_dir
 from facerelight.evaluate import evaluate_images, lambertian_baseline
-from facerelight.fit import FitBounds, FitResult, FitSamples
-from facerelight.imageio import read_linear, read_mask
+from facerelight.io.images import read_linear, read_mask
 from facerelight.lights import Light, load_lights
-from facerelight.relight import flash_light, relight
-from facerelight.render import Renderer
+from facerelight.rendering.relight import flash_light, relight
+from facerelight.rendering.renderer import Renderer
 
 CAP = sample_capture_dir()
 ROOT = Path(__file__).resolve().parents[1]

@@ -57,13 +57,13 @@ import trimesh
 from numpy.typing import NDArray
 
 import facerelight as fr
-from facerelight.acquire import AcquireOptions, Acquisition, acquire_sample
-from facerelight.asset import RelightableFace
+from facerelight.acquisition.pipeline import AcquireOptions, Acquisition, acquire_sample
 from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.evaluate import evaluate_images
-from facerelight.imageio import read_linear, read_mask
+from facerelight.io.asset import RelightableFace
+from facerelight.io.images import read_linear, read_mask
 from facerelight.lights import Light, load_lights
-from facerelight.relight import eye_centres, in_face_units, relight
+from facerelight.rendering.relight import eye_centres, in_face_units, relight
 
 CAP = sample_capture_dir()
 FACE = sample_face_dir()

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 import facerelight as fr
-from facerelight.acquire import AcquireOptions, acquire
-from facerelight.asset import RelightableFace
+from facerelight.acquisition.pipeline import AcquireOptions, acquire
 from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.evaluate import compare, evaluate_images, lambertian_baseline
-from facerelight.imageio import read_linear, read_mask, write_png
+from facerelight.io.asset import RelightableFace
+from facerelight.io.images import read_linear, read_mask, write_png
 from facerelight.lights import load_lights
-from facerelight.relight import flash_light, relight
+from facerelight.rendering.relight import flash_light, relight
 
 CAP = sample_capture_dir()
 FACE = sample_face_dir()
@@ -43,7 +43,7 @@ def acquisition():
 
 
 def test_acquire_sample_is_acquire_on_the_bundled_files(acquisition):
-    from facerelight.acquire import acquire_sample
+    from facerelight.acquisition.pipeline import acquire_sample
 
     again = acquire_sample(options=AcquireOptions())
     assert again.face.material == acquisition.face.material
@@ -194,7 +194,7 @@ def test_flash_rerender_predicts_held_back_pixels(acquisition):
 
 
 def test_hole_fill_stays_within_its_surroundings():
-    from facerelight.acquire import _fill_holes
+    from facerelight.acquisition.pipeline import _fill_holes
 
     rng = np.random.default_rng(1)
     img = (1.0 + 0.1 * rng.random((64, 64, 3))).astype(np.float32)
@@ -222,7 +222,7 @@ def test_both_detail_references_are_photo_over_their_reference(acquisition):
     """The detail texture is the photo over the reference each option names:
     the reflectance-map render ("map", the paper's) or the fitted Phong
     render ("phong", phong_flash with the fitted parameters)."""
-    from facerelight.fit import phong_flash
+    from facerelight.acquisition.fit import phong_flash
 
     a = _acquire(options=AcquireOptions(detail_reference="map", map_res_deg=2.0))
     assert a.face.map_res_deg == 2.0 and a.report["detail_reference"] == "map"
@@ -458,7 +458,7 @@ DOCUMENTED_PRESETS = {
 def test_presets_acquire_and_render_the_face(name):
     """Each preset's acquisition runs with its knobs, and relight(preset=)
     without a renderer draws what the documented settings draw."""
-    from facerelight.presets import preset
+    from facerelight.rendering.presets import preset
 
     renderer_kw, relight_kw, acquire_kw = DOCUMENTED_PRESETS[name]
     a = _acquire(options=preset(name).acquire_options())
@@ -493,7 +493,7 @@ def test_eyes_are_detected_without_landmarks():
     scan: within 10 mm of the landmarks' eye centres."""
     a = _acquire(landmarks=None)
     assert a.report["eyes"] == "detected"
-    from facerelight.landmarks import Landmarks
+    from facerelight.io.landmarks import Landmarks
 
     want = Landmarks.load(FACE / "james.ljson").eye_centres()
     got = np.asarray(a.face.eyes)

@@ -10,7 +10,7 @@ import pytest
 import trimesh
 from numpy.typing import NDArray
 
-from facerelight.calibrate import calibrate_from_correspondences
+from facerelight.acquisition.calibrate import calibrate_from_correspondences
 from facerelight.camera import Camera
 from facerelight.data import sample_face_dir
 from facerelight.errors import InputError

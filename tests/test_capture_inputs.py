@@ -14,15 +14,15 @@ import pytest
 import trimesh
 
 import facerelight as fr
-from facerelight.acquire import acquire
+from facerelight.acquisition.pipeline import acquire
+from facerelight.acquisition.shininess import alpha_max_from_shininess, estimate_shininess
+from facerelight.acquisition.skin import auto_skin_mask
 from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.evaluate import evaluate_images
-from facerelight.imageio import read_linear, read_mask
-from facerelight.landmarks import Landmarks
+from facerelight.io.images import read_linear, read_mask
+from facerelight.io.landmarks import Landmarks
 from facerelight.lights import load_lights
-from facerelight.relight import relight
-from facerelight.shininess import alpha_max_from_shininess, estimate_shininess
-from facerelight.skin import auto_skin_mask
+from facerelight.rendering.relight import relight
 
 CAP = sample_capture_dir()
 FACE = sample_face_dir()

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 import facerelight as fr
-from facerelight.asset import RelightableFace
 from facerelight.data import sample_capture_dir, sample_face_obj
 from facerelight.evaluate import evaluate_images
-from facerelight.imageio import read_linear, read_mask
+from facerelight.io.asset import RelightableFace
+from facerelight.io.images import read_linear, read_mask
 
 CAP = sample_capture_dir()
 LIGHTS = ("side30", "below20", "two_lights")

@@ -23,7 +23,7 @@ SKIN = fr.Material.skin((0.6, 0.45, 0.35), specular_intensity=0.2, shininess=8.0
 def eyes_renderer(photo_camera):
     r = fr.Renderer(size=(512, 512), target="rgba16f")
     from facerelight.data import sample_face_dir
-    from facerelight.landmarks import Landmarks
+    from facerelight.io.landmarks import Landmarks
 
     marks = Landmarks.load(sample_face_dir() / "james.ljson")
     centres = np.stack(marks.eye_centres())

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from facerelight.colorspace import linear_to_srgb, srgb_to_linear
+from facerelight.colour import linear_to_srgb, srgb_to_linear
 from facerelight.errors import InputError
 from facerelight.evaluate import compare, evaluate_images, ssim_map
 

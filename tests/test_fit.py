@@ -10,10 +10,8 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-import facerelight.fit as fit_module
-from facerelight.colorspace import linear_to_luv
-from facerelight.errors import InputError
-from facerelight.fit import (
+import facerelight.acquisition.fit as fit_module
+from facerelight.acquisition.fit import (
     PARAMETER_NAMES,
     FitBounds,
     FitSamples,
@@ -22,6 +20,8 @@ from facerelight.fit import (
     phong_flash,
     robustness_study,
 )
+from facerelight.colour import linear_to_luv
+from facerelight.errors import InputError
 
 CAMERA = np.array([0.0, 0.0, 2500.0])
 FLASH = np.array([0.0, 40.0, 2500.0])

@@ -19,14 +19,14 @@ import numpy as np
 import pytest
 
 import facerelight as fr
-from facerelight.acquire import acquire
-from facerelight.asset import RelightableFace
+from facerelight.acquisition.pipeline import acquire
 from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.errors import ArgumentTypeError, FaceRelightError, InputError
-from facerelight.imageio import read_linear, read_mask, write_exr, write_png
-from facerelight.landmarks import Landmarks
-from facerelight.relight import relight
-from facerelight.render import check_frame_size, gpu
+from facerelight.io.asset import RelightableFace
+from facerelight.io.images import read_linear, read_mask, write_exr, write_png
+from facerelight.io.landmarks import Landmarks
+from facerelight.rendering.relight import relight
+from facerelight.rendering.renderer import check_frame_size, gpu
 
 SIZE = (64, 64)
 CAP = sample_capture_dir()

@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from facerelight import cli as cli_module
+from facerelight.acquisition.probe import ProbeLabel, classify_probe
 from facerelight.data import sample_capture_dir, sample_face_dir
-from facerelight.imageio import read_linear
-from facerelight.probe import ProbeLabel, classify_probe
+from facerelight.io.images import read_linear
 from hostile import CliResult, assert_clean_error, cli, snapshot, start_cli
 
 CAP = sample_capture_dir()

@@ -33,15 +33,16 @@ import cv2
 import numpy as np
 import pytest
 
-from facerelight import InputError, imageio
-from facerelight._imagecheck import (
+from facerelight import InputError
+from facerelight.colour import srgb_to_linear
+from facerelight.data import sample_capture_dir, sample_face_obj
+from facerelight.io import images as imageio
+from facerelight.io._imagecheck import (
     DEFAULT_MAX_PIXELS,
     MAX_PIXELS_ENV,
     inspect_image,
 )
-from facerelight.colorspace import srgb_to_linear
-from facerelight.data import sample_capture_dir, sample_face_obj
-from facerelight.imageio import max_pixels, read_linear, read_mask, set_max_pixels
+from facerelight.io.images import max_pixels, read_linear, read_mask, set_max_pixels
 from hostile import CliResult, assert_clean_error, cli
 
 CAP = sample_capture_dir()

@@ -26,11 +26,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import facerelight as fr
-from facerelight._schemas import MAX_BYTES, MAX_DEPTH, load_pairs, read_json
-from facerelight.asset import RelightableFace
 from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.errors import AssetError, InputError
-from facerelight.landmarks import _ALIASES, Landmarks
+from facerelight.io._schemas import MAX_BYTES, MAX_DEPTH, load_pairs, read_json
+from facerelight.io.asset import RelightableFace
+from facerelight.io.landmarks import _ALIASES, Landmarks
 from facerelight.lights import Light, Material, load_lights
 from hostile import assert_clean_error, cli, snapshot
 

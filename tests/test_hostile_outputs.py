@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 import facerelight as fr
-from facerelight.asset import RelightableFace
 from facerelight.data import sample_capture_dir, sample_face_obj
-from facerelight.imageio import read_linear
-from facerelight.outputs import ASSET, DEMO, OutputError, clean_debris, finite_json
+from facerelight.io.asset import RelightableFace
+from facerelight.io.images import read_linear
+from facerelight.io.outputs import ASSET, DEMO, OutputError, clean_debris, finite_json
 from hostile import assert_clean_error, cli, snapshot, start_cli
 
 CAP = sample_capture_dir()
@@ -36,7 +36,7 @@ EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 @pytest.fixture(scope="module")
 def acquisition():
-    from facerelight.acquire import acquire_sample
+    from facerelight.acquisition.pipeline import acquire_sample
 
     return acquire_sample()
 
@@ -221,7 +221,7 @@ def test_save_into_an_empty_folder(acquisition, tmp_path):
 
 
 def test_save_keeps_the_old_asset_until_the_new_one_is_complete(acquisition, asset, monkeypatch):
-    import facerelight.asset as asset_module
+    import facerelight.io.asset as asset_module
 
     before = snapshot(asset.parent)
 
@@ -508,7 +508,7 @@ def test_file_debris_rule(tmp_path):
         (tmp_path / n).write_text("x")
     (tmp_path / f".r.png.{dead}-folder00.tmp").mkdir()  # a folder is no file debris
     kept.append(f".r.png.{dead}-folder00.tmp")
-    from facerelight.imageio import write_png
+    from facerelight.io.images import write_png
 
     try:
         write_png(target, np.zeros((4, 4, 3), np.float32))
@@ -559,7 +559,7 @@ def test_a_complete_asset_under_a_temporary_name_is_kept_while_the_target_is_mis
 
 
 def test_save_without_the_one_step_swap_still_replaces_whole(acquisition, asset, monkeypatch):
-    import facerelight.outputs as outputs
+    import facerelight.io.outputs as outputs
 
     monkeypatch.setattr(outputs, "_renameat2", lambda src, dst, flags: False)
     (asset / "figures" / "stale.png").write_bytes(PNG_MAGIC)
@@ -569,7 +569,7 @@ def test_save_without_the_one_step_swap_still_replaces_whole(acquisition, asset,
 
 
 def test_ctrl_c_during_save_leaves_the_old_asset(acquisition, asset, monkeypatch):
-    import facerelight.asset as asset_module
+    import facerelight.io.asset as asset_module
 
     before = snapshot(asset.parent)
 
@@ -583,7 +583,7 @@ def test_ctrl_c_during_save_leaves_the_old_asset(acquisition, asset, monkeypatch
 
 
 def test_a_folder_that_appears_during_the_work_is_not_replaced(tmp_path):
-    from facerelight.outputs import write_folder
+    from facerelight.io.outputs import write_folder
 
     target = tmp_path / "face"
 
@@ -599,7 +599,7 @@ def test_a_folder_that_appears_during_the_work_is_not_replaced(tmp_path):
 
 
 def test_image_writers_refuse_a_folder_and_an_unknown_extension(tmp_path):
-    from facerelight.imageio import write_exr, write_image, write_png
+    from facerelight.io.images import write_exr, write_image, write_png
 
     img = np.zeros((4, 4, 3), np.float32)
     folder = tmp_path / "x.png"
@@ -634,7 +634,7 @@ def test_calibrate_with_a_name_too_long(tmp_path):
 
 
 def test_an_asset_is_told_from_other_folders(asset, tmp_path):
-    from facerelight.outputs import is_asset
+    from facerelight.io.outputs import is_asset
 
     assert is_asset(asset)
     params = json.loads((asset / "params.json").read_text())

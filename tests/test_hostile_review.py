@@ -31,7 +31,7 @@ LIGHTS = CAP / "lights" / "side30.json"
 @pytest.fixture(scope="module")
 def shared_asset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One acquired asset, for all the tests: copy it before changing it."""
-    from facerelight.acquire import acquire_sample
+    from facerelight.acquisition.pipeline import acquire_sample
 
     a = acquire_sample()
     return a.face.save(tmp_path_factory.mktemp("shared") / "face", a.figures)
@@ -660,7 +660,7 @@ def test_acquire_names_the_mesh_that_misses_the_photo(tmp_path: Path) -> None:
 
 def test_acquire_names_an_exr_photo_with_negative_values(tmp_path: Path) -> None:
     from facerelight import _core
-    from facerelight.imageio import read_linear
+    from facerelight.io.images import read_linear
 
     img = read_linear(CAP / "flash.png")
     img[5, 5, 1] = -1.0
@@ -686,8 +686,8 @@ def test_acquire_overwrite_never_deletes_a_users_file_in_the_asset(asset: Path, 
 
 
 def test_save_overwrite_never_deletes_a_users_file_in_the_asset(asset: Path) -> None:
-    from facerelight.asset import RelightableFace
-    from facerelight.outputs import OutputError
+    from facerelight.io.asset import RelightableFace
+    from facerelight.io.outputs import OutputError
 
     (asset / "notes.txt").write_text("mine")
     before = snapshot(asset.parent)

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from facerelight.data import sample_capture_dir, sample_face_dir
-from facerelight.render import gpu
+from facerelight.rendering.renderer import gpu
 from hostile import assert_clean_error, cli, snapshot
 
 CAP = sample_capture_dir()

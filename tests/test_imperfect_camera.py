@@ -22,15 +22,15 @@ from pathlib import Path
 
 import numpy as np
 
-from facerelight.acquire import acquire
+from facerelight.acquisition.pipeline import acquire
 from facerelight.camera import Camera
 from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.evaluate import evaluate_images
-from facerelight.imageio import read_linear, read_mask
-from facerelight.landmarks import Landmarks
+from facerelight.io.images import read_linear, read_mask
+from facerelight.io.landmarks import Landmarks
 from facerelight.lights import load_lights
-from facerelight.relight import relight
-from facerelight.render import Renderer
+from facerelight.rendering.relight import relight
+from facerelight.rendering.renderer import Renderer
 
 CAP, FACE = sample_capture_dir(), sample_face_dir()
 # With the exact camera (benches/results/imperfect_camera.json, "exact_camera";

@@ -9,11 +9,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from facerelight.colorspace import linear_to_srgb, srgb_to_linear
-from facerelight.data import sample_capture_dir
-from facerelight.errors import InputError
-from facerelight.imageio import read_linear
-from facerelight.probe import (
+from facerelight.acquisition.probe import (
     Circle,
     ProbeLabel,
     ProbeWarning,
@@ -22,6 +18,10 @@ from facerelight.probe import (
     find_ball,
     probe_figure,
 )
+from facerelight.colour import linear_to_srgb, srgb_to_linear
+from facerelight.data import sample_capture_dir
+from facerelight.errors import InputError
+from facerelight.io.images import read_linear
 
 DATA = sample_capture_dir()
 

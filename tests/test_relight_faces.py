@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 
 import facerelight as fr
-from facerelight.acquire import acquire_sample
-from facerelight.relight import flash_light, relight
+from facerelight.acquisition.pipeline import acquire_sample
+from facerelight.rendering.relight import flash_light, relight
 
 
 def test_faces_a_b_a_through_one_renderer_draw_a_twice_bit_for_bit() -> None:

@@ -88,7 +88,7 @@ def test_point_light_falls_off_as_the_inverse_square(sphere_setup):
 def test_phong_flash_matches_the_reference_with_its_falloff():
     """fit.phong_flash, the model the fit and the detail texture use, is the
     reference's Phong equation for the skin material, fall-off included."""
-    from facerelight.fit import phong_flash
+    from facerelight.acquisition.fit import phong_flash
 
     rng = np.random.default_rng(5)
     n = rng.normal(size=(2000, 3))
@@ -263,7 +263,7 @@ def test_gbuffer_agrees_with_ray_caster(face, photo_camera, renderer):
 
 
 def test_png_and_exr_round_trip(tmp_path, face, photo_camera, float_renderer):
-    from facerelight.imageio import read_linear, write_exr, write_png
+    from facerelight.io.images import read_linear, write_exr, write_png
 
     img = float_renderer.render(face, photo_camera, [fr.Light(direction=(0, 0, 1))])
     write_exr(tmp_path / "a.exr", img)

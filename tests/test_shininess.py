@@ -10,8 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from facerelight.errors import InputError
-from facerelight.shininess import (
+from facerelight.acquisition.shininess import (
     MIN_PHYSICAL_SHININESS,
     ZETA_PHYSICAL_LIMIT,
     ZETA_SQRT_LIMIT,
@@ -20,6 +19,7 @@ from facerelight.shininess import (
     inflection_residual,
     shininess_from_zeta,
 )
+from facerelight.errors import InputError
 
 ZETA_MIN = 1e-6
 ZETA_MAX = 1.0 - 1e-6

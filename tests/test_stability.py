@@ -24,21 +24,21 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 import facerelight as fr
-from facerelight.acquire import AcquireOptions, Acquisition, acquire
-from facerelight.colorspace import linear_to_luv, linear_to_srgb, srgb_to_linear
-from facerelight.data import sample_capture_dir, sample_face_dir
-from facerelight.errors import InputError
-from facerelight.fit import phong_flash
-from facerelight.imageio import read_linear, read_mask
-from facerelight.probe import ProbeAnalysis, ProbeWarning, analyse_probe
-from facerelight.relight import flash_light, relight
-from facerelight.render import MAX_DOUBLING_PASSES
-from facerelight.shininess import (
+from facerelight.acquisition.fit import phong_flash
+from facerelight.acquisition.pipeline import AcquireOptions, Acquisition, acquire
+from facerelight.acquisition.probe import ProbeAnalysis, ProbeWarning, analyse_probe
+from facerelight.acquisition.shininess import (
     ZETA_PHYSICAL_LIMIT,
     ZETA_SQRT_LIMIT,
     inflection_residual,
     shininess_from_zeta,
 )
+from facerelight.colour import linear_to_luv, linear_to_srgb, srgb_to_linear
+from facerelight.data import sample_capture_dir, sample_face_dir
+from facerelight.errors import InputError
+from facerelight.io.images import read_linear, read_mask
+from facerelight.rendering.relight import flash_light, relight
+from facerelight.rendering.renderer import MAX_DOUBLING_PASSES
 from reference import phong, raycast
 
 CAP = sample_capture_dir()

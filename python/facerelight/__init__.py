@@ -9,6 +9,8 @@ The method is that of Paris, Sillion & Quan, "Lightweight Face Relighting"
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from ._environment import prepare as _prepare
 
 # Before anything loads OpenCV or the Vulkan loader.
@@ -26,11 +28,55 @@ from .errors import (  # noqa: E402
 )
 from .lights import MAX_LIGHTS, Light, Material, load_lights  # noqa: E402
 from .mesh import Mesh  # noqa: E402
-from .render import GBuffer, Renderer  # noqa: E402
+from .rendering.renderer import GBuffer, Renderer  # noqa: E402
 
 __version__ = "0.1.0"
 
+if TYPE_CHECKING:
+    from .acquisition.pipeline import AcquireOptions, acquire, acquire_sample
+    from .evaluate import compare, evaluate_images
+    from .io.asset import RelightableFace
+    from .io.images import read_linear, write_exr, write_png
+    from .rendering.presets import PRESETS, Preset, preset
+    from .rendering.relight import relight
+
+# The pipeline's entry points load OpenCV and the fitting code; they are
+# imported on first use, so `import facerelight` stays quick (and a Ctrl-C
+# during it is a plain interrupt, not a half-imported OpenCV).
+_LAZY = {
+    "AcquireOptions": "acquisition.pipeline",
+    "acquire": "acquisition.pipeline",
+    "acquire_sample": "acquisition.pipeline",
+    "RelightableFace": "io.asset",
+    "relight": "rendering.relight",
+    "Preset": "rendering.presets",
+    "preset": "rendering.presets",
+    "PRESETS": "rendering.presets",
+    "compare": "evaluate",
+    "evaluate_images": "evaluate",
+    "read_linear": "io.images",
+    "write_png": "io.images",
+    "write_exr": "io.images",
+}
+
+
+def __getattr__(name: str) -> object:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'facerelight' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
 __all__ = [
+    "AcquireOptions",
     "AdapterError",
     "ArgumentTypeError",
     "AssetError",
@@ -43,7 +89,19 @@ __all__ = [
     "MAX_LIGHTS",
     "Material",
     "Mesh",
+    "PRESETS",
+    "Preset",
+    "RelightableFace",
     "Renderer",
     "RendererBusyError",
+    "acquire",
+    "acquire_sample",
+    "compare",
+    "evaluate_images",
     "load_lights",
+    "preset",
+    "read_linear",
+    "relight",
+    "write_exr",
+    "write_png",
 ]

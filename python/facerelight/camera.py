@@ -106,7 +106,7 @@ class Camera:
         """A camera from its JSON form (``camera.json``), checked strictly:
         unknown keys, strings or booleans for numbers, floats for the image
         size, NaN and lens distortion are refused, naming ``what`` and the key."""
-        from ._schemas import CameraSchema, plain, validate
+        from .io._schemas import CameraSchema, plain, validate
 
         return cls._from_schema(validate(CameraSchema, plain(d), what), what)
 
@@ -122,7 +122,7 @@ class Camera:
     def load(cls, path: str | os.PathLike[str]) -> Camera:
         """Reads a ``camera.json``; a missing file is a FileNotFoundError,
         anything else wrong an InputError naming the file and the bad key."""
-        from ._schemas import read_json
+        from .io._schemas import read_json
 
         path = check_path(path, "path")
         p, d = read_json(path, "camera")

@@ -20,7 +20,7 @@ import numpy as np
 from .camera import MAX_IMAGE_SIDE
 from .errors import FaceRelightError
 from .lights import MAX_LIGHTS
-from .render import DETAIL_FORMATS, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS, SHADING
+from .rendering.renderer import DETAIL_FORMATS, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS, SHADING
 
 __all__ = ["main"]
 
@@ -104,7 +104,7 @@ class _MaxPixels(argparse.Action):
     """``--max-pixels N``: the pixel budget of every image read (imageio.set_max_pixels)."""
 
     def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
-        from ._imagecheck import set_max_pixels
+        from .io._imagecheck import set_max_pixels
 
         try:
             set_max_pixels(values)
@@ -125,9 +125,9 @@ def _add_max_pixels(parser: argparse.ArgumentParser) -> None:
 def cmd_acquire(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from .acquire import AcquireOptions, acquire
-    from .outputs import ASSET, CLI_HINT, check_folder
-    from .presets import preset
+    from .acquisition.pipeline import AcquireOptions, acquire
+    from .io.outputs import ASSET, CLI_HINT, check_folder
+    from .rendering.presets import preset
 
     inputs = (args.mesh, args.photo, args.camera, args.probe, args.mask, args.landmarks)
     check_folder(
@@ -157,14 +157,14 @@ def cmd_acquire(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from .asset import RelightableFace
     from .camera import Camera
-    from .imageio import WRITERS, write_exr, write_image
+    from .io.asset import RelightableFace
+    from .io.images import WRITERS, write_exr, write_image
+    from .io.outputs import CLI_HINT, OutputError, check_file
     from .lights import load_lights
-    from .outputs import CLI_HINT, OutputError, check_file
-    from .presets import preset as get_preset
-    from .relight import relight
-    from .render import check_frame_size
+    from .rendering.presets import preset as get_preset
+    from .rendering.relight import relight
+    from .rendering.renderer import check_frame_size
 
     # Every output is checked before any work, and before any is written.
     inputs = (args.asset, args.lights, args.camera)
@@ -183,13 +183,13 @@ def cmd_render(args: argparse.Namespace) -> int:
     lights, ambient = load_lights(args.lights)
     user_camera = Camera.load(args.camera) if args.camera else None
     face = RelightableFace.load(args.asset)
-    from .render import Renderer
+    from .rendering.renderer import Renderer
 
     cam = user_camera if user_camera is not None else face.camera
     if args.size:
         cam = cam.resized(*args.size)
     if args.preset:
-        from .presets import preset
+        from .rendering.presets import preset
 
         p = preset(args.preset)
         r = Renderer(size=cam.size, **p.renderer_kwargs())
@@ -230,8 +230,8 @@ def cmd_render(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .errors import InputError
     from .evaluate import compare
-    from .imageio import read_linear, read_mask
-    from .outputs import finite_json
+    from .io.images import read_linear, read_mask
+    from .io.outputs import finite_json
 
     def wxh(a: np.ndarray) -> str:
         return f"{a.shape[1]}x{a.shape[0]}"
@@ -267,11 +267,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from ._schemas import load_pairs
-    from .calibrate import calibrate_from_correspondences
+    from .acquisition.calibrate import calibrate_from_correspondences
     from .camera import Camera
     from .errors import InputError
-    from .outputs import CLI_HINT, check_file, write_bytes
+    from .io._schemas import load_pairs
+    from .io.outputs import CLI_HINT, check_file, write_bytes
 
     inputs = (args.pairs, args.intrinsics)
     check_file(args.output, "output", overwrite=args.overwrite, inputs=inputs, hint=CLI_HINT)
@@ -301,9 +301,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import bench, frontal_camera, load_for_bench, ring_of_lights
     from .data import sample_face_obj
-    from .render import check_frame_size
+    from .rendering.bench import bench, frontal_camera, load_for_bench, ring_of_lights
+    from .rendering.renderer import check_frame_size
 
     if args.size:  # within the GPU's limits, before any work
         check_frame_size(args.size, "--size", args.target)
@@ -367,7 +367,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .outputs import CLI_HINT, DEMO, check_folder
+    from .io.outputs import CLI_HINT, DEMO, check_folder
 
     # Checked before the (slow) imports and the work.
     check_folder(args.out, DEMO, "--out", overwrite=args.overwrite, hint=CLI_HINT)
@@ -669,7 +669,7 @@ def _run(argv: list[str] | None, debug: bool) -> int:
             return e.code if isinstance(e.code, int) else 2
         prog = f"facerelight {args.command}"
         if args.command != "calibrate":  # every other command may read images
-            from ._imagecheck import max_pixels
+            from .io._imagecheck import max_pixels
 
             # A bad FACERELIGHT_MAX_PIXELS is said as such before any work,
             # not inside the refusal of the first image read.

@@ -17,15 +17,15 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .acquire import acquire_sample
-from .colorspace import linear_to_srgb
+from .acquisition.pipeline import acquire_sample
+from .colour import linear_to_srgb
 from .data import sample_capture_dir
 from .evaluate import evaluate_images
-from .imageio import read_linear, read_mask, write_png
+from .io.images import read_linear, read_mask, write_png
+from .io.outputs import DEMO, OutputError, check_folder, finite_json, write_folder
 from .lights import load_lights
-from .outputs import DEMO, OutputError, check_folder, finite_json, write_folder
-from .relight import flash_light, relight
-from .render import Renderer
+from .rendering.relight import flash_light, relight
+from .rendering.renderer import Renderer
 
 __all__ = ["run_demo", "VALIDATION_LIGHTS"]
 
@@ -53,7 +53,7 @@ def run_demo(
     ``out`` may be missing or empty; an earlier demo output there is replaced
     only with ``overwrite``; any other folder is refused before the work
     starts. The folder is written whole under a temporary name and put in
-    place in one step (see :mod:`facerelight.outputs`).
+    place in one step (see :mod:`facerelight.io.outputs`).
     """
     out = check_folder(out, DEMO, "out", overwrite=overwrite)
     cap = sample_capture_dir()

@@ -30,7 +30,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
 
-from .colorspace import linear_to_srgb  # noqa: E402
+from .colour import linear_to_srgb  # noqa: E402
 from .errors import InputError  # noqa: E402
 from .lights import Light  # noqa: E402
 
@@ -174,10 +174,10 @@ def lambertian_baseline(
     `flash`, per pixel of `coverage` (0 elsewhere).
 
     ``normal`` and ``position`` (H, W, 3) are the true world normals and points
-    (a :class:`~facerelight.render.GBuffer`'s). Point lights, the flash
+    (a :class:`~facerelight.rendering.renderer.GBuffer`'s). Point lights, the flash
     included, fall off as (d0 / d)^2, d0 = `attenuation_distance` or, by
     default, the flash's mean distance to the covered points: in the flash
-    units of :func:`facerelight.relight.relight`. Directional lights do not
+    units of :func:`facerelight.rendering.relight.relight`. Directional lights do not
     fall off. No shadows, highlights or ambient: a matte surface under the
     true lights. Where the flash grazes the surface its shading is floored at
     1e-3 of its largest over `coverage`.

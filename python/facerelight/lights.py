@@ -110,7 +110,7 @@ class Light:
         """A light from its JSON form (an entry of a lights file's ``"lights"``),
         checked strictly: unknown keys, strings or booleans for numbers, NaN are
         refused with ``what`` and the key in the message."""
-        from ._schemas import LightSchema, plain, validate
+        from .io._schemas import LightSchema, plain, validate
 
         return cls._from_schema(validate(LightSchema, plain(d), what), what)
 
@@ -193,10 +193,10 @@ def load_lights(path: str | os.PathLike[str]) -> tuple[list[Light], Any]:
     """Reads a LIGHTS.json; returns the lights and the ``ambient`` entry
     (``...`` when the file does not mention it, meaning "keep the measured one").
 
-    The file is checked strictly (see :mod:`facerelight._schemas`): a missing
+    The file is checked strictly (see :mod:`facerelight.io._schemas`): a missing
     file is a FileNotFoundError, anything else wrong an InputError that names
     the file and the JSON path of the bad value."""
-    from ._schemas import LightsFile, read_json, validate
+    from .io._schemas import LightsFile, read_json, validate
 
     path = check_path(path, "path")
     p, doc = read_json(path, "lights")

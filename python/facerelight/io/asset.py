@@ -11,7 +11,7 @@ Layout of an asset folder::
 ``params.json`` carries ``"written_by": "facerelight"``: the mark that lets a
 later save replace the folder (with ``overwrite``) and nothing else. The folder
 is assembled under a temporary name beside the target and renamed in one step,
-so a failed run leaves nothing half-written (see :mod:`facerelight.outputs`).
+so a failed run leaves nothing half-written (see :mod:`facerelight.io.outputs`).
 """
 
 from __future__ import annotations
@@ -26,12 +26,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._checks import check_optional, check_path
-from .camera import Camera
-from .errors import AssetError, InputError
-from .imageio import read_linear, write_exr
-from .lights import Material
-from .mesh import Mesh
+from .._checks import check_optional, check_path
+from ..camera import Camera
+from ..errors import AssetError, InputError
+from ..lights import Material
+from ..mesh import Mesh
+from .images import read_linear, write_exr
 from .outputs import ASSET, WRITTEN_BY, write_folder
 
 __all__ = ["FORMAT_VERSION", "RelightableFace", "write_atomically"]
@@ -98,7 +98,7 @@ class RelightableFace:
         figures: dict[str, NDArray] | None = None,
         overwrite: bool = False,
     ) -> Path:
-        """Write the asset folder at ``path`` atomically (see :mod:`facerelight.outputs`).
+        """Write the asset folder at ``path`` atomically (see :mod:`facerelight.io.outputs`).
 
         A missing or empty ``path`` is written; an existing asset is replaced
         only with ``overwrite``, and stays whole until the new one is complete;
@@ -113,7 +113,7 @@ class RelightableFace:
             if self.reflectance_map is not None:
                 write_exr(tmp / REFLECTANCE_MAP, self.reflectance_map)
             if figures:
-                from .imageio import write_png
+                from .images import write_png
 
                 (tmp / "figures").mkdir()
                 for name, img in figures.items():
@@ -126,7 +126,7 @@ class RelightableFace:
     def load(cls, path: str | os.PathLike[str]) -> RelightableFace:
         """Loads and checks an asset; anything missing or inconsistent is an AssetError.
 
-        ``params.json`` is checked strictly (see :mod:`facerelight._schemas`):
+        ``params.json`` is checked strictly (see :mod:`facerelight.io._schemas`):
         unknown keys, strings or booleans for numbers and NaN are refused,
         naming the file and the JSON path of the bad value."""
         from ._schemas import ParamsFile, read_json, validate

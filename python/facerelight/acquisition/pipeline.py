@@ -1,5 +1,5 @@
 """Acquisition (sections 3 and 4): from a scan, a flash photograph and a
-light probe to a :class:`~facerelight.asset.RelightableFace`.
+light probe to a :class:`~facerelight.io.asset.RelightableFace`.
 
 Stages, each timed and reported through ``progress``:
 
@@ -29,19 +29,19 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _core
-from ._checks import check_image_arg, check_optional, check_path_or, type_error
-from .asset import RelightableFace
-from .camera import Camera
-from .errors import InputError
+from .. import _core
+from .._checks import check_image_arg, check_optional, check_path_or, type_error
+from ..camera import Camera
+from ..errors import InputError
+from ..io.asset import RelightableFace
+from ..io.images import read_linear, read_mask
+from ..io.landmarks import Landmarks
+from ..lights import Material
+from ..mesh import Mesh
+from ..rendering.renderer import Renderer, check_frame_size
 from .eyes import detect_eyes
 from .fit import FitSamples, fit_skin, phong_flash
-from .imageio import read_linear, read_mask
-from .landmarks import Landmarks
-from .lights import Material
-from .mesh import Mesh
 from .probe import ProbeWarning, analyse_probe, probe_figure
-from .render import Renderer, check_frame_size
 from .shininess import estimate_shininess
 from .skin import auto_skin_mask
 
@@ -224,10 +224,10 @@ def acquire(
     """Builds a relightable face from a capture. Nothing is written to disk.
 
     ``fallback_flash_rgb`` is the flash colour to use when the probe shows no
-    halo around its highlight (see :func:`~facerelight.probe.analyse_probe`).
+    halo around its highlight (see :func:`~facerelight.acquisition.probe.analyse_probe`).
 
     The G-buffer is drawn at the camera's image size, which the GPU bounds
-    (see :func:`~facerelight.render.check_frame_size`): a size over its
+    (see :func:`~facerelight.rendering.renderer.check_frame_size`): a size over its
     limits is refused before any work.
     """
     _check_args(mesh, photo, camera, probe, mask, landmarks, options, progress, renderer)
@@ -493,7 +493,7 @@ def acquire_sample(
     """:func:`acquire` on the bundled sample capture (``facerelight.data``):
     the scan, the flash photo, its camera, the probe, the painted skin mask
     and the scan's landmarks."""
-    from .data import sample_capture_dir, sample_face_dir
+    from ..data import sample_capture_dir, sample_face_dir
 
     cap, face = sample_capture_dir(), sample_face_dir()
     return acquire(

@@ -1,6 +1,6 @@
 """Fitting the skin parameters of the Phong model to the flash photograph (Sec. 4.2).
 
-With the shininess s fixed beforehand (:mod:`facerelight.shininess`), the
+With the shininess s fixed beforehand (:mod:`facerelight.acquisition.shininess`), the
 remaining unknowns of the skin model are the skin colour (r, g, b), used for
 both the ambient and the diffuse material colour, and the intensity i_s of the
 grey specular colour (i_s, i_s, i_s). Section 4.1 adds one more: the ambient
@@ -43,8 +43,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .colorspace import _RGB_TO_XYZ, _WHITE_UV, _WHITE_XYZ, linear_to_luv
-from .errors import InputError
+from ..colour import _RGB_TO_XYZ, _WHITE_UV, _WHITE_XYZ, linear_to_luv
+from ..errors import InputError
 
 __all__ = [
     "PARAMETER_NAMES",
@@ -77,7 +77,7 @@ _COARSE_TOL = 1e-4
 # worth it when the next level is at least _PYRAMID_MIN_GAIN times larger.
 _PYRAMID_RATIO = 4
 _PYRAMID_MIN_GAIN = 2
-# Luv constants of CIE 1976 (as in facerelight.colorspace).
+# Luv constants of CIE 1976 (as in facerelight.colour).
 _LUV_EPS = 216.0 / 24389.0
 _LUV_KAPPA = 24389.0 / 27.0
 # Below this length a direction is taken as undefined (a point on the light or camera).
@@ -323,7 +323,7 @@ def phong_flash(
 def _luv_vjp(rgb: NDArray[np.float64], residual: NDArray[np.float64]) -> NDArray[np.float64]:
     """residual (N, 3) in Luv pulled back to RGB: J_luv(rgb)^T residual, per pixel.
 
-    The analytic derivative of :func:`facerelight.colorspace.linear_to_luv`
+    The analytic derivative of :func:`facerelight.colour.linear_to_luv`
     (same constants, same branches; where x + 15 y + 3 z = 0 the chromaticity
     is the constant white point, so u and v only vary through L).
     """

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._checks import check_path
-from .errors import InputError
+from .._checks import check_path
+from ..errors import InputError
 
 __all__ = ["Landmarks"]
 

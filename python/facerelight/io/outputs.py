@@ -11,7 +11,7 @@ goes through this module and follows the same rules:
   An empty folder counts as a missing one: there is nothing in it to lose.
 * **Existing outputs are replaced only when asked** (``overwrite=True``,
   ``--overwrite`` on the command line). The image writers of
-  :mod:`facerelight.imageio` replace an existing regular file as any image
+  :mod:`facerelight.io.images` replace an existing regular file as any image
   library does; the command line checks first.
 * **Checked before the work.** :func:`check_file` and :func:`check_folder`
   run before an acquisition or a render: a target that would be refused, or a
@@ -48,7 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = [
     "ASSET",

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import _core
-from ._checks import (
+from .. import _core
+from .._checks import (
     check_choice,
     check_flag,
     check_flags,
@@ -32,10 +32,10 @@ from ._checks import (
     check_vector,
     type_error,
 )
-from .camera import Camera
-from .errors import InputError, RendererBusyError
-from .lights import MAX_LIGHTS, Light, Material, lights_array
-from .mesh import Mesh
+from ..camera import Camera
+from ..errors import InputError, RendererBusyError
+from ..lights import MAX_LIGHTS, Light, Material, lights_array
+from ..mesh import Mesh
 
 __all__ = [
     "Renderer",

@@ -45,8 +45,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from .colorspace import linear_to_srgb, srgb_to_linear
-from .errors import InputError
+from ..colour import linear_to_srgb, srgb_to_linear
+from ..errors import InputError
 
 __all__ = [
     "Circle",

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from .camera import Camera
-from .lights import Light, Material
-from .mesh import Mesh
-from .render import Renderer
+from ..camera import Camera
+from ..lights import Light, Material
+from ..mesh import Mesh
+from .renderer import Renderer
 
 __all__ = ["bench", "ring_of_lights", "frontal_camera"]
 
@@ -168,7 +168,7 @@ def load_for_bench(
 ) -> tuple[Mesh, Camera | None, Any, Material, Any]:
     """Mesh, camera, detail texture, material and eyes from an asset or a mesh file."""
     if asset:
-        from .asset import RelightableFace
+        from ..io.asset import RelightableFace
         from .relight import eye_centres
 
         face = RelightableFace.load(asset)

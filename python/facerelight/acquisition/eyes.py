@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .colorspace import linear_to_srgb
+from ..colour import linear_to_srgb
 
 __all__ = ["detect_eyes"]
 

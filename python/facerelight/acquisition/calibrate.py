@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .camera import CONVENTION
-from .errors import InputError
+from ..camera import CONVENTION
+from ..errors import InputError
 
 __all__ = ["calibrate_from_correspondences", "MIN_CORRESPONDENCES"]
 

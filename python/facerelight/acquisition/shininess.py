@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 from scipy.optimize import brentq
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = [
     "ZETA_SQRT_LIMIT",

@@ -1,4 +1,4 @@
-"""Relighting a :class:`~facerelight.asset.RelightableFace` under new lights."""
+"""Relighting a :class:`~facerelight.io.asset.RelightableFace` under new lights."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._checks import check_flags, check_instance, check_lights, check_optional, check_size
-from .asset import RelightableFace
-from .camera import Camera
-from .lights import Light
-from .render import CORNEA_RADIUS_MM, Renderer
+from .._checks import check_flags, check_instance, check_lights, check_optional, check_size
+from ..camera import Camera
+from ..io.asset import RelightableFace
+from ..lights import Light
+from .renderer import CORNEA_RADIUS_MM, Renderer
 
 __all__ = ["relight", "flash_light"]
 

@@ -13,10 +13,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .camera import Camera
-from .colorspace import linear_to_srgb
-from .errors import InputError
-from .landmarks import Landmarks
+from ..camera import Camera
+from ..colour import linear_to_srgb
+from ..errors import InputError
+from ..io.landmarks import Landmarks
 
 __all__ = ["auto_skin_mask"]
 

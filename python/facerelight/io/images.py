@@ -19,7 +19,10 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from ._checks import check_path  # noqa: E402
+from .._checks import check_path  # noqa: E402
+from .._paths import require_file  # noqa: E402
+from ..colour import srgb_to_linear  # noqa: E402
+from ..errors import InputError  # noqa: E402
 from ._imagecheck import (  # noqa: E402
     DEFAULT_MAX_PIXELS,
     MAX_PIXELS_ENV,
@@ -29,9 +32,6 @@ from ._imagecheck import (  # noqa: E402
     max_pixels,
     set_max_pixels,
 )
-from ._paths import require_file  # noqa: E402
-from .colorspace import srgb_to_linear  # noqa: E402
-from .errors import InputError  # noqa: E402
 from .outputs import OutputError, prepare_file, write_bytes  # noqa: E402
 
 __all__ = [
@@ -108,7 +108,7 @@ def _decode(p: Path, info: ImageInfo, what: str) -> NDArray[Any]:
 
 
 def _read_exr_core(p: Path, what: str) -> NDArray[np.float32]:
-    from . import _core
+    from .. import _core
 
     try:
         return np.ascontiguousarray(_core.read_exr(str(p))[:, :, :3])
@@ -202,7 +202,7 @@ def _as_rgb(image: NDArray[np.floating], what: str) -> NDArray[np.float32]:
 
 def _write_with_core(path: str | os.PathLike[str], image: NDArray[np.floating], fmt: str) -> None:
     path = check_path(path, "path")
-    from . import _core
+    from .. import _core
 
     # The core writes a temporary file beside the target and renames it.
     rgb = _as_rgb(image, "image")
@@ -219,7 +219,7 @@ def write_png(path: str | os.PathLike[str], image: NDArray[np.floating]) -> None
     """Write a linear RGB(A) float image as an 8-bit sRGB PNG (alpha kept linear).
 
     Written atomically; an existing regular file is replaced, a folder or any
-    other thing at ``path`` is refused (OutputError). See :mod:`facerelight.outputs`.
+    other thing at ``path`` is refused (OutputError). See :mod:`facerelight.io.outputs`.
     """
     _write_with_core(path, image, "png")
 
@@ -237,7 +237,7 @@ def write_jpeg(path: str | os.PathLike[str], image: NDArray[np.floating]) -> Non
     """Write a linear RGB float image as an 8-bit sRGB JPEG (quality 95; alpha
     dropped), atomically as :func:`write_png`."""
     path = check_path(path, "path")
-    from .colorspace import linear_to_srgb
+    from ..colour import linear_to_srgb
 
     rgb = _as_rgb(image, "image")[:, :, :3]
     srgb = np.clip(linear_to_srgb(rgb), 0.0, 1.0)

@@ -39,8 +39,8 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from ._paths import require_file
-from .errors import InputError
+from .._paths import require_file
+from ..errors import InputError
 
 __all__ = [
     "MAX_DEPTH",

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, Callable
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = [
     "DEFAULT_MAX_PIXELS",

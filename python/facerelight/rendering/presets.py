@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from .acquire import AcquireOptions
-from .errors import InputError
+from ..acquisition.pipeline import AcquireOptions
+from ..errors import InputError
 
 __all__ = ["Preset", "PRESETS", "preset"]
 
@@ -50,11 +50,11 @@ class Preset:
         )
 
     def render_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`facerelight.relight.relight`."""
+        """Keyword arguments of :func:`facerelight.rendering.relight.relight`."""
         return {"shadows": self.shadows, "pcf_radius": self.pcf_radius, "lighting": self.lighting}
 
     def renderer_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :class:`facerelight.render.Renderer`."""
+        """Keyword arguments of :class:`facerelight.rendering.renderer.Renderer`."""
         return {
             "target": self.target,
             "shadow_map_size": self.shadow_map_size,
