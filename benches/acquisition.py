@@ -25,6 +25,7 @@ import numpy as np
 
 from facerelight import Light, Renderer
 from facerelight.acquisition.pipeline import acquire_sample
+from facerelight.colour import SATURATION_LEVEL
 from facerelight.data import sample_capture_dir
 from facerelight.evaluate import evaluate_images, lambertian_baseline
 from facerelight.io.images import read_linear, read_mask
@@ -51,7 +52,7 @@ def run(args: argparse.Namespace) -> dict:
     scores = {}
     img = relight(a.face, [flash_light(a.face)])
     scores["flash"] = evaluate_images(img[..., :3], a.photo, skin, img[..., 3] > 0.5)["skin"]
-    unclipped = skin & (a.photo.max(axis=2) < 0.98)
+    unclipped = skin & (a.photo.max(axis=2) < SATURATION_LEVEL)
     scores["flash_unclipped"] = evaluate_images(
         img[..., :3], a.photo, unclipped, img[..., 3] > 0.5
     )["skin"]
@@ -91,12 +92,11 @@ def facts() -> dict:
     import time
 
     from facerelight import _core
-    from facerelight.acquisition.pipeline import _SATURATION_LEVEL
     from facerelight.rendering.renderer import Renderer
 
     a = acquire_sample()
     skin = read_mask(CAP / "skin_mask.png")
-    clipped = skin & (a.photo.max(axis=2) >= _SATURATION_LEVEL)
+    clipped = skin & (a.photo.max(axis=2) >= SATURATION_LEVEL)
     detail = a.face.detail[a.coverage]
     peak = float(detail.max())
     # The G-buffer and the reflectance map as the acquisition builds them.
@@ -105,7 +105,7 @@ def facts() -> dict:
     g = r.gbuffer(mesh, cam)
     ys, xs = np.nonzero(g.coverage)
     reproj = np.abs(cam.project(g.position[ys, xs].astype(np.float64)) - np.c_[xs, ys]).max()
-    samples = skin & g.coverage & ~(a.photo.max(axis=2) >= _SATURATION_LEVEL)
+    samples = skin & g.coverage & ~(a.photo.max(axis=2) >= SATURATION_LEVEL)
     n_cam = np.ascontiguousarray((g.normal[samples] @ cam.R.T.astype(np.float32)), np.float32)
     colours = np.ascontiguousarray(a.photo[samples], np.float32)
     times = []
@@ -118,7 +118,7 @@ def facts() -> dict:
     return {
         "skin_pixels": int(skin.sum()),
         "skin_pixels_clipped": int(clipped.sum()),
-        "saturation_level": _SATURATION_LEVEL,
+        "saturation_level": SATURATION_LEVEL,
         "detail_max": peak,
         "detail_rgba8_scale": float(2.0 ** math.ceil(math.log2(peak))),
         "gbuffer_reprojection_max_px": float(reproj),

@@ -61,6 +61,7 @@ from numpy.typing import NDArray
 import facerelight.acquisition.pipeline as acquire_module
 from facerelight.acquisition.fit import FitBounds, FitResult, FitSamples
 from facerelight.acquisition.pipeline import Acquisition, acquire_sample
+from facerelight.colour import SATURATION_LEVEL
 from facerelight.data import sample_capture_dir
 from facerelight.evaluate import evaluate_images, lambertian_baseline
 from facerelight.io.images import read_linear, read_mask
@@ -92,9 +93,6 @@ AMBIENT_RULES = ("fit", "probe", "bounded")
 DEFAULT_AMBIENT_BOUNDS = (0.5, 2.0)
 # The probe's rule holds k within this much of 1 (a fit needs a non-empty box).
 _PROBE_K_SPAN = 1e-9
-# Photo values at or above this (linear) are clipped: they hold no detail to
-# give back under the flash (as the demo and benches/acquisition.py).
-CLIPPED = 0.98
 
 
 @contextlib.contextmanager
@@ -172,7 +170,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     true_flash = Light(position=truth["position"], color=truth["color"], power=truth["power"])
 
     flash = relight(face, [flash_light(face)], renderer=renderer)
-    unclipped = skin & (a.photo.max(axis=2) < CLIPPED)
+    unclipped = skin & (a.photo.max(axis=2) < SATURATION_LEVEL)
     self_relight = {
         "skin": _scores(
             evaluate_images(flash[..., :3], a.photo, skin, flash[..., 3] > 0.5)["skin"]

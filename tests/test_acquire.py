@@ -13,6 +13,7 @@ import pytest
 
 import facerelight as fr
 from facerelight.acquisition.pipeline import AcquireOptions, acquire
+from facerelight.colour import SATURATION_LEVEL
 from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.evaluate import compare, evaluate_images, lambertian_baseline
 from facerelight.io.asset import RelightableFace
@@ -166,7 +167,7 @@ def test_flash_rerender_on_unclipped_skin(acquisition):
     was not clipped (clipped pixels hold no detail to give back)."""
     face = acquisition.face
     img = relight(face, [flash_light(face)])
-    skin = read_mask(CAP / "skin_mask.png") & (acquisition.photo.max(axis=2) < 0.98)
+    skin = read_mask(CAP / "skin_mask.png") & (acquisition.photo.max(axis=2) < SATURATION_LEVEL)
     s = evaluate_images(img[..., :3], acquisition.photo, skin, img[..., 3] > 0.5)
     # Measured 68.65 dB (the clipped pixels' filled detail costs the rest).
     assert s["skin"]["psnr"] >= 68.0
@@ -184,7 +185,7 @@ def test_flash_rerender_predicts_held_back_pixels(acquisition):
     held = (yy + xx) % 2 == 1
     a = _acquire(photo=np.where(held[..., None], np.float32(1.0), photo))
     img = relight(a.face, [flash_light(a.face)])
-    clean = read_mask(CAP / "skin_mask.png") & (photo.max(axis=2) < 0.98)
+    clean = read_mask(CAP / "skin_mask.png") & (photo.max(axis=2) < SATURATION_LEVEL)
     face = img[..., 3] > 0.5
     predicted = evaluate_images(img[..., :3], photo, clean & held, face)["skin"]
     kept = evaluate_images(img[..., :3], photo, clean & ~held, face)["skin"]
@@ -212,7 +213,7 @@ def _unfilled(a, reference):
     d = a.face.detail
     return (
         a.coverage
-        & (a.photo.max(axis=2) < 0.98)
+        & (a.photo.max(axis=2) < SATURATION_LEVEL)
         & (reference.min(axis=2) > 1e-3)
         & (d.max(axis=2) < d[a.coverage].max())
     )
@@ -227,7 +228,7 @@ def test_both_detail_references_are_photo_over_their_reference(acquisition):
     a = _acquire(options=AcquireOptions(detail_reference="map", map_res_deg=2.0))
     assert a.face.map_res_deg == 2.0 and a.report["detail_reference"] == "map"
     ok = _unfilled(a, a.shaded)
-    assert ok.sum() > 0.9 * (a.skin_mask & (a.photo.max(axis=2) < 0.98)).sum()
+    assert ok.sum() > 0.9 * (a.skin_mask & (a.photo.max(axis=2) < SATURATION_LEVEL)).sum()
     np.testing.assert_allclose(
         a.face.detail[ok], (a.photo / np.maximum(a.shaded, 1e-4))[ok], rtol=1e-5
     )
@@ -249,7 +250,7 @@ def test_both_detail_references_are_photo_over_their_reference(acquisition):
     )
     ok = _unfilled(b, phong) & g.coverage
     assert b.report["detail_reference"] == "phong"
-    assert ok.sum() > 0.9 * (b.skin_mask & (b.photo.max(axis=2) < 0.98)).sum()
+    assert ok.sum() > 0.9 * (b.skin_mask & (b.photo.max(axis=2) < SATURATION_LEVEL)).sum()
     np.testing.assert_allclose(
         b.face.detail[ok], (b.photo / np.maximum(phong, 1e-4))[ok], rtol=1e-4
     )

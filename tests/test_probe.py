@@ -18,7 +18,7 @@ from facerelight.acquisition.probe import (
     find_ball,
     probe_figure,
 )
-from facerelight.colour import linear_to_srgb, srgb_to_linear
+from facerelight.colour import SATURATION_LEVEL, linear_to_srgb, srgb_to_linear
 from facerelight.data import sample_capture_dir
 from facerelight.errors import InputError
 from facerelight.io.images import read_linear
@@ -295,7 +295,7 @@ def test_no_halo_raises_unless_a_fallback_is_given() -> None:
 
 def test_tiny_halo_falls_back_to_highlight_edge() -> None:
     img = quantise(render_probe(halo_level=0.0, supersample=1), noise_codes=0.0)
-    sat = img.max(axis=2) >= 0.98
+    sat = img.max(axis=2) >= SATURATION_LEVEL
     ys, xs = np.nonzero(sat)
     top = int(ys.min())
     row = xs[ys == top]

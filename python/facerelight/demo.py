@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .acquisition.pipeline import acquire_sample
-from .colour import linear_to_srgb
+from .colour import SATURATION_LEVEL, linear_to_srgb
 from .data import sample_capture_dir
 from .evaluate import evaluate_images
 from .io.images import read_linear, read_mask, write_png
@@ -30,8 +30,6 @@ from .rendering.renderer import Renderer
 __all__ = ["run_demo", "VALIDATION_LIGHTS"]
 
 VALIDATION_LIGHTS = ("side30", "below20", "two_lights")
-# Photo values at or above this are clipped by the sensor.
-CLIPPED = 0.98
 
 
 def _tile(img: NDArray[np.floating], label: str, encode: bool = True) -> NDArray[np.uint8]:
@@ -65,7 +63,7 @@ def run_demo(
     flash = relight(a.face, [flash_light(a.face)], renderer=r)
     scores["lights"]["flash"] = evaluate_images(flash[..., :3], a.photo, skin, flash[..., 3] > 0.5)
     # Clipped photo pixels hold no detail: the asset cannot give them back.
-    unclipped = skin & (a.photo.max(axis=2) < CLIPPED)
+    unclipped = skin & (a.photo.max(axis=2) < SATURATION_LEVEL)
     scores["lights"]["flash_unclipped"] = evaluate_images(
         flash[..., :3], a.photo, unclipped, flash[..., 3] > 0.5
     )

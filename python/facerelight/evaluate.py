@@ -30,7 +30,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
 
-from .colour import linear_to_srgb  # noqa: E402
+from .colour import D65_XY, linear_to_srgb  # noqa: E402
 from .errors import InputError  # noqa: E402
 from .lights import Light  # noqa: E402
 
@@ -41,8 +41,6 @@ SSIM_WINDOW = 11
 SSIM_K1 = 0.01
 SSIM_K2 = 0.03
 DYNAMIC_RANGE = 1.0  # sRGB-encoded values span [0, 1]
-# CIE D65 white, CIE 1931 2-degree observer: the white point of sRGB.
-D65_XY = np.array([0.3127, 0.3290])
 # The Lambertian quotient's flash shading is floored at this (grazing pixels).
 _LAMBERT_FLOOR = 1e-3
 

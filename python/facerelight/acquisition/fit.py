@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..colour import _RGB_TO_XYZ, _WHITE_UV, _WHITE_XYZ, linear_to_luv
+from ..colour import LUV_EPSILON, LUV_KAPPA, RGB_TO_XYZ, WHITE_UV, WHITE_XYZ, linear_to_luv
 from ..errors import InputError
 
 __all__ = [
@@ -77,9 +77,6 @@ _COARSE_TOL = 1e-4
 # worth it when the next level is at least _PYRAMID_MIN_GAIN times larger.
 _PYRAMID_RATIO = 4
 _PYRAMID_MIN_GAIN = 2
-# Luv constants of CIE 1976 (as in facerelight.colour).
-_LUV_EPS = 216.0 / 24389.0
-_LUV_KAPPA = 24389.0 / 27.0
 # Below this length a direction is taken as undefined (a point on the light or camera).
 _MIN_LENGTH = 1e-12
 
@@ -327,21 +324,21 @@ def _luv_vjp(rgb: NDArray[np.float64], residual: NDArray[np.float64]) -> NDArray
     (same constants, same branches; where x + 15 y + 3 z = 0 the chromaticity
     is the constant white point, so u and v only vary through L).
     """
-    xyz = rgb @ _RGB_TO_XYZ.T
+    xyz = rgb @ RGB_TO_XYZ.T
     x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    y_n = _WHITE_XYZ[1]
+    y_n = WHITE_XYZ[1]
     yr = y / y_n
-    bright = yr > _LUV_EPS
-    root = np.cbrt(np.maximum(yr, _LUV_EPS))
-    lum = np.where(bright, 116.0 * root - 16.0, _LUV_KAPPA * yr)
-    d_lum_dy = np.where(bright, (116.0 / 3.0 / y_n) / (root * root), _LUV_KAPPA / y_n)
+    bright = yr > LUV_EPSILON
+    root = np.cbrt(np.maximum(yr, LUV_EPSILON))
+    lum = np.where(bright, 116.0 * root - 16.0, LUV_KAPPA * yr)
+    d_lum_dy = np.where(bright, (116.0 / 3.0 / y_n) / (root * root), LUV_KAPPA / y_n)
     denom = x + 15.0 * y + 3.0 * z
     positive = denom > 0.0
     inv = np.where(positive, 1.0 / np.where(positive, denom, 1.0), 0.0)
     e_l, e_u, e_v = residual[:, 0], residual[:, 1], residual[:, 2]
     # u = 13 L (u' - u'_n) with u' = 4x / denom, v likewise with v' = 9y / denom.
-    up_rel = np.where(positive, 4.0 * x * inv, _WHITE_UV[0]) - _WHITE_UV[0]
-    vp_rel = np.where(positive, 9.0 * y * inv, _WHITE_UV[1]) - _WHITE_UV[1]
+    up_rel = np.where(positive, 4.0 * x * inv, WHITE_UV[0]) - WHITE_UV[0]
+    vp_rel = np.where(positive, 9.0 * y * inv, WHITE_UV[1]) - WHITE_UV[1]
     w = 13.0 * lum * inv * inv
     eu_x = e_u * x
     ev_y = e_v * y
@@ -351,7 +348,7 @@ def _luv_vjp(rgb: NDArray[np.float64], residual: NDArray[np.float64]) -> NDArray
         9.0 * e_v * (denom - 15.0 * y) - 60.0 * eu_x
     )
     g[:, 2] = w * (-12.0 * eu_x - 27.0 * ev_y)
-    return g @ _RGB_TO_XYZ
+    return g @ RGB_TO_XYZ
 
 
 class _Problem:

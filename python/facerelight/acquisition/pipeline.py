@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from .. import _core
 from .._checks import check_image_arg, check_optional, check_path_or, type_error
 from ..camera import Camera
+from ..colour import SATURATION_LEVEL
 from ..errors import InputError
 from ..io.asset import RelightableFace
 from ..io.images import read_linear, read_mask
@@ -52,8 +53,6 @@ __all__ = ["AcquireOptions", "Acquisition", "acquire", "acquire_sample", "DETAIL
 DETAIL_REFERENCES = ("map", "phong")
 # In the shaded face, 0 is replaced by a small value (the paper's footnote 1).
 _SHADED_EPSILON = 1e-4
-# Photo values at or above this (linear) are taken as clipped by the sensor.
-_SATURATION_LEVEL = 0.98
 # Fewer covered pixels than this and the mesh is said to miss the photo.
 _MIN_FACE_PIXELS = 500
 _MIN_SKIN_PIXELS = 200
@@ -317,7 +316,7 @@ def acquire(
         mask_source = "given"
     if skin.sum() < _MIN_SKIN_PIXELS:
         raise InputError(f"mask: only {int(skin.sum())} skin pixels fall on the mesh")
-    saturated = img.max(axis=2) >= _SATURATION_LEVEL
+    saturated = img.max(axis=2) >= SATURATION_LEVEL
     samples = skin & ~saturated
     n_skin, n_samples = int(skin.sum()), int(samples.sum())
     if n_samples < _MIN_SKIN_PIXELS:
@@ -330,7 +329,7 @@ def acquire(
             f"{_MIN_SKIN_PIXELS}; the rest"
         )
         raise InputError(
-            f"photo: {shown}{what} reach {_SATURATION_LEVEL} in some channel); "
+            f"photo: {shown}{what} reach {SATURATION_LEVEL} in some channel); "
             "take the flash photograph with a shorter exposure or a weaker flash"
         )
     done(

@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from ..colour import linear_to_srgb, srgb_to_linear
+from ..colour import SATURATION_LEVEL, linear_to_srgb, srgb_to_linear
 from ..errors import InputError
 
 __all__ = [
@@ -76,9 +76,6 @@ class ProbeWarning(UserWarning):
 
 # --- Constants -----------------------------------------------------------------------------
 
-# A channel at or above this linear value is taken as clipped. 8-bit codes 253..255 decode to
-# 0.98..1.0; sensors also compress just below clipping, so those codes are not trusted.
-SATURATION_LEVEL = 0.98
 # Rec. 709 / sRGB luminance weights of linear RGB.
 LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
 # One 8-bit code value, in sRGB-encoded units: smaller differences cannot be told from
