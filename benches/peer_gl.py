@@ -18,6 +18,10 @@ noisy. The scene of :func:`sample_scene` is the one of
 Cameras follow the project's OpenCV convention: x right, y down, z
 forward, ``x_img ~ K (R X + t)`` with pixel (0, 0)'s centre at image
 coordinates (0, 0). Images come back top row first.
+
+Only the engine's limits and the eye highlights' constants come from
+facerelight (the light count, the doubling passes, the cornea's radius and
+shininess), so that both renderers draw the same scene.
 """
 
 from __future__ import annotations
@@ -36,6 +40,9 @@ import moderngl
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from facerelight import _core
+from facerelight.rendering.renderer import CORNEA_RADIUS_MM, EYE_SHININESS
+
 __all__ = [
     "PeerRenderer",
     "bench",
@@ -50,20 +57,17 @@ __all__ = [
 ]
 
 DEFAULT_SIZE = (512, 512)
-MAX_LIGHTS = 8
-# As in facerelight: 2^8 is far more range than 8 bits of colour can carry.
-MAX_DOUBLING_PASSES = 8
+MAX_LIGHTS = int(_core.MAX_LIGHTS)
+MAX_DOUBLING_PASSES = int(_core.MAX_DOUBLING_PASSES)
 SHADOW_MAP_SIZE = 1024
 # glPolygonOffset(factor, units) of the shadow pass: enough slope-scaled
 # bias to keep lit skin off its own shadow-map texels (no acne).
 SHADOW_POLYGON_OFFSET = (2.0, 4.0)
-# Section 5: corneal radius of the eye hemispheres, their tessellation and
-# their very high shininess.
-EYE_RADIUS_MM = 7.8
+# Section 5: the eye hemispheres (the engine's corneal radius and shininess)
+# and their tessellation.
 EYE_RINGS = 15
 EYE_SEGMENTS = 17
 EYE_VERTICES = 1 + EYE_RINGS * EYE_SEGMENTS  # 256, as in the paper
-EYE_SHININESS = 1000.0
 EYE_SPECULAR = (1.0, 1.0, 1.0)
 # Depth range margins around the bounding sphere of what is drawn.
 DEPTH_MARGIN = 1.01
@@ -517,7 +521,7 @@ class PeerRenderer:
         rows, tris = [], []
         for i, c in enumerate(centres):
             to_camera = camera_centre - c
-            r, t = _hemisphere(c, to_camera / np.linalg.norm(to_camera), EYE_RADIUS_MM)
+            r, t = _hemisphere(c, to_camera / np.linalg.norm(to_camera), CORNEA_RADIUS_MM)
             rows.append(r)
             tris.append(t + i * EYE_VERTICES)
         vbo = self.ctx.buffer(np.concatenate(rows).tobytes())
@@ -576,7 +580,7 @@ class PeerRenderer:
         zs = [(r @ self._centre + tt)[2] + s * self._radius for s in (-1.0, 1.0)]
         for c in eye_centres:
             zc = (r @ c + tt)[2]
-            zs += [zc - EYE_RADIUS_MM, zc + EYE_RADIUS_MM]
+            zs += [zc - CORNEA_RADIUS_MM, zc + CORNEA_RADIUS_MM]
         far = max(zs) * DEPTH_MARGIN
         near = max(min(zs) / DEPTH_MARGIN, far * MIN_NEAR_FRACTION)
         w, h = self.size

@@ -12,6 +12,8 @@ import pytest
 import facerelight as fr
 from facerelight.data import sample_capture_dir
 from facerelight.lights import load_lights
+from facerelight.rendering.relight import EYE_APEX_OFFSET_MM
+from facerelight.rendering.renderer import CORNEA_RADIUS_MM
 from reference import segments_blocked, surface_distance, uv_sphere
 
 FLASH = (-24.1, 49.3, 2478.4)
@@ -29,7 +31,7 @@ def eyes_renderer(photo_camera):
     centres = np.stack(marks.eye_centres())
     forward = photo_camera.centre - centres.mean(axis=0)
     forward /= np.linalg.norm(forward)
-    r.set_eyes(centres - forward * (7.8 - 2.0), forward)
+    r.set_eyes(centres - forward * (CORNEA_RADIUS_MM - EYE_APEX_OFFSET_MM), forward)
     return r, centres
 
 

@@ -201,7 +201,7 @@ def test_eye_highlights_add_the_mirror_reflection_on_the_eyes(renderer: Any) -> 
     renderer.set_detail(np.ones((1, 1, 3), dtype=np.float32))
     # The principal point on pixel (32, 32)'s centre, which then sees the
     # pole of a hemisphere at the origin; with the light at the camera r.v = 1
-    # there, and the cornea adds the light's intensity (shininess 1000).
+    # there, and the cornea adds the light's intensity, whatever its shininess.
     k_centred = K.copy()
     k_centred[0, 2] = k_centred[1, 2] = float(CENTRE)
     light = {"position": CAMERA_CENTRE.tolist(), "color": [0.5, 0.4, 0.3], "power": 1.0}
@@ -211,7 +211,7 @@ def test_eye_highlights_add_the_mirror_reflection_on_the_eyes(renderer: Any) -> 
     added = (both - face)[..., :3]
     np.testing.assert_allclose(added[CENTRE, CENTRE], [0.5, 0.4, 0.3], atol=TOLERANCE)
     assert added.min() >= 0.0
-    eye_px = int(np.ceil(peer.EYE_RADIUS_MM / (CAMERA_DISTANCE_MM / FOCAL))) + 1
+    eye_px = int(np.ceil(peer.CORNEA_RADIUS_MM / (CAMERA_DISTANCE_MM / FOCAL))) + 1
     far_away = np.ones((SIZE, SIZE), dtype=bool)
     far_away[CENTRE - eye_px : CENTRE + eye_px + 1, CENTRE - eye_px : CENTRE + eye_px + 1] = False
     assert added[far_away].max() == 0.0

@@ -14,11 +14,8 @@ import numpy as np
 from scipy.ndimage import binary_erosion
 
 import facerelight as fr
+from facerelight.rendering.renderer import CORNEA_RADIUS_MM, EYE_SHININESS
 from reference import phong, pixel_rays, raycast, uv_sphere
-
-# The engine's eye material (rust/facerelight-core/src/render/mod.rs).
-CORNEA_RADIUS_MM = 7.8
-EYE_SHININESS = 2000.0
 
 
 def _barycentrics(mesh: fr.Mesh, triangle: np.ndarray, position: np.ndarray) -> np.ndarray:

@@ -62,7 +62,11 @@ READBACK_DTYPES = ("float32", "native")
 # paper's engine did (2^k the smallest power of two >= the largest m; the
 # square root is stored).
 DETAIL_FORMATS = ("rgba16f", "rgba8")
+# The cornea's radius (section 5) and the eye highlights' shininess: the core
+# defines both (render/mod.rs CORNEA_RADIUS_MM, EYE_SHININESS); these mirror them
+# until _core exports them.
 CORNEA_RADIUS_MM = 7.8
+EYE_SHININESS = 2000.0
 MAX_DOUBLING_PASSES = int(_core.MAX_DOUBLING_PASSES)
 # The widest PCF kernel, in shadow-map texels either side.
 MAX_PCF_RADIUS = 4
