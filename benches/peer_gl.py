@@ -32,7 +32,7 @@ import math
 import statistics
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -686,31 +686,17 @@ class PeerRenderer:
 
 
 def bench(
-    renderer: PeerRenderer,
-    K: ArrayLike,
-    R: ArrayLike,
-    t: ArrayLike,
-    lights: Sequence[dict[str, Any]],
-    material: dict[str, Any],
-    ambient: ArrayLike = (0.0, 0.0, 0.0),
-    doubling_passes: int = 0,
-    shadows: bool = False,
-    eyes: Sequence[ArrayLike] | None = None,
-    readback: bool = False,
-    frames: int = 100,
-    warmup: int = 10,
+    renderer: PeerRenderer, frame: Callable[[], object], frames: int = 100, warmup: int = 10
 ) -> dict[str, Any]:
-    """Renders `frames` frames after `warmup` untimed ones, each finished on
-    the GPU (and read back when `readback`); returns the median, min and max
-    frame rate in Hz over the frames."""
+    """Calls `frame` (one ``renderer.render(...)``) `frames` times after `warmup`
+    untimed calls, each finished on the GPU; returns the median, min and max
+    frame rate in Hz over the frames, and what the renderer drew them on."""
     if frames < 1 or warmup < 0:
         raise ValueError(f"frames, warmup: expected >= 1 and >= 0, got {frames}, {warmup}")
     times = []
     for i in range(warmup + frames):
         start = time.perf_counter()
-        renderer.render(
-            K, R, t, lights, material, ambient, doubling_passes, shadows, eyes, readback
-        )
+        frame()
         renderer.ctx.finish()
         if i >= warmup:
             times.append(time.perf_counter() - start)
@@ -725,11 +711,6 @@ def bench(
         "gl_version": renderer.gl_version,
         "triangles": renderer.triangles,
         "size": list(renderer.size),
-        "lights": len(lights),
-        "doubling_passes": doubling_passes,
-        "shadows": bool(shadows),
-        "eyes": 0 if eyes is None else len(eyes),
-        "readback": bool(readback),
     }
 
 
@@ -870,19 +851,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     lights, material, ambient = sample_scene(args.lights)
     result = bench(
         renderer,
-        K,
-        R,
-        t,
-        lights,
-        material,
-        ambient,
-        doubling_passes=args.overexposure,
-        shadows=args.shadows,
-        eyes=eyes,
-        readback=args.readback,
+        lambda: renderer.render(
+            K,
+            R,
+            t,
+            lights,
+            material,
+            ambient,
+            doubling_passes=args.overexposure,
+            shadows=args.shadows,
+            eyes=eyes,
+            readback=args.readback,
+        ),
         frames=args.frames,
         warmup=args.warmup,
     )
+    result["lights"] = len(lights)
+    result["doubling_passes"] = args.overexposure
+    result["shadows"] = bool(args.shadows)
+    result["eyes"] = 0 if eyes is None else len(eyes)
+    result["readback"] = bool(args.readback)
     result["mesh"] = str(args.mesh)
     if args.json:
         print(json.dumps(result))
