@@ -5,11 +5,12 @@ are sRGB-encoded. CIE Luv is taken with the D65 white of sRGB and Y = 1 for
 linear white.
 
 The constants other modules need are defined here once: the sRGB transfer
-(:func:`srgb_to_linear`, :func:`linear_to_srgb`), the RGB to XYZ matrix and
-its white (:data:`RGB_TO_XYZ`, :data:`WHITE_XYZ`, :data:`WHITE_UV`), the CIE
-1976 Luv constants (:data:`LUV_EPSILON`, :data:`LUV_KAPPA`), the D65
-chromaticity for colour-science (:data:`D65_XY`) and the level at which an
-8-bit capture is clipped (:data:`SATURATION_LEVEL`).
+(:func:`srgb_to_linear`, :func:`linear_to_srgb`), the RGB to XYZ matrix, its
+luminance row and its white (:data:`RGB_TO_XYZ`, :data:`LUMINANCE_WEIGHTS`,
+:data:`WHITE_XYZ`, :data:`WHITE_UV`), the CIE 1976 Luv constants
+(:data:`LUV_EPSILON`, :data:`LUV_KAPPA`), the D65 chromaticity for
+colour-science (:data:`D65_XY`) and the level at which an 8-bit capture is
+clipped (:data:`SATURATION_LEVEL`).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from numpy.typing import NDArray
 
 __all__ = [
     "D65_XY",
+    "LUMINANCE_WEIGHTS",
     "LUV_EPSILON",
     "LUV_KAPPA",
     "RGB_TO_XYZ",
@@ -52,6 +54,9 @@ RGB_TO_XYZ = np.array(
     dtype=np.float64,
 )
 """Linear sRGB (D65) to CIE XYZ, the matrix of IEC 61966-2-1: ``xyz = rgb @ RGB_TO_XYZ.T``."""
+
+LUMINANCE_WEIGHTS = RGB_TO_XYZ[1].copy()
+"""The Rec. 709 / sRGB luminance weights of linear RGB: Y = rgb @ LUMINANCE_WEIGHTS."""
 
 WHITE_XYZ = RGB_TO_XYZ.sum(axis=1)
 """The white of :func:`linear_to_luv`: the XYZ of linear RGB (1, 1, 1), with Y = 1."""

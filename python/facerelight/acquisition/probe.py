@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from ..colour import SATURATION_LEVEL, linear_to_srgb, srgb_to_linear
+from ..colour import LUMINANCE_WEIGHTS, SATURATION_LEVEL, linear_to_srgb, srgb_to_linear
 from ..errors import InputError
 
 __all__ = [
@@ -76,8 +76,6 @@ class ProbeWarning(UserWarning):
 
 # --- Constants -----------------------------------------------------------------------------
 
-# Rec. 709 / sRGB luminance weights of linear RGB.
-LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
 # One 8-bit code value, in sRGB-encoded units: smaller differences cannot be told from
 # quantisation in an 8-bit photograph.
 ONE_CODE = 1.0 / 255.0
