@@ -57,6 +57,15 @@ def _image(value: ArrayLike, what: str) -> NDArray[np.float32]:
     return out
 
 
+def _images(pred: ArrayLike, ref: ArrayLike) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """``pred`` and ``ref`` as images of one shape."""
+    p = _image(pred, "pred")
+    r = _image(ref, "ref")
+    if p.shape != r.shape:
+        raise InputError(f"pred: expected the shape of ref {r.shape}, got {p.shape}")
+    return p, r
+
+
 def _mask(value: ArrayLike | None, shape: tuple[int, int], what: str) -> NDArray[np.bool_]:
     if value is None:
         return np.ones(shape, dtype=bool)
@@ -108,10 +117,7 @@ def compare(pred: ArrayLike, ref: ArrayLike, mask: ArrayLike | None = None) -> d
     truthy values), or None for the whole image. Returns ``{"psnr", "ssim", "delta_e",
     "pixels"}``; see the module notes for how each is taken.
     """
-    p = _image(pred, "pred")
-    r = _image(ref, "ref")
-    if p.shape != r.shape:
-        raise InputError(f"pred: expected the shape of ref {r.shape}, got {p.shape}")
+    p, r = _images(pred, ref)
     m = _mask(mask, (p.shape[0], p.shape[1]), "mask")
     pe = linear_to_srgb(p).astype(np.float64)
     re = linear_to_srgb(r).astype(np.float64)
@@ -131,10 +137,7 @@ def evaluate_images(
     pred: ArrayLike, ref: ArrayLike, skin_mask: ArrayLike, face_mask: ArrayLike
 ) -> dict[str, dict[str, Any]]:
     """:func:`compare` over the skin and over the whole face: ``{"skin": ..., "face": ...}``."""
-    p = _image(pred, "pred")
-    r = _image(ref, "ref")
-    if p.shape != r.shape:
-        raise InputError(f"pred: expected the shape of ref {r.shape}, got {p.shape}")
+    p, r = _images(pred, ref)
     shape = (p.shape[0], p.shape[1])
     skin = _mask(skin_mask, shape, "skin_mask")
     face = _mask(face_mask, shape, "face_mask")
