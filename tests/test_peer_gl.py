@@ -8,6 +8,7 @@ OpenGL, so a missing module or EGL context fails these tests: they never skip.
 from __future__ import annotations
 
 import importlib.util
+import math
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -225,3 +226,36 @@ def test_bad_inputs_name_what_was_wrong(renderer: Any) -> None:
         renderer.render(K, R, T, [FRONT_LIGHT] * 9, MATERIAL)
     with pytest.raises(ValueError, match="indices"):
         renderer.set_mesh(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 2)), [[0, 1, 3]])
+
+
+def test_eye_highlight_falls_off_with_the_engines_shininess(renderer: Any) -> None:
+    """Near the pole the highlight is the light times (r.v)^s with the engine's
+    s (facerelight's EYE_SHININESS): the two renderers draw the same eyes."""
+    from facerelight.rendering.renderer import EYE_SHININESS
+
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM)))
+    renderer.set_detail(np.ones((1, 1, 3), dtype=np.float32))
+    # 0.05 mm a pixel: the first pixels off the pole have r.v just below 1,
+    # where (r.v)^2000 and (r.v)^1000 are tens of 8-bit levels apart.
+    focal = 20000.0
+    k_zoom = np.array([[focal, 0.0, CENTRE], [0.0, focal, CENTRE], [0.0, 0.0, 1.0]])
+    light = {"position": CAMERA_CENTRE.tolist(), "color": [1.0, 1.0, 1.0], "power": 0.5}
+    eye = [[0.0, 0.0, 0.0]]
+    face = renderer.render(k_zoom, R, T, [light], MATERIAL, AMBIENT, readback=True)
+    both = renderer.render(k_zoom, R, T, [light], MATERIAL, AMBIENT, eyes=eye, readback=True)
+    added = (both - face)[..., 0]
+    radius = peer.CORNEA_RADIUS_MM
+    for offset in (2, 3, 4):
+        # The sphere point seen at (CENTRE + offset, CENTRE) and its mirror term.
+        ray = np.array([offset / focal, 0.0, 1.0])
+        ray /= np.linalg.norm(ray)
+        to_centre = T  # the eye centre (the world origin) in the camera frame
+        b = float(ray @ to_centre)
+        depth = b - math.sqrt(b * b - (to_centre @ to_centre - radius**2))
+        p = depth * ray
+        n = (p - to_centre) / radius
+        v = -ray
+        r_dot_v = 2.0 * float(n @ v) ** 2 - 1.0
+        want = 0.5 * r_dot_v**EYE_SHININESS
+        got = float(added[CENTRE, CENTRE + offset])
+        assert abs(got - want) <= TOLERANCE, (offset, got, want)
