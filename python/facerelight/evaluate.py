@@ -30,7 +30,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
 
-from .colour import linear_to_srgb  # noqa: E402
+from .colour import D65_XY, linear_to_srgb  # noqa: E402
 from .errors import InputError  # noqa: E402
 from .lights import Light  # noqa: E402
 
@@ -41,8 +41,6 @@ SSIM_WINDOW = 11
 SSIM_K1 = 0.01
 SSIM_K2 = 0.03
 DYNAMIC_RANGE = 1.0  # sRGB-encoded values span [0, 1]
-# CIE D65 white, CIE 1931 2-degree observer: the white point of sRGB.
-D65_XY = np.array([0.3127, 0.3290])
 # The Lambertian quotient's flash shading is floored at this (grazing pixels).
 _LAMBERT_FLOOR = 1e-3
 
@@ -57,6 +55,15 @@ def _image(value: ArrayLike, what: str) -> NDArray[np.float32]:
     if not np.all(np.isfinite(out)):
         raise InputError(f"{what}: holds NaN or infinite values")
     return out
+
+
+def _images(pred: ArrayLike, ref: ArrayLike) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """``pred`` and ``ref`` as images of one shape."""
+    p = _image(pred, "pred")
+    r = _image(ref, "ref")
+    if p.shape != r.shape:
+        raise InputError(f"pred: expected the shape of ref {r.shape}, got {p.shape}")
+    return p, r
 
 
 def _mask(value: ArrayLike | None, shape: tuple[int, int], what: str) -> NDArray[np.bool_]:
@@ -110,10 +117,7 @@ def compare(pred: ArrayLike, ref: ArrayLike, mask: ArrayLike | None = None) -> d
     truthy values), or None for the whole image. Returns ``{"psnr", "ssim", "delta_e",
     "pixels"}``; see the module notes for how each is taken.
     """
-    p = _image(pred, "pred")
-    r = _image(ref, "ref")
-    if p.shape != r.shape:
-        raise InputError(f"pred: expected the shape of ref {r.shape}, got {p.shape}")
+    p, r = _images(pred, ref)
     m = _mask(mask, (p.shape[0], p.shape[1]), "mask")
     pe = linear_to_srgb(p).astype(np.float64)
     re = linear_to_srgb(r).astype(np.float64)
@@ -133,10 +137,7 @@ def evaluate_images(
     pred: ArrayLike, ref: ArrayLike, skin_mask: ArrayLike, face_mask: ArrayLike
 ) -> dict[str, dict[str, Any]]:
     """:func:`compare` over the skin and over the whole face: ``{"skin": ..., "face": ...}``."""
-    p = _image(pred, "pred")
-    r = _image(ref, "ref")
-    if p.shape != r.shape:
-        raise InputError(f"pred: expected the shape of ref {r.shape}, got {p.shape}")
+    p, r = _images(pred, ref)
     shape = (p.shape[0], p.shape[1])
     skin = _mask(skin_mask, shape, "skin_mask")
     face = _mask(face_mask, shape, "face_mask")
