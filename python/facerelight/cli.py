@@ -393,6 +393,46 @@ exit status:
 """
 
 
+# What each command's --help shows above the exit status (docs/cli.md has the
+# same examples; tests/test_cli_conventions.py checks they name real commands).
+_SAMPLE = "python/facerelight/data"
+EXAMPLES = {
+    "facerelight": """\
+  facerelight demo --out out
+  facerelight acquire --mesh scan.obj --photo flash.png --camera camera.json \\
+      --probe probe.png -o me.face
+  facerelight render me.face --lights lights.json -o relit.png
+  facerelight COMMAND --help      (each command's options and an example)""",
+    "acquire": f"""\
+  facerelight acquire --mesh {_SAMPLE}/james/james.obj \\
+      --photo {_SAMPLE}/james_flash/flash.png \\
+      --camera {_SAMPLE}/james_flash/camera.json \\
+      --probe {_SAMPLE}/james_flash/probe.png \\
+      --mask {_SAMPLE}/james_flash/skin_mask.png -o me.face""",
+    "render": f"""\
+  facerelight render me.face --lights {_SAMPLE}/james_flash/lights/side30.json \\
+      -o relit.png --explain
+  facerelight render me.face --lights lights.json -o relit.exr --preset fast""",
+    "evaluate": f"""\
+  facerelight evaluate relit.png {_SAMPLE}/james_flash/side30.png \\
+      --mask {_SAMPLE}/james_flash/skin_mask.png""",
+    "calibrate": """\
+  facerelight calibrate --pairs pairs.json --size 512x512 -o camera.json
+  facerelight calibrate --pairs pairs.json --size 512x512 \\
+      --intrinsics known.json -o camera.json      (the focal length known)""",
+    "bench": """\
+  facerelight bench --lights 8 --overexposure 2 --shadows --frames 100
+  facerelight bench me.face --lights 1 --json""",
+    "demo": """\
+  facerelight demo --out out --overwrite""",
+}
+
+
+def _epilog(command: str) -> str:
+    """The examples of ``command`` (or of ``facerelight``), then the exit status."""
+    return f"example:\n{EXAMPLES[command]}\n\n{EXIT_STATUS}"
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with the CLI's one-line refusal, ``facerelight CMD: error: MESSAGE``,
     and the exit status listed in every ``--help``."""
@@ -409,11 +449,21 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    p = _Parser(prog="facerelight", description=__doc__)
+    p = _Parser(prog="facerelight", description=__doc__, epilog=_epilog("facerelight"))
     p.add_argument("--version", action="version", version=f"facerelight {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    a = sub.add_parser("acquire", help="build a relightable face from a capture")
+    a = sub.add_parser(
+        "acquire",
+        help="build a relightable face from a capture",
+        description=(
+            "Builds a relightable face (an asset folder) from a scan, one flash photograph\n"
+            "taken in a dark room, its camera and a photograph of a mirror ball. Nothing is\n"
+            "written until the whole acquisition has succeeded."
+        ),
+        epilog=_epilog("acquire"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     a.add_argument("--mesh", required=True, help="scan: OBJ or PLY (any unit)")
     a.add_argument(
         "--photo", required=True, help="flash photograph: 8-bit sRGB PNG/JPEG or linear EXR"
@@ -451,7 +501,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_max_pixels(a)
     a.set_defaults(func=cmd_acquire)
 
-    r = sub.add_parser("render", help="relight an asset")
+    r = sub.add_parser(
+        "render",
+        help="relight an asset",
+        description=(
+            "Relights an asset under the lights of a LIGHTS.json and writes the image:\n"
+            "PNG or JPEG (8-bit sRGB) or EXR (linear float), as its extension names."
+        ),
+        epilog=_epilog("render"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     r.add_argument("asset")
     r.add_argument("--lights", required=True, help="LIGHTS.json")
     r.add_argument(
@@ -491,7 +550,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_max_pixels(r)
     r.set_defaults(func=cmd_render)
 
-    e = sub.add_parser("evaluate", help="PSNR, SSIM, CIEDE2000 of a render against a photograph")
+    e = sub.add_parser(
+        "evaluate",
+        help="PSNR, SSIM, CIEDE2000 of a render against a photograph",
+        description=(
+            "Compares a render with a photograph: PSNR, SSIM and CIEDE2000 on the skin\n"
+            "(--mask) and on the face, printed as JSON."
+        ),
+        epilog=_epilog("evaluate"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     e.add_argument("pred")
     e.add_argument("ref")
     e.add_argument("--mask", help="skin mask")
@@ -499,7 +567,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_max_pixels(e)
     e.set_defaults(func=cmd_evaluate)
 
-    c = sub.add_parser("calibrate", help="camera JSON from >= 6 2D-3D point pairs (OpenCV)")
+    c = sub.add_parser(
+        "calibrate",
+        help="camera JSON from >= 6 2D-3D point pairs (OpenCV)",
+        description=(
+            "Estimates a camera (JSON, OpenCV convention) from at least 6 pairs of 3D\n"
+            "points on the scan and their pixels in the photograph."
+        ),
+        epilog=_epilog("calibrate"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     c.add_argument(
         "--pairs", required=True, help='JSON {"points_3d": [[x,y,z]...], "points_2d": [[u,v]...]}'
     )
@@ -515,7 +592,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_calibrate)
 
     b = sub.add_parser(
-        "bench", help="frame rate of the engine (median Hz, with and without readback)"
+        "bench",
+        help="frame rate of the engine (median Hz, with and without readback)",
+        description=(
+            "Times the engine's frames (median Hz), with and without readback, on an\n"
+            "asset, a mesh or the sample face."
+        ),
+        epilog=_epilog("bench"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     b.add_argument("asset", nargs="?", help="asset folder (default: the sample face, untextured)")
     b.add_argument("--mesh", help="a mesh file instead of an asset")
@@ -563,7 +647,16 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="print JSON")
     b.set_defaults(func=cmd_bench)
 
-    d = sub.add_parser("demo", help="the whole pipeline on the bundled sample capture")
+    d = sub.add_parser(
+        "demo",
+        help="the whole pipeline on the bundled sample capture",
+        description=(
+            "Acquires the bundled sample capture, relights it under its three validation\n"
+            "lights, scores it against their photographs and writes it all under --out."
+        ),
+        epilog=_epilog("demo"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     d.add_argument(
         "--out",
         default="out",
