@@ -402,7 +402,7 @@ EXAMPLES = {
   facerelight acquire --mesh scan.obj --photo flash.png --camera camera.json \\
       --probe probe.png -o me.face
   facerelight render me.face --lights lights.json -o relit.png
-  facerelight COMMAND --help      (each command's options and an example)""",
+  facerelight render --help""",
     "acquire": f"""\
   facerelight acquire --mesh {_SAMPLE}/james/james.obj \\
       --photo {_SAMPLE}/james_flash/flash.png \\
@@ -419,7 +419,7 @@ EXAMPLES = {
     "calibrate": """\
   facerelight calibrate --pairs pairs.json --size 512x512 -o camera.json
   facerelight calibrate --pairs pairs.json --size 512x512 \\
-      --intrinsics known.json -o camera.json      (the focal length known)""",
+      --intrinsics known.json -o camera.json""",
     "bench": """\
   facerelight bench --lights 8 --overexposure 2 --shadows --frames 100
   facerelight bench me.face --lights 1 --json""",
