@@ -1,5 +1,6 @@
 """Shared by the benches that store their output under ``benches/results/``:
-where it goes, what it was run on, and the writing of the JSON and Markdown pair."""
+where it goes, what it was run on, the writing of the JSON and Markdown pair,
+and the refresh of the docs/ pages that show those results."""
 
 from __future__ import annotations
 
@@ -71,11 +72,27 @@ def _plain(value: Any) -> Any:
     raise TypeError(f"not JSON: {type(value).__name__}")
 
 
+def refresh_docs() -> None:
+    """Rewrite the tables of docs/ from benches/results (``benches/docs.py``),
+    and say what in the pages' prose the new results no longer back."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_bench_docs", Path(__file__).parent / "docs.py")
+    assert spec is not None and spec.loader is not None
+    docs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(docs)
+    for problem in docs.update():
+        print(f"docs: {problem} (edit the page)", file=sys.stderr)
+
+
 def write(stem: str, data: dict[str, Any], markdown: str, out: Path | None = None) -> Path:
-    """Write ``STEM.json`` and ``STEM.md`` under ``out`` (default benches/results)."""
+    """Write ``STEM.json`` and ``STEM.md`` under ``out`` (default benches/results);
+    results stored there refresh the docs/ pages that show them."""
     folder = out if out is not None else RESULTS
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{stem}.json"
     path.write_text(json.dumps(data, indent=1, default=_plain) + "\n")
     (folder / f"{stem}.md").write_text(markdown.rstrip() + "\n")
+    if folder.resolve() == RESULTS:
+        refresh_docs()
     return path
