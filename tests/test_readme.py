@@ -16,10 +16,10 @@ from types import ModuleType
 
 import cv2
 import pytest
-from test_demo import README_PSNR
 
 import facerelight as fr
 from facerelight.data import sample_capture_dir
+from test_demo import README_PSNR
 
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
