@@ -19,6 +19,12 @@ cargo fmt --all -- --check
 .venv/bin/mypy python/facerelight
 cargo clippy --release -p facerelight-core -p facerelight-py -p facerelight-bench --all-targets -- -D warnings
 
+echo "== docs: the measured pages against benches/results, the API reference (pdoc)"
+.venv/bin/python benches/docs.py --check
+api_docs="$(mktemp -d)"
+.venv/bin/python benches/docs.py --api "$api_docs"
+rm -rf "$api_docs"
+
 echo "== cargo test"
 cargo test --release -p facerelight-core
 cargo bench --no-run -p facerelight-bench 2>&1 | tail -n 2

@@ -130,3 +130,19 @@ def test_links_lead_somewhere(page: Path) -> None:
         assert dest.exists(), f"{page.name}: {target} does not exist"
         if anchor:
             assert anchor in _anchors(dest.read_text()), f"{page.name}: no #{anchor} in {path}"
+
+
+def test_the_package_docstrings_example_runs(tmp_path, monkeypatch) -> None:
+    """The example at the top of the API reference (``facerelight.__doc__``)."""
+    doc = fr.__doc__ or ""
+    after = doc.split("on the bundled sample:\n\n", 1)[1].splitlines()
+    lines = []
+    for line in after:  # the indented block
+        if line and not line.startswith("    "):
+            break
+        lines.append(line[4:])
+    code = "\n".join(lines)
+    assert "fr.relight" in code, code
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "facerelight.__doc__", "exec"), {"__name__": "__doc__"})
+    assert (tmp_path / "relit.png").is_file()

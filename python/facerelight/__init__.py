@@ -5,6 +5,37 @@ a photograph of a mirror ball, build a *relightable face* (a detail texture
 and the parameters of a Phong skin model) and render it under any lights.
 The method is that of Paris, Sillion & Quan, "Lightweight Face Relighting"
 (Pacific Graphics 2003).
+
+A capture to a relit image, on the bundled sample:
+
+    import facerelight as fr
+    from facerelight.data import sample_capture_dir, sample_face_obj
+
+    cap = sample_capture_dir()
+    a = fr.acquire(sample_face_obj(), cap / "flash.png", cap / "camera.json",
+                   cap / "probe.png", mask=cap / "skin_mask.png")
+    a.face.save("me.face")
+    lights, ambient = fr.load_lights(cap / "lights" / "side30.json")
+    fr.write_png("relit.png", fr.relight(a.face, lights, ambient=ambient))
+
+What is here, by stage:
+
+- acquisition: `acquire` (and `acquire_sample`, `AcquireOptions`) builds a
+  `RelightableFace`; its stages are in `facerelight.acquisition`.
+- rendering: `relight` draws a face under lights, `Renderer` draws any
+  `Mesh` seen by a `Camera` under `Light`s with a `Material`; `preset`
+  and `PRESETS` name trade-offs of speed and accuracy. More in
+  `facerelight.rendering`.
+- files: `RelightableFace.save` / `RelightableFace.load`, `load_lights`,
+  `read_linear`, `write_png`, `write_exr`; every format is in
+  `facerelight.io`.
+- scores: `evaluate_images`, `compare` (PSNR, SSIM, CIEDE2000).
+- errors: everything raised on purpose is a `FaceRelightError`; a bad
+  argument or input file is an `InputError` (also a `ValueError`), a bad
+  asset an `AssetError`.
+
+The names of the pipeline (``acquire``, ``relight``, ...) are imported on
+first use, so ``import facerelight`` stays quick.
 """
 
 from __future__ import annotations

@@ -129,6 +129,7 @@ class Camera:
         return cls.from_dict(d, f"camera: {p}")
 
     def to_dict(self) -> dict[str, Any]:
+        """The camera as its JSON file holds it (see :meth:`from_dict`)."""
         return {
             "image_size": [self.width, self.height],
             "K": self.K.tolist(),
@@ -138,6 +139,7 @@ class Camera:
         }
 
     def save(self, path: str | os.PathLike[str]) -> None:
+        """Writes the camera's JSON file at ``path`` (atomically)."""
         p = Path(path)
         tmp = p.with_name(f".{p.name}.tmp")
         tmp.write_text(json.dumps(self.to_dict(), indent=1))
@@ -147,6 +149,7 @@ class Camera:
 
     @property
     def size(self) -> tuple[int, int]:
+        """The image size, (width, height) in pixels."""
         return (self.width, self.height)
 
     @property
@@ -155,6 +158,7 @@ class Camera:
         return np.asarray(-self.R.T @ self.t)
 
     def to_camera_frame(self, points: ArrayLike) -> NDArray[np.float64]:
+        """World points (N, 3) in the camera's frame: ``R X + t``."""
         p = np.asarray(points, dtype=np.float64)
         return np.asarray(p @ self.R.T + self.t)
 

@@ -187,13 +187,16 @@ class Mesh:
 
     @property
     def vertex_count(self) -> int:
+        """The number of vertices."""
         return int(self.positions.shape[0])
 
     @property
     def triangle_count(self) -> int:
+        """The number of triangles."""
         return int(self.indices.shape[0])
 
     def with_uvs(self, uvs: ArrayLike) -> Mesh:
+        """The same mesh with these texture coordinates, (N, 2)."""
         return Mesh(self.positions, self.indices, self.normals, np.asarray(uvs))
 
     def simplified(self, target_triangles: int) -> Mesh:
@@ -215,6 +218,7 @@ class Mesh:
 
     @property
     def bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """The corners (min, max) of the axis-aligned bounding box."""
         return self.positions.min(axis=0), self.positions.max(axis=0)
 
     @classmethod

@@ -67,6 +67,9 @@ class RelightableFace:
     attenuation_distance: float = 0.0
 
     def params(self) -> dict[str, Any]:
+        """What ``params.json`` holds: the format version, the material, the flash,
+        the ambient light, the eyes, the camera, the names of the asset's files
+        and the acquisition's notes."""
         m = self.material
         return {
             "format_version": FORMAT_VERSION,
