@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import os
 import re
 import statistics
 import sys
@@ -300,8 +301,13 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.api is not None:
         api(args.api)
-        print(f"API reference in {args.api}")
-        return 0
+        print(f"API reference in {args.api}", flush=True)
+        # Every module of the package is imported by now (OpenCV, the Vulkan
+        # loader, the driver): at the interpreter's teardown one of their exit
+        # handlers crashed (SIGSEGV) once in about twenty runs here. The work
+        # is done and written, so the process ends without that teardown.
+        sys.stderr.flush()
+        os._exit(0)
     problems = update(check=args.check)
     for problem in problems:
         print(problem, file=sys.stderr)
