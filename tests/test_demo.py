@@ -23,7 +23,8 @@ from facerelight.io.images import read_linear, read_mask
 
 CAP = sample_capture_dir()
 LIGHTS = ("side30", "below20", "two_lights")
-# README, "Measured": skin PSNR under the flash (all skin, unclipped skin) and relit.
+# README, "Headline numbers" (and docs/accuracy.md, from benches/results/acquisition.md):
+# skin PSNR under the flash (all skin, unclipped skin) and relit.
 README_PSNR = {
     "flash": 53.6,
     "flash_unclipped": 68.7,

@@ -146,3 +146,21 @@ def test_the_package_docstrings_example_runs(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "facerelight.__doc__", "exec"), {"__name__": "__doc__"})
     assert (tmp_path / "relit.png").is_file()
+
+
+def test_the_presets_table_is_the_presets() -> None:
+    page = (ROOT / "docs" / "tradeoff.md").read_text()
+    rows = dict(re.findall(r"^\| `(\w+)` \| (.+)$", page, re.M))
+    assert set(rows) == set(fr.PRESETS), rows
+    for name, p in fr.PRESETS.items():
+        row = rows[name]
+        lighting = {"pixel": "per-pixel", "vertex": "per-vertex"}[p.lighting]
+        want = [
+            f"{lighting}, shadows {p.shadow_map_size} + PCF {p.pcf_radius} |",
+            f"map {p.map_res_deg:g}°, ≤ {p.fit_max_iter} iterations, tol {p.fit_tol:.0e}",
+            f"{p.fit_pixels} pixels" if p.fit_pixels else "all pixels",
+        ]
+        for part in want:
+            assert part.replace("e-03", "e-3") in row, (name, part, row)
+        assert (p.target, p.shadow_caster_error, p.detail_format) == ("rgba16f", 1.0, "rgba16f")
+        assert p.shadows and p.mesh_triangles is None and p.detail_reference == "phong"
