@@ -135,8 +135,8 @@ def criterion_tables(text: str) -> str:
     header = text.splitlines()[0].lstrip("# ").strip()
     n = len(runs)
     out = [
-        f"From `{header}`: frames per second, criterion's median estimate, "
-        f"run 1 / … / run {n}. Each frame waited for before the next is drawn:",
+        f"{header[0].upper()}{header[1:]}. Frames per second, criterion's median "
+        f"estimate, run 1 / … / run {n}; each frame waited for before the next is drawn:",
         "",
         "| mesh | scene | no readback | readback, float32 | readback, native "
         "| readback cost %, float32 | readback cost %, native |",
