@@ -135,7 +135,7 @@ def criterion_tables(text: str) -> str:
     header = text.splitlines()[0].lstrip("# ").strip()
     n = len(runs)
     out = [
-        f"{header[0].upper()}{header[1:]}. Frames per second, criterion's median "
+        f"The log: {header}. Frames per second, criterion's median "
         f"estimate, run 1 / … / run {n}; each frame waited for before the next is drawn:",
         "",
         "| mesh | scene | no readback | readback, float32 | readback, native "
