@@ -37,7 +37,7 @@ is off by default, as in the paper.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,6 +60,9 @@ PARAMETER_NAMES: tuple[str, ...] = ("skin_r", "skin_g", "skin_b", "specular", "a
 """The order of the parameter vector: skin RGB, specular intensity i_s, ambient scale k."""
 
 _N_PARAMS = len(PARAMETER_NAMES)
+
+FlashTerms = Callable[["FitSamples"], tuple[NDArray[np.float64], NDArray[np.float64]]]
+"""A model's per-pixel diffuse and specular factors under the flash (see fit_skin)."""
 _SKIN = np.array([True, True, True, False, False])
 _SPECULAR = np.array([False, False, False, True, False])
 _AMBIENT = np.array([False, False, False, False, True])
@@ -362,15 +365,18 @@ class _Problem:
     and C = c max(r.v, 0)^s fixed per pixel.
     """
 
-    def __init__(self, samples: FitSamples, shininess: float) -> None:
-        diffuse, specular = _flash_terms(
-            samples.normals,
-            samples.positions,
-            samples.camera_centre,
-            samples.light_position,
-            shininess,
-            samples.attenuation_distance,
-        )
+    def __init__(self, samples: FitSamples, shininess: float, terms: FlashTerms | None = None) -> None:
+        if terms is not None:
+            diffuse, specular = terms(samples)
+        else:
+            diffuse, specular = _flash_terms(
+                samples.normals,
+                samples.positions,
+                samples.camera_centre,
+                samples.light_position,
+                shininess,
+                samples.attenuation_distance,
+            )
         self.ambient = samples.ambient_rgb
         self.diffuse = samples.light_rgb[None, :] * diffuse[:, None]
         self.specular = samples.light_rgb[None, :] * specular[:, None]
@@ -491,6 +497,7 @@ def fit_skin(
     max_pixels: int | None = None,
     joint_polish: bool = False,
     saturation_level: float | None = None,
+    terms: FlashTerms | None = None,
 ) -> FitResult:
     """Fit skin colour, specular intensity and ambient scale to the flash photo.
 
@@ -509,6 +516,12 @@ def fit_skin(
 
     ``saturation_level``: pixels whose photo value reaches it in any channel
     (clipped in an 8-bit photo) are left out.
+
+    ``terms`` replaces the Phong model's per-pixel diffuse and specular
+    factors under the flash (max(n.l, 0) and max(r.v, 0)^s, times the
+    fall-off) by those of another model linear in the skin colour and i_s:
+    a function of the samples returning the two (N,) arrays (see
+    :func:`facerelight.shading.light_factors`); ``shininess`` is then unused.
     """
     s = _check_shininess(shininess)
     if not isinstance(samples, FitSamples):
@@ -533,13 +546,13 @@ def fit_skin(
         samples = samples.subset(keep)
     if max_pixels is not None:
         samples = samples.subset(_even_subset(samples.count, max_pixels))
-    full = _Problem(samples, s)
+    full = _Problem(samples, s, terms)
     # The pixel pyramid: evenly spread subsets growing by _PYRAMID_RATIO, then all.
     levels: list[_Problem] = []
     if coarse_pixels is not None:
         size = coarse_pixels
         while size * _PYRAMID_MIN_GAIN < samples.count:
-            levels.append(_Problem(samples.subset(_even_subset(samples.count, size)), s))
+            levels.append(_Problem(samples.subset(_even_subset(samples.count, size)), s, terms))
             size *= _PYRAMID_RATIO
     levels.append(full)
 
