@@ -24,8 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from facerelight.acquire import _DETAIL_CLIP_MARGIN, _DETAIL_CLIP_PERCENTILE, _DETAIL_MAX
-from facerelight.acquire import _fill_holes
+from facerelight.acquire import (
+    _DETAIL_CLIP_MARGIN,
+    _DETAIL_CLIP_PERCENTILE,
+    _DETAIL_MAX,
+    _fill_holes,
+)
 from facerelight.evaluate import evaluate_images
 from facerelight.fit import FitBounds, FitSamples, fit_skin
 from facerelight.shading import SKIN_F0, ShadingModel, light_factors
@@ -78,7 +82,12 @@ class Study:
         self.P = cache["position"][cov].astype(np.float64)
         self.eye = np.asarray(cache["camera_centre"], np.float64)
         self.d0 = float(cache["attenuation_distance"])
-        self.flash = (np.asarray(cache["flash_position"]), None, np.asarray(cache["flash_rgb"]), self.d0)
+        self.flash = (
+            np.asarray(cache["flash_position"]),
+            None,
+            np.asarray(cache["flash_rgb"]),
+            self.d0,
+        )
 
     def model(self, v: Variant, s: float, roughness: float) -> ShadingModel:
         return ShadingModel(v.specular, v.diffuse, s, roughness, v.f0)
@@ -107,15 +116,31 @@ class Study:
         m = self.model(v, s, roughness)
         terms = None
         if v.specular != "phong":
+
             def terms(fs: FitSamples) -> tuple[Any, Any]:
-                return light_factors(m, fs.normals, fs.positions, fs.camera_centre,
-                                     fs.light_position, None, fs.attenuation_distance)
+                return light_factors(
+                    m,
+                    fs.normals,
+                    fs.positions,
+                    fs.camera_centre,
+                    fs.light_position,
+                    None,
+                    fs.attenuation_distance,
+                )
+
         kw = dict(max_pixels=8192) if coarse else {}
         samples = self.samples(mask)
         r = fit_skin(samples, s, bounds=FitBounds(ambient_scale=v.ambient), terms=terms, **kw)
         if v.refit:
             k = r.ambient_scale
-            r = fit_skin(samples, s, start=r.parameters, bounds=FitBounds(ambient_scale=(k, k + 1e-9)), terms=terms, **kw)
+            r = fit_skin(
+                samples,
+                s,
+                start=r.parameters,
+                bounds=FitBounds(ambient_scale=(k, k + 1e-9)),
+                terms=terms,
+                **kw,
+            )
         return r
 
     def fit_roughness(self, v: Variant, mask: Any, s: float) -> float:
@@ -145,7 +170,9 @@ class Study:
         cap = float(np.percentile(detail[self.cov], _DETAIL_CLIP_PERCENTILE)) * _DETAIL_CLIP_MARGIN
         return np.minimum(np.maximum(detail, 0.0), min(cap, _DETAIL_MAX))
 
-    def render(self, m: ShadingModel, skin: Any, i_s: float, ambient: Any, lights: list, vis: list | None) -> Any:
+    def render(
+        self, m: ShadingModel, skin: Any, i_s: float, ambient: Any, lights: list, vis: list | None
+    ) -> Any:
         out = np.zeros_like(self.photo)
         diff = np.zeros((len(self.N), 3)) + ambient
         spec = np.zeros((len(self.N), 3))
@@ -157,15 +184,24 @@ class Study:
         return out
 
     def score(self, img: Any, ref: Any) -> float:
-        return float(evaluate_images(img.astype(np.float32), ref, self.skin, self.cov)["skin"]["psnr"])
+        return float(
+            evaluate_images(img.astype(np.float32), ref, self.skin, self.cov)["skin"]["psnr"]
+        )
 
     @staticmethod
     def lights_of(entry: dict) -> list:
         out = []
         for L in entry["lights"]:
-            out.append((None if L.position is None else np.asarray(L.position),
-                        None if L.direction is None or L.position is not None else np.asarray(L.direction),
-                        L.intensity, L.attenuation_distance if L.position is not None else 0.0))
+            out.append(
+                (
+                    None if L.position is None else np.asarray(L.position),
+                    None
+                    if L.direction is None or L.position is not None
+                    else np.asarray(L.direction),
+                    L.intensity,
+                    L.attenuation_distance if L.position is not None else 0.0,
+                )
+            )
         return out
 
     def ambient_of(self, entry: dict, scene_ambient: Any) -> Any:
@@ -175,7 +211,9 @@ class Study:
             base = base + np.asarray(L.ambient)
         return base
 
-    def evaluate(self, m: ShadingModel, skin: Any, i_s: float, k: float, detail: Any = None) -> dict:
+    def evaluate(
+        self, m: ShadingModel, skin: Any, i_s: float, k: float, detail: Any = None
+    ) -> dict:
         ambient = k * np.asarray(self.c["ambient_probe"])
         flash_img = self.render(m, skin, i_s, ambient, [self.flash], None)
         if detail is None:
@@ -183,11 +221,17 @@ class Study:
         rows = {}
         for e in self.c["entries"]:
             vis = [vv[self.cov].astype(np.float64) for vv in e["vis"]]
-            img = detail * self.render(m, skin, i_s, self.ambient_of(e, ambient), self.lights_of(e), vis)
+            img = detail * self.render(
+                m, skin, i_s, self.ambient_of(e, ambient), self.lights_of(e), vis
+            )
             rows[e["name"]] = self.score(img, e["ref"])
         self_img = detail * flash_img
         unclipped = self.skin & ~self.sat
-        rows["flash_self_unclipped"] = float(evaluate_images(self_img.astype(np.float32), self.photo.astype(np.float32), unclipped, self.cov)["skin"]["psnr"])
+        rows["flash_self_unclipped"] = float(
+            evaluate_images(
+                self_img.astype(np.float32), self.photo.astype(np.float32), unclipped, self.cov
+            )["skin"]["psnr"]
+        )
         return rows
 
     def summarise(self, rows: dict) -> dict:
@@ -211,6 +255,12 @@ def main() -> None:
     p.add_argument("--variants", nargs="*", default=list(VARIANTS))
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--roughness", type=float, default=None)
+    p.add_argument(
+        "--acquire",
+        choices=("phong", "ggx", "auto"),
+        default=None,
+        help="score the library's acquisition with this specular_model (its own detail texture)",
+    )
     args = p.parse_args()
     st = Study(pickle.loads(args.cache.read_bytes()))
     names = [e["name"] for e in st.c["entries"]]
@@ -219,12 +269,46 @@ def main() -> None:
         f = st.c["fit"]
         m = ShadingModel("phong", "lambert", s)
         lib = {e["name"]: st.score(e["lib"][..., :3], e["ref"]) for e in st.c["entries"]}
-        same_detail = st.evaluate(m, np.array(f["skin_rgb"]), f["specular_intensity"], f["ambient_scale"], detail=st.c["detail"].astype(np.float64))
+        same_detail = st.evaluate(
+            m,
+            np.array(f["skin_rgb"]),
+            f["specular_intensity"],
+            f["ambient_scale"],
+            detail=st.c["detail"].astype(np.float64),
+        )
         own = st.evaluate(m, np.array(f["skin_rgb"]), f["specular_intensity"], f["ambient_scale"])
         print(f"{'light':<14}{'library':>9}{'numpy(lib detail)':>19}{'numpy':>8}")
         for n in names:
             print(f"{n:<14}{lib[n]:9.2f}{same_detail[n]:19.2f}{own[n]:8.2f}")
         print("self", own["flash_self_unclipped"])
+        return
+    if args.acquire:
+        from facerelight.acquire import AcquireOptions, acquire_sample
+
+        t0 = time.perf_counter()
+        a = acquire_sample(AcquireOptions(specular_model=args.acquire))
+        f = a.report["fit"]
+        rows = st.evaluate(
+            a.face.shading,
+            np.array(f["skin_rgb"]),
+            f["specular_intensity"],
+            f["ambient_scale"],
+            detail=a.face.detail.astype(np.float64),
+        )
+        summ = st.summarise(rows)
+        print(
+            json.dumps(
+                {
+                    "model": str(a.face.shading),
+                    "timings": a.timings,
+                    "rows": rows,
+                    **summ,
+                    "shading": a.report["shading"],
+                },
+                indent=1,
+                default=float,
+            )
+        )
         return
     fit_mask = st.skin & ~st.sat
     train, test = holdout_masks(fit_mask)
@@ -241,17 +325,44 @@ def main() -> None:
         m = st.model(v, s, rough)
         test_s = st.samples(test)
         from facerelight.fit import _Problem
+
         terms = None
         if v.specular != "phong":
-            def terms(fs: FitSamples) -> Any:
-                return light_factors(m, fs.normals, fs.positions, fs.camera_centre, fs.light_position, None, fs.attenuation_distance)
+
+            def terms(fs: FitSamples, m: ShadingModel = m) -> Any:
+                return light_factors(
+                    m,
+                    fs.normals,
+                    fs.positions,
+                    fs.camera_centre,
+                    fs.light_position,
+                    None,
+                    fs.attenuation_distance,
+                )
+
         held = math.sqrt(_Problem(test_s, s, terms).loss(rt.parameters))
         rows = st.evaluate(m, r.skin_rgb, r.specular_intensity, r.ambient_scale)
         summ = st.summarise(rows)
-        results[name] = {"rows": rows, **summ, "roughness": rough, "k": r.ambient_scale, "skin": r.skin_rgb.tolist(), "i_s": r.specular_intensity, "loss": r.loss, "heldout": held, "seconds": time.perf_counter() - t0}
-        print(f"{name:<22} sweep {summ['sweep_mean']:5.2f} val {' '.join(f'{x:5.2f}' for x in summ['validation'])} "
-              f"k {r.ambient_scale:4.2f} rough {rough:.3f} i_s {r.specular_intensity:.3f} loss {r.loss:.3f} held {held:.3f} "
-              f"self {rows['flash_self_unclipped']:.1f}  " + " ".join(f"{rows[n]:5.2f}" for n in names[:10]), flush=True)
+        results[name] = {
+            "rows": rows,
+            **summ,
+            "roughness": rough,
+            "k": r.ambient_scale,
+            "skin": r.skin_rgb.tolist(),
+            "i_s": r.specular_intensity,
+            "loss": r.loss,
+            "heldout": held,
+            "seconds": time.perf_counter() - t0,
+        }
+        print(
+            f"{name:<22} sweep {summ['sweep_mean']:5.2f} val "
+            + " ".join(f"{x:5.2f}" for x in summ["validation"])
+            + f" k {r.ambient_scale:4.2f} rough {rough:.3f} i_s {r.specular_intensity:.3f} "
+            f"loss {r.loss:.3f} held {held:.3f} "
+            f"self {rows['flash_self_unclipped']:.1f}  "
+            + " ".join(f"{rows[n]:5.2f}" for n in names[:10]),
+            flush=True,
+        )
     if args.out:
         args.out.write_text(json.dumps(results, indent=1))
 

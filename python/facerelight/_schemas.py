@@ -502,6 +502,14 @@ class FlashSchema(_Schema):
         return v
 
 
+class ShadingSchema(_Schema):
+    # The skin model (facerelight.shading); absent: Phong, as format_version 1.
+    specular_model: Literal["phong", "ggx"] = "phong"
+    diffuse_model: Literal["lambert", "burley"] = "lambert"
+    roughness: Positive = 0.3
+    f0: NonNegative = 0.028
+
+
 class ReflectanceMapSchema(_Schema):
     file: Literal["reflectance_map.exr"] = "reflectance_map.exr"
     res_deg: Positive = 1.0
@@ -524,6 +532,8 @@ class ParamsFile(_Schema):
     camera: CameraSchema
     reflectance_map: Optional[ReflectanceMapSchema] = None
     files: Optional[FilesSchema] = None
+    # format_version 2: the skin model when it is not Phong.
+    shading: Optional[ShadingSchema] = None
     # The acquisition's report, for people: any JSON object (finite numbers).
     acquisition: Optional[dict[str, Any]] = None
 

@@ -35,17 +35,27 @@ from .asset import RelightableFace
 from .camera import Camera
 from .errors import InputError
 from .eyes import detect_eyes
-from .fit import FitSamples, fit_skin, phong_flash
+from .fit import FitBounds, FitSamples, fit_skin, phong_flash
 from .imageio import read_linear, read_mask
 from .landmarks import Landmarks
 from .lights import Material
 from .mesh import Mesh
+from .model_choice import MICROFACET_AMBIENT_BOUNDS, choose_model, fit_roughness, microfacet_terms
 from .probe import ProbeWarning, analyse_probe, probe_figure
 from .render import Renderer, check_frame_size
+from .shading import DIFFUSE_MODELS, ShadingModel, shade
 from .shininess import estimate_shininess
 from .skin import auto_skin_mask
 
 __all__ = ["AcquireOptions", "Acquisition", "acquire", "acquire_sample", "DETAIL_REFERENCES"]
+
+# Which skin model: the paper's Phong, the microfacet model (GGX specular
+# with Smith and Schlick, see facerelight.shading), or "auto", the rule of
+# facerelight.model_choice.
+SPECULAR_MODELS = ("phong", "ggx", "auto")
+# The microfacet fit uses this many evenly spread skin pixels (its loss
+# changes by < 0.01 dB of relit PSNR between 8192 pixels and all of them).
+_MICROFACET_FIT_PIXELS = 8192
 
 # "shaded" divides by the reflectance-map render, as the paper; "phong" by
 # the fitted Phong render of the flash photo.
@@ -87,8 +97,20 @@ class AcquireOptions:
     # face (the light of a real flash does); False: constant intensity, as
     # GL's default attenuation.
     inverse_square: bool = True
+    # The skin model (SPECULAR_MODELS) and, for the microfacet one, its
+    # diffuse term (facerelight.shading.DIFFUSE_MODELS).
+    specular_model: str = "phong"
+    diffuse_model: str = "burley"
 
     def __post_init__(self) -> None:
+        if self.specular_model not in SPECULAR_MODELS:
+            raise InputError(
+                f"specular_model: expected one of {SPECULAR_MODELS}, got {self.specular_model!r}"
+            )
+        if self.diffuse_model not in DIFFUSE_MODELS:
+            raise InputError(
+                f"diffuse_model: expected one of {DIFFUSE_MODELS}, got {self.diffuse_model!r}"
+            )
         if self.detail_reference not in DETAIL_REFERENCES:
             raise InputError(
                 f"detail_reference: expected one of {DETAIL_REFERENCES}, "
@@ -375,19 +397,50 @@ def acquire(
         ambient_rgb=ambient_probe,
         attenuation_distance=distance if opts.inverse_square else 0.0,
     )
-    fit = fit_skin(
-        fs, est.shininess, max_iter=opts.fit_max_iter, tol=opts.fit_tol, max_pixels=opts.fit_pixels
-    )
+    model, choice = _choose_model(opts, fs, samples, est.shininess)
+    if model.specular == "phong":
+        fit = fit_skin(
+            fs,
+            est.shininess,
+            max_iter=opts.fit_max_iter,
+            tol=opts.fit_tol,
+            max_pixels=opts.fit_pixels,
+        )
+    else:
+        fit = fit_skin(
+            fs,
+            est.shininess,
+            max_iter=opts.fit_max_iter,
+            tol=opts.fit_tol,
+            max_pixels=opts.fit_pixels or _MICROFACET_FIT_PIXELS,
+            bounds=FitBounds(ambient_scale=MICROFACET_AMBIENT_BOUNDS),
+            terms=microfacet_terms(model),
+        )
     ambient = fit.ambient_scale * ambient_probe
     material = Material.skin(tuple(fit.skin_rgb), fit.specular_intensity, est.shininess)
+    lobe = "" if model.specular == "phong" else f", ggx alpha {model.roughness:.3f}"
     done(
         "fit",
         f"skin {np.round(fit.skin_rgb, 3).tolist()}, i_s {fit.specular_intensity:.3f}, "
-        f"ambient x{fit.ambient_scale:.2f}, loss {fit.loss:.2f}",
+        f"ambient x{fit.ambient_scale:.2f}, loss {fit.loss:.2f}{lobe}",
     )
 
     if opts.detail_reference == "map":
         reference = shaded
+    elif model.specular != "phong":
+        reference = np.zeros_like(img)
+        reference[coverage] = _model_flash(
+            model,
+            g.normal[coverage],
+            g.position[coverage],
+            cam.centre,
+            flash_pos,
+            flash_rgb,
+            ambient,
+            fit.skin_rgb,
+            fit.specular_intensity,
+            distance if opts.inverse_square else 0.0,
+        )
     else:
         reference = np.zeros_like(img)
         reference[coverage] = phong_flash(
@@ -456,6 +509,14 @@ def acquire(
                     "iterations": fit.iterations,
                     "converged": fit.converged,
                 },
+                "shading": {
+                    "specular_model": model.specular,
+                    "diffuse_model": model.diffuse,
+                    "roughness": model.roughness,
+                    "f0": model.f0,
+                    "requested": opts.specular_model,
+                    "choice": choice,
+                },
                 "skin_mask": mask_source,
                 "eyes": eye_source,
                 "detail_reference": opts.detail_reference,
@@ -463,6 +524,7 @@ def acquire(
             },
         },
         attenuation_distance=distance if opts.inverse_square else 0.0,
+        shading=model,
     )
     rm_img = rm["map"]
     figures = {
@@ -482,6 +544,51 @@ def acquire(
         timings=timings,
         report=face.extra["acquisition"],
         fit_samples=fs,
+    )
+
+
+def _choose_model(
+    opts: AcquireOptions, fs: FitSamples, samples: NDArray[np.bool_], shininess: float
+) -> tuple[ShadingModel, dict[str, Any] | None]:
+    """The skin model that ``opts.specular_model`` asks for: Phong, the
+    microfacet model with its roughness fitted to the flash photo, or the
+    choice of :func:`facerelight.model_choice.choose_model` with its evidence."""
+    if opts.specular_model == "phong":
+        return ShadingModel(shininess=shininess), None
+    if opts.specular_model == "ggx":
+        alpha, inside = fit_roughness(fs, opts.diffuse_model)
+        model = ShadingModel("ggx", opts.diffuse_model, shininess=shininess, roughness=alpha)
+        return model, {"roughness": alpha, "roughness_inside": inside, "chosen": "ggx"}
+    pixel_index = np.flatnonzero(samples.reshape(-1))
+    choice = choose_model(fs, pixel_index, samples.shape[1], shininess, opts.diffuse_model)
+    return choice.model, choice.evidence
+
+
+def _model_flash(
+    model: ShadingModel,
+    normals: NDArray[np.floating],
+    positions: NDArray[np.floating],
+    camera_centre: NDArray[np.float64],
+    flash_position: NDArray[np.float64],
+    flash_rgb: NDArray[np.float64],
+    ambient: NDArray[np.float64],
+    skin_rgb: NDArray[np.float64],
+    specular_intensity: float,
+    attenuation_distance: float,
+) -> NDArray[np.float64]:
+    """The fitted model under the flash at the given points (no shadows: the
+    flash sits by the lens), the detail texture's reference. A numpy
+    evaluation of facerelight.shading; the GPU's render of the same model can
+    replace it once the shaders have it."""
+    return shade(
+        model,
+        normals,
+        positions,
+        camera_centre,
+        [(flash_position, None, flash_rgb, attenuation_distance)],
+        ambient,
+        skin_rgb,
+        specular_intensity,
     )
 
 

@@ -33,10 +33,15 @@ from .imageio import read_linear, write_exr
 from .lights import Material
 from .mesh import Mesh
 from .outputs import ASSET, WRITTEN_BY, write_folder
+from .shading import ShadingModel
 
 __all__ = ["FORMAT_VERSION", "RelightableFace", "write_atomically"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""The newest format read and written. Version 2 adds ``shading`` (the skin
+model, :class:`facerelight.shading.ShadingModel`); a face with the paper's
+Phong model is still written as version 1, which every reader takes."""
+FORMAT_VERSIONS = (1, 2)
 PARAMS = "params.json"
 MESH = "mesh.obj"
 DETAIL = "detail.exr"
@@ -65,11 +70,26 @@ class RelightableFace:
     # Point lights' intensities hold at this distance (the flash's, in mesh
     # units) and fall off as (d0 / d)^2; 0: no fall-off.
     attenuation_distance: float = 0.0
+    # The skin model; Phong (the paper's) unless acquisition chose another.
+    shading: ShadingModel = field(default_factory=ShadingModel)
 
     def params(self) -> dict[str, Any]:
         m = self.material
+        phong = self.shading.specular == "phong"
+        shading = (
+            {}
+            if phong
+            else {
+                "shading": {
+                    "specular_model": self.shading.specular,
+                    "diffuse_model": self.shading.diffuse,
+                    "roughness": self.shading.roughness,
+                    "f0": self.shading.f0,
+                }
+            }
+        )
         return {
-            "format_version": FORMAT_VERSION,
+            "format_version": 1 if phong else FORMAT_VERSION,
             "written_by": WRITTEN_BY,
             "material": {
                 "diffuse_rgb": list(m.diffuse),
@@ -89,6 +109,7 @@ class RelightableFace:
             "camera": self.camera.to_dict(),
             "reflectance_map": {"file": REFLECTANCE_MAP, "res_deg": self.map_res_deg},
             "files": {"mesh": MESH, "detail": DETAIL},
+            **shading,
             **{k: v for k, v in self.extra.items() if k != "written_by"},
         }
 
@@ -144,11 +165,13 @@ class RelightableFace:
         if not isinstance(p, dict):
             raise AssetError(f"asset: {pfile} must hold a JSON object")
         version = p.get("format_version")
-        if type(version) is not int or version != FORMAT_VERSION:
+        if type(version) is not int or version not in FORMAT_VERSIONS:
             raise AssetError(
                 f"asset: {pfile} has format_version {version!r}; this facerelight reads "
-                f"version {FORMAT_VERSION}"
+                f"versions {', '.join(map(str, FORMAT_VERSIONS))}"
             )
+        if version == 1 and "shading" in p:
+            raise AssetError(f"asset: {pfile}: shading needs format_version 2, found 1")
         s = validate(ParamsFile, p, f"asset: {pfile}", AssetError)
         for key in ("material", "flash", "ambient_rgb", "eyes", "camera"):
             # The renderer takes float32: such a value would be inf there.
@@ -168,6 +191,18 @@ class RelightableFace:
                 shininess=m.shininess,
             )
             camera = Camera._from_schema(s.camera, "camera")
+            sh = s.shading
+            shading = (
+                ShadingModel(shininess=m.shininess)
+                if sh is None
+                else ShadingModel(
+                    sh.specular_model,
+                    sh.diffuse_model,
+                    shininess=m.shininess,
+                    roughness=sh.roughness,
+                    f0=sh.f0,
+                )
+            )
         except InputError as e:
             raise AssetError(f"asset: {pfile}: {e}") from e
         for name in (MESH, DETAIL):
@@ -213,6 +248,7 @@ class RelightableFace:
             map_res_deg=1.0 if s.reflectance_map is None else s.reflectance_map.res_deg,
             extra={k: v for k, v in p.items() if k not in known},
             attenuation_distance=f.attenuation_distance,
+            shading=shading,
         )
 
 

@@ -365,7 +365,9 @@ class _Problem:
     and C = c max(r.v, 0)^s fixed per pixel.
     """
 
-    def __init__(self, samples: FitSamples, shininess: float, terms: FlashTerms | None = None) -> None:
+    def __init__(
+        self, samples: FitSamples, shininess: float, terms: FlashTerms | None = None
+    ) -> None:
         if terms is not None:
             diffuse, specular = terms(samples)
         else:

@@ -83,9 +83,13 @@ class ShadingModel:
             )
         if self.specular == "phong" and self.diffuse != "lambert":
             raise InputError("diffuse_model: the Phong model's diffuse term is Lambert's")
-        for name, lo, hi in (("shininess", 0.0, math.inf), ("roughness", 1e-3, 1.0), ("f0", 0.0, 1.0)):
+        for name, lo, hi in (
+            ("shininess", 0.0, math.inf),
+            ("roughness", 1e-3, 1.0),
+            ("f0", 0.0, 1.0),
+        ):
             value = float(getattr(self, name))
-            if not (math.isfinite(value) or hi == math.inf) or not lo <= value <= hi:
+            if not math.isfinite(value) or not lo <= value <= hi:
                 raise InputError(f"{name}: expected a value in [{lo}, {hi}], got {value!r}")
 
 
@@ -145,7 +149,9 @@ def light_factors(
         fs = math.pi * d * vis * f * nlc
         if model.diffuse == "burley":
             f90 = 0.5 + 2.0 * math.sqrt(model.roughness) * vh * vh
-            fd = nlc * (1.0 + (f90 - 1.0) * (1.0 - nlc) ** 5) * (1.0 + (f90 - 1.0) * (1.0 - nv) ** 5)
+            fd = (
+                nlc * (1.0 + (f90 - 1.0) * (1.0 - nlc) ** 5) * (1.0 + (f90 - 1.0) * (1.0 - nv) ** 5)
+            )
         else:
             fd = nlc
     fd = np.where(lit, fd * falloff, 0.0)
@@ -158,7 +164,9 @@ def shade(
     normals: NDArray[np.floating],
     positions: NDArray[np.floating],
     eye: NDArray[np.floating],
-    lights: list[tuple[NDArray[np.floating] | None, NDArray[np.floating] | None, NDArray[np.floating], float]],
+    lights: list[
+        tuple[NDArray[np.floating] | None, NDArray[np.floating] | None, NDArray[np.floating], float]
+    ],
     ambient_rgb: NDArray[np.floating],
     skin_rgb: NDArray[np.floating],
     specular_intensity: float,
