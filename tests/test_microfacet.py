@@ -1,0 +1,206 @@
+"""The microfacet skin model (facerelight.shading), its roughness fit and the
+rule that chooses it over Phong (facerelight.model_choice), and its asset."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from facerelight.asset import RelightableFace
+from facerelight.errors import AssetError, InputError
+from facerelight.fit import FitSamples, _flash_terms, fit_skin, phong_flash
+from facerelight.model_choice import choose_model, fit_roughness, microfacet_terms
+from facerelight.shading import SKIN_F0, ShadingModel, light_factors, shade
+
+CAMERA = np.array([0.0, 0.0, 2500.0])
+FLASH = np.array([0.0, 40.0, 2500.0])
+FLASH_RGB = np.array([1.0, 0.95, 0.88])
+AMBIENT = np.array([0.01, 0.011, 0.013])
+SKIN = np.array([0.45, 0.28, 0.13])
+
+
+def grid_sphere(side: int = 160, radius: float = 80.0):
+    """The camera-facing half of a sphere sampled on an image grid (orthographic
+    look from +z), with each point's flat pixel index."""
+    ys, xs = np.mgrid[0:side, 0:side]
+    u = (xs + 0.5) / side * 2.0 - 1.0
+    w = (ys + 0.5) / side * 2.0 - 1.0
+    inside = u * u + w * w < 0.995
+    nz = np.sqrt(np.clip(1.0 - u * u - w * w, 0.0, 1.0))
+    normals = np.stack([u, -w, nz], -1)[inside]
+    return normals, radius * normals, np.flatnonzero(inside.reshape(-1)), side
+
+
+def one_point(n, l, v):
+    """The module's equations for one point, written out plainly."""
+    alpha, f0 = 0.2, SKIN_F0
+    h = (l + v) / np.linalg.norm(l + v)
+    nl, nv, nh, vh = n @ l, n @ v, n @ h, v @ h
+    a2 = alpha**2
+    d = a2 / (math.pi * (nh**2 * (a2 - 1) + 1) ** 2)
+    g = 2 * nl * nv / (nl * math.sqrt(a2 + (1 - a2) * nv**2) + nv * math.sqrt(a2 + (1 - a2) * nl**2))
+    f = f0 + (1 - f0) * (1 - vh) ** 5
+    spec = math.pi * d * g * f / (4 * nl * nv) * nl
+    f90 = 0.5 + 2 * math.sqrt(alpha) * vh**2
+    diff = nl * (1 + (f90 - 1) * (1 - nl) ** 5) * (1 + (f90 - 1) * (1 - nv) ** 5)
+    return diff, spec
+
+
+def test_ggx_burley_factors_match_the_written_out_equations() -> None:
+    rng = np.random.default_rng(3)
+    model = ShadingModel("ggx", "burley", roughness=0.2)
+    for _ in range(20):
+        n = rng.standard_normal(3)
+        n /= np.linalg.norm(n)
+        n[2] = abs(n[2])
+        p = rng.standard_normal(3) * 10.0
+        light = np.array([800.0, 300.0, 900.0]) * rng.uniform(0.5, 1.5)
+        fd, fs = light_factors(model, n[None], p[None], CAMERA, light)
+        l_dir = (light - p) / np.linalg.norm(light - p)
+        v_dir = (CAMERA - p) / np.linalg.norm(CAMERA - p)
+        if n @ l_dir <= 1e-4 or n @ v_dir <= 1e-4:
+            assert fd[0] == 0.0 or n @ l_dir > 1e-4
+            continue
+        diff, spec = one_point(n, l_dir, v_dir)
+        assert fd[0] == pytest.approx(diff, rel=1e-9)
+        assert fs[0] == pytest.approx(spec, rel=1e-9)
+
+
+def test_ggx_distribution_is_normalised() -> None:
+    """The projected area of the microfacets is the macro surface's:
+    integral of D(h) (n.h) over the hemisphere = 1."""
+    model = ShadingModel("ggx", "lambert", roughness=0.3)
+    theta = np.linspace(0.0, math.pi / 2, 20001)
+    a2 = model.roughness**2
+    c = np.cos(theta)
+    d = a2 / (math.pi * (c * c * (a2 - 1) + 1) ** 2)
+    assert np.trapezoid(d * c * np.sin(theta) * 2 * math.pi, theta) == pytest.approx(1.0, 1e-4)
+
+
+def test_phong_factors_are_the_fit_s() -> None:
+    normals, positions, _, _ = grid_sphere(40)
+    fd, fs = light_factors(ShadingModel(shininess=10.4), normals, positions, CAMERA, FLASH)
+    d0, s0 = _flash_terms(normals, positions, CAMERA, FLASH, 10.4)
+    lit = d0 > 1e-4
+    np.testing.assert_allclose(fd[lit], d0[lit], rtol=1e-12)
+    np.testing.assert_allclose(fs[lit], s0[lit], rtol=1e-9, atol=1e-15)
+
+
+def test_fresnel_raises_the_lobe_towards_grazing() -> None:
+    """Under a light opposite the camera (a rim light) the specular term at a
+    point turned half-way exceeds F0's share: Schlick's Fresnel, which Phong lacks."""
+    model = ShadingModel("ggx", "lambert", roughness=0.2)
+    n = np.array([[0.0, 0.0, 1.0]])
+    p = np.zeros((1, 3))
+    grazing = np.array([0.0, math.sin(1.4), math.cos(1.4)])
+    eye = 1000.0 * np.array([0.0, -math.sin(1.4), math.cos(1.4)])
+    _, fs = light_factors(model, n, p, eye, light_direction=grazing)
+    f0_only = ShadingModel("ggx", "lambert", roughness=0.2, f0=1.0)
+    _, fs1 = light_factors(f0_only, n, p, eye, light_direction=grazing)
+    fresnel = fs[0] / fs1[0]
+    assert fresnel > 5 * SKIN_F0
+
+
+def test_bad_model_names_are_refused() -> None:
+    with pytest.raises(InputError, match="specular_model"):
+        ShadingModel("blinn")
+    with pytest.raises(InputError, match="diffuse_model"):
+        ShadingModel("ggx", "oren")
+    with pytest.raises(InputError, match="roughness"):
+        ShadingModel("ggx", roughness=0.0)
+
+
+def synthetic(model: ShadingModel, i_s: float, k: float = 1.0, noise: float = 0.01, seed: int = 0):
+    normals, positions, index, side = grid_sphere()
+    photo = shade(model, normals, positions, CAMERA, [(FLASH, None, FLASH_RGB, 0.0)], k * AMBIENT, SKIN, i_s)
+    rng = np.random.default_rng(seed)
+    # A multiplicative texture the models cannot explain (the detail).
+    photo = photo * (1.0 + noise * rng.standard_normal(photo.shape))
+    samples = FitSamples(normals, positions, np.clip(photo, 0, None), CAMERA, FLASH, FLASH_RGB, AMBIENT)
+    return samples, index, side
+
+
+def test_roughness_is_recovered_from_a_ggx_photo() -> None:
+    truth = ShadingModel("ggx", "burley", roughness=0.18)
+    samples, _, _ = synthetic(truth, i_s=1.2)
+    alpha, inside = fit_roughness(samples, "burley")
+    assert inside
+    assert alpha == pytest.approx(0.18, rel=0.05)
+
+
+def test_fit_skin_with_microfacet_terms_recovers_the_parameters() -> None:
+    truth = ShadingModel("ggx", "burley", roughness=0.18)
+    samples, _, _ = synthetic(truth, i_s=1.2, k=1.1, noise=0.0)
+    fit = fit_skin(samples, 1.0, terms=microfacet_terms(truth), joint_polish=True)
+    np.testing.assert_allclose(fit.skin_rgb, SKIN, rtol=2e-3)
+    assert fit.specular_intensity == pytest.approx(1.2, rel=5e-3)
+
+
+def test_the_rule_keeps_ggx_on_a_ggx_photo_and_phong_on_a_phong_photo() -> None:
+    truth = ShadingModel("ggx", "burley", roughness=0.18)
+    samples, index, side = synthetic(truth, i_s=1.2)
+    choice = choose_model(samples, index, side, shininess=10.0)
+    assert choice.name == "ggx", choice.evidence
+    assert choice.evidence["heldout_mse_luv"]["ggx"] < choice.evidence["heldout_mse_luv"]["phong"]
+    # A sharp Phong lobe with a strong peak, which the GGX lobe's shape cannot take.
+    normals, positions, index, side = grid_sphere()
+    photo = phong_flash(normals, positions, CAMERA, FLASH, FLASH_RGB, AMBIENT, SKIN, 0.6, 4.0)
+    rng = np.random.default_rng(1)
+    photo = photo * (1.0 + 0.01 * rng.standard_normal(photo.shape))
+    samples = FitSamples(normals, positions, photo, CAMERA, FLASH, FLASH_RGB, AMBIENT)
+    choice = choose_model(samples, index, side, shininess=4.0)
+    assert choice.name == "phong", choice.evidence
+    assert choice.evidence["z"] < -3.0
+
+
+def _face(shading: ShadingModel) -> RelightableFace:
+    from facerelight.camera import Camera
+    from facerelight.lights import Material
+    from facerelight.mesh import Mesh
+
+    mesh = Mesh(
+        positions=np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32),
+        normals=np.array([[0, 0, 1]] * 3, np.float32),
+        indices=np.array([[0, 1, 2]], np.uint32),
+        uvs=np.array([[0, 0], [1, 0], [0, 1]], np.float32),
+    )
+    cam = Camera(
+        K=np.array([[100.0, 0, 8], [0, 100.0, 8], [0, 0, 1]]),
+        R=np.diag([1.0, -1.0, -1.0]),
+        t=np.array([0.0, 0.0, 500.0]),
+        width=16,
+        height=16,
+    )
+    return RelightableFace(
+        mesh=mesh,
+        detail=np.ones((4, 4, 3), np.float32),
+        material=Material.skin((0.4, 0.3, 0.2), 1.1, 10.0),
+        flash_position=np.array([0.0, 0.0, 500.0]),
+        flash_direction=np.array([0.0, 0.0, 1.0]),
+        flash_rgb=np.ones(3),
+        ambient_rgb=np.full(3, 0.01),
+        camera=cam,
+        shading=shading,
+    )
+
+
+def test_asset_round_trip_keeps_the_model(tmp_path) -> None:
+    ggx = ShadingModel("ggx", "burley", shininess=10.0, roughness=0.2)
+    _face(ggx).save(tmp_path / "g")
+    loaded = RelightableFace.load(tmp_path / "g")
+    assert loaded.shading == ggx
+    assert '"format_version": 2' in (tmp_path / "g" / "params.json").read_text()
+    _face(ShadingModel(shininess=10.0)).save(tmp_path / "p")
+    text = (tmp_path / "p" / "params.json").read_text()
+    assert '"format_version": 1' in text and "shading" not in text
+    assert RelightableFace.load(tmp_path / "p").shading == ShadingModel(shininess=10.0)
+
+
+def test_a_version_1_asset_with_a_shading_block_is_refused(tmp_path) -> None:
+    _face(ShadingModel("ggx", "burley", shininess=10.0, roughness=0.2)).save(tmp_path / "g")
+    params = tmp_path / "g" / "params.json"
+    params.write_text(params.read_text().replace('"format_version": 2', '"format_version": 1'))
+    with pytest.raises(AssetError, match="format_version 2"):
+        RelightableFace.load(tmp_path / "g")
