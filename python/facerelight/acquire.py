@@ -35,12 +35,12 @@ from .asset import RelightableFace
 from .camera import Camera
 from .errors import InputError
 from .eyes import detect_eyes
-from .fit import FitBounds, FitSamples, fit_skin, phong_flash
+from .fit import FitResult, FitSamples, fit_skin, phong_flash
 from .imageio import read_linear, read_mask
 from .landmarks import Landmarks
 from .lights import Material
 from .mesh import Mesh
-from .model_choice import MICROFACET_AMBIENT_BOUNDS, choose_model, fit_roughness, microfacet_terms
+from .model_choice import RoughnessFit, choose_model, fit_roughness
 from .probe import ProbeWarning, analyse_probe, probe_figure
 from .render import Renderer, check_frame_size
 from .shading import DIFFUSE_MODELS, ShadingModel, shade
@@ -53,9 +53,6 @@ __all__ = ["AcquireOptions", "Acquisition", "acquire", "acquire_sample", "DETAIL
 # with Smith and Schlick, see facerelight.shading), or "auto", the rule of
 # facerelight.model_choice.
 SPECULAR_MODELS = ("phong", "ggx", "auto")
-# The microfacet fit uses this many evenly spread skin pixels (its loss
-# changes by < 0.01 dB of relit PSNR between 8192 pixels and all of them).
-_MICROFACET_FIT_PIXELS = 8192
 
 # "shaded" divides by the reflectance-map render, as the paper; "phong" by
 # the fitted Phong render of the flash photo.
@@ -397,8 +394,8 @@ def acquire(
         ambient_rgb=ambient_probe,
         attenuation_distance=distance if opts.inverse_square else 0.0,
     )
-    model, choice = _choose_model(opts, fs, samples, est.shininess)
-    if model.specular == "phong":
+    model, choice, rough = _choose_model(opts, fs, samples, est.shininess)
+    if model.specular == "phong" or rough is None:
         fit = fit_skin(
             fs,
             est.shininess,
@@ -407,14 +404,17 @@ def acquire(
             max_pixels=opts.fit_pixels,
         )
     else:
-        fit = fit_skin(
-            fs,
-            est.shininess,
-            max_iter=opts.fit_max_iter,
-            tol=opts.fit_tol,
-            max_pixels=opts.fit_pixels or _MICROFACET_FIT_PIXELS,
-            bounds=FitBounds(ambient_scale=MICROFACET_AMBIENT_BOUNDS),
-            terms=microfacet_terms(model),
+        # The roughness search's fit at the chosen roughness: the same Luv loss
+        # as fit_skin's, converged by Gauss-Newton on its evenly spread pixels.
+        theta = rough.theta
+        fit = FitResult(
+            skin_rgb=theta[:3].copy(),
+            specular_intensity=float(theta[3]),
+            ambient_scale=float(theta[4]),
+            loss=math.sqrt(rough.loss),
+            iterations=rough.iterations,
+            converged=True,
+            pixels=rough.pixels,
         )
     ambient = fit.ambient_scale * ambient_probe
     material = Material.skin(tuple(fit.skin_rgb), fit.specular_intensity, est.shininess)
@@ -549,19 +549,21 @@ def acquire(
 
 def _choose_model(
     opts: AcquireOptions, fs: FitSamples, samples: NDArray[np.bool_], shininess: float
-) -> tuple[ShadingModel, dict[str, Any] | None]:
+) -> tuple[ShadingModel, dict[str, Any] | None, RoughnessFit | None]:
     """The skin model that ``opts.specular_model`` asks for: Phong, the
     microfacet model with its roughness fitted to the flash photo, or the
-    choice of :func:`facerelight.model_choice.choose_model` with its evidence."""
+    choice of :func:`facerelight.model_choice.choose_model` with its evidence;
+    and, for the microfacet model, its roughness fit (skin, i_s and k with it)."""
     if opts.specular_model == "phong":
-        return ShadingModel(shininess=shininess), None
+        return ShadingModel(shininess=shininess), None, None
     if opts.specular_model == "ggx":
-        alpha, inside = fit_roughness(fs, opts.diffuse_model)
-        model = ShadingModel("ggx", opts.diffuse_model, shininess=shininess, roughness=alpha)
-        return model, {"roughness": alpha, "roughness_inside": inside, "chosen": "ggx"}
+        rough = fit_roughness(fs, opts.diffuse_model)
+        model = ShadingModel("ggx", opts.diffuse_model, shininess=shininess, roughness=rough.alpha)
+        evidence = {"roughness": rough.alpha, "roughness_inside": rough.inside, "chosen": "ggx"}
+        return model, evidence, rough
     pixel_index = np.flatnonzero(samples.reshape(-1))
     choice = choose_model(fs, pixel_index, samples.shape[1], shininess, opts.diffuse_model)
-    return choice.model, choice.evidence
+    return choice.model, choice.evidence, choice.roughness_fit
 
 
 def _model_flash(

@@ -46,6 +46,7 @@ __all__ = [
     "ROUGHNESS_RANGE",
     "MICROFACET_AMBIENT_BOUNDS",
     "ModelChoice",
+    "RoughnessFit",
     "fit_roughness",
     "choose_model",
     "microfacet_terms",
@@ -65,10 +66,10 @@ MICROFACET_AMBIENT_BOUNDS = (0.8, 1.25)
 PHONG_AMBIENT_BOUNDS = (0.0, 4.0)
 # Pixels per half for the rule and for the roughness search.
 _RULE_PIXELS = 6144
-_SEARCH_PIXELS = 2048
+_SEARCH_PIXELS = 8192
 _BLOCK = 16
 _GN_ITERATIONS = 12
-_GOLDEN_STEPS = 10
+_GOLDEN_STEPS = 9
 
 
 def microfacet_terms(model: ShadingModel) -> Any:
@@ -92,6 +93,7 @@ def microfacet_terms(model: ShadingModel) -> Any:
 class _Fitted:
     theta: NDArray[np.float64]
     loss: float  # mean squared Luv distance per pixel
+    iterations: int = 0
 
 
 def _gauss_newton(
@@ -99,9 +101,15 @@ def _gauss_newton(
     diffuse: NDArray[np.float64],
     specular: NDArray[np.float64],
     k_bounds: tuple[float, float],
+    clip_level: float | None = None,
+    start: NDArray[np.float64] | None = None,
 ) -> _Fitted:
     """Skin RGB, i_s and k minimising the Luv loss, by damped Gauss-Newton with
-    the box held by clipping (skin, i_s in [0, 2] as FitBounds, k in k_bounds)."""
+    the box held by clipping (skin, i_s in [0, 2] as FitBounds, k in k_bounds).
+
+    With ``clip_level``, a photo channel at or above it is censored: it says
+    only that the true value is at least the clipped one, so a render above
+    it costs nothing there (the render is taken as the photo's value)."""
     c = samples.light_rgb
     amb = samples.ambient_rgb
     bd = c[None, :] * diffuse[:, None]
@@ -117,13 +125,23 @@ def _gauss_newton(
         rows = slice(ch * n, (ch + 1) * n)
         design[rows, ch] = k0 * amb[ch] + bd[:, ch]
         design[rows, 3] = bs[:, ch]
-    sol = np.linalg.lstsq(design, samples.photo.T.reshape(-1), rcond=None)[0]
-    theta = np.clip(np.concatenate([sol, [k0]]), lower, upper)
-    theta[:3] = np.maximum(theta[:3], 1e-3)
+    if start is None:
+        sol = np.linalg.lstsq(design, samples.photo.T.reshape(-1), rcond=None)[0]
+        theta = np.clip(np.concatenate([sol, [k0]]), lower, upper)
+        theta[:3] = np.maximum(theta[:3], 1e-3)
+    else:
+        theta = np.clip(np.asarray(start, dtype=np.float64), lower, upper)
     eye3 = np.eye(3)
 
+    clipped = (
+        samples.photo >= clip_level
+        if clip_level is not None
+        else np.zeros(samples.photo.shape, dtype=bool)
+    )
+
     def render(t: NDArray[np.float64]) -> NDArray[np.float64]:
-        return t[:3] * (t[4] * amb + bd) + t[3] * bs
+        r = t[:3] * (t[4] * amb + bd) + t[3] * bs
+        return np.where(clipped & (r > samples.photo), samples.photo, r)
 
     def loss_of(t: NDArray[np.float64]) -> float:
         d = linear_to_luv(render(t)) - target
@@ -132,7 +150,9 @@ def _gauss_newton(
     loss = loss_of(theta)
     damping = 1e-3
     free_k = k_bounds[1] > k_bounds[0] * (1.0 + 1e-6) and np.any(amb > 0.0)
+    iterations = 0
     for _ in range(_GN_ITERATIONS):
+        iterations += 1
         rgb = np.maximum(render(theta), 1e-9)
         resid = linear_to_luv(rgb) - target
         # Rows of the Luv Jacobian per pixel: J[m] = J^T e_m.
@@ -143,6 +163,8 @@ def _gauss_newton(
             jr[:, ch, ch] = theta[4] * amb[ch] + bd[:, ch]
         jr[:, :, 3] = bs
         jr[:, :, 4] = theta[:3] * amb
+        raw = theta[:3] * (theta[4] * amb + bd) + theta[3] * bs
+        jr[clipped & (raw > samples.photo)] = 0.0
         jac = np.einsum("nab,nbp->nap", jl, jr).reshape(-1, 5)
         if not free_k:
             jac[:, 4] = 0.0
@@ -164,7 +186,7 @@ def _gauss_newton(
             damping *= 10.0
         if not improved or converged:
             break
-    return _Fitted(theta, loss)
+    return _Fitted(theta, loss, iterations)
 
 
 def _phong_factors(samples: FitSamples, shininess: float) -> tuple[Any, Any]:
@@ -178,46 +200,60 @@ def _phong_factors(samples: FitSamples, shininess: float) -> tuple[Any, Any]:
     )
 
 
+@dataclass(frozen=True)
+class RoughnessFit:
+    """The roughness alpha found, whether it is inside ROUGHNESS_RANGE (False:
+    at an end, the photo does not constrain the lobe), and the Gauss-Newton fit
+    at alpha on the search's pixels: parameters (skin r, g, b, i_s, k), mean
+    squared Luv loss, pixel count."""
+
+    alpha: float
+    inside: bool
+    theta: NDArray[np.float64]
+    loss: float
+    pixels: int
+    iterations: int
+
+
 def fit_roughness(
     samples: FitSamples,
     diffuse_model: str = "burley",
     f0: float = SKIN_F0,
     k_bounds: tuple[float, float] = MICROFACET_AMBIENT_BOUNDS,
-) -> tuple[float, bool]:
-    """The GGX roughness alpha minimising the flash photo's Luv loss (golden
+    clip_level: float | None = None,
+) -> RoughnessFit:
+    """The GGX roughness alpha minimising the flash photo's Luv loss: golden
     section on log alpha over ROUGHNESS_RANGE, each trial a Gauss-Newton fit of
-    skin, i_s and k on evenly spread pixels). Returns alpha and whether it is
-    inside the range (False: at an end, not constrained by the photo)."""
+    skin, i_s and k on _SEARCH_PIXELS evenly spread pixels (fewer pixels make
+    the estimate wander by +-10 %: the loss is flat in alpha)."""
     sub = samples.subset(_even_subset(samples.count, _SEARCH_PIXELS))
 
-    def loss(log_alpha: float) -> float:
+    def trial(log_alpha: float) -> _Fitted:
         model = ShadingModel("ggx", diffuse_model, roughness=math.exp(log_alpha), f0=f0)
         fd, fs = microfacet_terms(model)(sub)
-        return _gauss_newton(sub, fd, fs, k_bounds).loss
+        return _gauss_newton(sub, fd, fs, k_bounds, clip_level)
 
     a, b = math.log(ROUGHNESS_RANGE[0]), math.log(ROUGHNESS_RANGE[1])
     ratio = (math.sqrt(5.0) - 1.0) / 2.0
     x1, x2 = b - ratio * (b - a), a + ratio * (b - a)
-    f1, f2 = loss(x1), loss(x2)
+    t1, t2 = trial(x1), trial(x2)
+    iterations = t1.iterations + t2.iterations
     for _ in range(_GOLDEN_STEPS):
-        if f1 < f2:
-            b, x2, f2 = x2, x1, f1
+        if t1.loss < t2.loss:
+            b, x2, t2 = x2, x1, t1
             x1 = b - ratio * (b - a)
-            f1 = loss(x1)
+            t1 = trial(x1)
+            iterations += t1.iterations
         else:
-            a, x1, f1 = x1, x2, f2
+            a, x1, t1 = x1, x2, t2
             x2 = a + ratio * (b - a)
-            f2 = loss(x2)
-    alpha = math.exp((a + b) / 2.0)
+            t2 = trial(x2)
+            iterations += t2.iterations
+    best_x, best = (x1, t1) if t1.loss < t2.loss else (x2, t2)
+    alpha = math.exp(best_x)
     span = math.log(ROUGHNESS_RANGE[1]) - math.log(ROUGHNESS_RANGE[0])
-    inside = (
-        min(
-            math.log(alpha) - math.log(ROUGHNESS_RANGE[0]),
-            math.log(ROUGHNESS_RANGE[1]) - math.log(alpha),
-        )
-        > 0.02 * span
-    )
-    return alpha, inside
+    margin = min(best_x - math.log(ROUGHNESS_RANGE[0]), math.log(ROUGHNESS_RANGE[1]) - best_x)
+    return RoughnessFit(alpha, margin > 0.02 * span, best.theta, best.loss, sub.count, iterations)
 
 
 @dataclass(frozen=True)
@@ -227,6 +263,7 @@ class ModelChoice:
 
     model: ShadingModel
     evidence: dict[str, Any] = field(default_factory=dict)
+    roughness_fit: RoughnessFit | None = None
 
     @property
     def name(self) -> str:
@@ -254,7 +291,11 @@ def choose_model(
     test_idx = np.flatnonzero(~black)
     train = train_all.subset(_even_subset(train_all.count, _RULE_PIXELS))
 
-    alpha, inside = fit_roughness(train_all, diffuse_model, f0)
+    # The lobe's shape parameter sees every pixel, as Phong's exponent does
+    # (relation (3) on the reflectance map of all of them); the linear
+    # parameters are fitted on the training blocks only.
+    rough = fit_roughness(samples, diffuse_model, f0)
+    alpha, inside = rough.alpha, rough.inside
     new_model = ShadingModel("ggx", diffuse_model, shininess=shininess, roughness=alpha, f0=f0)
 
     test_full = samples.subset(test_idx)
@@ -301,4 +342,4 @@ def choose_model(
         "chosen": "ggx" if keep_new else "phong",
     }
     chosen = new_model if keep_new else ShadingModel("phong", "lambert", shininess=shininess)
-    return ModelChoice(chosen, evidence)
+    return ModelChoice(chosen, evidence, rough)
