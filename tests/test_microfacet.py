@@ -33,14 +33,15 @@ def grid_sphere(side: int = 160, radius: float = 80.0):
     return normals, radius * normals, np.flatnonzero(inside.reshape(-1)), side
 
 
-def one_point(n, l, v):
+def one_point(n, to_light, v):
     """The module's equations for one point, written out plainly."""
     alpha, f0 = 0.2, SKIN_F0
-    h = (l + v) / np.linalg.norm(l + v)
-    nl, nv, nh, vh = n @ l, n @ v, n @ h, v @ h
+    h = (to_light + v) / np.linalg.norm(to_light + v)
+    nl, nv, nh, vh = n @ to_light, n @ v, n @ h, v @ h
     a2 = alpha**2
     d = a2 / (math.pi * (nh**2 * (a2 - 1) + 1) ** 2)
-    g = 2 * nl * nv / (nl * math.sqrt(a2 + (1 - a2) * nv**2) + nv * math.sqrt(a2 + (1 - a2) * nl**2))
+    lam = nl * math.sqrt(a2 + (1 - a2) * nv**2) + nv * math.sqrt(a2 + (1 - a2) * nl**2)
+    g = 2 * nl * nv / lam
     f = f0 + (1 - f0) * (1 - vh) ** 5
     spec = math.pi * d * g * f / (4 * nl * nv) * nl
     f90 = 0.5 + 2 * math.sqrt(alpha) * vh**2
@@ -112,22 +113,29 @@ def test_bad_model_names_are_refused() -> None:
         ShadingModel("ggx", roughness=0.0)
 
 
-def synthetic(model: ShadingModel, i_s: float, k: float = 1.0, noise: float = 0.01, seed: int = 0):
+def synthetic(
+    model: ShadingModel, i_s: float, k: float = 1.0, noise: float = 0.01, seed: int = 0
+) -> tuple[FitSamples, np.ndarray, int]:
     normals, positions, index, side = grid_sphere()
-    photo = shade(model, normals, positions, CAMERA, [(FLASH, None, FLASH_RGB, 0.0)], k * AMBIENT, SKIN, i_s)
+    flash = [(FLASH, None, FLASH_RGB, 0.0)]
+    photo = shade(model, normals, positions, CAMERA, flash, k * AMBIENT, SKIN, i_s)
     rng = np.random.default_rng(seed)
     # A multiplicative texture the models cannot explain (the detail).
     photo = photo * (1.0 + noise * rng.standard_normal(photo.shape))
-    samples = FitSamples(normals, positions, np.clip(photo, 0, None), CAMERA, FLASH, FLASH_RGB, AMBIENT)
+    photo = np.clip(photo, 0, None)
+    samples = FitSamples(normals, positions, photo, CAMERA, FLASH, FLASH_RGB, AMBIENT)
     return samples, index, side
 
 
 def test_roughness_is_recovered_from_a_ggx_photo() -> None:
     truth = ShadingModel("ggx", "burley", roughness=0.18)
     samples, _, _ = synthetic(truth, i_s=1.2)
-    alpha, inside = fit_roughness(samples, "burley")
-    assert inside
-    assert alpha == pytest.approx(0.18, rel=0.05)
+    rough = fit_roughness(samples, "burley")
+    assert rough.inside
+    assert rough.alpha == pytest.approx(0.18, rel=0.05)
+    # The fit at that roughness recovers the skin colour and the lobe's intensity.
+    np.testing.assert_allclose(rough.theta[:3], SKIN, rtol=0.02)
+    assert rough.theta[3] == pytest.approx(1.2, rel=0.1)
 
 
 def test_fit_skin_with_microfacet_terms_recovers_the_parameters() -> None:
@@ -204,3 +212,39 @@ def test_a_version_1_asset_with_a_shading_block_is_refused(tmp_path) -> None:
     params.write_text(params.read_text().replace('"format_version": 2', '"format_version": 1'))
     with pytest.raises(AssetError, match="format_version 2"):
         RelightableFace.load(tmp_path / "g")
+
+
+def test_acquisition_with_the_rule_records_the_choice_and_a_consistent_detail(tmp_path) -> None:
+    """On the sample, "auto" keeps the microfacet model (its roughness inside the
+    range, Phong not better on held-out blocks) and says why in the asset; the
+    detail texture times the model under the flash gives the photo back."""
+    from facerelight.acquire import AcquireOptions, _model_flash, acquire_sample
+
+    a = acquire_sample(AcquireOptions(specular_model="auto"))
+    face = a.face
+    assert face.shading.specular == "ggx" and face.shading.diffuse == "burley"
+    choice = a.report["shading"]["choice"]
+    assert choice["chosen"] == "ggx" and choice["roughness_inside"]
+    assert set(choice["heldout_mse_luv"]) == {"phong", "ggx"}
+    assert 0.8 <= a.report["fit"]["ambient_scale"] <= 1.25
+    # Detail x model(flash) = photo on the skin the photo did not clip.
+    from facerelight.render import Renderer
+
+    g = Renderer(size=face.camera.size).gbuffer(face.mesh, face.camera)
+    keep = a.skin_mask & g.coverage & (a.photo.max(axis=2) < 0.9)
+    shaded = _model_flash(
+        face.shading,
+        g.normal[keep],
+        g.position[keep],
+        face.camera.centre,
+        face.flash_position,
+        face.flash_rgb,
+        face.ambient_rgb,
+        np.asarray(face.material.diffuse),
+        face.material.specular[0],
+        face.attenuation_distance,
+    )
+    back = face.detail[keep] * shaded
+    assert np.median(np.abs(back / a.photo[keep] - 1.0)) < 1e-3
+    face.save(tmp_path / "asset")
+    assert RelightableFace.load(tmp_path / "asset").shading == face.shading
