@@ -248,3 +248,19 @@ def test_acquisition_with_the_rule_records_the_choice_and_a_consistent_detail(tm
     assert np.median(np.abs(back / a.photo[keep] - 1.0)) < 1e-3
     face.save(tmp_path / "asset")
     assert RelightableFace.load(tmp_path / "asset").shading == face.shading
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [("specular_model", "blinn"), ("roughness", 0.0), ("roughness", -1.0), ("f0", "0.03")],
+)
+def test_a_bad_shading_block_is_refused_naming_it(tmp_path, key, value) -> None:
+    import json
+
+    _face(ShadingModel("ggx", "burley", shininess=10.0, roughness=0.2)).save(tmp_path / "g")
+    params = tmp_path / "g" / "params.json"
+    p = json.loads(params.read_text())
+    p["shading"][key] = value
+    params.write_text(json.dumps(p))
+    with pytest.raises(AssetError, match=f"shading.{key}"):
+        RelightableFace.load(tmp_path / "g")

@@ -95,7 +95,9 @@ class AcquireOptions:
     # GL's default attenuation.
     inverse_square: bool = True
     # The skin model (SPECULAR_MODELS) and, for the microfacet one, its
-    # diffuse term (facerelight.shading.DIFFUSE_MODELS).
+    # diffuse term (facerelight.shading.DIFFUSE_MODELS). "phong" by default:
+    # the renderer's shaders draw Phong only until they implement the
+    # microfacet model of docs/specular_model.md; then "auto" is the default.
     specular_model: str = "phong"
     diffuse_model: str = "burley"
 
