@@ -4,7 +4,10 @@ per light of the sweep and validation sets its shadow visibility (a Lambert
 render with cast shadows over one without), and the library's own relit
 image (for checking the numpy evaluator).
 
-    python benches/model_study_cache.py /tmp/model_study.npz
+    python benches/model_study_cache.py /tmp/model_study.pkl [SHADOW_MAP_SIZE PCF]
+
+(the shadow map size and PCF radius of the visibility: 1024 and 1 by default,
+the library's relight defaults).
 """
 
 from __future__ import annotations
@@ -29,10 +32,13 @@ from light_sweep import CAP, SWEEP, SWEEP_LIGHTS, VALIDATION_LIGHTS  # noqa: E40
 
 def main() -> None:
     out = Path(sys.argv[1])
+    map_size = int(sys.argv[2]) if len(sys.argv) > 2 else 1024
+    pcf = int(sys.argv[3]) if len(sys.argv) > 3 else 1
     a = acquire_sample()
     face = a.face
     cam = face.camera
     r = Renderer(size=cam.size, target="rgba16f")
+    shadow = Renderer(size=cam.size, target="rgba16f", shadow_map_size=map_size)
     g = r.gbuffer(face.mesh, cam)
     white = Material(ambient=(0, 0, 0), diffuse=(1, 1, 1), specular=(0, 0, 0), shininess=1.0)
     sets = [("sweep", n, SWEEP) for n in SWEEP_LIGHTS]
@@ -44,9 +50,9 @@ def main() -> None:
         lib = relight(face, lights, ambient=ambient, renderer=r)
         vis = []
         for light in in_face_units(face, lights):
-            kw = dict(ambient=(0, 0, 0), pcf_radius=1)
-            on = r.render(face.mesh, cam, [light], white, shadows=True, **kw)[..., 0]
-            off = r.render(face.mesh, cam, [light], white, shadows=False, **kw)[..., 0]
+            kw = dict(ambient=(0, 0, 0), pcf_radius=pcf)
+            on = shadow.render(face.mesh, cam, [light], white, shadows=True, **kw)[..., 0]
+            off = shadow.render(face.mesh, cam, [light], white, shadows=False, **kw)[..., 0]
             vis.append(np.where(off > 1e-6, np.clip(on / np.maximum(off, 1e-6), 0, 1), 0.0))
         entries.append(
             {
