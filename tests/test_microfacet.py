@@ -114,16 +114,23 @@ def test_bad_model_names_are_refused() -> None:
 
 
 def synthetic(
-    model: ShadingModel, i_s: float, k: float = 1.0, noise: float = 0.01, seed: int = 0
+    model: ShadingModel,
+    i_s: float,
+    k: float = 1.0,
+    noise: float = 0.01,
+    seed: int = 0,
+    skin: np.ndarray = SKIN,
+    flash_at: np.ndarray = FLASH,
+    flash_rgb: np.ndarray = FLASH_RGB,
 ) -> tuple[FitSamples, np.ndarray, int]:
     normals, positions, index, side = grid_sphere()
-    flash = [(FLASH, None, FLASH_RGB, 0.0)]
-    photo = shade(model, normals, positions, CAMERA, flash, k * AMBIENT, SKIN, i_s)
+    flash = [(flash_at, None, flash_rgb, 0.0)]
+    photo = shade(model, normals, positions, CAMERA, flash, k * AMBIENT, skin, i_s)
     rng = np.random.default_rng(seed)
     # A multiplicative texture the models cannot explain (the detail).
     photo = photo * (1.0 + noise * rng.standard_normal(photo.shape))
     photo = np.clip(photo, 0, None)
-    samples = FitSamples(normals, positions, photo, CAMERA, FLASH, FLASH_RGB, AMBIENT)
+    samples = FitSamples(normals, positions, photo, CAMERA, flash_at, flash_rgb, AMBIENT)
     return samples, index, side
 
 
@@ -136,6 +143,27 @@ def test_roughness_is_recovered_from_a_ggx_photo() -> None:
     # The fit at that roughness recovers the skin colour and the lobe's intensity.
     np.testing.assert_allclose(rough.theta[:3], SKIN, rtol=0.02)
     assert rough.theta[3] == pytest.approx(1.2, rel=0.1)
+
+
+@pytest.mark.parametrize(
+    ("skin", "flash_at", "flash_rgb", "alpha"),
+    [
+        # darker skin, a warm flash
+        (np.array([0.12, 0.07, 0.04]), FLASH, np.array([1.0, 0.85, 0.7]), 0.25),
+        # a flash 15 degrees off the lens, a smoother skin
+        (SKIN, np.array([0.0, 670.0, 2410.0]), FLASH_RGB, 0.12),
+    ],
+)
+def test_the_rule_and_the_roughness_hold_for_other_skins_and_flashes(
+    skin, flash_at, flash_rgb, alpha
+) -> None:
+    truth = ShadingModel("ggx", "burley", roughness=alpha)
+    samples, index, side = synthetic(
+        truth, i_s=0.4 if skin[0] < 0.2 else 1.2, skin=skin, flash_at=flash_at, flash_rgb=flash_rgb
+    )
+    choice = choose_model(samples, index, side, shininess=10.0)
+    assert choice.name == "ggx", choice.evidence
+    assert choice.model.roughness == pytest.approx(alpha, rel=0.08)
 
 
 def test_fit_skin_with_microfacet_terms_recovers_the_parameters() -> None:
