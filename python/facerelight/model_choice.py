@@ -9,18 +9,30 @@ here). So neither wins a comparison on held-out pixels by having more
 freedom: the rule compares the two on skin pixels that neither fit saw.
 
 The rule (:func:`choose_model`): the skin pixels the fit uses are split into
-16-pixel blocks in a checkerboard; each model is fitted on the "black"
-blocks and its CIE Luv loss measured on the "white" ones. The per-block
-difference of the mean squared Luv error (Phong minus microfacet) gives a
-mean and a standard error over blocks (blocks rather than pixels, because
-neighbouring pixels' errors are correlated). The microfacet model is kept
-only when it lowers the held-out loss by at least ``MIN_Z`` standard errors
-and by at least ``MIN_GAIN`` of Phong's held-out mean squared loss, and its
-roughness is not at an end of the search range (a lobe the photo does not
-constrain); otherwise Phong, the paper's model, stays. Nothing in the rule
-depends on the face, the skin tone, the pose or the flash: it asks only
-whether the photo itself shows the microfacet lobe's shape better than
-Phong's, on pixels it was not fitted to.
+16-pixel blocks in a checkerboard. The roughness is searched on all of them
+(as Phong's exponent comes from the reflectance map of all of them); each
+model's linear parameters (skin, i_s, k) are fitted on the "black" blocks,
+and its render is compared with the photo on the "white" ones, block by
+block: the Luv distance of the block's mean colours (block means, because
+the texture both models leave to the detail texture would otherwise drown
+the difference between their shading, and because neighbouring pixels'
+errors are correlated). The per-block difference (Phong minus microfacet)
+gives a mean and a standard error over blocks. Phong, the paper's model,
+is kept where the photo does not constrain the microfacet lobe (its
+roughness at an end of ROUGHNESS_RANGE) or where Phong fits the held-out
+blocks better by at least ``MIN_Z`` standard errors; otherwise the
+microfacet model is kept.
+
+Why the burden is on Phong: under a near-coaxial flash, v.h is 1 and the
+highlight is seen only near normal incidence, so the flash photo hardly
+tells the two lobes apart (on the sample their held-out losses differ by
+0.2 %, well within the noise), yet they extrapolate very differently to
+lights far from the flash, where only the microfacet model follows skin's
+Fresnel reflectance and reciprocity. With the same number of parameters,
+the physically grounded model is the one to keep unless the photo shows
+it wrong. Nothing in the rule depends on the face, the skin tone, the pose
+or the flash's position and colour: it asks only what the photo itself
+shows, on pixels the linear parameters were not fitted to.
 
 The fits used by the rule and the roughness search are fast Gauss-Newton
 fits of the same Luv loss as :func:`facerelight.fit.fit_skin` (the render is
