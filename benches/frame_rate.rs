@@ -27,18 +27,17 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use facerelight_core::render::DetailTexture;
+use facerelight_core::render::{DetailTexture, CORNEA_RADIUS_MM};
 use facerelight_core::simplify::{simplify, SimplifyOptions};
 use facerelight_core::{
-    AdapterChoice, Camera, DetailFormat, FrameOptions, GpuContext, Light, Material, Mesh, Renderer,
-    Scene, TargetFormat,
+    AdapterChoice, Camera, DetailFormat, Face, FrameOptions, GpuContext, Light, Material, Mesh,
+    Renderer, Scene, TargetFormat,
 };
 
 const SIZE: u32 = 512;
 const SIMPLE_TRIANGLES: usize = 1150;
-/// Section 5: the cornea's radius; the hemispheres' centres sit this far
-/// behind the eye landmarks' centres (radius less a 2 mm apex offset).
-const CORNEA_RADIUS_MM: f32 = 7.8;
+/// Section 5: the hemispheres' centres sit this far behind the eye
+/// landmarks' centres (the cornea's radius less a 2 mm apex offset).
 const EYE_CENTRE_DEPTH_MM: f32 = CORNEA_RADIUS_MM - 2.0;
 /// The centres of the sample face's eye contours (`data/james/james.ljson`).
 const EYE_LANDMARKS: [[f32; 3]; 2] = [
@@ -312,7 +311,7 @@ fn bench(c: &mut Criterion) {
             !textured,
             [DetailFormat::Rgba8, DetailFormat::Rgba16Float],
         );
-        if *textured {
+        let eyes = textured.then(|| {
             let mean = [0, 1, 2].map(|k| (EYE_LANDMARKS[0][k] + EYE_LANDMARKS[1][k]) / 2.0);
             let eye = camera.centre();
             let mut forward = [0, 1, 2].map(|k| eye[k] as f32 - mean[k]);
@@ -321,9 +320,14 @@ fn bench(c: &mut Criterion) {
             let centres =
                 EYE_LANDMARKS.map(|p| [0, 1, 2].map(|k| p[k] - forward[k] * EYE_CENTRE_DEPTH_MM));
             renderer
-                .set_eyes(&centres, forward, CORNEA_RADIUS_MM)
-                .expect("eyes");
-        }
+                .upload_eyes(&centres, forward, CORNEA_RADIUS_MM)
+                .expect("eyes")
+        });
+        let face = Face {
+            mesh: &gpu_mesh,
+            detail: Some(&detail),
+            eyes: eyes.as_ref(),
+        };
         let mut group = c.benchmark_group(format!(
             "frame_rate_{SIZE}px/{mesh_name}_{}tris",
             mesh.triangle_count()
@@ -349,7 +353,7 @@ fn bench(c: &mut Criterion) {
                     frame += 1;
                     let scene = case.scene(mesh, frame, material);
                     renderer
-                        .render(&gpu_mesh, Some(&detail), camera, &scene, &options)
+                        .render(&face, camera, &scene, &options)
                         .expect("render");
                 };
                 let id = format!(
@@ -390,8 +394,10 @@ fn bench(c: &mut Criterion) {
                 let scene = case.scene(mesh, frame, material);
                 renderer
                     .render(
-                        &gpu_mesh,
-                        Some(&half_detail),
+                        &Face {
+                            detail: Some(&half_detail),
+                            ..face
+                        },
                         camera,
                         &scene,
                         &FrameOptions::default(),

@@ -18,5 +18,8 @@ pub use camera::Camera;
 pub use error::{Error, GpuError, InputError, IoError, Result};
 pub use gpu::{AdapterChoice, GpuContext};
 pub use mesh::Mesh;
-pub use render::{DetailFormat, FrameOptions, GBuffer, Image, NativeImage, Renderer, TargetFormat};
+pub use render::{
+    DetailFormat, Face, FrameOptions, GBuffer, GBufferRenderer, GpuEyes, Image, NativeImage,
+    Renderer, TargetFormat,
+};
 pub use scene::{Light, LightKind, Material, Scene, MAX_LIGHTS};

@@ -8,8 +8,8 @@ use std::sync::Arc;
 use facerelight_core::render::Take;
 
 use facerelight_core::{
-    AdapterChoice, Camera, DetailFormat, FrameOptions, GpuContext, Light, Material, Mesh, Renderer,
-    Scene, TargetFormat,
+    AdapterChoice, Camera, DetailFormat, Face, FrameOptions, GpuContext, Light, Material, Mesh,
+    Renderer, Scene, TargetFormat,
 };
 
 fn context() -> Option<Arc<GpuContext>> {
@@ -62,8 +62,13 @@ fn flat_quad_under_a_frontal_light_is_uniform() {
             shininess: 1.0,
         },
     };
-    r.render(&mesh, None, &camera(32), &scene, &FrameOptions::default())
-        .expect("render");
+    r.render(
+        &Face::new(&mesh),
+        &camera(32),
+        &scene,
+        &FrameOptions::default(),
+    )
+    .expect("render");
     let img = r.read_back().expect("readback");
     // Centre pixel: 0.1 + 0.8 * colour * (n·l = 1).
     let px = &img.data[(16 * 32 + 16) * 4..(16 * 32 + 16) * 4 + 4];
@@ -92,8 +97,7 @@ fn doubling_passes_double_on_8_bit_targets() {
     };
     for n in 0..=3u32 {
         r.render(
-            &mesh,
-            None,
+            &Face::new(&mesh),
             &camera(16),
             &scene,
             &FrameOptions {
@@ -121,8 +125,7 @@ fn bad_camera_size_is_an_input_error() {
     let mesh = r.upload_mesh(&quad()).expect("upload");
     let err = r
         .render(
-            &mesh,
-            None,
+            &Face::new(&mesh),
             &camera(32),
             &Scene::default(),
             &FrameOptions::default(),
@@ -167,7 +170,7 @@ fn frames_copied_in_their_own_submission_read_back_the_same() {
         (0.5, staged),
         (1.0, FrameOptions::default()),
     ] {
-        r.render(&mesh, None, &camera(16), &scene(power), &options)
+        r.render(&Face::new(&mesh), &camera(16), &scene(power), &options)
             .expect("render");
         let got = centre(&r.read_back().expect("readback"));
         assert!((got - 0.5 * power).abs() <= 1.0 / 255.0, "{power}: {got}");
@@ -196,7 +199,7 @@ fn native_readback_holds_the_float_readback_unconverted() {
             read_back: true,
             ..Default::default()
         };
-        r.render(&mesh, None, &camera(16), &scene, &options)
+        r.render(&Face::new(&mesh), &camera(16), &scene, &options)
             .expect("render");
         let native = r.read_back_native().expect("native readback");
         let float = r.read_back().expect("readback");
@@ -263,8 +266,10 @@ fn eight_bit_detail_renders_the_multipliers_it_stores() {
         let mut centre = |format| {
             let detail = r.upload_detail_as(8, 8, &rgb, format).expect("detail");
             r.render(
-                &mesh,
-                Some(&detail),
+                &Face {
+                    detail: Some(&detail),
+                    ..Face::new(&mesh)
+                },
                 &camera(16),
                 &scene,
                 &FrameOptions::default(),
@@ -305,7 +310,7 @@ fn queued_readbacks_come_back_in_order_while_later_frames_draw() {
     let power = |k: usize| 0.1 + 0.08 * k as f32;
     // One frame deep: frame k is queued, then frame k - 1 is read.
     for k in 0..10 {
-        r.render(&mesh, None, &camera(16), &scene(power(k)), &queued)
+        r.render(&Face::new(&mesh), &camera(16), &scene(power(k)), &queued)
             .expect("render");
         if k > 0 {
             let got = centre(&r.read_back().expect("readback"));
@@ -320,11 +325,11 @@ fn queued_readbacks_come_back_in_order_while_later_frames_draw() {
     assert!((got - power(9)).abs() <= 1.0 / 255.0, "last: {got}");
     // Queue full: a clear error, and nothing drawn.
     for k in 0..facerelight_core::render::MAX_QUEUED_READBACKS {
-        r.render(&mesh, None, &camera(16), &scene(power(k)), &queued)
+        r.render(&Face::new(&mesh), &camera(16), &scene(power(k)), &queued)
             .expect("render");
     }
     let err = r
-        .render(&mesh, None, &camera(16), &scene(0.9), &queued)
+        .render(&Face::new(&mesh), &camera(16), &scene(0.9), &queued)
         .expect_err("queue full");
     assert!(err.to_string().contains("read_back"), "{err}");
     // Native and float reads take from the same queue, oldest first.
@@ -342,8 +347,7 @@ fn queued_readbacks_come_back_in_order_while_later_frames_draw() {
     assert_eq!(r.queued_readbacks(), 0);
     // With nothing queued, a read copies the last frame drawn.
     r.render(
-        &mesh,
-        None,
+        &Face::new(&mesh),
         &camera(16),
         &scene(0.5),
         &FrameOptions::default(),

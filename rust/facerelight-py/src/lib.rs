@@ -257,7 +257,7 @@ fn frame_options(
             ))
         }
     };
-    const MAX_PCF_RADIUS: u32 = 4;
+    const MAX_PCF_RADIUS: u32 = core::render::MAX_PCF_RADIUS;
     if pcf_radius > MAX_PCF_RADIUS {
         return Err(input(
             "pcf_radius",
@@ -420,7 +420,7 @@ impl GpuMesh {
     /// The shadow caster's largest departure from the mesh (mesh units).
     #[getter]
     fn caster_error(&self) -> f32 {
-        self.inner.caster.error
+        self.inner.caster.error_world
     }
 
     /// The shadow caster's triangles, (T, 3) uint32 indices into the mesh's
@@ -466,6 +466,8 @@ impl DetailTexture {
 struct Renderer {
     inner: core::Renderer,
     detail_format: core::DetailFormat,
+    /// The eyes `set_eyes` placed, drawn with every face.
+    eyes: Option<core::GpuEyes>,
 }
 
 #[pymethods]
@@ -505,6 +507,7 @@ impl Renderer {
         Ok(Renderer {
             inner,
             detail_format,
+            eyes: None,
         })
     }
 
@@ -604,15 +607,14 @@ impl Renderer {
         options.cull_back_faces = cull;
         options.read_back = readback || queue;
         let inner = &mut self.inner;
+        let face = core::Face {
+            mesh: &mesh.inner,
+            detail: detail.map(|d| &d.inner),
+            eyes: self.eyes.as_ref(),
+        };
         let (image, plan) = py
             .detach(|| -> Result<_, Error> {
-                let plan = inner.render(
-                    &mesh.inner,
-                    detail.map(|d| &d.inner),
-                    &cam,
-                    &scene,
-                    &options,
-                )?;
+                let plan = inner.render(&face, &cam, &scene, &options)?;
                 let image = match (queue, readback) {
                     (true, _) => None,
                     (false, false) => {
@@ -681,15 +683,14 @@ impl Renderer {
             eyes,
             force_all_passes,
         )?;
+        let face = core::Face {
+            mesh: &mesh.inner,
+            detail: detail.map(|d| &d.inner),
+            eyes: self.eyes.as_ref(),
+        };
         let plan = self
             .inner
-            .plan(
-                &mesh.inner,
-                detail.map(|d| &d.inner),
-                None,
-                &scene,
-                &options,
-            )
+            .plan(&face, None, &scene, &options)
             .map_err(to_py)?;
         plan_dict(py, &plan)
     }
@@ -702,7 +703,13 @@ impl Renderer {
         radius: f32,
     ) -> PyResult<()> {
         let c = rows3(&centres, "eyes")?;
-        self.inner.set_eyes(&c, forward, radius).map_err(to_py)
+        // An empty list removes them.
+        self.eyes = if c.is_empty() {
+            None
+        } else {
+            Some(self.inner.upload_eyes(&c, forward, radius).map_err(to_py)?)
+        };
+        Ok(())
     }
 
     #[getter]

@@ -5,8 +5,8 @@
 //! one is set up, binned and shaded per 4×4 block it touches), not per
 //! texel. A caster that departs from the mesh by less than a shadow-map
 //! texel casts the same shadows to the map's precision, and the lighting
-//! pass already offsets receivers by 1.5 texels along their normal, so it
-//! adds no acne either. meshoptimizer's edge collapse (open border locked,
+//! pass already offsets receivers along their normal by
+//! [`plan::NORMAL_OFFSET_TEXELS`] (1.5 texels), so it adds no acne either. meshoptimizer's edge collapse (open border locked,
 //! so silhouettes at the scan's edge stay) removes what lies within that
 //! bound.
 
@@ -20,7 +20,8 @@ use super::plan;
 /// Default bound of the caster's departure from the mesh, in shadow-map
 /// texels. At one texel the ray-cast test of the sample face finds the same
 /// shadows as with the full mesh; at two some lit points start to shadow
-/// themselves (see `tests/test_engine.py`).
+/// themselves (see `tests/test_engine.py`). It must stay below
+/// [`plan::NORMAL_OFFSET_TEXELS`].
 pub const DEFAULT_CASTER_ERROR_TEXELS: f32 = 1.0;
 
 /// A mesh's shadow caster on the GPU.
@@ -34,8 +35,8 @@ pub struct ShadowCaster {
     /// that its departure from the mesh can be measured.
     pub indices: Vec<u32>,
     /// meshoptimizer's estimate of the caster's largest departure from the
-    /// mesh, in the mesh's units (0 when it is the mesh itself).
-    pub error: f32,
+    /// mesh, in the mesh's (world) units (0 when it is the mesh itself).
+    pub error_world: f32,
 }
 
 /// Checks a caster bound in texels: finite and not negative.
@@ -63,7 +64,7 @@ pub(crate) fn build(
 ) -> Result<ShadowCaster, Error> {
     check_error_texels(error_texels)?;
     let bound = error_texels * plan::shadow_texel_world(bounds.radius(), map_size);
-    let (kept, error) = if bound > 0.0 && !indices.is_empty() {
+    let (kept, error_world) = if bound > 0.0 && !indices.is_empty() {
         let adapter = meshopt::VertexDataAdapter::new(
             bytemuck::cast_slice(positions),
             std::mem::size_of::<[f32; 3]>(),
@@ -106,6 +107,6 @@ pub(crate) fn build(
         index_count,
         triangles: kept.len() / 3,
         indices: kept,
-        error,
+        error_world,
     })
 }

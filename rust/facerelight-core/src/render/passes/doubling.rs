@@ -66,3 +66,17 @@ impl DoublingPass {
         DoublingPass { pipeline }
     }
 }
+
+impl DoublingPass {
+    /// Records `n` doubling passes into the lighting pass `pass`: they
+    /// blend onto what it drew, in the same render pass, so they cost no
+    /// extra load and store of the target.
+    pub fn record(&self, pass: &mut wgpu::RenderPass<'_>, n: u32) {
+        if n > 0 {
+            pass.set_pipeline(&self.pipeline);
+            for _ in 0..n {
+                pass.draw(0..3, 0..1);
+            }
+        }
+    }
+}

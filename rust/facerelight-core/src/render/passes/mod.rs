@@ -1,9 +1,10 @@
 //! One file per pass; each owns its pipeline, layout and uniform buffer.
 
 pub mod doubling;
-pub mod gbuffer;
+pub mod eye_highlight;
 pub mod phong;
 pub mod shadow;
+pub mod surface;
 
 /// The WGSL source of every pass, for validation without a GPU.
 pub const SHADERS: &[(&str, &str)] = &[
@@ -91,4 +92,67 @@ pub(crate) fn depth_state(
         stencil: Default::default(),
         bias,
     }
+}
+
+/// A 2D texture of one mip level and one sample.
+pub(crate) fn texture_2d(
+    device: &wgpu::Device,
+    label: &'static str,
+    width: u32,
+    height: u32,
+    format: wgpu::TextureFormat,
+    usage: wgpu::TextureUsages,
+) -> wgpu::Texture {
+    device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage,
+        view_formats: &[],
+    })
+}
+
+/// Draws all of `mesh`'s triangles.
+pub(crate) fn draw_mesh(pass: &mut wgpu::RenderPass<'_>, mesh: &crate::render::resources::GpuMesh) {
+    pass.set_vertex_buffer(0, mesh.vertex_buf.slice(..));
+    pass.set_index_buffer(mesh.index_buf.slice(..), wgpu::IndexFormat::Uint32);
+    pass.draw_indexed(0..mesh.index_count, 0, 0..1);
+}
+
+/// A render pass onto `color`, cleared to transparent and stored, with
+/// `depth` attached: `depth_ops` as given, `None` for read only.
+pub(crate) fn begin_cleared_pass<'e>(
+    encoder: &'e mut wgpu::CommandEncoder,
+    label: &'static str,
+    color: &wgpu::TextureView,
+    depth: &wgpu::TextureView,
+    depth_ops: Option<wgpu::Operations<f32>>,
+) -> wgpu::RenderPass<'e> {
+    encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some(label),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view: color,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                store: wgpu::StoreOp::Store,
+            },
+        })],
+        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+            view: depth,
+            depth_ops,
+            stencil_ops: None,
+        }),
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    })
 }

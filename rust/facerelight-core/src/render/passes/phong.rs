@@ -4,8 +4,12 @@
 use std::collections::HashMap;
 use std::mem::size_of;
 
-use super::{depth_state, shader, texture_entry, uniform_buffer, uniform_entry};
+use super::{
+    begin_cleared_pass, depth_state, draw_mesh, shader, texture_entry, uniform_buffer,
+    uniform_entry,
+};
 use crate::render::gpu_data::{PhongFrame, Vertex};
+use crate::render::resources::GpuMesh;
 use crate::render::DetailFormat;
 
 /// Which entry points of `phong.wgsl` a pipeline runs.
@@ -42,7 +46,7 @@ pub struct PipelineKey {
     pub additive: bool,
     /// Cull back faces: only for meshes whose winding agrees with their
     /// normals, so nothing visible is lost (and hidden surfaces are not shaded).
-    pub cull_back: bool,
+    pub cull_back_faces: bool,
 }
 
 pub struct PhongPass {
@@ -55,8 +59,6 @@ pub struct PhongPass {
     pipelines: HashMap<PipelineKey, wgpu::RenderPipeline>,
     pub bind_group_layout: wgpu::BindGroupLayout,
     pub uniform_buf: wgpu::Buffer,
-    /// The frame of the eye-highlight pass (its own material).
-    pub eye_uniform_buf: wgpu::Buffer,
 }
 
 /// `dst + src`: the cornea's reflection over the rest of the eye (section 5).
@@ -142,7 +144,6 @@ impl PhongPass {
             immediate_size: 0,
         });
         let uniform_buf = uniform_buffer::<PhongFrame>(device, "PhongPass::uniform_buf");
-        let eye_uniform_buf = uniform_buffer::<PhongFrame>(device, "PhongPass::eye_uniform_buf");
         PhongPass {
             module,
             layout,
@@ -152,7 +153,6 @@ impl PhongPass {
             pipelines: HashMap::new(),
             bind_group_layout,
             uniform_buf,
-            eye_uniform_buf,
         }
     }
 
@@ -217,7 +217,7 @@ impl PhongPass {
             primitive: wgpu::PrimitiveState {
                 topology: wgpu::PrimitiveTopology::TriangleList,
                 front_face: wgpu::FrontFace::Ccw,
-                cull_mode: key.cull_back.then_some(wgpu::Face::Back),
+                cull_mode: key.cull_back_faces.then_some(wgpu::Face::Back),
                 ..Default::default()
             },
             depth_stencil: Some(depth_state(depth_write, depth_compare, Default::default())),
@@ -276,27 +276,87 @@ impl PhongPass {
             ],
         })
     }
+}
 
-    /// The deferred pass's group 1: the surface target and the depth buffer.
-    pub fn surface_bind_group(
-        &self,
+/// The lighting pipelines a frame draws with.
+pub struct FramePipelines {
+    /// The face's lighting (forward, per-vertex, or deferred's screen pass).
+    pub face: wgpu::RenderPipeline,
+    /// Deferred lighting's surface pass.
+    pub surface: Option<wgpu::RenderPipeline>,
+    /// The eye highlights (see [`super::eye_highlight`]).
+    pub eyes: Option<wgpu::RenderPipeline>,
+}
+
+impl PhongPass {
+    /// The pipelines of a frame lit with `key`, the surface pass when
+    /// `deferred`, and `eyes`' when given.
+    pub fn frame_pipelines(
+        &mut self,
         device: &wgpu::Device,
-        surface: &wgpu::TextureView,
+        key: PipelineKey,
+        deferred: bool,
+        eyes: Option<PipelineKey>,
+    ) -> FramePipelines {
+        let face = self.pipeline(device, key);
+        let eyes = eyes.map(|eye_key| self.pipeline(device, eye_key));
+        let surface = deferred.then(|| {
+            self.pipeline(
+                device,
+                // The surface pass does no lighting.
+                PipelineKey {
+                    stage: Stage::Surface,
+                    lights: 0,
+                    shadowed: false,
+                    pcf_radius: 0,
+                    detail: None,
+                    ..key
+                },
+            )
+        });
+        FramePipelines {
+            face,
+            surface,
+            eyes,
+        }
+    }
+
+    /// Begins the lighting pass onto `color` and records the face's
+    /// lighting: `mesh` drawn forward, or with `deferred` (the surface
+    /// pass's bind group) one triangle over the surface pass's pixels. The
+    /// eye and doubling passes are recorded into the pass it returns.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_lighting<'e>(
+        &self,
+        encoder: &'e mut wgpu::CommandEncoder,
+        color: &wgpu::TextureView,
         depth: &wgpu::TextureView,
-    ) -> wgpu::BindGroup {
-        device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("PhongPass::surface_bind_group"),
-            layout: &self.surface_bind_group_layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::TextureView(surface),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: wgpu::BindingResource::TextureView(depth),
-                },
-            ],
-        })
+        pipeline: &wgpu::RenderPipeline,
+        bind_group: &wgpu::BindGroup,
+        mesh: &GpuMesh,
+        deferred: Option<&wgpu::BindGroup>,
+    ) -> wgpu::RenderPass<'e> {
+        let mut pass = begin_cleared_pass(
+            encoder,
+            "PhongPass",
+            color,
+            depth,
+            // Deferred: the surface pass's depth, read only (tested
+            // against and sampled at once).
+            deferred.is_none().then_some(wgpu::Operations {
+                load: wgpu::LoadOp::Clear(1.0),
+                store: wgpu::StoreOp::Discard,
+            }),
+        );
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, bind_group, &[]);
+        match deferred {
+            Some(surface_group) => {
+                pass.set_bind_group(1, surface_group, &[]);
+                pass.draw(0..3, 0..1);
+            }
+            None => draw_mesh(&mut pass, mesh),
+        }
+        pass
     }
 }

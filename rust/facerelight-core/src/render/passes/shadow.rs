@@ -4,7 +4,10 @@
 use std::mem::size_of;
 
 use super::{depth_state, shader, uniform_buffer, uniform_entry, DEPTH_FORMAT};
+use crate::render::caster::ShadowCaster;
 use crate::render::gpu_data::ShadowFrame;
+use crate::render::plan::ShadowPlan;
+use crate::render::uniforms::shadow_frame;
 use crate::scene::MAX_LIGHTS;
 
 /// Rasterizer depth bias of the shadow pass: a constant in depth units and
@@ -138,6 +141,61 @@ impl ShadowPass {
             bind_groups,
             sampler,
             size,
+        }
+    }
+}
+
+impl ShadowPass {
+    /// Writes the uniforms of the maps `shadows` redraws.
+    pub fn write(&self, queue: &wgpu::Queue, shadows: &[ShadowPlan]) {
+        for s in shadows.iter().filter(|s| s.redraw) {
+            let frame = shadow_frame(s);
+            queue.write_buffer(
+                &self.uniform_bufs[s.layer as usize],
+                0,
+                bytemuck::bytes_of(&frame),
+            );
+        }
+    }
+
+    /// Records the maps `shadows` redraws: `caster` from each light, into
+    /// its layer's depth slice.
+    pub fn record(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        shadows: &[ShadowPlan],
+        caster: &ShadowCaster,
+    ) {
+        for s in shadows.iter().filter(|s| s.redraw) {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("ShadowPass"),
+                color_attachments: &[],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &self.layer_views[s.layer as usize],
+                    depth_ops: Some(wgpu::Operations {
+                        // Earlier slices' depths lie beyond this one's: they
+                        // read as empty (see plan::depth_slice).
+                        load: if s.slice == 0 {
+                            wgpu::LoadOp::Clear(1.0)
+                        } else {
+                            wgpu::LoadOp::Load
+                        },
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &self.bind_groups[s.layer as usize], &[]);
+            // A mesh of degenerate triangles simplifies to none: its map stays clear.
+            if caster.index_count > 0 {
+                pass.set_vertex_buffer(0, caster.vertex_buf.slice(..));
+                pass.set_index_buffer(caster.index_buf.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..caster.index_count, 0, 0..1);
+            }
         }
     }
 }

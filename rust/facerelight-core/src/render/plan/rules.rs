@@ -1,73 +1,11 @@
-//! The frame planner: which passes a frame runs, and why (section 5).
-//!
-//! Only what the scene needs: the fewest doubling passes that cover the
-//! brightest texel times the brightest the lights can make the skin; no
-//! shadow pass for a light that casts none, lights nothing of the mesh or
-//! already has a valid map; no eye pass without eyes or specular light;
-//! dark lights dropped.
+//! The planner's rules, each a pure function: how bright a scene can make
+//! a pixel, how many doubling passes cover it, when deferred lighting pays,
+//! and the shadow maps' geometry.
 
 use glam::{Mat4, Vec3};
 
 use crate::camera::Camera;
 use crate::scene::{Light, LightKind, Material, Scene};
-
-/// Why a pass runs or is skipped, for `plan()` and `--explain`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlannedPass {
-    pub pass: String,
-    pub runs: bool,
-    pub reason: String,
-}
-
-/// One shadow map the frame reads.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ShadowPlan {
-    /// Index of the light in the scene.
-    pub light: usize,
-    /// Layer of the shadow-map array.
-    pub layer: u32,
-    /// False when the map from an earlier frame is still valid.
-    pub redraw: bool,
-    /// The depth slice the map is (or was) drawn in; 0 clears the layer.
-    pub slice: u32,
-    pub shadow_from_world: Mat4,
-    /// Normal offset in world units (1.5 texels at the mesh).
-    pub normal_offset: f32,
-    /// False for a map drawn only because every pass was forced on: the
-    /// light does not read it.
-    pub used: bool,
-}
-
-/// What a frame will do.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FramePlan {
-    pub doubling_passes: u32,
-    /// Per-pixel lighting deferred: a surface pass, then each covered pixel lit once.
-    pub deferred: bool,
-    /// Indices of the lights drawn (the others add nothing).
-    pub lights: Vec<usize>,
-    pub shadows: Vec<ShadowPlan>,
-    pub eyes: bool,
-    pub passes: Vec<PlannedPass>,
-}
-
-impl FramePlan {
-    /// A human-readable list of the passes.
-    pub fn explain(&self) -> String {
-        self.passes
-            .iter()
-            .map(|p| {
-                format!(
-                    "{} {:<14} {}",
-                    if p.runs { "run " } else { "skip" },
-                    p.pass,
-                    p.reason
-                )
-            })
-            .collect::<Vec<_>>()
-            .join("\n")
-    }
-}
 
 fn max3(v: &[f32; 3]) -> f32 {
     v[0].max(v[1]).max(v[2])
@@ -224,6 +162,14 @@ pub fn depth_slice(slice: u32) -> Mat4 {
         glam::Vec4::new(0.0, 0.0, lo, 1.0),
     )
 }
+
+/// The normal offset of a shadow lookup, in shadow-map texels at the mesh:
+/// receivers are moved this far along their normal before the depth
+/// comparison, which keeps lit surfaces from shadowing themselves (acne).
+/// It is also what lets the shadow caster depart from the mesh by up to a
+/// texel ([`super::super::caster::DEFAULT_CASTER_ERROR_TEXELS`]) without
+/// adding acne: keep it above the caster's bound.
+pub const NORMAL_OFFSET_TEXELS: f32 = 1.5;
 
 /// World size of one shadow-map texel at a mesh of bounding `radius`: every
 /// map spans the bounding sphere (see [`shadow_from_world`]).

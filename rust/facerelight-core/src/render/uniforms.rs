@@ -1,0 +1,121 @@
+//! The per-frame uniforms of the lighting passes, packed from the scene
+//! and the frame's plan.
+
+use bytemuck::Zeroable;
+
+use crate::camera::Camera;
+use crate::mesh::Bounds;
+use crate::scene::{LightKind, Material, Scene, MAX_LIGHTS};
+
+use super::gpu_data::{pad3, LightUniform, PhongFrame, ShadowFrame};
+use super::plan::{FramePlan, ShadowPlan};
+
+/// What the lighting uniforms are packed for: the frame's camera, scene
+/// and plan, its PCF radius and the shadow maps' size.
+#[derive(Clone, Copy)]
+pub(crate) struct FrameUniforms<'a> {
+    pub camera: &'a Camera,
+    pub scene: &'a Scene,
+    pub plan: &'a FramePlan,
+    pub pcf_radius: u32,
+    pub shadow_map_size: u32,
+}
+
+impl FrameUniforms<'_> {
+    /// The lighting pass's uniforms for a mesh of `bounds` in `material`
+    /// with the scene ambient `ambient`. The exposure 2^-n of the doubling
+    /// passes, times `gain` (the detail texture's scale), is folded into
+    /// the ambient and the lights' colours (scaling by a power of two is
+    /// exact).
+    pub fn phong(
+        &self,
+        bounds: Bounds,
+        material: &Material,
+        ambient: [f32; 3],
+        gain: f32,
+    ) -> PhongFrame {
+        let (camera, scene, plan) = (self.camera, self.scene, self.plan);
+        let depth = camera.depth_range_for(bounds.centre(), bounds.radius());
+        let m = material;
+        let exposure = (-(plan.doubling_passes as f32)).exp2() * gain;
+        let exposed = |a: [f32; 3], b: [f32; 3]| {
+            [
+                a[0] * b[0] * exposure,
+                a[1] * b[1] * exposure,
+                a[2] * b[2] * exposure,
+            ]
+        };
+        let mut lights = [LightUniform::zeroed(); MAX_LIGHTS];
+        for (slot, &i) in lights.iter_mut().zip(&plan.lights) {
+            let light = &scene.lights[i];
+            let position = match light.kind {
+                LightKind::Point { position } => pad3(position, 1.0),
+                LightKind::Directional { direction } => pad3(direction, 0.0),
+            };
+            let shadow = plan.shadows.iter().find(|s| s.light == i && s.used);
+            // Fall-off x (d0/d)² + y: (d0², 0) with an attenuation distance, else (0, 1).
+            let (x, y) = if light.attenuation_distance > 0.0 {
+                (light.attenuation_distance.powi(2), 0.0)
+            } else {
+                (0.0, 1.0)
+            };
+            *slot = LightUniform {
+                position,
+                diffuse: pad3(exposed(light.diffuse, m.diffuse), x),
+                specular: pad3(exposed(light.specular, m.specular), y),
+                shadow_from_world: shadow
+                    .map_or([[0.0; 4]; 4], |s| s.shadow_from_world.to_cols_array_2d()),
+                shadow: match shadow {
+                    Some(s) => [
+                        s.layer as f32,
+                        s.normal_offset,
+                        self.pcf_radius as f32,
+                        1.0 / self.shadow_map_size as f32,
+                    ],
+                    None => [-1.0, 0.0, 0.0, 0.0],
+                },
+            };
+        }
+        // A_m (scene ambient + the lights' ambient): constant over the mesh.
+        let mut total_ambient = ambient;
+        for &i in &plan.lights {
+            for (t, a) in total_ambient.iter_mut().zip(scene.lights[i].ambient) {
+                *t += a;
+            }
+        }
+        PhongFrame {
+            clip_from_world: camera.clip_from_world(depth).to_cols_array_2d(),
+            world_from_clip: camera.world_from_clip(depth).to_cols_array_2d(),
+            eye: pad3(camera.centre().as_vec3().to_array(), m.shininess),
+            // 0^s: the specular power where r.v <= 0.
+            ambient: pad3(
+                exposed(total_ambient, m.ambient),
+                if m.shininess == 0.0 { 1.0 } else { 0.0 },
+            ),
+            lights,
+        }
+    }
+
+    /// The face's lighting uniforms: the scene's material and ambient.
+    pub fn face(&self, bounds: Bounds, detail_scale: f32) -> PhongFrame {
+        let scene = self.scene;
+        self.phong(bounds, &scene.material, scene.ambient, detail_scale)
+    }
+
+    /// The eye highlights' uniforms: their own material, no ambient, and
+    /// the face's clip transform (`face`), since both share one depth buffer.
+    pub fn eyes(&self, bounds: Bounds, face: &PhongFrame) -> PhongFrame {
+        let eyes = self.phong(bounds, &super::eyes::EYE_MATERIAL, [0.0; 3], 1.0);
+        PhongFrame {
+            clip_from_world: face.clip_from_world,
+            ..eyes
+        }
+    }
+}
+
+/// A shadow pass's uniforms: the light's clip transform.
+pub(crate) fn shadow_frame(shadow: &ShadowPlan) -> ShadowFrame {
+    ShadowFrame {
+        clip_from_world: shadow.shadow_from_world.to_cols_array_2d(),
+    }
+}

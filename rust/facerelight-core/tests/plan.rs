@@ -1,0 +1,435 @@
+//! The frame planner without a GPU: `plan_frame` on hand-made inputs.
+
+use facerelight_core::mesh::Bounds;
+use facerelight_core::render::plan::{
+    plan_frame, DetailFacts, FramePlan, MeshFacts, PlanInputs, ShadowCache, SHADOW_DEPTH_SLICES,
+};
+use facerelight_core::render::{
+    DetailFormat, FrameOptions, Lighting, Shading, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS,
+};
+use facerelight_core::{Camera, Error, Light, Material, Scene, TargetFormat};
+use glam::Vec3;
+
+/// A flat 2 x 2 mesh at the origin facing +z, of 1000 triangles.
+const SAMPLES: [([f32; 3], [f32; 3]); 1] = [([0.0, 0.0, 0.0], [0.0, 0.0, 1.0])];
+
+fn mesh(id: u64) -> MeshFacts<'static> {
+    MeshFacts {
+        id,
+        bounds: Bounds {
+            min: Vec3::new(-1.0, -1.0, 0.0),
+            max: Vec3::new(1.0, 1.0, 0.0),
+        },
+        triangle_count: 1000,
+        samples: &SAMPLES,
+        caster_triangles: 1000,
+        caster_error_world: 0.0,
+    }
+}
+
+/// A light of diffuse `power` from `direction`; the material reflects
+/// diffuse light only, so the scene peaks at the lights' summed power.
+fn scene(lights: Vec<Light>) -> Scene {
+    Scene {
+        lights,
+        ambient: [0.0; 3],
+        material: Material {
+            ambient: [0.0; 3],
+            diffuse: [1.0; 3],
+            specular: [0.0; 3],
+            shininess: 10.0,
+        },
+    }
+}
+
+fn frontal(power: f32) -> Light {
+    Light::directional([0.0, 0.0, 1.0], [power; 3])
+}
+
+/// Looking down −z at the mesh from `distance`, 512 pixels a side.
+fn camera(distance: f64) -> Camera {
+    Camera {
+        k: [[2048.0, 0.0, 255.5], [0.0, 2048.0, 255.5], [0.0, 0.0, 1.0]],
+        r: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]],
+        t: [0.0, 0.0, distance],
+        width: 512,
+        height: 512,
+    }
+}
+
+fn inputs<'a>(scene: &'a Scene, options: &'a FrameOptions) -> PlanInputs<'a> {
+    PlanInputs {
+        mesh: mesh(1),
+        detail: None,
+        has_eyes: false,
+        camera: None,
+        scene,
+        options,
+        target: TargetFormat::Rgba8,
+        image_size: (512, 512),
+        shadow_map_size: 1024,
+        inter_stage_variables: 64,
+    }
+}
+
+fn plan(inputs: &PlanInputs<'_>) -> FramePlan {
+    plan_frame(inputs, &ShadowCache::new()).expect("plan")
+}
+
+/// (runs, reason) of the pass named `name`.
+fn pass<'p>(plan: &'p FramePlan, name: &str) -> (bool, &'p str) {
+    let p = plan
+        .passes
+        .iter()
+        .find(|p| p.pass == name)
+        .unwrap_or_else(|| panic!("no pass {name:?} in\n{}", plan.explain()));
+    (p.runs, &p.reason)
+}
+
+fn with_shadows() -> FrameOptions {
+    FrameOptions {
+        shadows: true,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn dark_lights_are_dropped_unless_every_pass_is_forced() {
+    let s = scene(vec![frontal(0.0), frontal(0.5)]);
+    let options = FrameOptions::default();
+    let p = plan(&inputs(&s, &options));
+    assert_eq!(p.lights, vec![1]);
+    assert_eq!(pass(&p, "light 0"), (false, "zero power: dropped"));
+    let forced = FrameOptions {
+        force_all_passes: true,
+        ..options
+    };
+    let p = plan(&inputs(&s, &forced));
+    assert_eq!(p.lights, vec![0, 1]);
+    assert!(p.passes.iter().all(|p| p.pass != "light 0"));
+}
+
+#[test]
+fn shadows_skip_lights_that_cast_none_or_miss_the_mesh() {
+    let mut no_shadow = frontal(0.5);
+    no_shadow.casts_shadow = false;
+    let behind = Light::directional([0.0, 0.0, -1.0], [0.5; 3]);
+    let s = scene(vec![no_shadow, behind, frontal(0.5)]);
+    let options = with_shadows();
+    let p = plan(&inputs(&s, &options));
+    assert_eq!(pass(&p, "shadow 0"), (false, "the light casts no shadow"));
+    assert_eq!(
+        pass(&p, "shadow 1"),
+        (false, "the light faces away from the mesh")
+    );
+    let (runs, reason) = pass(&p, "shadow 2");
+    assert!(runs);
+    assert_eq!(
+        reason,
+        "depth from the light into layer 0 (1024² texels, depth slice 0 of 64, cleared) of \
+         the mesh's 1000 triangles"
+    );
+    assert_eq!(p.shadows.len(), 1);
+    assert_eq!((p.shadows[0].light, p.shadows[0].layer), (2, 0));
+    // 1.5 texels of the 2 sqrt(2) / 1024 texel at the mesh.
+    let texel = 2.0 * 2.0_f32.sqrt() / 1024.0;
+    assert!((p.shadows[0].normal_offset - 1.5 * texel).abs() < 1e-7);
+    // Without shadows asked for, no shadow pass is planned at all.
+    let p = plan(&inputs(&s, &FrameOptions::default()));
+    assert!(p.shadows.is_empty());
+    assert!(p.passes.iter().all(|p| !p.pass.starts_with("shadow")));
+}
+
+#[test]
+fn forced_shadow_maps_are_drawn_but_not_read() {
+    let mut no_shadow = frontal(0.5);
+    no_shadow.casts_shadow = false;
+    let s = scene(vec![no_shadow]);
+    let options = FrameOptions {
+        force_all_passes: true,
+        ..with_shadows()
+    };
+    let p = plan(&inputs(&s, &options));
+    assert_eq!(p.shadows.len(), 1);
+    assert!(p.shadows[0].redraw && !p.shadows[0].used);
+}
+
+#[test]
+fn a_valid_cached_map_is_not_drawn_again() {
+    let s = scene(vec![frontal(0.5)]);
+    let options = with_shadows();
+    let inputs = inputs(&s, &options);
+    let mut cache = ShadowCache::new();
+    let first = plan_frame(&inputs, &cache).expect("plan");
+    assert!(first.shadows[0].redraw);
+    assert_eq!(first.shadows[0].slice, 0);
+    cache.record(inputs.mesh.id, &s, &first);
+    let second = plan_frame(&inputs, &cache).expect("plan");
+    assert!(!second.shadows[0].redraw);
+    assert_eq!(second.shadows[0].slice, 0);
+    assert_eq!(
+        pass(&second, "shadow 0"),
+        (false, "layer 0 still valid: mesh and light unchanged")
+    );
+    // Another mesh, or the light moved: drawn again, into the next slice.
+    let other = PlanInputs {
+        mesh: mesh(2),
+        ..inputs
+    };
+    let p = plan_frame(&other, &cache).expect("plan");
+    assert!(p.shadows[0].redraw);
+    assert_eq!(p.shadows[0].slice, 1);
+    assert!(!pass(&p, "shadow 0").1.contains("cleared"));
+    let moved = scene(vec![Light::directional([0.1, 0.0, 1.0], [0.5; 3])]);
+    let p = plan_frame(
+        &PlanInputs {
+            scene: &moved,
+            ..inputs
+        },
+        &cache,
+    )
+    .expect("plan");
+    assert!(p.shadows[0].redraw);
+    // Forced: drawn even though the map is valid.
+    let forced = FrameOptions {
+        force_all_passes: true,
+        ..options
+    };
+    let p = plan_frame(
+        &PlanInputs {
+            options: &forced,
+            ..inputs
+        },
+        &cache,
+    )
+    .expect("plan");
+    assert!(p.shadows[0].redraw);
+    // The slices cycle and the first of each cycle clears the layer.
+    for k in 1..=SHADOW_DEPTH_SLICES {
+        let p = plan_frame(
+            &PlanInputs {
+                options: &forced,
+                ..inputs
+            },
+            &cache,
+        )
+        .expect("plan");
+        assert_eq!(p.shadows[0].slice, k % SHADOW_DEPTH_SLICES);
+        cache.record(inputs.mesh.id, &s, &p);
+    }
+}
+
+#[test]
+fn doubling_passes_cover_the_brightest_pixel_on_8_bit_targets_only() {
+    let s = scene(vec![frontal(3.0)]);
+    let options = FrameOptions::default();
+    let p = plan(&inputs(&s, &options));
+    assert_eq!(p.doubling_passes, 2);
+    assert_eq!(
+        pass(&p, "doubling"),
+        (true, "2 pass(es): brightest texel x light = 3.000 <= 2^2")
+    );
+    // A detail texture of multipliers up to 2 doubles the brightest pixel.
+    let detail = DetailFacts {
+        format: DetailFormat::Rgba8,
+        scale: 2.0,
+        max_value: 2.0,
+    };
+    let p = plan(&PlanInputs {
+        detail: Some(detail),
+        ..inputs(&s, &options)
+    });
+    assert_eq!(p.doubling_passes, 3);
+    assert!(pass(&p, "lighting")
+        .1
+        .ends_with("x detail texture (8-bit, x2)"));
+    // Dim: none.
+    let dim = scene(vec![frontal(0.9)]);
+    assert_eq!(plan(&inputs(&dim, &options)).doubling_passes, 0);
+    // Float targets clamp nothing before the end.
+    let p = plan(&PlanInputs {
+        target: TargetFormat::Rgba16Float,
+        ..inputs(&s, &options)
+    });
+    assert_eq!(p.doubling_passes, 0);
+    assert_eq!(
+        pass(&p, "doubling"),
+        (false, "float target: nothing clamps before the end")
+    );
+    // As many as asked, on either target.
+    let asked = FrameOptions {
+        doubling_passes: Some(3),
+        ..options
+    };
+    for target in [TargetFormat::Rgba8, TargetFormat::Rgba16Float] {
+        let p = plan(&PlanInputs {
+            target,
+            ..inputs(&s, &asked)
+        });
+        assert_eq!(p.doubling_passes, 3);
+        assert_eq!(pass(&p, "doubling"), (true, "3 pass(es) as asked"));
+    }
+}
+
+#[test]
+fn frame_options_are_checked() {
+    let s = scene(vec![frontal(0.5)]);
+    let too_many = FrameOptions {
+        doubling_passes: Some(MAX_DOUBLING_PASSES + 1),
+        ..Default::default()
+    };
+    let wide = FrameOptions {
+        pcf_radius: MAX_PCF_RADIUS + 1,
+        ..Default::default()
+    };
+    for (options, arg) in [(too_many, "doubling_passes"), (wide, "pcf_radius")] {
+        let err = plan_frame(&inputs(&s, &options), &ShadowCache::new()).expect_err(arg);
+        assert!(matches!(err, Error::Input(_)), "{err}");
+        assert!(err.to_string().starts_with(arg), "{err}");
+        assert!(options.validate().is_err());
+    }
+    let widest = FrameOptions {
+        pcf_radius: MAX_PCF_RADIUS,
+        doubling_passes: Some(MAX_DOUBLING_PASSES),
+        ..Default::default()
+    };
+    assert!(widest.validate().is_ok());
+    assert!(plan_frame(&inputs(&s, &widest), &ShadowCache::new()).is_ok());
+}
+
+#[test]
+fn deferred_lighting_where_it_pays_for_the_camera() {
+    let one = scene(vec![frontal(0.5)]);
+    let options = FrameOptions::default();
+    // No camera: the mesh fills the image, about 524 pixels a triangle.
+    let p = plan(&inputs(&one, &options));
+    assert!(!p.deferred);
+    assert_eq!(
+        pass(&p, "surface"),
+        (
+            false,
+            "1 unshadowed light(s) on about 524 pixels a triangle: forward lighting is cheaper"
+        )
+    );
+    assert_eq!(pass(&p, "lighting"), (true, "per-pixel Phong, 1 light(s)"));
+    // Far away the mesh covers a few pixels: under one a triangle.
+    let far = camera(1000.0);
+    let p = plan(&PlanInputs {
+        camera: Some(&far),
+        ..inputs(&one, &options)
+    });
+    assert!(p.deferred);
+    assert_eq!(
+        pass(&p, "surface"),
+        (
+            true,
+            "normal and uv per pixel: 1 light(s) on about 0 pixels a triangle cost more lit \
+             forward"
+        )
+    );
+    assert_eq!(
+        pass(&p, "lighting"),
+        (true, "deferred per-pixel Phong, 1 light(s)")
+    );
+    // Shadow maps: deferred on any mesh.
+    let p = plan(&inputs(&one, &with_shadows()));
+    assert!(p.deferred);
+    assert_eq!(
+        pass(&p, "surface").1,
+        "normal and uv per pixel: 1 light(s) with shadow maps, each looked up once a pixel"
+    );
+    // As asked, and never per vertex or without the varyings.
+    let forward = FrameOptions {
+        shading: Shading::Forward,
+        ..with_shadows()
+    };
+    let p = plan(&inputs(&one, &forward));
+    assert!(!p.deferred);
+    assert_eq!(pass(&p, "surface").1, "forward lighting as asked");
+    let deferred = FrameOptions {
+        shading: Shading::Deferred,
+        ..options
+    };
+    let p = plan(&inputs(&one, &deferred));
+    assert!(p.deferred);
+    assert_eq!(
+        pass(&p, "surface").1,
+        "normal and uv per pixel: deferred as asked"
+    );
+    let per_vertex = FrameOptions {
+        lighting: Lighting::PerVertex,
+        ..deferred
+    };
+    let p = plan(&inputs(&one, &per_vertex));
+    assert!(!p.deferred);
+    assert_eq!(pass(&p, "surface").1, "per-vertex lighting is forward");
+    let p = plan(&PlanInputs {
+        inter_stage_variables: 15,
+        ..inputs(&one, &deferred)
+    });
+    assert!(!p.deferred);
+    assert!(pass(&p, "surface")
+        .1
+        .starts_with("forward lighting: the adapter passes 15"));
+}
+
+#[test]
+fn eye_highlights_need_eyes_and_a_specular_light() {
+    let mut specular = frontal(0.5);
+    specular.diffuse = [0.0; 3];
+    let mut matte = frontal(0.5);
+    matte.specular = [0.0; 3];
+    let lit = scene(vec![specular]);
+    let unlit = scene(vec![matte]);
+    let asked = FrameOptions {
+        eyes: true,
+        ..Default::default()
+    };
+    let with_eyes = |scene, options| PlanInputs {
+        has_eyes: true,
+        ..inputs(scene, options)
+    };
+    let p = plan(&with_eyes(&lit, &asked));
+    assert!(p.eyes);
+    assert_eq!(pass(&p, "eyes"), (true, "two specular hemispheres, added"));
+    let p = plan(&inputs(&lit, &asked));
+    assert_eq!(pass(&p, "eyes"), (false, "no eyes set"));
+    assert!(!p.eyes);
+    let p = plan(&with_eyes(&unlit, &asked));
+    assert_eq!(pass(&p, "eyes"), (false, "no light has a specular part"));
+    let unasked = FrameOptions::default();
+    let p = plan(&with_eyes(&lit, &unasked));
+    assert_eq!(pass(&p, "eyes"), (false, "not asked for"));
+    // The highlights count towards the brightest pixel: 0.75 of specular.
+    let bright = scene(vec![Light::directional([0.0, 0.0, 1.0], [0.75; 3])]);
+    assert_eq!(plan(&inputs(&bright, &asked)).doubling_passes, 0);
+    assert_eq!(plan(&with_eyes(&bright, &asked)).doubling_passes, 1);
+    // Forced: drawn without a specular light, but never without eyes.
+    let forced = FrameOptions {
+        force_all_passes: true,
+        ..asked
+    };
+    assert!(plan(&with_eyes(&unlit, &forced)).eyes);
+    assert!(!plan(&inputs(&unlit, &forced)).eyes);
+}
+
+#[test]
+fn the_plan_explains_every_pass_in_order() {
+    let s = scene(vec![frontal(0.0), frontal(3.0)]);
+    let options = FrameOptions {
+        eyes: true,
+        ..with_shadows()
+    };
+    let p = plan(&inputs(&s, &options));
+    let names: Vec<&str> = p.passes.iter().map(|p| p.pass.as_str()).collect();
+    assert_eq!(
+        names,
+        ["light 0", "shadow 1", "surface", "lighting", "eyes", "doubling"]
+    );
+    assert!(p
+        .explain()
+        .lines()
+        .next()
+        .unwrap_or("")
+        .starts_with("skip light 0"));
+}
