@@ -8,8 +8,8 @@ use std::sync::Arc;
 use facerelight_core::render::Take;
 
 use facerelight_core::{
-    AdapterChoice, Camera, DetailFormat, Face, FrameOptions, GpuContext, Light, Material, Mesh,
-    Renderer, Scene, TargetFormat,
+    AdapterChoice, Camera, DetailFormat, Face, FrameOptions, GBufferRenderer, GpuContext, Light,
+    Material, Mesh, Renderer, Scene, TargetFormat,
 };
 
 fn context() -> Option<Arc<GpuContext>> {
@@ -403,5 +403,98 @@ fn sizes_over_the_device_limits_are_refused_naming_the_limit() {
     let g = r
         .gbuffer(&quad(), &camera(8))
         .expect("a G-buffer within the limits");
+    assert!(g.triangle.iter().any(|&t| t != u32::MAX));
+}
+
+/// A frontal light with a specular part, on a matte material: only the eye
+/// highlights reflect it specularly.
+fn specular_scene() -> Scene {
+    Scene {
+        lights: vec![Light::directional([0.0, 0.0, 1.0], [0.5; 3])],
+        ..frontal_scene(0.5, 0.5)
+    }
+}
+
+#[test]
+fn plan_with_the_camera_is_what_render_runs() {
+    let Some(ctx) = context() else { return };
+    let mut r = Renderer::new(ctx, 16, 16, TargetFormat::Rgba8).expect("renderer");
+    let mesh = r.upload_mesh(&quad()).expect("upload");
+    let eyes = r
+        .upload_eyes(&[[0.0, 0.0, 0.2]], [0.0, 0.0, 1.0], 0.5)
+        .expect("eyes");
+    let face = Face {
+        eyes: Some(&eyes),
+        ..Face::new(&mesh)
+    };
+    let scene = specular_scene();
+    let options = FrameOptions {
+        shadows: true,
+        eyes: true,
+        ..Default::default()
+    };
+    for frame in 0..2 {
+        let planned = r
+            .plan(&face, Some(&camera(16)), &scene, &options)
+            .expect("plan");
+        let drawn = r
+            .render(&face, &camera(16), &scene, &options)
+            .expect("render");
+        assert_eq!(planned, drawn, "frame {frame}");
+        assert!(drawn.eyes);
+        // The second frame finds the first frame's shadow map valid.
+        assert_eq!(drawn.shadows[0].redraw, frame == 0);
+    }
+}
+
+#[test]
+fn eyes_belong_to_the_face_they_are_passed_with() {
+    let Some(ctx) = context() else { return };
+    let draw = |r: &mut Renderer, face: &Face<'_>| {
+        let options = FrameOptions {
+            eyes: true,
+            ..Default::default()
+        };
+        let plan = r
+            .render(face, &camera(64), &specular_scene(), &options)
+            .expect("render");
+        (plan.eyes, r.read_back().expect("readback").data)
+    };
+    let mut r =
+        Renderer::new(Arc::clone(&ctx), 64, 64, TargetFormat::Rgba16Float).expect("renderer");
+    let mesh = r.upload_mesh(&quad()).expect("upload");
+    let eyes = r
+        .upload_eyes(&[[0.0, 0.0, 0.0]], [0.0, 0.0, 1.0], 1.0)
+        .expect("eyes");
+    let with_eyes = Face {
+        eyes: Some(&eyes),
+        ..Face::new(&mesh)
+    };
+    let (drawn, a) = draw(&mut r, &with_eyes);
+    assert!(drawn);
+    let (drawn, b) = draw(&mut r, &Face::new(&mesh));
+    assert!(!drawn, "the eyes of the face drawn before");
+    assert_ne!(a, b, "the highlights add nothing");
+    // The face without eyes draws as on a renderer that never saw any.
+    let mut fresh = Renderer::new(ctx, 64, 64, TargetFormat::Rgba16Float).expect("renderer");
+    let mesh = fresh.upload_mesh(&quad()).expect("upload");
+    assert_eq!(draw(&mut fresh, &Face::new(&mesh)), (false, b));
+    // No centres: refused, naming the argument.
+    let err = r
+        .upload_eyes(&[], [0.0, 0.0, 1.0], 1.0)
+        .err()
+        .expect("no eyes");
+    assert!(err.to_string().starts_with("eyes:"), "{err}");
+}
+
+#[test]
+fn gbuffer_needs_no_renderer() {
+    let Some(ctx) = context() else { return };
+    let g = GBufferRenderer::new(Arc::clone(&ctx))
+        .render(&quad(), &camera(8))
+        .expect("gbuffer");
+    let mut r = Renderer::new(ctx, 4, 4, TargetFormat::Rgba8).expect("renderer");
+    assert_eq!(r.gbuffer(&quad(), &camera(8)).expect("gbuffer"), g);
+    assert_eq!((g.width, g.height), (8, 8));
     assert!(g.triangle.iter().any(|&t| t != u32::MAX));
 }

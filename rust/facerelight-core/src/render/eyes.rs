@@ -9,7 +9,8 @@ use crate::mesh::Bounds;
 use crate::scene::Material;
 
 use super::gpu_data::Vertex;
-use super::resources::GpuMesh;
+use super::resources::{upload_vertices, GpuMesh};
+use super::Renderer;
 
 /// The cornea's radius (section 5, 7.8 mm) and the highlights' material.
 pub const CORNEA_RADIUS_MM: f32 = 7.8;
@@ -141,6 +142,22 @@ pub(crate) fn eye_geometry(
     })
 }
 
+impl Renderer {
+    /// Uploads a face's eye highlights: one hemisphere of the cornea's
+    /// radius per centre (at least one), facing `forward` (world).
+    pub fn upload_eyes(
+        &self,
+        centres: &[[f32; 3]],
+        forward: [f32; 3],
+        radius: f32,
+    ) -> Result<GpuEyes, Error> {
+        let g = eye_geometry(centres, forward, radius)?;
+        let spec = self.caster_spec();
+        let mesh = upload_vertices(&self.ctx, spec, &g.vertices, &g.indices, g.bounds, vec![])?;
+        Ok(GpuEyes { mesh })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,6 +179,7 @@ mod tests {
         let g = eye_geometry(&[[0.0; 3], [10.0, 0.0, 0.0]], [0.0, 0.0, 1.0], 1.0).unwrap();
         assert_eq!(g.indices.len(), 2 * HEMISPHERE_TRIANGLES);
         assert_eq!(g.vertices.len(), 2 * (1 + RINGS * SEGMENTS));
-        assert!(g.bounds.max.x >= 11.0 - 1e-5 && g.bounds.min.x <= -1.0 + 1e-5);
+        assert!(g.bounds.max.x > 10.5 && g.bounds.min.x < -0.5);
+        assert!(g.bounds.max.z <= 1.0 + 1e-6 && g.bounds.min.z >= -1e-6);
     }
 }

@@ -5,7 +5,9 @@
 //! the planner in [`plan`], a face's GPU resources in [`resources`] and
 //! [`eyes`], the per-frame uniforms in [`uniforms`], the target and its
 //! readback queue in [`target`], each pass's pipeline and recording in
-//! [`passes`], and acquisition's G-buffer in [`gbuffer`].
+//! [`passes`], and acquisition's G-buffer in [`gbuffer`]. The renderer's
+//! upload methods sit beside what they upload (`resources.rs`, `eyes.rs`)
+//! and its readback methods beside the queue they read (`target.rs`).
 
 pub mod caster;
 pub mod eyes;
@@ -34,7 +36,6 @@ use passes::shadow::ShadowPass;
 use passes::surface::SurfacePass;
 use passes::texture_2d;
 use plan::{plan_frame, FramePlan, PlanInputs, ShadowCache};
-use resources::CasterSpec;
 use target::Target;
 use uniforms::FrameUniforms;
 
@@ -221,64 +222,6 @@ impl Renderer {
         &self.shadow_cache
     }
 
-    fn caster_spec(&self) -> CasterSpec {
-        CasterSpec {
-            map_size: self.shadow.size,
-            error_texels: self.caster_error_texels,
-        }
-    }
-
-    /// Uploads a (validated) mesh.
-    pub fn upload_mesh(&self, mesh: &Mesh) -> Result<GpuMesh, Error> {
-        resources::upload_mesh(&self.ctx, self.caster_spec(), mesh)
-    }
-
-    /// Uploads a face's eye highlights: one hemisphere of the cornea's
-    /// radius per centre (at least one), facing `forward` (world).
-    pub fn upload_eyes(
-        &self,
-        centres: &[[f32; 3]],
-        forward: [f32; 3],
-        radius: f32,
-    ) -> Result<GpuEyes, Error> {
-        let g = eyes::eye_geometry(centres, forward, radius)?;
-        let spec = self.caster_spec();
-        let mesh =
-            resources::upload_vertices(&self.ctx, spec, &g.vertices, &g.indices, g.bounds, vec![])?;
-        Ok(GpuEyes { mesh })
-    }
-
-    /// Uploads a detail texture: `rgb` holds `height` rows of `width` RGB
-    /// multipliers (linear, any value >= 0), stored as half floats.
-    pub fn upload_detail(
-        &self,
-        width: u32,
-        height: u32,
-        rgb: &[f32],
-    ) -> Result<DetailTexture, Error> {
-        self.upload_detail_as(width, height, rgb, DetailFormat::Rgba16Float)
-    }
-
-    /// [`Renderer::upload_detail`] in a given storage format.
-    pub fn upload_detail_as(
-        &self,
-        width: u32,
-        height: u32,
-        rgb: &[f32],
-        format: DetailFormat,
-    ) -> Result<DetailTexture, Error> {
-        resources::upload_detail(&self.ctx, width, height, rgb, format, |view| {
-            self.phong.bind_group(
-                &self.ctx.device,
-                &self.phong.uniform_buf,
-                view,
-                &self.sampler,
-                &self.shadow.array_view,
-                &self.shadow.sampler,
-            )
-        })
-    }
-
     fn check_camera(&self, camera: &Camera) -> Result<(), InputError> {
         camera.validate()?;
         let (width, height) = self.size();
@@ -431,58 +374,6 @@ impl Renderer {
         self.submissions = [self.submissions[1].take(), Some(submission)];
         self.shadow_cache.record(mesh.id(), scene, &plan);
         Ok(plan)
-    }
-
-    /// Waits for the frames submitted so far.
-    pub fn finish(&self) -> Result<(), Error> {
-        self.ctx.wait("frame")?;
-        Ok(())
-    }
-
-    /// Waits for the frames submitted before the last one, leaving the
-    /// last in flight: the pacing of a pipeline one frame deep, where the
-    /// CPU records frame n + 1 while frame n draws.
-    pub fn finish_previous(&self) -> Result<(), Error> {
-        if let Some(index) = &self.submissions[0] {
-            self.ctx.wait_for("frame", Some(index.clone()))?;
-        }
-        Ok(())
-    }
-
-    /// Frames queued by [`FrameOptions::read_back`] and not read back yet.
-    pub fn queued_readbacks(&self) -> usize {
-        self.target.queued()
-    }
-
-    /// Forgets the queued frames without reading them.
-    pub fn drop_queued_readbacks(&mut self) {
-        self.target.drop_queued();
-    }
-
-    /// Copies a frame back in the target's own format, rows top to
-    /// bottom, unconverted: 4 bytes a pixel on RGBA8, 4 little-endian f16
-    /// on RGBA16F. The cheapest readback (no conversion, a quarter or half
-    /// of the float32 image's bytes). Which frame: see [`Renderer::read_back`].
-    pub fn read_back_native(&mut self) -> Result<NativeImage, Error> {
-        self.read_back_native_taking(Take::Oldest)
-    }
-
-    /// Copies a frame back: RGBA f32, rows top to bottom. The frame is the
-    /// oldest one queued by [`FrameOptions::read_back`], or the last frame
-    /// drawn when none is queued. Waits for that frame only: later frames
-    /// may still be drawing.
-    pub fn read_back(&mut self) -> Result<Image, Error> {
-        self.read_back_taking(Take::Oldest)
-    }
-
-    /// [`Renderer::read_back_native`] of the queued frame `take` says.
-    pub fn read_back_native_taking(&mut self, take: Take) -> Result<NativeImage, Error> {
-        self.target.read_native(&self.ctx, take)
-    }
-
-    /// [`Renderer::read_back`] of the queued frame `take` says.
-    pub fn read_back_taking(&mut self, take: Take) -> Result<Image, Error> {
-        self.target.read_float(&self.ctx, take)
     }
 
     /// [`GBufferRenderer::render`] on this renderer's context (the

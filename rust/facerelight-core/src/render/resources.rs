@@ -15,6 +15,7 @@ use super::gpu_data::Vertex;
 use super::limits::{check_buffer, check_size};
 use super::options::DetailFormat;
 use super::plan::{DetailFacts, MeshFacts};
+use super::Renderer;
 
 /// A mesh on the GPU.
 pub struct GpuMesh {
@@ -294,5 +295,50 @@ fn encode_detail(rgb: &[f32], format: DetailFormat, scale: f32) -> (Vec<u8>, wgp
                 .collect(),
             wgpu::TextureFormat::Rgba8Unorm,
         ),
+    }
+}
+
+impl Renderer {
+    pub(crate) fn caster_spec(&self) -> CasterSpec {
+        CasterSpec {
+            map_size: self.shadow.size,
+            error_texels: self.caster_error_texels,
+        }
+    }
+
+    /// Uploads a (validated) mesh.
+    pub fn upload_mesh(&self, mesh: &Mesh) -> Result<GpuMesh, Error> {
+        upload_mesh(&self.ctx, self.caster_spec(), mesh)
+    }
+
+    /// Uploads a detail texture: `rgb` holds `height` rows of `width` RGB
+    /// multipliers (linear, any value >= 0), stored as half floats.
+    pub fn upload_detail(
+        &self,
+        width: u32,
+        height: u32,
+        rgb: &[f32],
+    ) -> Result<DetailTexture, Error> {
+        self.upload_detail_as(width, height, rgb, DetailFormat::Rgba16Float)
+    }
+
+    /// [`Renderer::upload_detail`] in a given storage format.
+    pub fn upload_detail_as(
+        &self,
+        width: u32,
+        height: u32,
+        rgb: &[f32],
+        format: DetailFormat,
+    ) -> Result<DetailTexture, Error> {
+        upload_detail(&self.ctx, width, height, rgb, format, |view| {
+            self.phong.bind_group(
+                &self.ctx.device,
+                &self.phong.uniform_buf,
+                view,
+                &self.sampler,
+                &self.shadow.array_view,
+                &self.shadow.sampler,
+            )
+        })
     }
 }

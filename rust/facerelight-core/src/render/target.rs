@@ -6,6 +6,8 @@ use std::collections::VecDeque;
 use crate::error::Error;
 use crate::gpu::GpuContext;
 
+use super::Renderer;
+
 use super::options::TargetFormat;
 use super::passes::{texture_2d, DEPTH_FORMAT};
 use super::readback::Staging;
@@ -179,5 +181,59 @@ impl Target {
             channels: 4,
             data,
         })
+    }
+}
+
+impl Renderer {
+    /// Waits for the frames submitted so far.
+    pub fn finish(&self) -> Result<(), Error> {
+        self.ctx.wait("frame")?;
+        Ok(())
+    }
+
+    /// Waits for the frames submitted before the last one, leaving the
+    /// last in flight: the pacing of a pipeline one frame deep, where the
+    /// CPU records frame n + 1 while frame n draws.
+    pub fn finish_previous(&self) -> Result<(), Error> {
+        if let Some(index) = &self.submissions[0] {
+            self.ctx.wait_for("frame", Some(index.clone()))?;
+        }
+        Ok(())
+    }
+
+    /// Frames queued by [`FrameOptions::read_back`] and not read back yet.
+    pub fn queued_readbacks(&self) -> usize {
+        self.target.queued()
+    }
+
+    /// Forgets the queued frames without reading them.
+    pub fn drop_queued_readbacks(&mut self) {
+        self.target.drop_queued();
+    }
+
+    /// Copies a frame back in the target's own format, rows top to
+    /// bottom, unconverted: 4 bytes a pixel on RGBA8, 4 little-endian f16
+    /// on RGBA16F. The cheapest readback (no conversion, a quarter or half
+    /// of the float32 image's bytes). Which frame: see [`Renderer::read_back`].
+    pub fn read_back_native(&mut self) -> Result<NativeImage, Error> {
+        self.read_back_native_taking(Take::Oldest)
+    }
+
+    /// Copies a frame back: RGBA f32, rows top to bottom. The frame is the
+    /// oldest one queued by [`FrameOptions::read_back`], or the last frame
+    /// drawn when none is queued. Waits for that frame only: later frames
+    /// may still be drawing.
+    pub fn read_back(&mut self) -> Result<Image, Error> {
+        self.read_back_taking(Take::Oldest)
+    }
+
+    /// [`Renderer::read_back_native`] of the queued frame `take` says.
+    pub fn read_back_native_taking(&mut self, take: Take) -> Result<NativeImage, Error> {
+        self.target.read_native(&self.ctx, take)
+    }
+
+    /// [`Renderer::read_back`] of the queued frame `take` says.
+    pub fn read_back_taking(&mut self, take: Take) -> Result<Image, Error> {
+        self.target.read_float(&self.ctx, take)
     }
 }
