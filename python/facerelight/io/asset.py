@@ -27,13 +27,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._checks import check_optional, check_path
+from ..acquisition.shading import ShadingModel
 from ..camera import Camera
 from ..errors import AssetError, InputError
 from ..lights import Material
 from ..mesh import Mesh
 from .images import read_linear, write_exr
 from .outputs import ASSET, WRITTEN_BY, write_folder
-from .shading import ShadingModel
 
 __all__ = ["FORMAT_VERSION", "RelightableFace", "write_atomically"]
 
