@@ -287,6 +287,7 @@ fn bench(c: &mut Criterion) {
         diffuse: [0.55, 0.4, 0.32],
         specular: [0.15; 3],
         shininess: 6.0,
+        ..Material::default()
     };
     let face = sample_face();
     let simple = simplify(&face, SIMPLE_TRIANGLES, &SimplifyOptions::default())

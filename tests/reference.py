@@ -1,7 +1,8 @@
 """Independent numpy references for the renderer tests: a ray caster that
 finds, for every pixel centre, the triangle point it sees, the Phong
 equation of section 4 evaluated there (with the point lights' inverse-square
-fall-off), and shadow rays towards a light."""
+fall-off) or the material's other reflectance models (a GGX specular lobe,
+Burley's diffuse), and shadow rays towards a light."""
 
 from __future__ import annotations
 
@@ -13,6 +14,55 @@ from facerelight import Camera, Light, Material, Mesh
 # The renderer's convention: a light within this cosine of the surface's
 # plane (n.l <= 1e-4, 0.006 degrees from grazing) adds nothing.
 GRAZING_COSINE = 1e-4
+# The microfacet terms' floor on n.v (their 1 / (4 n.v)).
+MIN_N_DOT_V = 1e-4
+
+
+def _dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.sum(a * b, axis=-1, keepdims=True)
+
+
+def ggx_specular(
+    n: NDArray[np.float64],
+    v: NDArray[np.float64],
+    l_vec: NDArray[np.float64],
+    roughness: float,
+    f0: float,
+) -> NDArray[np.float64]:
+    """D G F / (4 n.l n.v) times n.l, for unit n, v, l (..., 3): the GGX
+    distribution D of alpha = roughness^2 at the half vector h = (l + v) /
+    |l + v|, separable Smith-GGX G = G1(n.l) G1(n.v) and Schlick's F of v.h.
+    Dot products are clamped at 0, n.v at MIN_N_DOT_V."""
+    alpha2 = roughness**4
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = l_vec + v
+        h = np.nan_to_num(h / np.linalg.norm(h, axis=-1, keepdims=True))
+    nl = np.clip(_dot(n, l_vec), 0.0, None)
+    nv = np.maximum(_dot(n, v), MIN_N_DOT_V)
+    nh = np.clip(_dot(n, h), 0.0, None)
+    vh = np.clip(_dot(v, h), 0.0, None)
+    d = alpha2 / (np.pi * (nh**2 * (alpha2 - 1.0) + 1.0) ** 2)
+
+    def g1(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return 2.0 * x / (x + np.sqrt(alpha2 + (1.0 - alpha2) * x**2))
+
+    f = f0 + (1.0 - f0) * (1.0 - vh) ** 5
+    return d * g1(nl) * g1(nv) * f / (4.0 * nv)
+
+
+def burley_factor(
+    n: NDArray[np.float64], v: NDArray[np.float64], l_vec: NDArray[np.float64], roughness: float
+) -> NDArray[np.float64]:
+    """Burley's factor on Lambert's n.l: (1 + (F_D90 - 1)(1 - n.l)^5)
+    (1 + (F_D90 - 1)(1 - n.v)^5), F_D90 = 0.5 + 2 roughness (v.h)^2."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = l_vec + v
+        h = np.nan_to_num(h / np.linalg.norm(h, axis=-1, keepdims=True))
+    nl = np.clip(_dot(n, l_vec), 0.0, None)
+    nv = np.maximum(_dot(n, v), MIN_N_DOT_V)
+    vh = np.clip(_dot(v, h), 0.0, None)
+    fd90 = 0.5 + 2.0 * roughness * vh**2
+    return (1.0 + (fd90 - 1.0) * (1.0 - nl) ** 5) * (1.0 + (fd90 - 1.0) * (1.0 - nv) ** 5)
 
 
 def pixel_rays(camera: Camera) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -95,7 +145,9 @@ def phong(
     f is the fall-off (d0 / d)^2 of a point light with an attenuation distance
     d0 > 0 at distance d, else 1. A light adds its diffuse and specular terms
     only where n.l > GRAZING_COSINE. Zero-length normals (pixels that hit
-    nothing) give the ambient term only.
+    nothing) give the ambient term only. The material's ``specular_model``
+    "ggx" replaces (r.v)^s by :func:`ggx_specular`; its ``diffuse_model``
+    "burley" multiplies (l.n) by :func:`burley_factor`.
     """
     with np.errstate(divide="ignore", invalid="ignore"):
         n = np.nan_to_num(normal / np.linalg.norm(normal, axis=-1, keepdims=True))
@@ -122,7 +174,11 @@ def phong(
         r = 2 * ndl * n - l_vec
         rdv = np.clip(np.sum(r * v, axis=-1, keepdims=True), 0.0, None)
         spec = np.where(rdv > 0, rdv, 0.0) ** material.shininess if material.shininess > 0 else 1.0
+        if material.specular_model == "ggx":
+            spec = ggx_specular(n, v, l_vec, material.roughness, material.f0)
         lit = ndl > GRAZING_COSINE
+        if material.diffuse_model == "burley":
+            ndl = ndl * burley_factor(n, v, l_vec, material.roughness)
         i = light.intensity
         out += np.asarray(light.ambient) * am
         out += np.where(lit, falloff * (i * dm * ndl + i * sm * spec), 0.0)

@@ -25,12 +25,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._checks import check_flag, check_number, check_path
+from ._checks import check_choice, check_flag, check_number, check_path
 from .errors import InputError
 
 __all__ = ["Light", "Material", "load_lights", "lights_array", "MAX_LIGHTS"]
 
 MAX_LIGHTS = 8
+SPECULAR_MODELS = ("phong", "ggx")
+DIFFUSE_MODELS = ("lambert", "burley")
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
@@ -141,15 +143,37 @@ class Light:
 
 @dataclass(frozen=True)
 class Material:
-    """Phong material (section 4): RGB ambient, diffuse, specular, shininess s."""
+    """Material: RGB ambient, diffuse, specular, and the reflectance models.
+
+    The defaults are the paper's Phong (section 4) with shininess s.
+    ``specular_model="ggx"`` replaces Phong's specular term by a GGX
+    microfacet lobe ``S_l S_m D G F / (4 n.v)`` (alpha = roughness^2, Smith
+    shadowing, Schlick's Fresnel from ``f0``; skin's refractive index 1.4
+    gives f0 = 0.028); ``diffuse_model="burley"`` multiplies Lambert's term
+    by Burley's retro-reflection factor, which also uses ``roughness``.
+    """
 
     ambient: tuple[float, float, float] = (0.8, 0.8, 0.8)
     diffuse: tuple[float, float, float] = (0.8, 0.8, 0.8)
     specular: tuple[float, float, float] = (0.0, 0.0, 0.0)
     shininess: float = 1.0
+    specular_model: str = "phong"
+    diffuse_model: str = "lambert"
+    roughness: float = 0.5
+    f0: float = 0.028
 
     def __post_init__(self) -> None:
         check_number(self.shininess, "material.shininess")
+        check_choice(self.specular_model, "material.specular_model", SPECULAR_MODELS)
+        check_choice(self.diffuse_model, "material.diffuse_model", DIFFUSE_MODELS)
+        check_number(self.roughness, "material.roughness")
+        check_number(self.f0, "material.f0")
+        object.__setattr__(self, "roughness", float(self.roughness))
+        object.__setattr__(self, "f0", float(self.f0))
+        if not 0.0 < self.roughness <= 1.0:
+            raise InputError(f"material.roughness: expected a value in (0, 1], got {self.roughness}")
+        if not 0.0 <= self.f0 <= 1.0:
+            raise InputError(f"material.f0: expected a value in [0, 1], got {self.f0}")
         for name in ("ambient", "diffuse", "specular"):
             object.__setattr__(self, name, _vec3(getattr(self, name), f"material.{name}", True))
         if not np.isfinite(self.shininess) or self.shininess < 0:
@@ -164,8 +188,21 @@ class Material:
         return cls(ambient=rgb, diffuse=rgb, specular=(s, s, s), shininess=float(shininess))
 
     def as_array(self) -> NDArray[np.float32]:
+        """14 floats for the core: ambient, diffuse, specular, shininess, the
+        specular model (0 phong, 1 ggx), the diffuse model (0 lambert,
+        1 burley), roughness, f0."""
         return np.array(
-            [*self.ambient, *self.diffuse, *self.specular, self.shininess], dtype=np.float32
+            [
+                *self.ambient,
+                *self.diffuse,
+                *self.specular,
+                self.shininess,
+                SPECULAR_MODELS.index(self.specular_model),
+                DIFFUSE_MODELS.index(self.diffuse_model),
+                self.roughness,
+                self.f0,
+            ],
+            dtype=np.float32,
         )
 
 

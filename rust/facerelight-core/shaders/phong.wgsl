@@ -25,12 +25,20 @@ override PCF_RADIUS: i32 = 0;
 override DETAIL: bool = true;
 // The detail texture holds square roots (8-bit storage): square after filtering.
 override DETAIL_SQUARED: bool = false;
+// The reflectance models (see reflectance()): the GGX microfacet lobe with
+// Smith shadowing and Schlick's Fresnel instead of Phong's specular term,
+// Burley's diffuse instead of Lambert's. Both off: the paper's Phong.
+override SPECULAR_GGX: bool = false;
+override DIFFUSE_BURLEY: bool = false;
 // Below this r.v is treated as 0; keeps log2 finite for any shininess.
 const MIN_COSINE: f32 = 1e-30;
 // Below this n.l a light grazes the surface and adds nothing: a point
 // rebuilt from the depth buffer can sit a rounding error off the surface,
 // on the lit side of a light in its plane (0.006 degrees from grazing).
 const GRAZING_COSINE: f32 = 1e-4;
+// The microfacet terms take n.v at least this (their 1 / (4 n.v)).
+const MIN_N_DOT_V: f32 = 1e-4;
+const PI: f32 = 3.14159265358979;
 
 struct Light {
     // xyz: world position (w = 1) or direction towards the light (w = 0).
@@ -59,6 +67,9 @@ struct Frame {
     // exposure; w: 0^s, the specular power where r.v <= 0 (1 for s = 0).
     ambient: vec4<f32>,
     lights: array<Light, MAX_LIGHTS>,
+    // The microfacet models' parameters: x: alpha^2 (alpha = roughness^2),
+    // y: f0, z: roughness, w: unused.
+    reflectance: vec4<f32>,
 }
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -165,12 +176,64 @@ fn visibility(i: u32, p: vec3<f32>, n: vec3<f32>) -> f32 {
     return lit / taps;
 }
 
+// (1 - x)^5, Schlick's and Burley's grazing weight.
+fn grazing5(x: f32) -> f32 {
+    let a = 1.0 - x;
+    let a2 = a * a;
+    return a2 * a2 * a;
+}
+
+// Smith-GGX masking of one direction at cosine x, for alpha^2 = a2:
+// G1(x) = 2x / (x + sqrt(a2 + (1 - a2) x^2)).
+fn smith_ggx(x: f32, a2: f32) -> f32 {
+    return 2.0 * x / (x + sqrt(a2 + (1.0 - a2) * x * x));
+}
+
+// The diffuse and specular terms with the models the pipeline selects,
+// before fall-off and shadow, for n.l = n_dot_l (> the grazing cut where
+// used), n.v = n_dot_v and l.v = l_dot_v. With h = (l + v) / |l + v|,
+// |l + v|^2 = 2 + 2 l.v, n.h = (n.l + n.v) / |l + v| and
+// v.h = (1 + l.v) / |l + v|. m is Frame.reflectance.
+//   Burley: D_l D_m (n.l) (1 + (F_D90 - 1)(1 - n.l)^5)(1 + (F_D90 - 1)(1 - n.v)^5),
+//           F_D90 = 0.5 + 2 r (v.h)^2.
+//   GGX:    S_l S_m D G F / (4 n.v), D = a2 / (pi (n.h^2 (a2 - 1) + 1)^2),
+//           G = G1(n.l) G1(n.v), F = f0 + (1 - f0)(1 - v.h)^5;
+//           written G1(n.v) / (4 n.v) = 1 / (2 (n.v + sqrt(a2 + (1 - a2) n.v^2))).
+fn reflectance(
+    light: LightData, n_dot_l: f32, n_dot_v: f32, l_dot_v: f32, s: Eye, m: vec4<f32>
+) -> vec3<f32> {
+    let inv_h = inverseSqrt(max(2.0 + 2.0 * l_dot_v, MIN_COSINE));
+    let nl = max(n_dot_l, 0.0);
+    let nv = max(n_dot_v, MIN_N_DOT_V);
+    let vh = max((1.0 + l_dot_v) * inv_h, 0.0);
+    var diffuse = n_dot_l;
+    if (DIFFUSE_BURLEY) {
+        let f90_less_1 = 2.0 * m.z * vh * vh - 0.5;
+        diffuse = nl * (1.0 + f90_less_1 * grazing5(nl)) * (1.0 + f90_less_1 * grazing5(nv));
+    }
+    var specular = 0.0;
+    if (SPECULAR_GGX) {
+        let a2 = m.x;
+        let nh = max((n_dot_l + n_dot_v) * inv_h, 0.0);
+        let t = nh * nh * (a2 - 1.0) + 1.0;
+        let d = a2 / (PI * t * t);
+        let f = m.y + (1.0 - m.y) * grazing5(vh);
+        let g_over_4nv = smith_ggx(nl, a2) * 0.5 / (nv + sqrt(a2 + (1.0 - a2) * nv * nv));
+        specular = d * f * g_over_4nv;
+    } else {
+        specular = specular_power(2.0 * n_dot_l * n_dot_v - l_dot_v, s);
+    }
+    return light.diffuse.rgb * diffuse + light.specular.rgb * specular;
+}
+
 // Light i's diffuse and specular terms at p, for the unit normal n, the
 // unit vector v towards the eye and n_dot_v = n.v. Branch-free (a software
 // rasterizer runs both sides of a branch) and with one reciprocal square
-// root: r.v = 2 (n.l)(n.v) - l.v with r = 2 (n.l) n - l.
+// root: r.v = 2 (n.l)(n.v) - l.v with r = 2 (n.l) n - l. The branches on
+// the model are on pipeline constants: only one side is compiled.
 fn light_term(
-    light: LightData, i: u32, p: vec3<f32>, n: vec3<f32>, v: vec3<f32>, n_dot_v: f32, s: Eye
+    light: LightData, i: u32, p: vec3<f32>, n: vec3<f32>, v: vec3<f32>, n_dot_v: f32, s: Eye,
+    m: vec4<f32>
 ) -> vec3<f32> {
     // w = 1: a point light at xyz; w = 0: a direction towards the light.
     let to_light = light.position.xyz - p * light.position.w;
@@ -178,8 +241,13 @@ fn light_term(
     let l = to_light * inv_d;
     let falloff = light.diffuse.w * (inv_d * inv_d) + light.specular.w;
     let n_dot_l = dot(n, l);
-    let r_dot_v = 2.0 * n_dot_l * n_dot_v - dot(l, v);
-    let lit = light.diffuse.rgb * n_dot_l + light.specular.rgb * specular_power(r_dot_v, s);
+    var lit: vec3<f32>;
+    if (SPECULAR_GGX || DIFFUSE_BURLEY) {
+        lit = reflectance(light, n_dot_l, n_dot_v, dot(l, v), s, m);
+    } else {
+        let r_dot_v = 2.0 * n_dot_l * n_dot_v - dot(l, v);
+        lit = light.diffuse.rgb * n_dot_l + light.specular.rgb * specular_power(r_dot_v, s);
+    }
     var seen = 1.0;
     if (SHADOWED) {
         seen = visibility(i, p, n);
@@ -191,18 +259,22 @@ fn phong(p: vec3<f32>, normal: vec3<f32>, s: Eye, lights: array<LightData, MAX_L
     let n = normalize(normal);
     let v = normalize(s.centre.xyz - p);
     let n_dot_v = dot(n, v);
+    var m = vec4<f32>(0.0);
+    if (SPECULAR_GGX || DIFFUSE_BURLEY) {
+        m = frame.reflectance;
+    }
     // The ambient of the scene and of every light, times the material's.
     var colour = s.ambient.rgb;
     // Unrolled by hand with constant indices; LIGHT_COUNT removes the
     // lights the frame does not have.
-    if (LIGHT_COUNT > 0u) { colour += light_term(lights[0], 0u, p, n, v, n_dot_v, s); }
-    if (LIGHT_COUNT > 1u) { colour += light_term(lights[1], 1u, p, n, v, n_dot_v, s); }
-    if (LIGHT_COUNT > 2u) { colour += light_term(lights[2], 2u, p, n, v, n_dot_v, s); }
-    if (LIGHT_COUNT > 3u) { colour += light_term(lights[3], 3u, p, n, v, n_dot_v, s); }
-    if (LIGHT_COUNT > 4u) { colour += light_term(lights[4], 4u, p, n, v, n_dot_v, s); }
-    if (LIGHT_COUNT > 5u) { colour += light_term(lights[5], 5u, p, n, v, n_dot_v, s); }
-    if (LIGHT_COUNT > 6u) { colour += light_term(lights[6], 6u, p, n, v, n_dot_v, s); }
-    if (LIGHT_COUNT > 7u) { colour += light_term(lights[7], 7u, p, n, v, n_dot_v, s); }
+    if (LIGHT_COUNT > 0u) { colour += light_term(lights[0], 0u, p, n, v, n_dot_v, s, m); }
+    if (LIGHT_COUNT > 1u) { colour += light_term(lights[1], 1u, p, n, v, n_dot_v, s, m); }
+    if (LIGHT_COUNT > 2u) { colour += light_term(lights[2], 2u, p, n, v, n_dot_v, s, m); }
+    if (LIGHT_COUNT > 3u) { colour += light_term(lights[3], 3u, p, n, v, n_dot_v, s, m); }
+    if (LIGHT_COUNT > 4u) { colour += light_term(lights[4], 4u, p, n, v, n_dot_v, s, m); }
+    if (LIGHT_COUNT > 5u) { colour += light_term(lights[5], 5u, p, n, v, n_dot_v, s, m); }
+    if (LIGHT_COUNT > 6u) { colour += light_term(lights[6], 6u, p, n, v, n_dot_v, s, m); }
+    if (LIGHT_COUNT > 7u) { colour += light_term(lights[7], 7u, p, n, v, n_dot_v, s, m); }
     return colour;
 }
 

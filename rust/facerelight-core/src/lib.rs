@@ -19,4 +19,6 @@ pub use error::{Error, GpuError, InputError, IoError, Result};
 pub use gpu::{AdapterChoice, GpuContext};
 pub use mesh::Mesh;
 pub use render::{DetailFormat, FrameOptions, GBuffer, Image, NativeImage, Renderer, TargetFormat};
-pub use scene::{Light, LightKind, Material, Scene, MAX_LIGHTS};
+pub use scene::{
+    DiffuseModel, Light, LightKind, Material, Scene, SpecularModel, MAX_LIGHTS, SKIN_F0,
+};

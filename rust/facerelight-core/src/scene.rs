@@ -63,13 +63,49 @@ impl Light {
     }
 }
 
-/// Phong material: RGB ambient, diffuse and specular, and the shininess s.
+/// The specular term of the reflectance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum SpecularModel {
+    /// The paper's `S_l S_m (r·v)^s`.
+    #[default]
+    Phong,
+    /// A microfacet lobe: `S_l S_m D G F / (4 n·v)` with the GGX
+    /// distribution D (α = roughness²), separable Smith–GGX shadowing G and
+    /// Schlick's Fresnel F from `f0`.
+    Ggx,
+}
+
+/// The diffuse term of the reflectance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum DiffuseModel {
+    /// `D_l D_m (n·l)`.
+    #[default]
+    Lambert,
+    /// Lambert times Burley's retro-reflection factor
+    /// `(1 + (F_D90 − 1)(1 − n·l)^5)(1 + (F_D90 − 1)(1 − n·v)^5)`,
+    /// `F_D90 = 0.5 + 2 roughness (v·h)²`.
+    Burley,
+}
+
+/// Skin's normal-incidence reflectance: refractive index 1.4 gives
+/// ((1.4 − 1) / (1.4 + 1))² = 0.0278.
+pub const SKIN_F0: f32 = 0.028;
+
+/// The material: RGB ambient, diffuse and specular, the Phong shininess s,
+/// and the reflectance models with their roughness and f0 (the defaults
+/// are the paper's Phong with Lambert diffuse).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Material {
     pub ambient: [f32; 3],
     pub diffuse: [f32; 3],
     pub specular: [f32; 3],
     pub shininess: f32,
+    pub specular_model: SpecularModel,
+    pub diffuse_model: DiffuseModel,
+    /// Microfacet roughness r in (0, 1] (α = r²): GGX and Burley only.
+    pub roughness: f32,
+    /// Fresnel reflectance at normal incidence, in [0, 1]: GGX only.
+    pub f0: f32,
 }
 
 impl Default for Material {
@@ -79,6 +115,10 @@ impl Default for Material {
             diffuse: [0.8; 3],
             specular: [0.0; 3],
             shininess: 1.0,
+            specular_model: SpecularModel::Phong,
+            diffuse_model: DiffuseModel::Lambert,
+            roughness: 0.5,
+            f0: SKIN_F0,
         }
     }
 }
@@ -139,6 +179,18 @@ impl Scene {
         finite_nonneg("material.diffuse", &m.diffuse)?;
         finite_nonneg("material.specular", &m.specular)?;
         finite_nonneg("material.shininess", &[m.shininess])?;
+        if !(m.roughness > 0.0 && m.roughness <= 1.0) {
+            return Err(InputError::new(
+                "material.roughness",
+                format!("expected a value in (0, 1], got {}", m.roughness),
+            ));
+        }
+        if !(0.0..=1.0).contains(&m.f0) {
+            return Err(InputError::new(
+                "material.f0",
+                format!("expected a value in [0, 1], got {}", m.f0),
+            ));
+        }
         Ok(())
     }
 }

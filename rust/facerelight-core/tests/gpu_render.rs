@@ -60,6 +60,7 @@ fn flat_quad_under_a_frontal_light_is_uniform() {
             diffuse: [0.8; 3],
             specular: [0.0; 3],
             shininess: 1.0,
+            ..Material::default()
         },
     };
     r.render(&mesh, None, &camera(32), &scene, &FrameOptions::default())
@@ -88,6 +89,7 @@ fn doubling_passes_double_on_8_bit_targets() {
             diffuse: [0.25; 3],
             specular: [0.0; 3],
             shininess: 1.0,
+            ..Material::default()
         },
     };
     for n in 0..=3u32 {
@@ -141,6 +143,7 @@ fn frontal_scene(power: f32, diffuse: f32) -> Scene {
             diffuse: [diffuse; 3],
             specular: [0.0; 3],
             shininess: 1.0,
+            ..Material::default()
         },
     }
 }
@@ -190,6 +193,7 @@ fn native_readback_holds_the_float_readback_unconverted() {
                 diffuse: [0.7; 3],
                 specular: [0.2; 3],
                 shininess: 8.0,
+                ..Material::default()
             },
         };
         let options = FrameOptions {
@@ -253,6 +257,7 @@ fn eight_bit_detail_renders_the_multipliers_it_stores() {
             diffuse: [0.25; 3],
             specular: [0.0; 3],
             shininess: 1.0,
+            ..Material::default()
         },
     };
     for m in [0.3_f32, 1.0, 2.5] {

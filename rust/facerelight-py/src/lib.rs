@@ -134,7 +134,10 @@ fn mesh_from_arrays(
 
 /// Lights as rows of 15 floats: kind (0 point, 1 directional), xyz, ambient
 /// rgb, diffuse rgb, specular rgb, casts_shadow (0 or 1), attenuation
-/// distance (0: none).
+/// distance (0: none). The material as 14 floats: ambient rgb, diffuse rgb,
+/// specular rgb, shininess, specular model (0 Phong, 1 GGX), diffuse model
+/// (0 Lambert, 1 Burley), roughness, f0; 10 floats (the first ten) mean
+/// Phong and Lambert.
 fn scene_from_arrays(
     lights: &PyReadonlyArray2<'_, f32>,
     ambient: &PyReadonlyArray1<'_, f32>,
@@ -174,12 +177,43 @@ fn scene_from_arrays(
             format!("expected 3 values, got {}", a.len()),
         ));
     }
-    if m.len() != 10 {
+    if m.len() != 10 && m.len() != 14 {
         return Err(input(
             "material",
-            format!("expected 10 values, got {}", m.len()),
+            format!("expected 10 or 14 values, got {}", m.len()),
         ));
     }
+    let defaults = core::Material::default();
+    let (specular_model, diffuse_model, roughness, f0) = if m.len() == 14 {
+        let specular_model = match m[10] {
+            0.0 => core::SpecularModel::Phong,
+            1.0 => core::SpecularModel::Ggx,
+            v => {
+                return Err(input(
+                    "material.specular_model",
+                    format!("expected 0 (Phong) or 1 (GGX), got {v}"),
+                ))
+            }
+        };
+        let diffuse_model = match m[11] {
+            0.0 => core::DiffuseModel::Lambert,
+            1.0 => core::DiffuseModel::Burley,
+            v => {
+                return Err(input(
+                    "material.diffuse_model",
+                    format!("expected 0 (Lambert) or 1 (Burley), got {v}"),
+                ))
+            }
+        };
+        (specular_model, diffuse_model, m[12], m[13])
+    } else {
+        (
+            defaults.specular_model,
+            defaults.diffuse_model,
+            defaults.roughness,
+            defaults.f0,
+        )
+    };
     let scene = core::Scene {
         lights,
         ambient: [a[0], a[1], a[2]],
@@ -188,6 +222,10 @@ fn scene_from_arrays(
             diffuse: [m[3], m[4], m[5]],
             specular: [m[6], m[7], m[8]],
             shininess: m[9],
+            specular_model,
+            diffuse_model,
+            roughness,
+            f0,
         },
     };
     scene.validate().map_err(|e| to_py(e.into()))?;

@@ -27,6 +27,8 @@ pub struct PhongFrame {
     /// Ambient term x exposure, 0^s.
     pub ambient: [f32; 4],
     pub lights: [LightUniform; MAX_LIGHTS],
+    /// The microfacet models' α² (α = roughness²), f0, roughness, 0.
+    pub reflectance: [f32; 4],
 }
 
 #[repr(C)]

@@ -18,7 +18,7 @@ use crate::camera::Camera;
 use crate::error::{Error, InputError};
 use crate::gpu::GpuContext;
 use crate::mesh::{Bounds, Mesh};
-use crate::scene::{Light, LightKind, Material, Scene, MAX_LIGHTS};
+use crate::scene::{DiffuseModel, Light, LightKind, Material, Scene, SpecularModel, MAX_LIGHTS};
 use bytemuck::Zeroable;
 use caster::ShadowCaster;
 use gpu_data::{pad3, GBufferFrame, GBufferVertex, LightUniform, PhongFrame, Vertex};
@@ -1140,11 +1140,17 @@ impl Renderer {
             pass: "lighting".into(),
             runs: true,
             reason: format!(
-                "{}{} Phong, {} light(s){}{}",
+                "{}{} {}, {} light(s){}{}",
                 if deferred { "deferred " } else { "" },
                 match options.lighting {
                     Lighting::PerPixel => "per-pixel",
                     Lighting::PerVertex => "per-vertex",
+                },
+                match (scene.material.specular_model, scene.material.diffuse_model) {
+                    (SpecularModel::Phong, DiffuseModel::Lambert) => "Phong",
+                    (SpecularModel::Ggx, DiffuseModel::Lambert) => "GGX + Lambert",
+                    (SpecularModel::Phong, DiffuseModel::Burley) => "Phong + Burley",
+                    (SpecularModel::Ggx, DiffuseModel::Burley) => "GGX + Burley",
                 },
                 lights.len(),
                 match detail {
@@ -1295,6 +1301,7 @@ impl Renderer {
                 if m.shininess == 0.0 { 1.0 } else { 0.0 },
             ),
             lights,
+            reflectance: [m.roughness.powi(4), m.f0, m.roughness, 0.0],
         }
     }
 
@@ -1341,6 +1348,7 @@ impl Renderer {
                 diffuse: [0.0; 3],
                 specular: [EYE_SPECULAR; 3],
                 shininess: EYE_SHININESS,
+                ..Material::default()
             };
             if let Some(eyes) = &self.eyes {
                 let eye_frame = self.phong_frame(
@@ -1388,6 +1396,8 @@ impl Renderer {
             detail: detail.map(|d| d.format),
             additive: false,
             cull_back: mesh.consistent_winding && options.cull_back_faces,
+            specular: scene.material.specular_model,
+            diffuse: scene.material.diffuse_model,
         };
         let device = &self.ctx.device;
         let face_pipeline = self.phong.pipeline(device, key);
@@ -1397,6 +1407,9 @@ impl Renderer {
                 detail: None,
                 stage: Stage::Forward,
                 cull_back: false,
+                // The cornea's highlight stays Phong's.
+                specular: SpecularModel::Phong,
+                diffuse: DiffuseModel::Lambert,
                 ..key
             };
             self.phong.pipeline(device, eye_key)
@@ -1411,6 +1424,8 @@ impl Renderer {
                     shadowed: false,
                     pcf_radius: 0,
                     detail: None,
+                    specular: SpecularModel::Phong,
+                    diffuse: DiffuseModel::Lambert,
                     ..key
                 },
             )

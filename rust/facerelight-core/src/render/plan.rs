@@ -9,7 +9,7 @@
 use glam::{Mat4, Vec3};
 
 use crate::camera::Camera;
-use crate::scene::{Light, LightKind, Material, Scene};
+use crate::scene::{DiffuseModel, Light, LightKind, Material, Scene, SpecularModel};
 
 /// Why a pass runs or is skipped, for `plan()` and `--explain`.
 #[derive(Debug, Clone, PartialEq)]
@@ -73,11 +73,38 @@ fn max3(v: &[f32; 3]) -> f32 {
     v[0].max(v[1]).max(v[2])
 }
 
-/// The brightest Phong value a light can give the material (n·l ≤ 1, (r·v)^s ≤ 1).
+/// The largest factor the diffuse model puts on `D_l D_m`: Lambert's
+/// n·l ≤ 1; Burley's n·l (1 + (F_D90 − 1)(1 − n·l)^5)(1 + (F_D90 − 1)(1 − n·v)^5)
+/// ≤ max(1, F_D90)² with F_D90 = 0.5 + 2 r (v·h)² ≤ 0.5 + 2 r (each factor
+/// lies between F_D90 and 1).
+pub fn diffuse_peak(m: &Material) -> f32 {
+    match m.diffuse_model {
+        DiffuseModel::Lambert => 1.0,
+        DiffuseModel::Burley => (0.5 + 2.0 * m.roughness).max(1.0).powi(2),
+    }
+}
+
+/// The largest factor the specular model puts on `S_l S_m`: Phong's
+/// (r·v)^s ≤ 1; GGX's D G F / (4 n·v) ≤ 1 / (2π α³), since D ≤ 1 / (π α²)
+/// (at n·h = 1), F ≤ 1, G1(n·l) ≤ 1 and G1(n·v) / (4 n·v) =
+/// 1 / (2 (n·v + sqrt(α² + (1 − α²)(n·v)²))) ≤ 1 / (2α). The bound is
+/// reached within a factor of about 2 at grazing view and light.
+pub fn specular_peak(m: &Material) -> f32 {
+    match m.specular_model {
+        SpecularModel::Phong => 1.0,
+        SpecularModel::Ggx => {
+            let alpha = m.roughness * m.roughness;
+            1.0 / (2.0 * std::f32::consts::PI * alpha * alpha * alpha)
+        }
+    }
+}
+
+/// The brightest value a light can give the material (n·l ≤ 1, (r·v)^s ≤ 1,
+/// and the models' peaks: [`diffuse_peak`], [`specular_peak`]).
 pub fn light_bound(light: &Light, m: &Material) -> f32 {
     max3(&light.ambient) * max3(&m.ambient)
-        + max3(&light.diffuse) * max3(&m.diffuse)
-        + max3(&light.specular) * max3(&m.specular)
+        + max3(&light.diffuse) * max3(&m.diffuse) * diffuse_peak(m)
+        + max3(&light.specular) * max3(&m.specular) * specular_peak(m)
 }
 
 /// The brightest the whole scene can make a pixel before the detail texture.

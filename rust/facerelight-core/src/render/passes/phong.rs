@@ -7,6 +7,7 @@ use std::mem::size_of;
 use super::{depth_state, shader, texture_entry, uniform_buffer, uniform_entry};
 use crate::render::gpu_data::{PhongFrame, Vertex};
 use crate::render::DetailFormat;
+use crate::scene::{DiffuseModel, SpecularModel};
 
 /// Which entry points of `phong.wgsl` a pipeline runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -43,6 +44,9 @@ pub struct PipelineKey {
     /// Cull back faces: only for meshes whose winding agrees with their
     /// normals, so nothing visible is lost (and hidden surfaces are not shaded).
     pub cull_back: bool,
+    /// The reflectance models (SPECULAR_GGX, DIFFUSE_BURLEY).
+    pub specular: SpecularModel,
+    pub diffuse: DiffuseModel,
 }
 
 pub struct PhongPass {
@@ -169,6 +173,22 @@ impl PhongPass {
             (
                 "DETAIL_SQUARED",
                 if key.detail == Some(DetailFormat::Rgba8) {
+                    1.0
+                } else {
+                    0.0
+                },
+            ),
+            (
+                "SPECULAR_GGX",
+                if key.specular == SpecularModel::Ggx {
+                    1.0
+                } else {
+                    0.0
+                },
+            ),
+            (
+                "DIFFUSE_BURLEY",
+                if key.diffuse == DiffuseModel::Burley {
                     1.0
                 } else {
                     0.0
