@@ -21,7 +21,13 @@
 //! before frame n is waited for or read back (`FrameOptions::read_back`
 //! queues frames), as `Renderer.stream` reads frames in Python.
 //!
-//! `cargo bench --bench frame_rate -- scanner` runs one mesh's rows.
+//! The rows "8L+OE, lobe Phong" and "8L+OE, lobe GGX" time the second
+//! scene (waited for, no readback) with the paper's Phong specular and with
+//! the GGX microfacet lobe (roughness 0.5, skin's f0) in the same run, for
+//! the cost of the lobe; the doubling passes are the scene's two in both.
+//!
+//! `cargo bench --bench frame_rate -- scanner` runs one mesh's rows;
+//! `-- 'scanner.*lobe'` the two lobe rows.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -31,7 +37,7 @@ use facerelight_core::render::DetailTexture;
 use facerelight_core::simplify::{simplify, SimplifyOptions};
 use facerelight_core::{
     AdapterChoice, Camera, DetailFormat, FrameOptions, GpuContext, Light, Material, Mesh, Renderer,
-    Scene, TargetFormat,
+    Scene, SpecularModel, TargetFormat,
 };
 
 const SIZE: u32 = 512;
@@ -401,6 +407,30 @@ fn bench(c: &mut Criterion) {
                 renderer.finish().expect("finish");
             })
         });
+        let case = &SCENES[1];
+        for (label, specular_model) in
+            [("Phong", SpecularModel::Phong), ("GGX", SpecularModel::Ggx)]
+        {
+            let material = Material {
+                specular_model,
+                ..material
+            };
+            let options = FrameOptions {
+                doubling_passes: Some(case.doubling),
+                ..Default::default()
+            };
+            let mut frame = 0u64;
+            group.bench_function(format!("{}, lobe {label}", case.name), |b| {
+                b.iter(|| {
+                    frame += 1;
+                    let scene = case.scene(mesh, frame, material);
+                    renderer
+                        .render(&gpu_mesh, Some(&detail), camera, &scene, &options)
+                        .expect("render");
+                    renderer.finish().expect("finish");
+                })
+            });
+        }
         group.finish();
     }
 }

@@ -171,7 +171,9 @@ class Material:
         object.__setattr__(self, "roughness", float(self.roughness))
         object.__setattr__(self, "f0", float(self.f0))
         if not 0.0 < self.roughness <= 1.0:
-            raise InputError(f"material.roughness: expected a value in (0, 1], got {self.roughness}")
+            raise InputError(
+                f"material.roughness: expected a value in (0, 1], got {self.roughness}"
+            )
         if not 0.0 <= self.f0 <= 1.0:
             raise InputError(f"material.f0: expected a value in [0, 1], got {self.f0}")
         for name in ("ambient", "diffuse", "specular"):
