@@ -33,6 +33,8 @@ SPHERE_CAMERA = fr.Camera.look_at(
 SPHERE_LIGHTS = [
     fr.Light(position=(200.0, 150.0, 250.0), color=(0.9, 0.8, 0.7), power=1.0),
     fr.Light(direction=(-1.0, 0.3, 0.5), color=(0.2, 0.3, 0.5), power=0.8),
+    # A rim light from behind: v.h down to about 0.35, where Fresnel rises.
+    fr.Light(direction=(-0.6, 0.2, -0.8), color=(0.5, 0.5, 0.5)),
 ]
 AMBIENT = (0.05, 0.04, 0.03)
 
@@ -88,8 +90,10 @@ def test_eight_bit_target_with_doubling_matches_the_reference(sphere_rays, model
     """The 8-bit target with the planner's doubling passes: min(1, the
     reference) to half a step of 2^n / 255 (and interpolation); the float
     image's brightest pixel is within 2^n, so nothing clipped before the
-    passes."""
-    material = _material(*models)
+    passes. (A rougher, dimmer lobe than above: the doubling count covers
+    the lobe's peak at grazing angles, 1 / (2 pi alpha^3) S_l S_m, and each
+    pass costs the 8-bit target a bit.)"""
+    material = _material(models[0], models[1], max(models[2], 0.6), specular=(0.6,) * 3)
     byte = fr.Renderer(size=SPHERE_CAMERA.size, target="rgba8")
     img = byte.render(SPHERE, SPHERE_CAMERA, SPHERE_LIGHTS, material, ambient=AMBIENT)
     n = byte.last_plan["doubling_passes"]
@@ -331,3 +335,31 @@ def test_material_refuses_non_string_models_and_non_numbers():
     for kw in (dict(specular_model=1), dict(roughness="0.5"), dict(f0=True)):
         with pytest.raises(TypeError, match="material"):
             fr.Material(**kw)
+
+
+def test_eye_highlights_stay_phong_under_a_ggx_face():
+    """The eye pass (section 5) keeps its own Phong material whatever the
+    face's models: the cornea's highlight (frame with eyes less frame
+    without) over a GGX + Burley face is the one over a Phong face."""
+    card = fr.Mesh(
+        np.array([[-20, -20, -10], [20, -20, -10], [20, 20, -10], [-20, 20, -10]], np.float32),
+        np.array([[0, 1, 2], [0, 2, 3]], np.uint32),
+    )
+    cam = fr.Camera.look_at(eye=(0, 0, 40), target=(0, 0, 0), fov_y_deg=8, size=(96, 96))
+    r = fr.Renderer(size=cam.size, target="rgba16f")
+    r.set_eyes(np.zeros((1, 3)), (0.0, 0.0, 1.0), radius=7.8)
+    lights = [fr.Light(position=(30.0, 20.0, 100.0))]
+    terms = []
+    for models in [("phong", "lambert"), ("ggx", "burley")]:
+        m = fr.Material(
+            ambient=(0, 0, 0),
+            diffuse=(0.5, 0.5, 0.5),
+            specular=(0.2, 0.2, 0.2),
+            specular_model=models[0],
+            diffuse_model=models[1],
+        )
+        with_eyes = r.render(card, cam, lights, m, eyes=True)
+        assert r.last_plan["eyes"]
+        terms.append(with_eyes - r.render(card, cam, lights, m, eyes=False))
+    assert terms[0].max() > 0.5
+    np.testing.assert_allclose(terms[1], terms[0], atol=2e-3)
