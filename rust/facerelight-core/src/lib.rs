@@ -22,4 +22,6 @@ pub use render::{
     DetailFormat, Face, FrameOptions, GBuffer, GBufferRenderer, GpuEyes, Image, NativeImage,
     Renderer, TargetFormat,
 };
-pub use scene::{Light, LightKind, Material, Scene, MAX_LIGHTS};
+pub use scene::{
+    DiffuseModel, Light, LightKind, Material, Scene, SpecularModel, MAX_LIGHTS, SKIN_F0,
+};

@@ -6,7 +6,7 @@ use glam::Vec3;
 
 use crate::error::{Error, InputError};
 use crate::mesh::Bounds;
-use crate::scene::Material;
+use crate::scene::{DiffuseModel, Material, SpecularModel, SKIN_F0};
 
 use super::gpu_data::Vertex;
 use super::resources::{upload_vertices, GpuMesh};
@@ -25,6 +25,10 @@ pub const EYE_MATERIAL: Material = Material {
     diffuse: [0.0; 3],
     specular: [EYE_SPECULAR; 3],
     shininess: EYE_SHININESS,
+    specular_model: SpecularModel::Phong,
+    diffuse_model: DiffuseModel::Lambert,
+    roughness: 0.5,
+    f0: SKIN_F0,
 };
 
 /// A face's eye hemispheres on the GPU (see `Renderer::upload_eyes`).

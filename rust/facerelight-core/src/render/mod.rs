@@ -327,6 +327,8 @@ impl Renderer {
             detail: face.detail.map(|d| d.format),
             additive: false,
             cull_back_faces: mesh.culls_back_faces(options.cull_back_faces),
+            specular: scene.material.specular_model,
+            diffuse: scene.material.diffuse_model,
         };
         let eye_key = eyes.map(|_| EyeHighlightPass::key(key));
         let pipelines = self

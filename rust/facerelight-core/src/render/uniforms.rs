@@ -93,6 +93,8 @@ impl FrameUniforms<'_> {
                 if m.shininess == 0.0 { 1.0 } else { 0.0 },
             ),
             lights,
+            // GGX: α², f0; Burley: √α (see phong.wgsl's reflectance()).
+            reflectance: [m.roughness * m.roughness, m.f0, m.roughness.sqrt(), 0.0],
         }
     }
 

@@ -5,6 +5,7 @@
 use super::phong::{PipelineKey, Stage};
 use super::{draw_mesh, uniform_buffer};
 use crate::render::eyes::GpuEyes;
+use crate::scene::{DiffuseModel, SpecularModel};
 use crate::render::gpu_data::PhongFrame;
 
 /// The highlights' uniforms (their own material) and bind group. The
@@ -35,6 +36,9 @@ impl EyeHighlightPass {
             detail: None,
             stage: Stage::Forward,
             cull_back_faces: false,
+            // The cornea's highlight stays Phong's.
+            specular: SpecularModel::Phong,
+            diffuse: DiffuseModel::Lambert,
             ..face
         }
     }

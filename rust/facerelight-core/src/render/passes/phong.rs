@@ -11,6 +11,7 @@ use super::{
 use crate::render::gpu_data::{PhongFrame, Vertex};
 use crate::render::resources::GpuMesh;
 use crate::render::DetailFormat;
+use crate::scene::{DiffuseModel, SpecularModel};
 
 /// Which entry points of `phong.wgsl` a pipeline runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -47,6 +48,9 @@ pub struct PipelineKey {
     /// Cull back faces: only for meshes whose winding agrees with their
     /// normals, so nothing visible is lost (and hidden surfaces are not shaded).
     pub cull_back_faces: bool,
+    /// The reflectance models (SPECULAR_GGX, DIFFUSE_BURLEY).
+    pub specular: SpecularModel,
+    pub diffuse: DiffuseModel,
 }
 
 pub struct PhongPass {
@@ -169,6 +173,22 @@ impl PhongPass {
             (
                 "DETAIL_SQUARED",
                 if key.detail == Some(DetailFormat::Rgba8) {
+                    1.0
+                } else {
+                    0.0
+                },
+            ),
+            (
+                "SPECULAR_GGX",
+                if key.specular == SpecularModel::Ggx {
+                    1.0
+                } else {
+                    0.0
+                },
+            ),
+            (
+                "DIFFUSE_BURLEY",
+                if key.diffuse == DiffuseModel::Burley {
                     1.0
                 } else {
                     0.0
@@ -310,6 +330,8 @@ impl PhongPass {
                     shadowed: false,
                     pcf_radius: 0,
                     detail: None,
+                    specular: SpecularModel::Phong,
+                    diffuse: DiffuseModel::Lambert,
                     ..key
                 },
             )

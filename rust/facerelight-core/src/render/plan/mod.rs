@@ -20,7 +20,7 @@ use glam::Mat4;
 use crate::camera::Camera;
 use crate::error::Error;
 use crate::mesh::Bounds;
-use crate::scene::{Light, LightKind, Scene, MAX_LIGHTS};
+use crate::scene::{DiffuseModel, Light, LightKind, Scene, SpecularModel, MAX_LIGHTS};
 
 use super::eyes::EYE_SPECULAR;
 use super::options::{
@@ -333,11 +333,17 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
     };
     plan.push("surface".into(), deferred, surface);
     let lighting = format!(
-        "{}{} Phong, {lights} light(s){}{}",
+        "{}{} {}, {lights} light(s){}{}",
         if deferred { "deferred " } else { "" },
         match options.lighting {
             Lighting::PerPixel => "per-pixel",
             Lighting::PerVertex => "per-vertex",
+        },
+        match (scene.material.specular_model, scene.material.diffuse_model) {
+            (SpecularModel::Phong, DiffuseModel::Lambert) => "Phong",
+            (SpecularModel::Ggx, DiffuseModel::Lambert) => "GGX + Lambert",
+            (SpecularModel::Phong, DiffuseModel::Burley) => "Phong + Burley",
+            (SpecularModel::Ggx, DiffuseModel::Burley) => "GGX + Burley",
         },
         match inputs.detail {
             Some(d) if d.format == DetailFormat::Rgba8 =>
