@@ -299,7 +299,7 @@ def test_doubling_covers_the_grazing_ggx_peak():
         diffuse=(0.2,) * 3,
         specular=(1.5,) * 3,
         specular_model="ggx",
-        roughness=0.5,
+        roughness=0.25,
     )
     cam, lights = _mirror_setup(80.0)
     half = fr.Renderer(size=cam.size, target="rgba16f")

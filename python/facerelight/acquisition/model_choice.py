@@ -56,7 +56,7 @@ from .shading import SKIN_F0, ShadingModel, light_factors
 __all__ = [
     "MIN_Z",
     "ROUGHNESS_RANGE",
-    "MICROFACET_AMBIENT_BOUNDS",
+    "AMBIENT_BOUNDS",
     "ModelChoice",
     "RoughnessFit",
     "fit_roughness",
@@ -70,12 +70,12 @@ MIN_Z = 3.0
 # The roughness alpha is searched in this range (log scale); an optimum at
 # either end means the photo does not constrain the lobe.
 ROUGHNESS_RANGE = (0.02, 0.9)
-# The microfacet model needs no ambient to make up for its lobe: the probe's
-# ambient is kept within this factor of its measurement (the probe's own
-# uncertainty: the mirror ball's reflectance, the ring it is read from).
-MICROFACET_AMBIENT_BOUNDS = (0.8, 1.25)
-# The Phong model's k range (facerelight.fit.FitBounds' default).
-PHONG_AMBIENT_BOUNDS = (0.0, 4.0)
+# The ambient is the probe's measurement (section 4.1), kept within this
+# factor of it whatever the model: the probe's own uncertainty (the mirror
+# ball's reflectance, the ring it is read from, the exposure) is of this
+# order, and a larger factor would let the ambient absorb what the model
+# gets wrong under the flash, lifting every shadow of every relit image.
+AMBIENT_BOUNDS = (0.8, 1.25)
 # Pixels per half for the rule and for the roughness search.
 _RULE_PIXELS = 6144
 _SEARCH_PIXELS = 8192
@@ -231,7 +231,7 @@ def fit_roughness(
     samples: FitSamples,
     diffuse_model: str = "burley",
     f0: float = SKIN_F0,
-    k_bounds: tuple[float, float] = MICROFACET_AMBIENT_BOUNDS,
+    k_bounds: tuple[float, float] = AMBIENT_BOUNDS,
     clip_level: float | None = None,
 ) -> RoughnessFit:
     """The GGX roughness alpha minimising the flash photo's Luv loss: golden
@@ -294,6 +294,7 @@ def choose_model(
     shininess: float,
     diffuse_model: str = "burley",
     f0: float = SKIN_F0,
+    k_bounds: tuple[float, float] = AMBIENT_BOUNDS,
 ) -> ModelChoice:
     """The rule of the module notes. ``pixel_index`` gives each sample's flat
     index in the photo (row * image_width + column), for the blocks."""
@@ -306,7 +307,7 @@ def choose_model(
     # The lobe's shape parameter sees every pixel, as Phong's exponent does
     # (relation (3) on the reflectance map of all of them); the linear
     # parameters are fitted on the training blocks only.
-    rough = fit_roughness(samples, diffuse_model, f0)
+    rough = fit_roughness(samples, diffuse_model, f0, k_bounds)
     alpha, inside = rough.alpha, rough.inside
     new_model = ShadingModel("ggx", diffuse_model, shininess=shininess, roughness=alpha, f0=f0)
 
@@ -321,7 +322,7 @@ def choose_model(
 
     photo_luv = linear_to_luv(block_means(test_full.photo))
 
-    def held_out(factors: Any, k_bounds: tuple[float, float]) -> NDArray[np.float64]:
+    def held_out(factors: Any) -> NDArray[np.float64]:
         fd, fs = factors(train)
         fitted = _gauss_newton(train, fd, fs, k_bounds)
         fd, fs = factors(test_full)
@@ -331,8 +332,8 @@ def choose_model(
         d = linear_to_luv(block_means(rgb)) - photo_luv
         return np.einsum("ij,ij->i", d, d)
 
-    e_phong = held_out(lambda s: _phong_factors(s, shininess), PHONG_AMBIENT_BOUNDS)
-    e_new = held_out(microfacet_terms(new_model), MICROFACET_AMBIENT_BOUNDS)
+    e_phong = held_out(lambda s: _phong_factors(s, shininess))
+    e_new = held_out(microfacet_terms(new_model))
     diff = e_phong - e_new
     mean = float(diff.mean())
     se = float(diff.std(ddof=1) / math.sqrt(n_blocks)) if n_blocks > 1 else math.inf

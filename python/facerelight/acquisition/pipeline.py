@@ -37,12 +37,11 @@ from ..errors import InputError
 from ..io.asset import RelightableFace
 from ..io.images import read_linear, read_mask
 from ..io.landmarks import Landmarks
-from ..lights import Material
 from ..mesh import Mesh
 from ..rendering.renderer import Renderer, check_frame_size
 from .eyes import detect_eyes
-from .fit import FitResult, FitSamples, fit_skin, phong_flash
-from .model_choice import RoughnessFit, choose_model, fit_roughness
+from .fit import FitBounds, FitResult, FitSamples, fit_skin, phong_flash
+from .model_choice import AMBIENT_BOUNDS, RoughnessFit, choose_model, fit_roughness
 from .probe import ProbeWarning, analyse_probe, probe_figure
 from .shading import DIFFUSE_MODELS, ShadingModel, shade
 from .shininess import estimate_shininess
@@ -93,12 +92,15 @@ class AcquireOptions:
     # face (the light of a real flash does); False: constant intensity, as
     # GL's default attenuation.
     inverse_square: bool = True
-    # The skin model (SPECULAR_MODELS) and, for the microfacet one, its
-    # diffuse term (facerelight.shading.DIFFUSE_MODELS). "phong" by default:
-    # the renderer's shaders draw Phong only until they implement the
-    # microfacet model of docs/specular_model.md; then "auto" is the default.
-    specular_model: str = "phong"
+    # The skin model (SPECULAR_MODELS): "phong" (the paper's), "ggx" (the
+    # microfacet model of docs/specular_model.md) or "auto", which keeps
+    # Phong only where the flash photo supports it better (model_choice);
+    # and, for the microfacet model, its diffuse term (shading.DIFFUSE_MODELS).
+    specular_model: str = "auto"
     diffuse_model: str = "burley"
+    # The ambient is the probe's times k, k fitted within these bounds
+    # (model_choice.AMBIENT_BOUNDS: the probe's own uncertainty).
+    ambient_bounds: tuple[float, float] = AMBIENT_BOUNDS
 
     def __post_init__(self) -> None:
         if self.specular_model not in SPECULAR_MODELS:
@@ -113,6 +115,11 @@ class AcquireOptions:
             raise InputError(
                 f"detail_reference: expected one of {DETAIL_REFERENCES}, "
                 f"got {self.detail_reference!r}"
+            )
+        lo, hi = self.ambient_bounds
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
+            raise InputError(
+                f"ambient_bounds: expected 0 <= low <= high, finite, got {self.ambient_bounds}"
             )
         if not (0.1 <= self.map_res_deg <= 10):
             raise InputError(f"map_res_deg: expected a value in [0.1, 10], got {self.map_res_deg}")
@@ -403,6 +410,7 @@ def acquire(
             max_iter=opts.fit_max_iter,
             tol=opts.fit_tol,
             max_pixels=opts.fit_pixels,
+            bounds=FitBounds(ambient_scale=opts.ambient_bounds),
         )
     else:
         # The roughness search's fit at the chosen roughness: the same Luv loss
@@ -418,7 +426,10 @@ def acquire(
             pixels=rough.pixels,
         )
     ambient = fit.ambient_scale * ambient_probe
-    material = Material.skin(tuple(fit.skin_rgb), fit.specular_intensity, est.shininess)
+    rgb = (float(fit.skin_rgb[0]), float(fit.skin_rgb[1]), float(fit.skin_rgb[2]))
+    # The skin model of section 4.2 (ambient = diffuse = skin colour) with the
+    # chosen model's terms, so that the renderer draws what was fitted.
+    material = model.material(rgb, rgb, fit.specular_intensity)
     lobe = "" if model.specular == "phong" else f", ggx alpha {model.roughness:.3f}"
     done(
         "fit",
@@ -506,6 +517,7 @@ def acquire(
                     "skin_rgb": fit.skin_rgb.tolist(),
                     "specular_intensity": fit.specular_intensity,
                     "ambient_scale": fit.ambient_scale,
+                    "ambient_bounds": list(opts.ambient_bounds),
                     "loss_luv": fit.loss,
                     "iterations": fit.iterations,
                     "converged": fit.converged,
@@ -558,12 +570,19 @@ def _choose_model(
     if opts.specular_model == "phong":
         return ShadingModel(shininess=shininess), None, None
     if opts.specular_model == "ggx":
-        rough = fit_roughness(fs, opts.diffuse_model)
+        rough = fit_roughness(fs, opts.diffuse_model, k_bounds=opts.ambient_bounds)
         model = ShadingModel("ggx", opts.diffuse_model, shininess=shininess, roughness=rough.alpha)
         evidence = {"roughness": rough.alpha, "roughness_inside": rough.inside, "chosen": "ggx"}
         return model, evidence, rough
     pixel_index = np.flatnonzero(samples.reshape(-1))
-    choice = choose_model(fs, pixel_index, samples.shape[1], shininess, opts.diffuse_model)
+    choice = choose_model(
+        fs,
+        pixel_index,
+        samples.shape[1],
+        shininess,
+        opts.diffuse_model,
+        k_bounds=opts.ambient_bounds,
+    )
     return choice.model, choice.evidence, choice.roughness_fit
 
 

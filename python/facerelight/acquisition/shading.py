@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
+from ..lights import Material
 
 __all__ = [
     "SPECULAR_MODELS",
@@ -91,6 +92,29 @@ class ShadingModel:
             value = float(getattr(self, name))
             if not math.isfinite(value) or not lo <= value <= hi:
                 raise InputError(f"{name}: expected a value in [{lo}, {hi}], got {value!r}")
+
+    def material(
+        self,
+        ambient: tuple[float, float, float],
+        diffuse: tuple[float, float, float],
+        specular_intensity: float,
+    ) -> Material:
+        """The renderer's material for this model: the given colours, a grey
+        specular of ``specular_intensity``, and the model's terms (the
+        shaders evaluate the same equations as :func:`light_factors`)."""
+        s = float(specular_intensity)
+        if self.specular == "phong":
+            return Material(ambient, diffuse, (s, s, s), shininess=self.shininess)
+        return Material(
+            ambient,
+            diffuse,
+            (s, s, s),
+            shininess=self.shininess,
+            specular_model=self.specular,
+            diffuse_model=self.diffuse,
+            roughness=self.roughness,
+            f0=self.f0,
+        )
 
 
 def _unit(a: NDArray[np.float64]) -> NDArray[np.float64]:

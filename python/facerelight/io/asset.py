@@ -187,12 +187,6 @@ class RelightableFace:
         m = s.material
         ambient_m = m.diffuse_rgb if m.ambient_rgb is None else m.ambient_rgb
         try:
-            material = Material(
-                ambient=(ambient_m[0], ambient_m[1], ambient_m[2]),
-                diffuse=(m.diffuse_rgb[0], m.diffuse_rgb[1], m.diffuse_rgb[2]),
-                specular=(m.specular_intensity,) * 3,
-                shininess=m.shininess,
-            )
             camera = Camera._from_schema(s.camera, "camera")
             sh = s.shading
             shading = (
@@ -205,6 +199,11 @@ class RelightableFace:
                     roughness=sh.roughness,
                     f0=sh.f0,
                 )
+            )
+            material = shading.material(
+                ambient=(ambient_m[0], ambient_m[1], ambient_m[2]),
+                diffuse=(m.diffuse_rgb[0], m.diffuse_rgb[1], m.diffuse_rgb[2]),
+                specular_intensity=m.specular_intensity,
             )
         except InputError as e:
             raise AssetError(f"asset: {pfile}: {e}") from e
