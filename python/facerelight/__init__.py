@@ -28,7 +28,8 @@ from .errors import (  # noqa: E402
 )
 from .lights import MAX_LIGHTS, Light, Material, load_lights  # noqa: E402
 from .mesh import Mesh  # noqa: E402
-from .rendering.renderer import GBuffer, Renderer  # noqa: E402
+from .rendering.options import FrameOptions  # noqa: E402
+from .rendering.renderer import Eyes, GBuffer, Renderer  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -82,7 +83,9 @@ __all__ = [
     "AssetError",
     "Camera",
     "DeviceError",
+    "Eyes",
     "FaceRelightError",
+    "FrameOptions",
     "GBuffer",
     "InputError",
     "Light",

@@ -1,29 +1,127 @@
 # Type stubs of the Rust extension module facerelight._core (rust/facerelight-py).
+# Checked against the module by `python -m mypy.stubtest facerelight._core`
+# (scripts/test.sh).
 from os import PathLike
-from typing import Any
+from typing import Any, Protocol, final
 
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = [
+    "CORNEA_RADIUS_MM",
+    "DEFAULT_CASTER_ERROR_TEXELS",
+    "DEFAULT_SHADOW_MAP_SIZE",
+    "DetailTexture",
+    "EYE_SHININESS",
+    "Eyes",
+    "GBuffer",
+    "Gpu",
+    "GpuMesh",
+    "MAX_DOUBLING_PASSES",
+    "MAX_LIGHTS",
+    "MAX_PCF_RADIUS",
+    "MAX_QUEUED_READBACKS",
+    "NO_TRIANGLE",
+    "Renderer",
+    "load_obj",
+    "read_exr",
+    "reflectance_map",
+    "sample_reflectance_map",
+    "simplify",
+    "vertex_normals",
+    "write_exr",
+    "write_png",
+]
+
 MAX_LIGHTS: int
 MAX_DOUBLING_PASSES: int
+MAX_PCF_RADIUS: int
+MAX_QUEUED_READBACKS: int
+DEFAULT_SHADOW_MAP_SIZE: int
+DEFAULT_CASTER_ERROR_TEXELS: float
+CORNEA_RADIUS_MM: float
+EYE_SHININESS: float
+NO_TRIANGLE: int
 
+# What the binding reads by attribute (facerelight.Light, Material, Camera,
+# FrameOptions are such objects).
+class _Light(Protocol):
+    @property
+    def position(self) -> tuple[float, float, float] | None: ...
+    @property
+    def direction(self) -> tuple[float, float, float] | None: ...
+    @property
+    def color(self) -> tuple[float, float, float]: ...
+    @property
+    def power(self) -> float: ...
+    @property
+    def ambient(self) -> tuple[float, float, float]: ...
+    @property
+    def casts_shadow(self) -> bool: ...
+    @property
+    def attenuation_distance(self) -> float: ...
+
+class _Material(Protocol):
+    @property
+    def ambient(self) -> tuple[float, float, float]: ...
+    @property
+    def diffuse(self) -> tuple[float, float, float]: ...
+    @property
+    def specular(self) -> tuple[float, float, float]: ...
+    @property
+    def shininess(self) -> float: ...
+
+class _Camera(Protocol):
+    @property
+    def K(self) -> NDArray[np.float64]: ...
+    @property
+    def R(self) -> NDArray[np.float64]: ...
+    @property
+    def t(self) -> NDArray[np.float64]: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+
+class _FrameOptions(Protocol):
+    @property
+    def doubling_passes(self) -> int | None: ...
+    @property
+    def lighting(self) -> str: ...
+    @property
+    def shading(self) -> str: ...
+    @property
+    def shadows(self) -> bool: ...
+    @property
+    def pcf_radius(self) -> int: ...
+    @property
+    def eyes(self) -> bool: ...
+    @property
+    def force_all_passes(self) -> bool: ...
+    @property
+    def cull_back_faces(self) -> bool: ...
+    @property
+    def readback(self) -> str: ...
+
+@final
 class Gpu:
-    def __init__(self, adapter: str | None = None) -> None: ...
+    def __new__(cls, adapter: str | None = None) -> Gpu: ...
     def summary(self) -> dict[str, str]: ...
     def check_size(self, arg: str, width: int, height: int, kind: str) -> None: ...
     def limits(self) -> dict[str, int]: ...
 
+@final
 class GpuMesh:
     @property
     def triangle_count(self) -> int: ...
     @property
     def caster_triangles(self) -> int: ...
     @property
-    def caster_error(self) -> float: ...
+    def caster_error_mesh_units(self) -> float: ...
     @property
     def caster_indices(self) -> NDArray[np.uint32]: ...
 
+@final
 class DetailTexture:
     @property
     def size(self) -> tuple[int, int]: ...
@@ -32,25 +130,50 @@ class DetailTexture:
     @property
     def scale(self) -> float: ...
 
+@final
+class Eyes:
+    @property
+    def count(self) -> int: ...
+    @property
+    def radius(self) -> float: ...
+
+@final
+class GBuffer:
+    @property
+    def normal(self) -> NDArray[np.float32]: ...
+    @property
+    def position(self) -> NDArray[np.float32]: ...
+    @property
+    def depth(self) -> NDArray[np.float32]: ...
+    @property
+    def coverage(self) -> NDArray[np.bool_]: ...
+    @property
+    def triangle(self) -> NDArray[np.uint32]: ...
+
+@final
 class Renderer:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         gpu: Gpu,
         width: int,
         height: int,
         target: str,
-        shadow_map_size: int = 1024,
-        shadow_caster_error: float = 1.0,
+        shadow_map_size: int = ...,  # DEFAULT_SHADOW_MAP_SIZE
+        shadow_caster_error_texels: float = ...,  # DEFAULT_CASTER_ERROR_TEXELS
         detail_format: str = "rgba16f",
-    ) -> None: ...
+    ) -> Renderer: ...
     @property
     def size(self) -> tuple[int, int]: ...
     @property
     def target(self) -> str: ...
     @property
+    def detail_format(self) -> str: ...
+    @property
     def shadow_map_size(self) -> int: ...
     @property
-    def shadow_caster_error(self) -> float: ...
+    def shadow_caster_error_texels(self) -> float: ...
+    @property
+    def queued_readbacks(self) -> int: ...
     def upload_mesh(
         self,
         positions: NDArray[np.float32],
@@ -59,63 +182,40 @@ class Renderer:
         indices: NDArray[np.uint32],
     ) -> GpuMesh: ...
     def upload_detail(self, texture: NDArray[np.float32]) -> DetailTexture: ...
-    def set_eyes(
+    def upload_eyes(
         self, centres: NDArray[np.float32], forward: list[float], radius: float
-    ) -> None: ...
+    ) -> Eyes: ...
     def render(
         self,
         mesh: GpuMesh,
         detail: DetailTexture | None,
-        k: NDArray[np.float64],
-        r: NDArray[np.float64],
-        t: NDArray[np.float64],
-        lights: NDArray[np.float32],
-        ambient: NDArray[np.float32],
-        material: NDArray[np.float32],
-        doubling_passes: int | None = None,
-        lighting: str = "pixel",
-        shadows: bool = False,
-        pcf_radius: int = 0,
-        eyes: bool = False,
-        force_all_passes: bool = False,
-        readback: bool = True,
-        cull: bool = False,
-        shading: str = "auto",
-        native: bool = False,
-        queue: bool = False,
+        camera: _Camera,
+        lights: list[_Light],
+        ambient: list[float],
+        material: _Material,
+        options: _FrameOptions,
+        eyes: Eyes | None = None,
     ) -> tuple[NDArray[Any] | None, dict[str, Any]]: ...
-    def read_back(self, native: bool = False) -> NDArray[Any]: ...
-    @property
-    def queued_readbacks(self) -> int: ...
+    def read_back(self, readback: str = "float32") -> NDArray[Any]: ...
     def drop_queued_readbacks(self) -> None: ...
-    @property
-    def detail_format(self) -> str: ...
     def plan(
         self,
         mesh: GpuMesh,
         detail: DetailTexture | None,
-        lights: NDArray[np.float32],
-        ambient: NDArray[np.float32],
-        material: NDArray[np.float32],
-        doubling_passes: int | None = None,
-        lighting: str = "pixel",
-        shadows: bool = False,
-        pcf_radius: int = 0,
-        eyes: bool = False,
-        force_all_passes: bool = False,
-        shading: str = "auto",
+        camera: _Camera | None,
+        lights: list[_Light],
+        ambient: list[float],
+        material: _Material,
+        options: _FrameOptions,
+        eyes: Eyes | None = None,
     ) -> dict[str, Any]: ...
     def gbuffer(
         self,
         positions: NDArray[np.float32],
         normals: NDArray[np.float32] | None,
         indices: NDArray[np.uint32],
-        k: NDArray[np.float64],
-        r: NDArray[np.float64],
-        t: NDArray[np.float64],
-        width: int,
-        height: int,
-    ) -> dict[str, NDArray[Any]]: ...
+        camera: _Camera,
+    ) -> GBuffer: ...
 
 def load_obj(path: str | PathLike[str]) -> dict[str, NDArray[Any]]: ...
 def vertex_normals(

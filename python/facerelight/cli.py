@@ -20,7 +20,9 @@ import numpy as np
 from .camera import MAX_IMAGE_SIDE
 from .errors import FaceRelightError
 from .lights import MAX_LIGHTS
-from .rendering.renderer import DETAIL_FORMATS, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS, SHADING
+from .rendering.bench import BENCH_OPTIONS
+from .rendering.options import LIGHTING, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS, SHADING, FrameOptions
+from .rendering.renderer import DEFAULT_TARGET, DETAIL_FORMATS, TARGETS
 
 __all__ = ["main"]
 
@@ -156,6 +158,84 @@ def cmd_acquire(args: argparse.Namespace) -> int:
     return 0
 
 
+# The frame-option flags of render and bench, and the FrameOptions field each
+# sets; a flag left out (None) keeps the base's value.
+_OPTION_FLAGS = {
+    "shadows": "shadows",
+    "pcf": "pcf_radius",
+    "eyes": "eyes",
+    "lighting": "lighting",
+    "shading": "shading",
+    "cull_back_faces": "cull_back_faces",
+}
+# What a --preset of render fixes: these flags are not read with one.
+_PRESET_FIELDS = ("lighting", "shadows", "pcf_radius")
+
+
+def _frame_options(args: argparse.Namespace, base: Any = None) -> Any:
+    """The FrameOptions of a command's flags over `base` (the library's
+    defaults when None): the one place flags map onto frame options."""
+    from .rendering.options import with_overrides
+
+    preset = getattr(args, "preset", None)
+    given = {
+        field: getattr(args, flag)
+        for flag, field in _OPTION_FLAGS.items()
+        if getattr(args, flag, None) is not None and not (preset and field in _PRESET_FIELDS)
+    }
+    return with_overrides(base, given)
+
+
+def _add_option_flags(parser: argparse.ArgumentParser, base: Any, eyes_flag: bool) -> None:
+    """The frame-option flags (see _frame_options) of a command whose frames
+    default to `base`: a flag turns an option that `base` has on off, and
+    one it has off on. `eyes_flag`: whether --no-eyes is offered."""
+    if base.shadows:
+        parser.add_argument(
+            "--no-shadows",
+            dest="shadows",
+            action="store_const",
+            const=False,
+            help="no cast shadows",
+        )
+    else:
+        parser.add_argument(
+            "--shadows",
+            dest="shadows",
+            action="store_const",
+            const=True,
+            help="shadow maps for every light",
+        )
+    if eyes_flag:
+        parser.add_argument(
+            "--no-eyes", dest="eyes", action="store_const", const=False, help="no eye highlights"
+        )
+    parser.add_argument(
+        "--pcf",
+        type=_int_in(0, MAX_PCF_RADIUS),
+        help=f"PCF radius in shadow-map texels, 0 to {MAX_PCF_RADIUS} (default {base.pcf_radius})",
+    )
+    parser.add_argument(
+        "--lighting",
+        choices=LIGHTING,
+        help=f"where lighting is evaluated (default {base.lighting})",
+    )
+    parser.add_argument(
+        "--shading",
+        choices=SHADING,
+        help="per-pixel lighting forward, deferred or as the planner picks "
+        f"(default {base.shading})",
+    )
+    parser.add_argument(
+        "--cull-back-faces",
+        dest="cull_back_faces",
+        action="store_const",
+        const=True,
+        help="cull back faces of meshes whose winding agrees with their normals "
+        "(a few per cent faster; folds of a scan can lose silhouette pixels)",
+    )
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     from .camera import Camera
     from .io.asset import RelightableFace
@@ -174,9 +254,12 @@ def cmd_render(args: argparse.Namespace) -> int:
         check_file(args.exr, "--exr", suffixes=[".exr"], **ow)
         if Path(args.exr).absolute() == Path(args.output).absolute():
             raise OutputError(f"--exr: {args.exr} is also the -o output; give two names")
+    p = get_preset(args.preset) if args.preset else None
+    # The preset's target and options, or the flags' (see _frame_options).
+    settings = p.renderer_settings() if p else {"target": args.target}
     if args.size:  # within the GPU's limits, before any work
-        target = get_preset(args.preset).target if args.preset else args.target
-        check_frame_size(args.size, "--size", target)
+        check_frame_size(args.size, "--size", settings["target"])
+    options = _frame_options(args, p.options if p else None)
     t = time.perf_counter()
     # The small files first: a bad lights or camera file is refused before
     # the asset (mesh and textures) is read.
@@ -188,34 +271,10 @@ def cmd_render(args: argparse.Namespace) -> int:
     cam = user_camera if user_camera is not None else face.camera
     if args.size:
         cam = cam.resized(*args.size)
-    if args.preset:
-        from .rendering.presets import preset
-
-        p = preset(args.preset)
-        r = Renderer(size=cam.size, **p.renderer_kwargs())
-        img = relight(
-            face,
-            lights,
-            ambient=ambient,
-            camera=cam,
-            renderer=r,
-            preset=args.preset,
-            eyes=not args.no_eyes,
-            shading=args.shading,
-        )
-    else:
-        r = Renderer(size=cam.size, target=args.target)
-        img = relight(
-            face,
-            lights,
-            ambient=ambient,
-            camera=cam,
-            renderer=r,
-            shadows=not args.no_shadows,
-            eyes=not args.no_eyes,
-            lighting=args.lighting,
-            shading=args.shading,
-        )
+    r = Renderer(size=cam.size, **settings)
+    img = relight(
+        face, lights, ambient=ambient, camera=cam, renderer=r, options=options, preset=args.preset
+    )
     write_image(args.output, img)
     if args.exr:
         write_exr(args.exr, img)
@@ -322,8 +381,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     distance = float(np.linalg.norm(cam.centre - centre))
     # Over-exposure n: the lights together reach 2^n, so n doubling passes run.
     power = 2.0**args.overexposure / max(args.lights, 1)
-    lights = ring_of_lights(args.lights, centre, distance, power, args.shadows)
-    if not args.eyes:
+    options = _frame_options(args, BENCH_OPTIONS)
+    lights = ring_of_lights(args.lights, centre, distance, power, options.shadows)
+    if not args.bench_eyes:
         eyes = None
     elif eyes is None:
         raise FaceRelightError("--eyes needs an asset with eye centres")
@@ -337,11 +397,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         frames=args.frames,
         size=size,
         target=args.target,
-        shadows=args.shadows,
+        options=options,
         moving_lights=args.moving_lights,
-        lighting=args.lighting,
-        pcf_radius=args.pcf,
-        shading=args.shading,
         shadow_caster_error=args.caster_error,
         detail_format=args.detail_format,
     )
@@ -359,7 +416,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             f"{result['hz_stream_readback']:.1f} Hz (float32), "
             f"{result['hz_stream_readback_native']:.1f} Hz (as is)"
         )
-        if args.shadows:
+        if options.shadows:
             print(f"  shadow caster: {result['caster_triangles']} triangles")
         for name, runs, why in result["plan"]:
             print(f"  {'run ' if runs else 'skip'} {name:<12} {why}")
@@ -470,23 +527,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--preset",
         choices=("fast", "balanced", "accurate"),
-        help="rendering knobs (overrides --target, --lighting, --no-shadows)",
+        help="rendering knobs (overrides --target, --lighting, --no-shadows, --pcf)",
     )
-    r.add_argument("--no-shadows", action="store_true", help="no cast shadows")
-    r.add_argument("--no-eyes", action="store_true", help="no eye highlights")
-    r.add_argument("--lighting", choices=("pixel", "vertex"), default="pixel")
-    r.add_argument(
-        "--shading",
-        choices=SHADING,
-        default="auto",
-        help="per-pixel lighting forward, deferred or as the planner picks",
-    )
+    _add_option_flags(r, FrameOptions(), eyes_flag=True)
     r.add_argument("--explain", action="store_true", help="print the passes the frame ran and why")
     r.add_argument(
         "--target",
-        choices=("rgba8", "rgba16f"),
-        default="rgba16f",
-        help="frame buffer: 8-bit as the paper, or half float (no doubling loss)",
+        choices=TARGETS,
+        default=DEFAULT_TARGET,
+        help=f"frame buffer: 8-bit as the paper, or half float (no doubling loss; default "
+        f"{DEFAULT_TARGET})",
     )
     _add_max_pixels(r)
     r.set_defaults(func=cmd_render)
@@ -531,14 +581,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help=f"n: lights sum to 2^n, 0 to {MAX_DOUBLING_PASSES}",
     )
-    b.add_argument("--shadows", action="store_true", help="shadow maps for every light")
+    _add_option_flags(b, BENCH_OPTIONS, eyes_flag=False)
     b.add_argument("--moving-lights", action="store_true", help="lights move each frame")
-    b.add_argument("--eyes", action="store_true", help="eye highlights (asset with eyes)")
     b.add_argument(
-        "--pcf",
-        type=_int_in(0, MAX_PCF_RADIUS),
-        default=0,
-        help=f"PCF radius in texels, 0 to {MAX_PCF_RADIUS}",
+        "--eyes", action="store_true", help="eye highlights (asset with eyes)", dest="bench_eyes"
     )
     b.add_argument(
         "--caster-error",
@@ -546,14 +592,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=1.0,
         help="shadow caster: the mesh simplified within this many shadow-map texels (0: full)",
     )
-    b.add_argument("--lighting", choices=("pixel", "vertex"), default="pixel")
-    b.add_argument("--shading", choices=SHADING, default="auto")
     b.add_argument(
         "--simplify", type=_int_in(1), help="simplify the mesh to about N triangles first"
     )
     b.add_argument("--frames", type=_int_in(1), default=200, help="frames timed (>= 1)")
     b.add_argument("--size", type=_size, help="WxH (default 512x512)")
-    b.add_argument("--target", choices=("rgba8", "rgba16f"), default="rgba8")
+    b.add_argument(
+        "--target",
+        choices=TARGETS,
+        default="rgba8",
+        help="frame buffer (default rgba8: the paper's, as the engine was timed)",
+    )
     b.add_argument(
         "--detail-format",
         choices=DETAIL_FORMATS,

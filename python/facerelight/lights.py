@@ -25,12 +25,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _core
 from ._checks import check_flag, check_number, check_path
 from .errors import InputError
 
-__all__ = ["Light", "Material", "load_lights", "lights_array", "MAX_LIGHTS"]
+__all__ = ["Light", "Material", "load_lights", "MAX_LIGHTS"]
 
-MAX_LIGHTS = 8
+# The most lights one frame takes (the fixed-function limit the paper used).
+MAX_LIGHTS = int(_core.MAX_LIGHTS)
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
@@ -162,31 +164,6 @@ class Material:
         """The skin model of section 4.2: ambient = diffuse = rgb, specular grey."""
         s = float(specular_intensity)
         return cls(ambient=rgb, diffuse=rgb, specular=(s, s, s), shininess=float(shininess))
-
-    def as_array(self) -> NDArray[np.float32]:
-        return np.array(
-            [*self.ambient, *self.diffuse, *self.specular, self.shininess], dtype=np.float32
-        )
-
-
-def lights_array(lights: list[Light]) -> NDArray[np.float32]:
-    """Rows of 15 floats for the core: kind, xyz, ambient, diffuse, specular,
-    casts_shadow, attenuation distance."""
-    if len(lights) > MAX_LIGHTS:
-        raise InputError(f"lights: at most {MAX_LIGHTS} lights, got {len(lights)}")
-    rows = []
-    for light in lights:
-        if not isinstance(light, Light):
-            raise InputError(f"lights: expected Light objects, got {type(light).__name__}")
-        i = light.intensity
-        if light.position is not None:
-            head = [0.0, *light.position]
-        else:
-            assert light.direction is not None
-            head = [1.0, *light.direction]
-        d0 = light.attenuation_distance if light.position is not None else 0.0
-        rows.append([*head, *light.ambient, *i, *i, 1.0 if light.casts_shadow else 0.0, d0])
-    return np.asarray(rows, dtype=np.float32).reshape(len(rows), 15)
 
 
 def load_lights(path: str | os.PathLike[str]) -> tuple[list[Light], Any]:

@@ -21,9 +21,10 @@ import numpy as np
 from ..camera import Camera
 from ..lights import Light, Material
 from ..mesh import Mesh
+from .options import FrameOptions
 from .renderer import Renderer
 
-__all__ = ["bench", "ring_of_lights", "frontal_camera"]
+__all__ = ["bench", "BENCH_OPTIONS", "ring_of_lights", "frontal_camera"]
 
 
 def ring_of_lights(
@@ -64,6 +65,11 @@ def _median_hz(times: list[float]) -> dict[str, float]:
     }
 
 
+# The benchmark's frame: the paper's engine as it was timed (no shadow maps);
+# --shadows, --pcf and the other flags of ``facerelight bench`` go over it.
+BENCH_OPTIONS = FrameOptions(shadows=False, pcf_radius=0)
+
+
 def bench(
     mesh: Mesh,
     camera: Camera,
@@ -74,13 +80,9 @@ def bench(
     frames: int = 200,
     size: tuple[int, int] = (512, 512),
     target: str = "rgba8",
-    doubling_passes: int | None = None,
-    shadows: bool = False,
+    options: FrameOptions = BENCH_OPTIONS,
     moving_lights: bool = False,
-    lighting: str = "pixel",
-    pcf_radius: int = 0,
     warmup: int = 5,
-    shading: str = "auto",
     shadow_caster_error: float = 1.0,
     detail_format: str = "rgba16f",
 ) -> dict[str, Any]:
@@ -92,17 +94,8 @@ def bench(
     )
     cam = camera.resized(*size) if camera.size != size else camera
     handle = r.upload_detail(detail) if detail is not None else None
-    if eyes is not None:
-        r.set_eyes(*eyes)
-    kw = dict(
-        detail=handle,
-        doubling_passes=doubling_passes,
-        shadows=shadows,
-        eyes=eyes is not None,
-        lighting=lighting,
-        pcf_radius=pcf_radius,
-        shading=shading,
-    )
+    face_eyes = r.upload_eyes(*eyes) if eyes is not None else None
+    kw: dict[str, Any] = dict(detail=handle, eyes=face_eyes)
 
     def frame_lights(i: int) -> list[Light]:
         if not moving_lights:
@@ -117,26 +110,31 @@ def bench(
         ]
 
     out: dict[str, Any] = {}
-    # (suffix of the keys, readback, dtype): none, float32, the target's own.
-    for suffix, readback, dtype in (
-        ("", False, "float32"),
-        ("_readback", True, "float32"),
-        ("_readback_native", True, "native"),
+    # (suffix of the keys, readback): none, float32, the target's own.
+    for suffix, readback in (
+        ("", "none"),
+        ("_readback", "float32"),
+        ("_readback_native", "native"),
     ):
         times = []
+        frame_options = replace(options, readback=readback)
         for i in range(warmup + frames):
             t0 = time.perf_counter()
-            r.render(mesh, cam, frame_lights(i), material, readback=readback, dtype=dtype, **kw)  # type: ignore[arg-type]
+            r.render(mesh, cam, frame_lights(i), material, frame_options, **kw)
             if i >= warmup:
                 times.append(time.perf_counter() - t0)
         out.update({f"{k}{suffix}": v for k, v in _median_hz(times).items()})
     # Streamed: each frame read back while the next one draws.
-    for suffix, dtype in (("_stream_readback", "float32"), ("_stream_readback_native", "native")):
+    for suffix, readback in (
+        ("_stream_readback", "float32"),
+        ("_stream_readback_native", "native"),
+    ):
         times = []
         sequence = ({"lights": frame_lights(i)} for i in range(warmup + frames))
+        stream_options = replace(options, readback=readback)
         t0 = time.perf_counter()
         for i, _ in enumerate(
-            r.stream(sequence, dtype=dtype, mesh=mesh, camera=cam, material=material, **kw)
+            r.stream(sequence, stream_options, mesh=mesh, camera=cam, material=material, **kw)
         ):
             t1 = time.perf_counter()
             if i >= warmup:

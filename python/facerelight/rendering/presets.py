@@ -13,6 +13,7 @@ from typing import Any
 
 from ..acquisition.pipeline import AcquireOptions
 from ..errors import InputError
+from .options import FrameOptions
 
 __all__ = ["Preset", "PRESETS", "preset"]
 
@@ -49,11 +50,14 @@ class Preset:
             detail_reference=self.detail_reference,
         )
 
-    def render_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`facerelight.rendering.relight.relight`."""
-        return {"shadows": self.shadows, "pcf_radius": self.pcf_radius, "lighting": self.lighting}
+    @property
+    def options(self) -> FrameOptions:
+        """The preset's frame options (the library's defaults for the rest)."""
+        return FrameOptions(
+            lighting=self.lighting, shadows=self.shadows, pcf_radius=self.pcf_radius
+        )
 
-    def renderer_kwargs(self) -> dict[str, Any]:
+    def renderer_settings(self) -> dict[str, Any]:
         """Keyword arguments of :class:`facerelight.rendering.renderer.Renderer`."""
         return {
             "target": self.target,

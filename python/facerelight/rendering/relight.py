@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .._checks import check_flags, check_instance, check_lights, check_optional, check_size
+from .._checks import check_instance, check_lights, check_optional, check_size
 from ..camera import Camera
 from ..io.asset import RelightableFace
 from ..lights import Light
-from .renderer import CORNEA_RADIUS_MM, Renderer
+from .options import FrameOptions, with_overrides
+from .renderer import CORNEA_RADIUS_MM, DEFAULT_TARGET, Eyes, Renderer
 
 __all__ = ["relight", "flash_light"]
 
@@ -61,85 +63,79 @@ def _coarse(face: RelightableFace, triangles: int) -> RelightableFace:
     return cache[triangles]
 
 
+def _eyes(face: RelightableFace, r: Renderer) -> Eyes | None:
+    """The face's eyes on renderer `r`, uploaded once per (renderer, face)."""
+    if not face.eyes:
+        return None
+    cache: weakref.WeakKeyDictionary[Renderer, Eyes] = face.__dict__.setdefault(
+        "_eyes_on", weakref.WeakKeyDictionary()
+    )
+    if r not in cache:
+        cache[r] = r.upload_eyes(*eye_centres(face))
+    return cache[r]
+
+
 def relight(
     face: RelightableFace,
     lights: list[Light],
     ambient: Any = ...,
     camera: Camera | None = None,
     size: tuple[int, int] | None = None,
-    target: str = "rgba16f",
     renderer: Renderer | None = None,
-    doubling_passes: int | None = None,
-    shadows: bool = True,
-    pcf_radius: int = 1,
-    eyes: bool = True,
-    lighting: str = "pixel",
+    options: FrameOptions | None = None,
     preset: str | None = None,
-    shading: str = "auto",
+    target: str = DEFAULT_TARGET,
+    **overrides: Any,
 ) -> NDArray[np.float32]:
     """Renders `face` under `lights` (flash units). `ambient` defaults to the
     room's ambient light measured at acquisition; ``None`` removes it.
-    Cast shadows, eye highlights (when the face has eyes) and the fewest
-    doubling passes are on unless turned off. A `preset` (``fast``,
-    ``balanced``, ``accurate``) sets target, lighting, shadows, shadow-map
-    size and caster, PCF and mesh resolution instead. `shading` (``auto``, ``forward``,
-    ``deferred``) schedules per-pixel lighting; ``auto`` lets the frame
-    planner pick the cheaper."""
+
+    The frame is drawn with `options` (:class:`FrameOptions`, the defaults
+    when None: cast shadows, eye highlights when the face has eyes, the
+    fewest doubling passes), any of its fields given as keywords over it
+    (``shadows=False``). A `preset` (``fast``, ``balanced``, ``accurate``)
+    gives the options and the renderer's settings instead (target, shadow-map
+    size and caster, mesh resolution); keywords still apply over it. Without
+    a `renderer`, one of `target` is made for the frame."""
     check_instance(face, "face", RelightableFace)
     lights = check_lights(lights)
     check_optional(camera, "camera", Camera, "a facerelight.Camera or None")
     size = None if size is None else check_size(size, "size")
     check_optional(renderer, "renderer", Renderer, "a facerelight.Renderer or None")
     check_optional(preset, "preset", str, '"fast", "balanced", "accurate" or None')
-    check_flags(shadows=shadows, eyes=eyes)
+    cam = camera or face.camera
+    if size is not None:
+        cam = cam.resized(*size)
+    settings: dict[str, Any] = {"target": target}
     if preset is not None:
         from .presets import preset as get_preset
 
         p = get_preset(preset)
-        target, lighting, shadows, pcf_radius = p.target, p.lighting, p.shadows, p.pcf_radius
+        options = p.options if options is None else options
+        settings = p.renderer_settings()
         if p.mesh_triangles is not None and face.mesh.triangle_count > p.mesh_triangles:
             face = _coarse(face, p.mesh_triangles)
-        if renderer is None:
-            cam0 = (
-                (camera or face.camera) if size is None else (camera or face.camera).resized(*size)
-            )
-            renderer = Renderer(size=cam0.size, **p.renderer_kwargs())
-    cam = camera or face.camera
-    if size is not None:
-        cam = cam.resized(*size)
+    opts = with_overrides(options, overrides)
     amb = (
         face.ambient_rgb
         if ambient is ...
         else (np.zeros(3) if ambient is None else np.asarray(ambient))
     )
-    r = renderer or Renderer(size=cam.size, target=target)
+    r = renderer or Renderer(size=cam.size, **settings)
     lights = in_face_units(face, lights)
-    # The renderer's eyes are this face's for the frame, even when other
-    # threads relight other faces on the same renderer.
     with r._lock:
         if getattr(face, "_detail_renderer", None) is not r:
             face._detail_handle = r.upload_detail(face.detail)  # type: ignore[attr-defined]
             face._detail_renderer = r  # type: ignore[attr-defined]
-        if r._eyes_of is not face:
-            if face.eyes:
-                centres, forward = eye_centres(face)
-                r.set_eyes(centres, forward)
-            else:
-                r.set_eyes(np.zeros((0, 3)), (0.0, 0.0, 1.0))
-            r._eyes_of = face
         out = r.render(
             face.mesh,
             cam,
             lights,
             face.material,
+            opts,
             ambient=amb,
             detail=face._detail_handle,  # type: ignore[attr-defined]
-            doubling_passes=doubling_passes,
-            shadows=shadows,
-            pcf_radius=pcf_radius,
-            eyes=eyes and bool(face.eyes),
-            lighting=lighting,
-            shading=shading,
+            eyes=_eyes(face, r),
         )
     assert out is not None
     return out

@@ -8,11 +8,10 @@ forces the choice.
 
 from __future__ import annotations
 
-import inspect
 import threading
 import weakref
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -21,8 +20,6 @@ from numpy.typing import ArrayLike, NDArray
 from .. import _core
 from .._checks import (
     check_choice,
-    check_flag,
-    check_flags,
     check_instance,
     check_int,
     check_lights,
@@ -34,38 +31,46 @@ from .._checks import (
 )
 from ..camera import Camera
 from ..errors import InputError, RendererBusyError
-from ..lights import MAX_LIGHTS, Light, Material, lights_array
+from ..lights import MAX_LIGHTS, Light, Material
 from ..mesh import Mesh
+from .options import (
+    LIGHTING,
+    MAX_DOUBLING_PASSES,
+    MAX_PCF_RADIUS,
+    READBACK,
+    SHADING,
+    FrameOptions,
+    with_overrides,
+)
 
 __all__ = [
     "Renderer",
+    "Eyes",
+    "FrameOptions",
     "check_frame_size",
     "GBuffer",
     "gpu",
     "TARGETS",
+    "DEFAULT_TARGET",
     "LIGHTING",
     "SHADING",
-    "READBACK_DTYPES",
+    "READBACK",
     "DETAIL_FORMATS",
+    "CORNEA_RADIUS_MM",
     "MAX_DOUBLING_PASSES",
     "MAX_PCF_RADIUS",
 ]
 
 TARGETS = ("rgba8", "rgba16f")
-LIGHTING = ("pixel", "vertex")
-# Per-pixel lighting forward (as the mesh is drawn), deferred (normal and uv
-# per pixel, then each covered pixel lit once) or as the planner picks.
-SHADING = ("auto", "forward", "deferred")
-# What render() reads back: float32 RGBA, or the target's own values.
-READBACK_DTYPES = ("float32", "native")
+# The half-float target: the image without the 8-bit target's loss of a bit
+# per doubling pass (benchmarks of the paper's engine ask for "rgba8").
+DEFAULT_TARGET = "rgba16f"
 # How detail textures are stored: half floats, or 8 bits of m / 2^k as the
 # paper's engine did (2^k the smallest power of two >= the largest m; the
 # square root is stored).
 DETAIL_FORMATS = ("rgba16f", "rgba8")
-CORNEA_RADIUS_MM = 7.8
-MAX_DOUBLING_PASSES = int(_core.MAX_DOUBLING_PASSES)
-# The widest PCF kernel, in shadow-map texels either side.
-MAX_PCF_RADIUS = 4
+# The cornea's radius (section 5) of the eye highlights, in mm.
+CORNEA_RADIUS_MM = float(_core.CORNEA_RADIUS_MM)
 DEFAULT_SIZE = (512, 512)
 
 _gpus: dict[str, Any] = {}
@@ -98,11 +103,11 @@ class GBuffer:
     triangle: NDArray[np.uint32]
     coverage: NDArray[np.bool_]
 
-    NO_TRIANGLE = 0xFFFFFFFF
+    NO_TRIANGLE = int(_core.NO_TRIANGLE)
 
 
 def check_frame_size(
-    size: Any, arg: str = "size", target: str = "rgba8", adapter: str | None = None
+    size: Any, arg: str = "size", target: str = DEFAULT_TARGET, adapter: str | None = None
 ) -> tuple[int, int]:
     """Refuses, naming `arg`, a (width, height) this GPU cannot draw: a
     side over its largest texture (``max_texture_dimension_2d``) or a
@@ -135,6 +140,19 @@ class DetailHandle:
     def scale(self) -> float:
         """The power of two 2^k the stored multipliers are divided by (1 on rgba16f)."""
         return float(self._inner.scale)
+
+
+class Eyes:
+    """One face's eye highlights on the GPU (see :meth:`Renderer.upload_eyes`),
+    given to each frame that draws them."""
+
+    def __init__(self, inner: Any) -> None:
+        self._inner = inner
+
+    @property
+    def count(self) -> int:
+        """How many eyes (hemispheres)."""
+        return int(self._inner.count)
 
 
 def check_detail(texture: ArrayLike) -> NDArray[np.float32]:
@@ -175,7 +193,7 @@ class Renderer:
 
     Threads: one renderer may be shared by several threads. Every call
     into the GPU (:meth:`render`, :meth:`plan`, :meth:`upload`,
-    :meth:`upload_detail`, :meth:`set_eyes`, :meth:`gbuffer` and each
+    :meth:`upload_detail`, :meth:`upload_eyes`, :meth:`gbuffer` and each
     frame of :meth:`stream`) holds the renderer's lock, so frames from
     several threads are drawn one after another, each exactly as if it
     were drawn alone; the GIL is released while a frame draws.
@@ -189,10 +207,10 @@ class Renderer:
     def __init__(
         self,
         size: tuple[int, int] = DEFAULT_SIZE,
-        target: str = "rgba8",
+        target: str = DEFAULT_TARGET,
         adapter: str | None = None,
-        shadow_map_size: int = 1024,
-        shadow_caster_error: float = 1.0,
+        shadow_map_size: int = int(_core.DEFAULT_SHADOW_MAP_SIZE),
+        shadow_caster_error: float = float(_core.DEFAULT_CASTER_ERROR_TEXELS),
         detail_format: str = "rgba16f",
     ) -> None:
         self._size = check_size(size, "size")
@@ -214,11 +232,9 @@ class Renderer:
         self._meshes: weakref.WeakKeyDictionary[Mesh, Any] = weakref.WeakKeyDictionary()
         self.target = target
         # Held around every call into the core (see the class docstring);
-        # reentrant, so relight() can hold it across set_eyes and render.
+        # reentrant, so relight() can hold it across its uploads and render.
         self._lock = threading.RLock()
         self._streaming = False
-        # The face whose eyes set_eyes last placed (see relight.relight).
-        self._eyes_of: Any = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -256,14 +272,16 @@ class Renderer:
         with self._lock:
             return DetailHandle(self._inner.upload_detail(detail))
 
-    def set_eyes(
+    def upload_eyes(
         self,
         centres: ArrayLike,
         forward: ArrayLike,
         radius: float = CORNEA_RADIUS_MM,
-    ) -> None:
-        """Eye highlights (section 5): a specular hemisphere of `radius` per
-        centre (world), facing `forward`. An empty list removes them."""
+    ) -> Eyes:
+        """Eye highlights (section 5) of one face: a specular hemisphere of
+        `radius` per centre (world), facing `forward`. Frames given the
+        handle (``eyes=``) draw them; an empty list of centres gives a face
+        without eyes."""
         c = check_vector(centres, "centres").astype(np.float32)
         if c.size % 3:
             raise InputError(f"centres: expected (N, 3) points, got shape {c.shape}")
@@ -273,40 +291,25 @@ class Renderer:
             raise InputError(f"forward: expected a non-zero 3-vector, got {forward!r}")
         r = check_number(radius, "radius")
         with self._lock:
-            self._inner.set_eyes(np.ascontiguousarray(c), [float(v) for v in f], r)
-            self._eyes_of = None
+            return Eyes(self._inner.upload_eyes(np.ascontiguousarray(c), [float(v) for v in f], r))
 
-    def _args(
+    def _frame_args(
         self,
         mesh: Mesh,
         lights: list[Light],
         material: Material | None,
         ambient: ArrayLike,
         detail: ArrayLike | DetailHandle | None,
-        doubling_passes: int | None,
-        lighting: str,
-        pcf_radius: int,
-        shading: str = "auto",
+        eyes: Eyes | None,
     ) -> tuple[Any, ...]:
+        """What the core takes for a frame, checked: the uploaded mesh and
+        detail texture, the lights, the ambient, the material, the eyes."""
         check_instance(mesh, "mesh", Mesh)
         lights = check_lights(lights)
         check_optional(material, "material", Material, "a facerelight.Material or None")
+        check_optional(eyes, "eyes", Eyes, "a handle of Renderer.upload_eyes or None")
         if len(lights) > MAX_LIGHTS:
             raise InputError(f"lights: at most {MAX_LIGHTS} lights, got {len(lights)}")
-        if doubling_passes is not None:
-            n = check_int(doubling_passes, "doubling_passes")
-            if n < 0 or n > MAX_DOUBLING_PASSES:
-                raise InputError(
-                    f"doubling_passes: expected an integer in [0, {MAX_DOUBLING_PASSES}], "
-                    f"got {doubling_passes!r}"
-                )
-        check_choice(lighting, "lighting", LIGHTING)
-        check_choice(shading, "shading", SHADING)
-        pcf = check_int(pcf_radius, "pcf_radius")
-        if not 0 <= pcf <= MAX_PCF_RADIUS:
-            raise InputError(
-                f"pcf_radius: expected an integer in [0, {MAX_PCF_RADIUS}], got {pcf_radius!r}"
-            )
         amb = check_vector(ambient, "ambient").astype(np.float32)
         if amb.shape != (3,) or not np.all(np.isfinite(amb)) or np.any(amb < 0):
             raise InputError(f"ambient: expected 3 finite values >= 0, got {ambient!r}")
@@ -318,10 +321,15 @@ class Renderer:
         return (
             self.upload(mesh),
             handle,
-            lights_array(lights),
-            amb,
-            (material or Material()).as_array(),
+            lights,
+            [float(v) for v in amb],
+            material or Material(),
+            None if eyes is None else eyes._inner,
         )
+
+    def _camera(self, camera: Camera) -> Camera:
+        check_instance(camera, "camera", Camera)
+        return camera if camera.size == self._size else camera.resized(*self._size)
 
     def render(
         self,
@@ -329,114 +337,50 @@ class Renderer:
         camera: Camera,
         lights: list[Light],
         material: Material | None = None,
+        options: FrameOptions | None = None,
+        *,
         ambient: ArrayLike = (0.0, 0.0, 0.0),
         detail: ArrayLike | DetailHandle | None = None,
-        doubling_passes: int | None = None,
-        readback: bool = True,
-        lighting: str = "pixel",
-        shadows: bool = False,
-        pcf_radius: int = 0,
-        eyes: bool = False,
-        force_all_passes: bool = False,
-        cull: bool = False,
-        shading: str = "auto",
-        dtype: str = "float32",
+        eyes: Eyes | None = None,
+        **overrides: Any,
     ) -> NDArray[Any] | None:
-        """Draws one frame; returns the (H, W, 4) float32 linear RGBA image.
+        """Draws one frame of `mesh` seen by `camera` under `lights`, with its
+        `detail` texture and `eyes` (:meth:`upload_eyes`) when given.
 
-        ``dtype="native"`` returns the target's own values instead, with no
-        conversion (the cheapest readback): uint8 on ``rgba8`` (value / 255
-        gives the float32 image), float16 on ``rgba16f``. ``readback=False``
-        returns None once the frame is drawn.
-
-        The lighting pass is scaled by 2^-n and n = `doubling_passes` doubling
-        passes follow (section 5), so light intensities and detail multipliers
-        up to 2^n are not clamped before the passes combine. ``None`` lets the
-        frame planner pick the fewest that suffice (none on float targets).
-        `shading` schedules per-pixel lighting (:data:`SHADING`); ``"auto"``
-        defers it where that is cheaper. :attr:`last_plan` tells which passes
-        ran and why.
+        `options` (:class:`FrameOptions`, its defaults when None), with any
+        of its fields given as keywords over it (``shadows=False``), say how.
+        Returns the (H, W, 4) float32 linear RGBA image; with
+        ``readback="native"`` the target's own values, unconverted (the
+        cheapest readback): uint8 on ``rgba8`` (value / 255 gives the
+        float32 image), float16 on ``rgba16f``; with ``readback="none"``
+        None, once the frame is drawn. :attr:`last_plan` tells which passes
+        ran and why (the same as :meth:`plan` with the camera).
         """
-        check_flag(readback, "readback")
-        return self._draw(
-            mesh=mesh,
-            camera=camera,
-            lights=lights,
-            material=material,
-            ambient=ambient,
-            detail=detail,
-            doubling_passes=doubling_passes,
-            lighting=lighting,
-            shadows=shadows,
-            pcf_radius=pcf_radius,
-            eyes=eyes,
-            force_all_passes=force_all_passes,
-            cull=cull,
-            shading=shading,
-            dtype=dtype,
-            readback="now" if readback else "none",
-        )
+        opts = with_overrides(options, overrides)
+        if opts.readback == "queue":
+            raise InputError(
+                'readback: "queue" is for Renderer.stream, which reads the queued frames; '
+                'expected "float32", "native" or "none"'
+            )
+        return self._draw(mesh, camera, lights, material, ambient, detail, eyes, opts)
 
     def _draw(
         self,
-        *,
         mesh: Mesh,
         camera: Camera,
         lights: list[Light],
         material: Material | None,
         ambient: ArrayLike,
         detail: ArrayLike | DetailHandle | None,
-        doubling_passes: int | None,
-        lighting: str,
-        shadows: bool,
-        pcf_radius: int,
-        eyes: bool,
-        force_all_passes: bool,
-        cull: bool,
-        shading: str,
-        dtype: str,
-        readback: str,
+        eyes: Eyes | None,
+        options: FrameOptions,
     ) -> NDArray[Any] | None:
-        """One frame; `readback` is ``"now"`` (read it), ``"none"`` (wait
-        for it) or ``"queue"`` (copy it for ``_inner.read_back``, no wait)."""
-        check_instance(camera, "camera", Camera)
-        check_choice(dtype, "dtype", READBACK_DTYPES)
-        check_flags(shadows=shadows, eyes=eyes, force_all_passes=force_all_passes, cull=cull)
-        if camera.size != self._size:
-            camera = camera.resized(*self._size)
+        camera = self._camera(camera)
         with self._lock:
-            gm, handle, la, amb, mat = self._args(
-                mesh,
-                lights,
-                material,
-                ambient,
-                detail,
-                doubling_passes,
-                lighting,
-                pcf_radius,
-                shading,
+            gm, handle, la, amb, mat, eh = self._frame_args(
+                mesh, lights, material, ambient, detail, eyes
             )
-            out, plan = self._inner.render(
-                gm,
-                handle,
-                camera.K,
-                camera.R,
-                camera.t,
-                la,
-                amb,
-                mat,
-                doubling_passes,
-                lighting,
-                bool(shadows),
-                int(pcf_radius),
-                bool(eyes),
-                bool(force_all_passes),
-                readback == "now",
-                bool(cull),
-                shading,
-                dtype == "native",
-                readback == "queue",
-            )
+            out, plan = self._inner.render(gm, handle, camera, la, amb, mat, options, eh)
             self.last_plan = dict(plan)
             return None if out is None else self._image(out)
 
@@ -449,7 +393,7 @@ class Renderer:
     def stream(
         self,
         frames: Iterable[Mapping[str, Any]],
-        dtype: str = "float32",
+        options: FrameOptions | None = None,
         **common: Any,
     ) -> Iterator[NDArray[Any]]:
         """Draws a sequence of frames and yields their images in order, each
@@ -457,19 +401,29 @@ class Renderer:
         to pull many frames to the CPU, e.g. for video.
 
         Each item of `frames` holds :meth:`render`'s keyword arguments for
-        that frame (``mesh``, ``camera``, ``lights``, ...), over those given
-        in `common`; `dtype` is :meth:`render`'s. ``readback`` is not
-        allowed. Frames are drawn as they are pulled: a frame's arguments are
-        read once the previous frame's image is asked for.
+        that frame (``mesh``, ``camera``, ``lights``, ``material``,
+        ``ambient``, ``detail``, ``eyes``, ``options`` and option fields),
+        over those given in `common`. The stream's ``readback``
+        (``"float32"`` or ``"native"``, from `options` or `common`) is every
+        frame's; a frame may not set its own. Frames are drawn as they are
+        pulled: a frame's arguments are read once the previous frame's image
+        is asked for.
         """
-        check_choice(dtype, "dtype", READBACK_DTYPES)
         if isinstance(frames, (str, bytes, Mapping)) or not isinstance(frames, Iterable):
             raise type_error("frames", "an iterable of dicts of render() arguments", frames)
-        params = inspect.signature(self.render).parameters
-        names = set(params) - {"readback", "dtype"}
-        defaults = {
-            n: p.default for n, p in params.items() if n in names and p.default is not p.empty
-        }
+        base = dict(common)
+        base_options = with_overrides(
+            base.pop("options", options), {k: base.pop(k) for k in _OPTION_FIELDS & set(base)}
+        )
+        readback = base_options.readback
+        if readback not in ("float32", "native"):
+            raise InputError(
+                f'readback: a stream reads every frame back: expected "float32" or "native", '
+                f"got {readback!r}"
+            )
+        unknown = set(base) - _FRAME_ARGS
+        if unknown:
+            raise InputError(f"stream: unknown render arguments {sorted(unknown)}")
         pending = 0
         with self._lock:
             if self._streaming:
@@ -482,36 +436,50 @@ class Renderer:
             for i, frame in enumerate(frames):
                 if not isinstance(frame, Mapping):
                     raise type_error(f"frames[{i}]", "a dict of render() arguments", frame)
-                kw = {**common, **frame}
-                unknown = set(kw) - names
-                if unknown:
+                kw = {**base, **frame}
+                unknown = set(kw) - _FRAME_ARGS - {"options"} - _OPTION_FIELDS
+                if unknown or "readback" in kw:
                     raise InputError(
                         f"frames[{i}]: unknown render arguments {sorted(unknown)}"
-                        + (" (stream always reads back)" if "readback" in unknown else "")
+                        if unknown
+                        else f"frames[{i}]: readback is the stream's, not a frame's "
+                        "(stream always reads back)"
                     )
                 missing = {"mesh", "camera", "lights"} - set(kw)
                 if missing:
                     raise InputError(f"frames[{i}]: missing {sorted(missing)}")
-                args = {**defaults, **kw}
-                self._draw(**args, dtype=dtype, readback="queue")
+                opts = with_overrides(
+                    kw.pop("options", base_options),
+                    {k: kw.pop(k) for k in _OPTION_FIELDS & set(kw)},
+                )
+                self._draw(
+                    kw["mesh"],
+                    kw["camera"],
+                    kw["lights"],
+                    kw.get("material"),
+                    kw.get("ambient", (0.0, 0.0, 0.0)),
+                    kw.get("detail"),
+                    kw.get("eyes"),
+                    replace(opts, readback="queue"),
+                )
                 pending += 1
                 if pending == 2:
                     pending -= 1
-                    yield self._read_back(dtype)
+                    yield self._read_back(readback)
             while pending:
                 pending -= 1
-                yield self._read_back(dtype)
+                yield self._read_back(readback)
         finally:
             # Stopped early (or failed): later renders start with an empty queue.
             with self._lock:
                 self._inner.drop_queued_readbacks()
                 self._streaming = False
 
-    def _read_back(self, dtype: str) -> NDArray[Any]:
+    def _read_back(self, readback: str) -> NDArray[Any]:
         """The oldest frame a stream queued (renders of other threads take
         their own frame, the newest, and leave the stream's queued)."""
         with self._lock:
-            out = self._inner.read_back(dtype == "native")
+            out = self._inner.read_back(readback)
         return self._image(out)
 
     def plan(
@@ -519,49 +487,29 @@ class Renderer:
         mesh: Mesh,
         lights: list[Light],
         material: Material | None = None,
+        options: FrameOptions | None = None,
+        *,
+        camera: Camera | None = None,
         ambient: ArrayLike = (0.0, 0.0, 0.0),
         detail: ArrayLike | DetailHandle | None = None,
-        doubling_passes: int | None = None,
-        lighting: str = "pixel",
-        shadows: bool = False,
-        pcf_radius: int = 0,
-        eyes: bool = False,
-        force_all_passes: bool = False,
-        shading: str = "auto",
+        eyes: Eyes | None = None,
+        **overrides: Any,
     ) -> dict[str, Any]:
-        """The passes a frame would run and why, without drawing it.
+        """The passes a frame would run and why, without drawing it: with the
+        frame's `camera`, the plan :meth:`render` runs for the same
+        arguments; without one the mesh is taken to fill the image.
 
         Keys: ``doubling_passes``, ``deferred``, ``lights`` (indices drawn), ``shadow_layers``
         ((light, layer, redrawn) triples), ``eyes``, ``passes`` ((name, runs,
         reason) triples) and ``explain`` (the same as text).
         """
-        check_flags(shadows=shadows, eyes=eyes, force_all_passes=force_all_passes)
+        opts = with_overrides(options, overrides)
+        cam = None if camera is None else self._camera(camera)
         with self._lock:
-            gm, handle, la, amb, mat = self._args(
-                mesh,
-                lights,
-                material,
-                ambient,
-                detail,
-                doubling_passes,
-                lighting,
-                pcf_radius,
-                shading,
+            gm, handle, la, amb, mat, eh = self._frame_args(
+                mesh, lights, material, ambient, detail, eyes
             )
-            plan = self._inner.plan(
-                gm,
-                handle,
-                la,
-                amb,
-                mat,
-                doubling_passes,
-                lighting,
-                bool(shadows),
-                int(pcf_radius),
-                bool(eyes),
-                bool(force_all_passes),
-                shading,
-            )
+            plan = self._inner.plan(gm, handle, cam, la, amb, mat, opts, eh)
         return dict(plan)
 
     def gbuffer(self, mesh: Mesh, camera: Camera) -> GBuffer:
@@ -569,20 +517,16 @@ class Renderer:
         check_instance(mesh, "mesh", Mesh)
         check_instance(camera, "camera", Camera)
         with self._lock:
-            d = self._inner.gbuffer(
-                mesh.positions,
-                mesh.normals,
-                mesh.indices,
-                camera.K,
-                camera.R,
-                camera.t,
-                camera.width,
-                camera.height,
-            )
+            g = self._inner.gbuffer(mesh.positions, mesh.normals, mesh.indices, camera)
         return GBuffer(
-            normal=d["normal"],
-            position=d["position"],
-            depth=d["depth"],
-            triangle=d["triangle"],
-            coverage=d["coverage"] > 0.5,
+            normal=g.normal,
+            position=g.position,
+            depth=g.depth,
+            triangle=g.triangle,
+            coverage=g.coverage,
         )
+
+
+# The per-frame arguments of render() other than its options.
+_FRAME_ARGS = {"mesh", "camera", "lights", "material", "ambient", "detail", "eyes"}
+_OPTION_FIELDS = {f.name for f in fields(FrameOptions)}

@@ -33,6 +33,9 @@ use readback::Staging;
 /// The most doubling passes a frame may run: multipliers up to 2^8.
 pub const MAX_DOUBLING_PASSES: u32 = 8;
 
+/// The widest PCF kernel, in shadow-map texels either side.
+pub const MAX_PCF_RADIUS: u32 = 4;
+
 /// The colour target of the lighting passes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TargetFormat {

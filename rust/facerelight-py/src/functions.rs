@@ -1,0 +1,174 @@
+//! The module's functions: mesh files and simplification, image files,
+//! and the Gaussian-sphere reflectance map.
+
+use std::path::PathBuf;
+
+use numpy::{PyArray2, PyArray3, PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use facerelight_core as core;
+use facerelight_core::error::Error;
+use facerelight_core::sphere;
+
+use crate::conversions::{array2, array3, flat3, image_array, mesh_dict, mesh_from_arrays, rows3};
+use crate::errors::{core_err, to_py};
+
+/// Loads an OBJ: dict of positions (N,3) f32, normals (N,3) f32, uvs (N,2)
+/// f32 in the image convention, indices (M,3) u32.
+#[pyfunction]
+pub fn load_obj<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let mesh = py.detach(|| core::Mesh::load_obj(&path)).map_err(to_py)?;
+    mesh_dict(py, &mesh)
+}
+
+/// Simplifies a mesh to about `target_triangles` (meshopt, border locked,
+/// UVs kept): dict of positions, normals, uvs, indices and the report.
+#[pyfunction]
+pub fn simplify<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f32>,
+    normals: Option<PyReadonlyArray2<'py, f32>>,
+    uvs: Option<PyReadonlyArray2<'py, f32>>,
+    indices: PyReadonlyArray2<'py, u32>,
+    target_triangles: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let mesh = mesh_from_arrays(&positions, normals.as_ref(), uvs.as_ref(), &indices)?;
+    let report = py
+        .detach(|| {
+            core::simplify::simplify(
+                &mesh,
+                target_triangles,
+                &core::simplify::SimplifyOptions::default(),
+            )
+        })
+        .map_err(core_err)?;
+    let d = mesh_dict(py, &report.mesh)?;
+    d.set_item("triangles_before", report.triangles_before)?;
+    d.set_item("triangles_after", report.triangles_after)?;
+    d.set_item("relative_error", report.relative_error)?;
+    d.set_item("method", report.method)?;
+    Ok(d)
+}
+
+/// Area-weighted vertex normals of a triangle mesh.
+#[pyfunction]
+pub fn vertex_normals<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f32>,
+    indices: PyReadonlyArray2<'py, u32>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let mesh = mesh_from_arrays(&positions, None, None, &indices)?;
+    array2(py, "normals", (mesh.normals.len(), 3), flat3(&mesh.normals))
+}
+
+fn image_arg(a: &PyReadonlyArray3<'_, f32>) -> (u32, u32, u32, Vec<f32>) {
+    let v = a.as_array();
+    let s = v.shape();
+    (
+        s[1] as u32,
+        s[0] as u32,
+        s[2] as u32,
+        v.iter().copied().collect(),
+    )
+}
+
+/// Writes a linear RGB(A) float image as an 8-bit sRGB PNG.
+#[pyfunction]
+pub fn write_png(py: Python<'_>, path: PathBuf, image: PyReadonlyArray3<'_, f32>) -> PyResult<()> {
+    let (w, h, c, data) = image_arg(&image);
+    py.detach(|| core::image_io::write_png(&path, w, h, c, &data))
+        .map_err(to_py)
+}
+
+/// Writes a linear RGB(A) float image as a 32-bit float EXR.
+#[pyfunction]
+pub fn write_exr(py: Python<'_>, path: PathBuf, image: PyReadonlyArray3<'_, f32>) -> PyResult<()> {
+    let (w, h, c, data) = image_arg(&image);
+    py.detach(|| core::image_io::write_exr(&path, w, h, c, &data))
+        .map_err(to_py)
+}
+
+/// Reads an EXR as (H, W, 4) linear float32.
+#[pyfunction]
+pub fn read_exr<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let (width, height, data) = py
+        .detach(|| core::image_io::read_exr(&path))
+        .map_err(to_py)?;
+    image_array(
+        py,
+        core::Image {
+            width,
+            height,
+            channels: 4,
+            data,
+        },
+    )
+}
+
+/// The Gaussian-sphere reflectance map (section 3) of colour samples at
+/// camera-frame normals: clusters with robust means, then the dense fill.
+/// Returns a dict: map (n_lat, n_lon, 3) f32, cluster_mean (n_lat, n_lon, 3)
+/// f32, count and kept (n_lat, n_lon) u32, res_deg.
+#[pyfunction]
+pub fn reflectance_map<'py>(
+    py: Python<'py>,
+    normals: PyReadonlyArray2<'py, f32>,
+    colors: PyReadonlyArray2<'py, f32>,
+    res_deg: f32,
+) -> PyResult<Bound<'py, PyDict>> {
+    let n = rows3(&normals, "normals")?;
+    let c = rows3(&colors, "colors")?;
+    let (clusters, map) = py
+        .detach(|| -> Result<_, Error> {
+            let grid = sphere::SphereGrid::new(res_deg)?;
+            let clusters = sphere::cluster(&grid, &n, &c)?;
+            let map = sphere::fill(&grid, &clusters)?;
+            Ok((clusters, map))
+        })
+        .map_err(to_py)?;
+    let grid = map.grid();
+    let (rows, cols) = (grid.n_lat(), grid.n_lon());
+    let d = PyDict::new(py);
+    d.set_item("res_deg", grid.res_deg())?;
+    d.set_item("map", array3(py, "map", (rows, cols, 3), flat3(map.rgb()))?)?;
+    d.set_item(
+        "cluster_mean",
+        array3(py, "cluster_mean", (rows, cols, 3), flat3(clusters.means()))?,
+    )?;
+    d.set_item(
+        "count",
+        array2(py, "count", (rows, cols), clusters.counts().to_vec())?,
+    )?;
+    d.set_item(
+        "kept",
+        array2(py, "kept", (rows, cols), clusters.kept_counts().to_vec())?,
+    )?;
+    Ok(d)
+}
+
+/// Reads a dense reflectance map (n_lat, n_lon, 3) at camera-frame normals
+/// (bilinear), giving (N, 3).
+#[pyfunction]
+pub fn sample_reflectance_map<'py>(
+    py: Python<'py>,
+    map: PyReadonlyArray3<'py, f32>,
+    res_deg: f32,
+    normals: PyReadonlyArray2<'py, f32>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let m = map.as_array();
+    let rgb: Vec<[f32; 3]> = m
+        .as_standard_layout()
+        .as_slice()
+        .map(|s| s.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+        .unwrap_or_default();
+    let n = rows3(&normals, "normals")?;
+    let out = py
+        .detach(|| -> Result<Vec<[f32; 3]>, Error> {
+            let grid = sphere::SphereGrid::new(res_deg)?;
+            let map = sphere::ReflectanceMap::from_rgb(grid, rgb)?;
+            Ok(map.sample_many(&n))
+        })
+        .map_err(to_py)?;
+    array2(py, "samples", (out.len(), 3), flat3(&out))
+}
