@@ -238,10 +238,7 @@ class Pair:
         peer.set_detail(case.detail)
         self.detail = engine.upload_detail(case.detail)
         engine.upload(m)
-        if case.eyes is not None:
-            engine.set_eyes(*case.eyes)
-        else:
-            engine.set_eyes(np.zeros((0, 3)), (0.0, 0.0, 1.0))
+        self.eyes = None if case.eyes is None else engine.upload_eyes(*case.eyes)
         self.peer_eyes = None if case.eyes is None else [c.tolist() for c in case.eyes[0]]
         cam = case.camera
         self.K, self.R, self.t = cam.K, cam.R, cam.t
@@ -255,10 +252,10 @@ class Pair:
             ambient=AMBIENT,
             detail=self.detail,
             doubling_passes=scene.doubling_passes,
-            readback=readback,
+            readback="float32" if readback else "none",
             shadows=scene.shadows,
             pcf_radius=0,  # one filtered tap: the peer's hardware 2x2 PCF
-            eyes=scene.eyes and self.case.eyes is not None,
+            eyes=self.eyes if scene.eyes else None,
         )
 
     def peer_frame(self, scene: SceneCase, lights: list[Light], readback: bool) -> Any:

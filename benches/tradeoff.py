@@ -294,9 +294,9 @@ class Renderers:
 
     def __init__(self, face: RelightableFace) -> None:
         self.face = face
-        self._r: dict[tuple[Any, ...], tuple[fr.Renderer, Any]] = {}
+        self._r: dict[tuple[Any, ...], tuple[fr.Renderer, Any, Any]] = {}
 
-    def get(self, knobs: RenderKnobs) -> tuple[fr.Renderer, Any]:
+    def get(self, knobs: RenderKnobs) -> tuple[fr.Renderer, Any, Any]:
         kwargs = {
             "target": knobs.target,
             "shadow_map_size": knobs.shadow_map_size,
@@ -307,8 +307,8 @@ class Renderers:
         if key not in self._r:
             r = fr.Renderer(size=self.face.camera.size, **kwargs)
             handle = r.upload_detail(self.face.detail)
-            r.set_eyes(*eye_centres(self.face))
-            self._r[key] = (r, handle)
+            eyes = r.upload_eyes(*eye_centres(self.face))
+            self._r[key] = (r, handle, eyes)
         return self._r[key]
 
 
@@ -348,7 +348,7 @@ def time_render_points(
     for b in range(blocks):
         order = list(points) if b % 2 == 0 else list(reversed(points))
         for p in order:
-            r, handle = renderers.get(p)
+            r, handle, eyes = renderers.get(p)
             face = faces[p.mesh]
             for moving in (True, False) if b % 2 == 0 else (False, True):
                 for i in range(WARMUP_FRAMES + per_block):
@@ -360,11 +360,11 @@ def time_render_points(
                         face.material,
                         ambient=amb,
                         detail=handle,
-                        readback=False,
+                        readback="none",
                         lighting=p.lighting,
                         shadows=p.shadows,
                         pcf_radius=p.pcf_radius,
-                        eyes=True,
+                        eyes=eyes,
                     )
                     if i >= WARMUP_FRAMES:
                         times[(p, moving)].append(time.perf_counter() - t0)

@@ -17,6 +17,10 @@ cargo fmt --all -- --check
 .venv/bin/ruff check python tests benches
 .venv/bin/ruff format --check python tests benches
 .venv/bin/mypy python/facerelight
+# python/facerelight/_core.pyi against the extension just built and installed,
+# so the stubs cannot drift from the binding (no allowlist is needed: pyo3's
+# classes, which cannot be subclassed, are @final in the stubs).
+.venv/bin/python -m mypy.stubtest facerelight._core
 cargo clippy --release -p facerelight-core -p facerelight-py -p facerelight-bench --all-targets -- -D warnings
 
 echo "== cargo test"

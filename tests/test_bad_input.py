@@ -45,31 +45,31 @@ def test_wrong_normals_and_uvs():
 def test_too_many_lights(renderer, face, photo_camera):
     lights = [fr.Light(direction=(0, 0, 1))] * (fr.MAX_LIGHTS + 1)
     with pytest.raises(ValueError, match="lights"):
-        renderer.render(face, photo_camera, lights)
+        renderer.render(face, photo_camera, lights, shadows=False)
 
 
 def test_zero_size_image():
     with pytest.raises(ValueError, match="size"):
-        fr.Renderer(size=(0, 512))
+        fr.Renderer(size=(0, 512), target="rgba8")
     with pytest.raises(ValueError, match="camera"):
         fr.Camera(K=np.eye(3), R=np.eye(3), t=np.zeros(3), width=0, height=10)
 
 
 def test_bad_detail_format():
     with pytest.raises(ValueError, match="detail_format"):
-        fr.Renderer(size=(8, 8), detail_format="rgb565")
+        fr.Renderer(size=(8, 8), detail_format="rgb565", target="rgba8")
 
 
 def test_bad_detail_and_doubling(renderer, face, photo_camera):
     light = [fr.Light(direction=(0, 0, 1))]
     with pytest.raises(ValueError, match="detail"):
-        renderer.render(face, photo_camera, light, detail=np.ones((4, 4)))
+        renderer.render(face, photo_camera, light, detail=np.ones((4, 4)), shadows=False)
     with pytest.raises(ValueError, match="detail"):
-        renderer.render(face, photo_camera, light, detail=np.full((4, 4, 3), np.nan))
+        renderer.render(face, photo_camera, light, detail=np.full((4, 4, 3), np.nan), shadows=False)
     with pytest.raises(ValueError, match="detail"):
-        renderer.render(face, photo_camera, light, detail=np.ones((0, 4, 3)))
+        renderer.render(face, photo_camera, light, detail=np.ones((0, 4, 3)), shadows=False)
     with pytest.raises(ValueError, match="doubling_passes"):
-        renderer.render(face, photo_camera, light, doubling_passes=9)
+        renderer.render(face, photo_camera, light, doubling_passes=9, shadows=False)
 
 
 def test_bad_camera_and_lights():

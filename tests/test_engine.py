@@ -12,6 +12,7 @@ import pytest
 import facerelight as fr
 from facerelight.data import sample_capture_dir
 from facerelight.lights import load_lights
+from facerelight.rendering.renderer import CORNEA_RADIUS_MM
 from reference import segments_blocked, surface_distance, uv_sphere
 
 FLASH = (-24.1, 49.3, 2478.4)
@@ -29,8 +30,8 @@ def eyes_renderer(photo_camera):
     centres = np.stack(marks.eye_centres())
     forward = photo_camera.centre - centres.mean(axis=0)
     forward /= np.linalg.norm(forward)
-    r.set_eyes(centres - forward * (7.8 - 2.0), forward)
-    return r, centres
+    eyes = r.upload_eyes(centres - forward * (CORNEA_RADIUS_MM - 2.0), forward)
+    return r, centres, eyes
 
 
 def test_plan_drops_what_the_scene_does_not_need(face, renderer):
@@ -39,7 +40,7 @@ def test_plan_drops_what_the_scene_does_not_need(face, renderer):
         fr.Light(position=SIDE, power=0.0),
         fr.Light(position=SIDE, casts_shadow=False),
     ]
-    plan = renderer.plan(face, lights, SKIN, shadows=True, eyes=True)
+    plan = renderer.plan(face, lights, SKIN, shadows=True, pcf_radius=0)
     runs = {name: (run, why) for name, run, why in plan["passes"]}
     assert plan["lights"] == [0, 2]
     assert "zero power" in runs["light 1"][1]
@@ -56,8 +57,8 @@ def test_plan_skips_shadows_of_lights_behind_the_surface(renderer):
         np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32),
         np.array([[0, 1, 2], [0, 2, 3]], np.uint32),
     )
-    behind = renderer.plan(quad, [fr.Light(position=(0.0, 0.0, -10.0))], shadows=True)
-    front = renderer.plan(quad, [fr.Light(position=(0.0, 0.0, 10.0))], shadows=True)
+    behind = renderer.plan(quad, [fr.Light(position=(0.0, 0.0, -10.0))], shadows=True, pcf_radius=0)
+    front = renderer.plan(quad, [fr.Light(position=(0.0, 0.0, 10.0))], shadows=True, pcf_radius=0)
     assert "faces away" in dict((n, w) for n, _, w in behind["passes"])["shadow 0"]
     assert front["shadow_layers"] and not behind["shadow_layers"]
 
@@ -65,7 +66,10 @@ def test_plan_skips_shadows_of_lights_behind_the_surface(renderer):
 def test_doubling_passes_cover_the_brightest_light(face, renderer):
     for power, want in [(0.5, 0), (1.0, 0), (1.5, 1), (3.0, 2), (7.0, 3)]:
         plan = renderer.plan(
-            face, [fr.Light(position=FLASH, power=power)], fr.Material.skin((0.8,) * 3, 0.2, 8.0)
+            face,
+            [fr.Light(position=FLASH, power=power)],
+            fr.Material.skin((0.8,) * 3, 0.2, 8.0),
+            shadows=False,
         )
         # Bound: power * (0.8 + 0.2) <= 2^n.
         assert plan["doubling_passes"] == want, (power, plan["explain"])
@@ -75,11 +79,13 @@ def test_shadow_maps_are_kept_while_light_and_mesh_stay(face, photo_camera):
     r = fr.Renderer(size=(128, 128), target="rgba16f")
     cam = photo_camera.resized(128, 128)
     lights = [fr.Light(position=SIDE)]
-    r.render(face, cam, lights, SKIN, shadows=True)
+    r.render(face, cam, lights, SKIN, shadows=True, pcf_radius=0)
     assert r.last_plan["shadow_layers"] == [(0, 0, True)]
-    r.render(face, cam, lights, SKIN, shadows=True)
+    r.render(face, cam, lights, SKIN, shadows=True, pcf_radius=0)
     assert r.last_plan["shadow_layers"] == [(0, 0, False)]
-    r.render(face, cam, [fr.Light(position=(1300.0, 0.0, 2100.0))], SKIN, shadows=True)
+    r.render(
+        face, cam, [fr.Light(position=(1300.0, 0.0, 2100.0))], SKIN, shadows=True, pcf_radius=0
+    )
     assert r.last_plan["shadow_layers"] == [(0, 0, True)]
 
 
@@ -91,12 +97,12 @@ def test_minimal_plan_gives_the_forced_image(face, photo_camera, eyes_renderer, 
         fr.Light(position=SIDE, casts_shadow=False, color=(0.3, 0.3, 0.4)),
     ]
     r = fr.Renderer(size=(256, 256), target=target)
-    _, centres = eyes_renderer
+    _, centres, _ = eyes_renderer
     cam = photo_camera.resized(256, 256)
     forward = cam.centre - centres.mean(axis=0)
     forward /= np.linalg.norm(forward)
-    r.set_eyes(centres - forward * 5.8, forward)
-    kw = dict(ambient=(0.02, 0.02, 0.02), shadows=True, eyes=True, pcf_radius=1)
+    eyes = r.upload_eyes(centres - forward * 5.8, forward)
+    kw = dict(ambient=(0.02, 0.02, 0.02), shadows=True, eyes=eyes, pcf_radius=1)
     minimal = r.render(face, cam, lights, SKIN, **kw)
     plan = r.last_plan
     forced = r.render(face, cam, lights, SKIN, force_all_passes=True, **kw)
@@ -109,7 +115,7 @@ def test_no_shadow_acne_under_the_flash(face, photo_camera, float_renderer):
     """Lit from the camera, hardly anything visible is in shadow: a shadowed
     render must match the unshadowed one (acne would speckle it)."""
     lights = [fr.Light(position=FLASH)]
-    plain = float_renderer.render(face, photo_camera, lights, SKIN)
+    plain = float_renderer.render(face, photo_camera, lights, SKIN, shadows=False)
     shadowed = float_renderer.render(face, photo_camera, lights, SKIN, shadows=True, pcf_radius=1)
     covered = plain[..., 3] > 0.5
     rel = np.abs(shadowed[..., :3] - plain[..., :3]).max(axis=-1)[covered]
@@ -153,9 +159,9 @@ def _shadow_verdicts(face, photo_camera, caster_error):
         for k in range(next(redraws_before)):
             x, y, z = light.position
             moved = dataclasses.replace(light, position=(x + 0.5 * (k + 1), y, z))
-            r.render(face, cam, [moved], white, shadows=True)
-        plain = r.render(face, cam, [light], white)[..., 0]
-        shadowed = r.render(face, cam, [light], white, shadows=True)[..., 0]
+            r.render(face, cam, [moved], white, shadows=True, pcf_radius=0)
+        plain = r.render(face, cam, [light], white, shadows=False)[..., 0]
+        shadowed = r.render(face, cam, [light], white, shadows=True, pcf_radius=0)[..., 0]
         if light.is_point:
             to_light = np.asarray(light.position, np.float64) - g.position
             to_light /= np.linalg.norm(to_light, axis=-1, keepdims=True)
@@ -226,11 +232,11 @@ def test_a_caster_two_texels_off_shows_acne(face, photo_camera):
 
 
 def test_shadow_caster_is_simplified_within_its_bound(face):
-    full = fr.Renderer(size=(64, 64), shadow_caster_error=0.0)
-    coarse = fr.Renderer(size=(64, 64), shadow_caster_error=1.0)
+    full = fr.Renderer(size=(64, 64), shadow_caster_error=0.0, target="rgba8")
+    coarse = fr.Renderer(size=(64, 64), shadow_caster_error=1.0, target="rgba8")
     whole, simplified = full.upload(face), coarse.upload(face)
     assert whole.caster_triangles == whole.triangle_count == face.triangle_count
-    assert whole.caster_error == 0.0
+    assert whole.caster_error_mesh_units == 0.0
     assert 0 < simplified.caster_triangles < 0.8 * face.triangle_count
     assert len(simplified.caster_indices) == simplified.caster_triangles
     np.testing.assert_array_equal(whole.caster_indices.shape, face.indices.shape)
@@ -238,7 +244,7 @@ def test_shadow_caster_is_simplified_within_its_bound(face):
     # bounding sphere.
     lo, hi = face.bounds
     texel = float(np.linalg.norm(hi - lo)) / 1024
-    assert 0.0 < simplified.caster_error <= texel * 1.001
+    assert 0.0 < simplified.caster_error_mesh_units <= texel * 1.001
     # The distance measured both ways: from every vertex of the mesh to the
     # caster's surface, and from seven points on each caster triangle to the
     # mesh's. Measured: 99 % of points within 0.99 texel, the farthest 2.12
@@ -264,19 +270,19 @@ def test_shadow_caster_is_simplified_within_its_bound(face):
     assert distance.max() <= 2.25
     # The full mesh is its own caster.
     assert surface_distance(positions[:500], positions, whole.caster_indices).max() < 1e-6
-    plan = coarse.plan(face, [fr.Light(position=SIDE)], SKIN, shadows=True)
+    plan = coarse.plan(face, [fr.Light(position=SIDE)], SKIN, shadows=True, pcf_radius=0)
     why = dict((n, w) for n, _, w in plan["passes"])["shadow 0"]
     assert f"caster of {simplified.caster_triangles} of its {face.triangle_count}" in why
-    plan = full.plan(face, [fr.Light(position=SIDE)], SKIN, shadows=True)
+    plan = full.plan(face, [fr.Light(position=SIDE)], SKIN, shadows=True, pcf_radius=0)
     assert (
         f"the mesh's {face.triangle_count} triangles"
         in dict((n, w) for n, _, w in plan["passes"])["shadow 0"]
     )
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(fr.InputError, match="shadow_caster_error"):
-            fr.Renderer(size=(64, 64), shadow_caster_error=bad)
+            fr.Renderer(size=(64, 64), shadow_caster_error=bad, target="rgba8")
     with pytest.raises(fr.InputError, match="shadow_caster_error"):
-        fr.Renderer(size=(64, 64), shadow_caster_error="1")  # type: ignore[arg-type]
+        fr.Renderer(size=(64, 64), shadow_caster_error="1", target="rgba8")  # type: ignore[arg-type]
 
 
 def _ball_over_floor(ball_radius: float = 20.0) -> tuple[fr.Mesh, int]:
@@ -313,12 +319,12 @@ def test_redrawn_shadow_maps_forget_what_earlier_draws_left():
     # Floor in both views, under the big ball's shadow, outside the small one's.
     between = g.coverage & (g.triangle >= small_floor) & seen_past_big & (xz > 20.0) & (xz < 35.0)
     assert between.sum() > 50
-    lum = r.render(big, OVER_FLOOR, [light], MATTE_WHITE, shadows=True)[..., 0]
+    lum = r.render(big, OVER_FLOOR, [light], MATTE_WHITE, shadows=True, pcf_radius=0)[..., 0]
     assert r.last_plan["shadow_layers"] == [(0, 0, True)]
     assert lum[between].max() < 0.05
     for k in range(70):
         moved = fr.Light(position=(0.1 * (k % 2), 1000.0, 0.0))
-        lum = r.render(small, OVER_FLOOR, [moved], MATTE_WHITE, shadows=True)[..., 0]
+        lum = r.render(small, OVER_FLOOR, [moved], MATTE_WHITE, shadows=True, pcf_radius=0)[..., 0]
         assert r.last_plan["shadow_layers"] == [(0, 0, True)]
         assert lum[between].min() > 0.9, k
 
@@ -346,10 +352,10 @@ def test_occluder_casts_a_shadow_that_touches_it():
 
 
 def test_eye_highlights_add_light_at_the_eyes(face, photo_camera, eyes_renderer):
-    r, centres = eyes_renderer
+    r, centres, eyes = eyes_renderer
     lights = [fr.Light(position=SIDE)]
-    without = r.render(face, photo_camera, lights, SKIN, eyes=False)
-    with_eyes = r.render(face, photo_camera, lights, SKIN, eyes=True)
+    without = r.render(face, photo_camera, lights, SKIN, shadows=False)
+    with_eyes = r.render(face, photo_camera, lights, SKIN, eyes=eyes, shadows=False)
     assert r.last_plan["eyes"]
     diff = (with_eyes - without)[..., :3].max(axis=-1)
     assert diff.min() >= -1e-3  # purely additive
@@ -367,13 +373,13 @@ def test_per_vertex_lighting_approaches_per_pixel():
     mat = fr.Material(ambient=(0.1,) * 3, diffuse=(0.7,) * 3, specular=(0.0,) * 3)
     r = fr.Renderer(size=cam.size, target="rgba16f")
     lights = [fr.Light(position=(200.0, 100.0, 300.0))]
-    pixel = r.render(sphere, cam, lights, mat, lighting="pixel")
-    vertex = r.render(sphere, cam, lights, mat, lighting="vertex")
+    pixel = r.render(sphere, cam, lights, mat, lighting="pixel", shadows=False)
+    vertex = r.render(sphere, cam, lights, mat, lighting="vertex", shadows=False)
     covered = pixel[..., 3] > 0.5
     err = np.abs(pixel - vertex)[..., :3][covered]
     assert np.median(err) < 2e-3
     with pytest.raises(ValueError, match="lighting"):
-        r.render(sphere, cam, lights, mat, lighting="flat")
+        r.render(sphere, cam, lights, mat, lighting="flat", shadows=False)
 
 
 @pytest.mark.parametrize("target", ["rgba8", "rgba16f"])
@@ -381,12 +387,12 @@ def test_deferred_lighting_gives_the_forward_image(face, photo_camera, eyes_rend
     """Deferred lighting (surface pass, then each pixel lit once) draws the
     forward image: same coverage, and colours apart by rounding only (the
     point is rebuilt from the depth buffer, the uv kept to 1/65535)."""
-    _, centres = eyes_renderer
+    _, centres, _ = eyes_renderer
     r = fr.Renderer(size=(256, 256), target=target)
     cam = photo_camera.resized(256, 256)
     forward = cam.centre - centres.mean(axis=0)
     forward /= np.linalg.norm(forward)
-    r.set_eyes(centres - forward * 5.8, forward)
+    eyes = r.upload_eyes(centres - forward * 5.8, forward)
     rng = np.random.default_rng(3)
     detail = rng.uniform(0.6, 1.6, size=(64, 64, 3)).astype(np.float32)
     lights = [
@@ -405,7 +411,7 @@ def test_deferred_lighting_gives_the_forward_image(face, photo_camera, eyes_rend
             detail=detail,
             shadows=True,
             pcf_radius=1,
-            eyes=True,
+            eyes=eyes,
             shading=shading,
         )
         assert r.last_plan["deferred"] == (shading == "deferred")
@@ -432,7 +438,7 @@ def test_planner_defers_dense_meshes_and_many_lights(face, photo_camera, rendere
     r = renderer
 
     def deferred(mesh, lights, **kw):
-        r.render(mesh, cam, lights, SKIN, readback=False, **kw)
+        r.render(mesh, cam, lights, SKIN, readback="none", **{"shadows": False, **kw})
         why = dict((name, w) for name, _, w in r.last_plan["passes"])["surface"]
         return r.last_plan["deferred"], why
 
@@ -448,7 +454,7 @@ def test_planner_defers_dense_meshes_and_many_lights(face, photo_camera, rendere
     # light defers too.
     f = cam.K[0, 0] / 4
     far = dataclasses.replace(cam, K=np.array([[f, 0, 255.5], [0, f, 255.5], [0, 0, 1]]))
-    r.render(face, far, one, SKIN, readback=False)
+    r.render(face, far, one, SKIN, readback="none", shadows=False)
     assert r.last_plan["deferred"]
     shadowed, why = deferred(simple, one, shadows=True)
     assert shadowed and "shadow maps" in why
@@ -457,13 +463,15 @@ def test_planner_defers_dense_meshes_and_many_lights(face, photo_camera, rendere
     vertex, why = deferred(face, two, lighting="vertex")
     assert not vertex and "per-vertex" in why
     # Without a camera the mesh is taken to fill the image.
-    assert r.plan(face, two, SKIN)["deferred"]
-    assert not r.plan(simple, two, SKIN)["deferred"]
+    assert r.plan(face, two, SKIN, shadows=False)["deferred"]
+    assert not r.plan(simple, two, SKIN, shadows=False)["deferred"]
 
 
 def test_shading_must_be_known(face, photo_camera, renderer):
     with pytest.raises(fr.InputError, match="shading"):
-        renderer.render(face, photo_camera, [fr.Light(position=FLASH)], shading="fast")
+        renderer.render(
+            face, photo_camera, [fr.Light(position=FLASH)], shading="fast", shadows=False
+        )
 
 
 @pytest.mark.parametrize("target", ["rgba8", "rgba16f"])
@@ -471,8 +479,8 @@ def test_native_readback_is_the_float_image_unconverted(face, photo_camera, targ
     r = fr.Renderer(size=(128, 128), target=target)
     cam = photo_camera.resized(128, 128)
     lights = [fr.Light(position=FLASH, power=1.2), fr.Light(position=SIDE, power=0.6)]
-    floats = r.render(face, cam, lights, SKIN, shadows=True)
-    native = r.render(face, cam, lights, SKIN, shadows=True, dtype="native")
+    floats = r.render(face, cam, lights, SKIN, shadows=True, pcf_radius=0)
+    native = r.render(face, cam, lights, SKIN, shadows=True, readback="native", pcf_radius=0)
     assert native.shape == floats.shape == (128, 128, 4)
     if target == "rgba8":
         assert native.dtype == np.uint8
@@ -481,12 +489,12 @@ def test_native_readback_is_the_float_image_unconverted(face, photo_camera, targ
         assert native.dtype == np.float16
         np.testing.assert_array_equal(native.astype(np.float32), floats)
     assert floats[..., :3].max() > 0.2
-    with pytest.raises(fr.InputError, match="dtype"):
-        r.render(face, cam, lights, SKIN, dtype="uint8")
+    with pytest.raises(fr.InputError, match="readback"):
+        r.render(face, cam, lights, SKIN, readback="uint8", shadows=False)
 
 
-@pytest.mark.parametrize("dtype", ["float32", "native"])
-def test_stream_yields_every_frame_in_order(face, photo_camera, dtype):
+@pytest.mark.parametrize("readback", ["float32", "native"])
+def test_stream_yields_every_frame_in_order(face, photo_camera, readback):
     r = fr.Renderer(size=(96, 96), target="rgba8")
     cam = photo_camera.resized(96, 96)
     # Lights moving and shadowed: each frame differs and redraws its maps.
@@ -494,29 +502,29 @@ def test_stream_yields_every_frame_in_order(face, photo_camera, dtype):
         {"lights": [fr.Light(position=(x, 49.3, 2478.4), power=0.5 + 0.1 * k)]}
         for k, x in enumerate(np.linspace(-900.0, 900.0, 7))
     ]
-    common = {"mesh": face, "camera": cam, "material": SKIN, "shadows": True}
-    images = list(r.stream(frames, dtype=dtype, **common))
+    common = {"mesh": face, "camera": cam, "material": SKIN, "shadows": True, "pcf_radius": 0}
+    images = list(r.stream(frames, readback=readback, **common))
     assert len(images) == len(frames)
     for frame, image in zip(frames, images, strict=True):
-        want = r.render(lights=frame["lights"], dtype=dtype, **common)
+        want = r.render(lights=frame["lights"], readback=readback, **common)
         np.testing.assert_array_equal(image, want)
     assert np.abs(images[0].astype(np.float32) - images[-1].astype(np.float32)).max() > 0.1 * (
-        255 if dtype == "native" else 1
+        255 if readback == "native" else 1
     )
     # A frame drawn with render() while a stream waits returns itself, and
     # the stream goes on with its own frames.
-    it = r.stream(frames, dtype=dtype, **common)
+    it = r.stream(frames, readback=readback, **common)
     np.testing.assert_array_equal(next(it), images[0])
-    between = r.render(lights=frames[-1]["lights"], dtype=dtype, **common)
+    between = r.render(lights=frames[-1]["lights"], readback=readback, **common)
     np.testing.assert_array_equal(between, images[-1])
     np.testing.assert_array_equal(next(it), images[1])
     # Stopped early: the rest of the queue is dropped, not read next.
     it.close()
     assert r._inner.queued_readbacks == 0
     with pytest.raises(fr.InputError, match="readback"):
-        list(r.stream([{"readback": False}], **common, lights=[]))
+        list(r.stream([{"readback": "none"}], **common, lights=[]))
     with pytest.raises(fr.InputError, match="camera"):
-        list(r.stream([{"lights": []}], mesh=face))
+        list(r.stream([{"lights": []}], mesh=face, shadows=False))
 
 
 def test_bench_prints_rates_adapter_triangles_and_plan(capsys):
@@ -543,3 +551,32 @@ def test_bench_prints_rates_adapter_triangles_and_plan(capsys):
     assert main([*args, "--caster-error", "0", "--detail-format", "rgba8"]) == 0
     text = capsys.readouterr().out
     assert "shadow caster: 12228 triangles" in text and "Hz" in text
+
+
+def test_plan_with_the_frame_camera_is_the_plan_render_runs(face, photo_camera, renderer):
+    """plan(camera=...) is the plan render() runs: seen from far away the
+    dense face is a few pixels a triangle and defers its one light, which a
+    plan without the camera (the mesh taken to fill the image) does not."""
+    cam = photo_camera.resized(*renderer.size)
+    f = cam.K[0, 0] / 4
+    far = dataclasses.replace(cam, K=np.array([[f, 0, 255.5], [0, f, 255.5], [0, 0, 1]]))
+    one = [fr.Light(position=FLASH)]
+    options = fr.FrameOptions(shadows=False, readback="none")
+    for camera in (cam, far):
+        renderer.render(face, camera, one, SKIN, options)
+        assert renderer.plan(face, one, SKIN, options, camera=camera) == renderer.last_plan
+    assert renderer.last_plan["deferred"]
+    assert not renderer.plan(face, one, SKIN, options)["deferred"]
+
+
+def test_a_frame_without_eyes_draws_none_after_one_with_eyes(face, photo_camera, eyes_renderer):
+    """Eyes belong to the frame they are given to: the next frame without
+    them draws no highlights, though the renderer drew some just before."""
+    r, _, eyes = eyes_renderer
+    lights = [fr.Light(position=SIDE)]
+    bare = r.render(face, photo_camera, lights, SKIN, shadows=False)
+    lit = r.render(face, photo_camera, lights, SKIN, eyes=eyes, shadows=False)
+    assert r.last_plan["eyes"] and not np.array_equal(bare, lit)
+    again = r.render(face, photo_camera, lights, SKIN, shadows=False)
+    assert not r.last_plan["eyes"]
+    np.testing.assert_array_equal(bare, again)

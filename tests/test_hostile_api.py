@@ -25,6 +25,7 @@ from facerelight.errors import ArgumentTypeError, FaceRelightError, InputError
 from facerelight.io.asset import RelightableFace
 from facerelight.io.images import read_linear, read_mask, write_exr, write_png
 from facerelight.io.landmarks import Landmarks
+from facerelight.rendering.options import FrameOptions
 from facerelight.rendering.relight import relight
 from facerelight.rendering.renderer import check_frame_size, gpu
 
@@ -57,7 +58,9 @@ def scene() -> Scene:
         ambient_rgb=np.zeros(3),
         camera=camera,
     )
-    return Scene(fr.Renderer(size=SIZE), mesh, camera, [fr.Light(direction=(0, 0, 1))], face)
+    return Scene(
+        fr.Renderer(size=SIZE, target="rgba8"), mesh, camera, [fr.Light(direction=(0, 0, 1))], face
+    )
 
 
 def _acquire(**kw: Any) -> Any:
@@ -175,7 +178,7 @@ CASES: list[Case] = [
     ("Renderer(adapter=int)", lambda s: fr.Renderer(SIZE, adapter=3), "adapter", TypeError),
     ("gpu(adapter=bytes)", lambda s: gpu(b"software"), "adapter", TypeError),
     ("check_frame_size(floats)", lambda s: check_frame_size((1.5, 2)), "size", TypeError),
-    # Renderer.render(), plan(), stream(), upload(), gbuffer(), set_eyes().
+    # Renderer.render(), plan(), stream(), upload(), gbuffer(), upload_eyes().
     ("render(mesh=None)", lambda s: _render(s, mesh=None), "mesh", TypeError),
     ("render(mesh=path)", lambda s: _render(s, mesh="face.obj"), "mesh", TypeError),
     ("render(camera=None)", lambda s: _render(s, camera=None), "camera", TypeError),
@@ -195,8 +198,20 @@ CASES: list[Case] = [
     ("render(ambient=None)", lambda s: _render(s, ambient=None), "ambient", TypeError),
     ("render(detail=str)", lambda s: _render(s, detail="detail.exr"), "detail", TypeError),
     ("render(shadows=str)", lambda s: _render(s, shadows="no"), "shadows", TypeError),
-    ("render(eyes=None)", lambda s: _render(s, eyes=None), "eyes", TypeError),
-    ("render(readback=str)", lambda s: _render(s, readback="no"), "readback", TypeError),
+    ("render(eyes=str)", lambda s: _render(s, eyes="left"), "eyes", TypeError),
+    ("render(eyes=True)", lambda s: _render(s, eyes=True), "eyes", TypeError),
+    ("render(readback=bool)", lambda s: _render(s, readback=False), "readback", TypeError),
+    ("render(readback=str)", lambda s: _render(s, readback="no"), "readback", ValueError),
+    (
+        "render(options=dict)",
+        lambda s: _render(s, options={"shadows": False}),
+        "options",
+        TypeError,
+    ),
+    ("render(unknown option)", lambda s: _render(s, cull=True), "cull", TypeError),
+    ("plan(camera=str)", lambda s: _plan(s, camera="c.json"), "camera", TypeError),
+    ("FrameOptions(shadows=str)", lambda s: FrameOptions(shadows="no"), "shadows", TypeError),
+    ("FrameOptions(pcf_radius=9)", lambda s: FrameOptions(pcf_radius=9), "pcf_radius", ValueError),
     ("render(pcf_radius=None)", lambda s: _render(s, pcf_radius=None), "pcf_radius", TypeError),
     (
         "render(doubling_passes=float)",
@@ -206,7 +221,7 @@ CASES: list[Case] = [
     ),
     ("render(lighting=int)", lambda s: _render(s, lighting=1), "lighting", TypeError),
     ("render(shading=None)", lambda s: _render(s, shading=None), "shading", TypeError),
-    ("render(dtype=type)", lambda s: _render(s, dtype=np.float32), "dtype", TypeError),
+    ("render(readback=type)", lambda s: _render(s, readback=np.float32), "readback", TypeError),
     ("plan(lights=None)", lambda s: _plan(s, lights=None), "lights", TypeError),
     ("plan(material=str)", lambda s: _plan(s, material="skin"), "material", TypeError),
     ("plan(mesh=int)", lambda s: _plan(s, mesh=1), "mesh", TypeError),
@@ -223,10 +238,10 @@ CASES: list[Case] = [
     ("upload_detail(str)", lambda s: s.renderer.upload_detail("x.exr"), "detail", TypeError),
     ("gbuffer(mesh=None)", lambda s: s.renderer.gbuffer(None, s.camera), "mesh", TypeError),
     ("gbuffer(camera=None)", lambda s: s.renderer.gbuffer(s.mesh, None), "camera", TypeError),
-    ("set_eyes(forward=str)", lambda s: s.renderer.set_eyes([], "up"), "forward", TypeError),
+    ("upload_eyes(forward=str)", lambda s: s.renderer.upload_eyes([], "up"), "forward", TypeError),
     (
-        "set_eyes(radius=None)",
-        lambda s: s.renderer.set_eyes([], (0, 0, 1), None),
+        "upload_eyes(radius=None)",
+        lambda s: s.renderer.upload_eyes([], (0, 0, 1), None),
         "radius",
         TypeError,
     ),
@@ -288,7 +303,7 @@ def test_a_wrong_type_is_also_an_input_error() -> None:
 
 def test_good_arguments_still_draw(scene: Scene) -> None:
     """Integers of numpy types, paths as Path or str, 0/1 flags: all accepted."""
-    img = _render(scene, shadows=np.bool_(False), pcf_radius=np.int64(0), eyes=0)
+    img = _render(scene, shadows=np.bool_(False), pcf_radius=np.int64(0), force_all_passes=0)
     assert img is not None and img.shape == (*SIZE[::-1], 4)
     r = fr.Renderer(size=(np.int32(32), np.int64(16)))
     assert r.size == (32, 16)

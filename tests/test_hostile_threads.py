@@ -53,22 +53,22 @@ def setup(face: fr.Mesh, photo_camera: fr.Camera) -> dict[str, Any]:
     n = THREADS * FRAMES_PER_THREAD
     lights = [_lights(i, centre) for i in range(n)]
     # References drawn one at a time on a renderer of their own.
-    alone = fr.Renderer(size=SIZE)
-    refs = [alone.render(face, photo_camera, ls, shadows=True) for ls in lights]
+    alone = fr.Renderer(size=SIZE, target="rgba8")
+    refs = [alone.render(face, photo_camera, ls, shadows=True, pcf_radius=0) for ls in lights]
     # The lights differ enough that a frame mixed up with another shows.
     assert all(not np.array_equal(refs[0], r) for r in refs[1:])
     return {"lights": lights, "refs": refs}
 
 
 def test_four_threads_share_one_renderer(face, photo_camera, setup) -> None:
-    r = fr.Renderer(size=SIZE)
+    r = fr.Renderer(size=SIZE, target="rgba8")
     out: dict[int, np.ndarray] = {}
 
     def worker(k: int) -> Callable[[], None]:
         def run() -> None:
             for j in range(FRAMES_PER_THREAD):
                 i = k * FRAMES_PER_THREAD + j
-                img = r.render(face, photo_camera, setup["lights"][i], shadows=True)
+                img = r.render(face, photo_camera, setup["lights"][i], shadows=True, pcf_radius=0)
                 assert img is not None
                 out[i] = img
 
@@ -83,7 +83,7 @@ def test_four_threads_share_one_renderer(face, photo_camera, setup) -> None:
 
 def test_a_stream_and_renders_from_another_thread(face, photo_camera, setup) -> None:
     """A stream's queued frames stay its own while another thread renders."""
-    r = fr.Renderer(size=SIZE)
+    r = fr.Renderer(size=SIZE, target="rgba8")
     lights, refs = setup["lights"], setup["refs"]
     half = len(lights) // 2
     streamed: list[np.ndarray] = []
@@ -91,11 +91,13 @@ def test_a_stream_and_renders_from_another_thread(face, photo_camera, setup) -> 
 
     def stream() -> None:
         frames = [{"lights": ls} for ls in lights[:half]]
-        streamed.extend(r.stream(frames, mesh=face, camera=photo_camera, shadows=True))
+        streamed.extend(
+            r.stream(frames, mesh=face, camera=photo_camera, shadows=True, pcf_radius=0)
+        )
 
     def render() -> None:
         for i in range(half, len(lights)):
-            img = r.render(face, photo_camera, lights[i], shadows=True)
+            img = r.render(face, photo_camera, lights[i], shadows=True, pcf_radius=0)
             assert img is not None
             rendered[i] = img
 
@@ -112,9 +114,9 @@ def test_a_stream_and_renders_from_another_thread(face, photo_camera, setup) -> 
 def test_a_second_stream_at_once_is_refused(face, photo_camera, setup) -> None:
     """Two streams on one renderer would take each other's queued frames:
     the second is refused, clearly; the first goes on unharmed."""
-    r = fr.Renderer(size=SIZE)
+    r = fr.Renderer(size=SIZE, target="rgba8")
     lights, refs = setup["lights"], setup["refs"]
-    common = {"mesh": face, "camera": photo_camera, "shadows": True}
+    common = {"mesh": face, "camera": photo_camera, "shadows": True, "pcf_radius": 0}
     first = r.stream([{"lights": ls} for ls in lights[:3]], **common)
     np.testing.assert_array_equal(next(first), refs[0])
     with pytest.raises(fr.RendererBusyError, match="stream") as info:

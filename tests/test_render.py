@@ -40,7 +40,7 @@ def test_sphere_matches_numpy_phong(sphere_setup):
     mesh, cam, lights, material = sphere_setup
     ambient = (0.05, 0.04, 0.03)
     r = fr.Renderer(size=cam.size, target="rgba16f")
-    img = r.render(mesh, cam, lights, material, ambient=ambient)
+    img = r.render(mesh, cam, lights, material, ambient=ambient, shadows=False)
     ref = raycast(mesh, cam)
     expected = phong(ref["position"], ref["normal"], cam.centre, lights, material, ambient)
     inside = _interior(ref["hit"])
@@ -66,7 +66,7 @@ def test_point_light_falls_off_as_the_inverse_square(sphere_setup):
     mesh, cam, lights, material = sphere_setup
     lit = [FALLOFF_LIGHT, lights[1]]
     r = fr.Renderer(size=cam.size, target="rgba16f")
-    img = r.render(mesh, cam, lit, material, ambient=(0.05, 0.04, 0.03))
+    img = r.render(mesh, cam, lit, material, ambient=(0.05, 0.04, 0.03), shadows=False)
     ref = raycast(mesh, cam)
     inside = _interior(ref["hit"])
     expected = phong(ref["position"], ref["normal"], cam.centre, lit, material, (0.05, 0.04, 0.03))
@@ -111,7 +111,7 @@ def test_sample_face_matches_numpy_phong(face, photo_camera, float_renderer):
     lights = [fr.Light(position=(600.0, 300.0, 2400.0), color=(1.0, 0.95, 0.9))]
     material = fr.Material.skin((0.7, 0.5, 0.4), specular_intensity=0.2, shininess=6.0)
     r = fr.Renderer(size=cam.size, target="rgba16f")
-    img = r.render(face, cam, lights, material, ambient=(0.02, 0.02, 0.02))
+    img = r.render(face, cam, lights, material, ambient=(0.02, 0.02, 0.02), shadows=False)
     ref = raycast(face, cam)
     expected = phong(ref["position"], ref["normal"], cam.centre, lights, material, (0.02,) * 3)
     inside = _interior(ref["hit"])
@@ -132,8 +132,8 @@ def test_detail_texture_multiplies(sphere_setup):
     detail[..., 0] = 1.5
     detail[..., 2] = 0.25
     r = fr.Renderer(size=cam.size, target="rgba16f")
-    plain = r.render(textured, cam, lights, material)
-    mod = r.render(textured, cam, lights, material, detail=detail)
+    plain = r.render(textured, cam, lights, material, shadows=False)
+    mod = r.render(textured, cam, lights, material, detail=detail, shadows=False)
     lit = plain[..., 3] > 0.5
     for c, k in enumerate((1.5, 1.0, 0.25)):
         np.testing.assert_allclose(mod[..., c][lit], k * plain[..., c][lit], rtol=2e-3, atol=2e-3)
@@ -153,8 +153,8 @@ def test_eight_bit_detail_stays_within_its_steps(sphere_setup):
     stored = byte.upload_detail(detail)
     assert (stored.format, stored.scale) == ("rgba8", 8.0)
     assert half.upload_detail(detail).format == "rgba16f"
-    want = half.render(textured, cam, lights, material, detail=detail)
-    got = byte.render(textured, cam, lights, material, detail=detail)
+    want = half.render(textured, cam, lights, material, detail=detail, shadows=False)
+    got = byte.render(textured, cam, lights, material, detail=detail, shadows=False)
     lit = want[..., 3] > 0.5
     rel = np.abs(got[..., :3][lit] - want[..., :3][lit]) / np.maximum(want[..., :3][lit], 1e-3)
     # Steps of 2 sqrt(8 m) / 255 in m: 3.1 % of m at m = 0.2, 1.5 % at 6.
@@ -169,15 +169,21 @@ def test_doubling_restores_range_and_halves_precision(face, photo_camera, render
     multipliers up to 2^n; on an 8-bit target each pass costs one bit."""
     lights = [fr.Light(position=(-24.1, 49.3, 2478.4), color=(1.0, 1.0, 1.0))]
     material = fr.Material.skin((0.45, 0.35, 0.3), specular_intensity=0.05, shininess=4.0)
-    reference = float_renderer.render(face, photo_camera, lights, material, doubling_passes=0)
+    reference = float_renderer.render(
+        face, photo_camera, lights, material, doubling_passes=0, shadows=False
+    )
     covered = reference[..., 3] > 0.5
     ref = reference[..., :3][covered]
     rms = []
     for n in range(4):
-        exact = float_renderer.render(face, photo_camera, lights, material, doubling_passes=n)
+        exact = float_renderer.render(
+            face, photo_camera, lights, material, doubling_passes=n, shadows=False
+        )
         # The float target gives the same image whatever n is.
         np.testing.assert_allclose(exact[..., :3][covered], ref, atol=2e-3)
-        img = renderer.render(face, photo_camera, lights, material, doubling_passes=n)
+        img = renderer.render(
+            face, photo_camera, lights, material, doubling_passes=n, shadows=False
+        )
         got = img[..., :3][covered]
         # Every value is a multiple of the 8-bit step times 2^n ...
         steps = got * 255.0 / 2**n
@@ -208,12 +214,16 @@ def test_overexposure_clamps_once_at_the_end(face, photo_camera, renderer, float
     detail[:, :32] = 0.5
     left = np.zeros((64, 64, 3), np.float32)
     left[:, :32] = 1.0
-    kw = dict(doubling_passes=2, detail=detail)
+    kw = dict(doubling_passes=2, detail=detail, shadows=False)
     once = float_renderer.render(face, photo_camera, lights, material, **kw)
     clamped = renderer.render(face, photo_camera, lights, material, **kw)
     lights1 = [fr.Light(position=(-24.1, 49.3, 2478.4), power=1.0)]
-    base = float_renderer.render(face, photo_camera, lights1, material, doubling_passes=0)
-    half = float_renderer.render(face, photo_camera, lights1, material, detail=left)[..., 0]
+    base = float_renderer.render(
+        face, photo_camera, lights1, material, doubling_passes=0, shadows=False
+    )
+    half = float_renderer.render(face, photo_camera, lights1, material, detail=left, shadows=False)[
+        ..., 0
+    ]
     covered = base[..., 3] > 0.5
     shade = 3 * base[..., :3]
     # Away from the texture's seam between 0.5 and 1.
@@ -265,7 +275,7 @@ def test_gbuffer_agrees_with_ray_caster(face, photo_camera, renderer):
 def test_png_and_exr_round_trip(tmp_path, face, photo_camera, float_renderer):
     from facerelight.io.images import read_linear, write_exr, write_png
 
-    img = float_renderer.render(face, photo_camera, [fr.Light(direction=(0, 0, 1))])
+    img = float_renderer.render(face, photo_camera, [fr.Light(direction=(0, 0, 1))], shadows=False)
     write_exr(tmp_path / "a.exr", img)
     write_png(tmp_path / "a.png", img)
     back = read_linear(tmp_path / "a.exr")

@@ -14,11 +14,12 @@ import numpy as np
 from scipy.ndimage import binary_erosion
 
 import facerelight as fr
+from facerelight import _core
 from reference import phong, pixel_rays, raycast, uv_sphere
 
 # The engine's eye material (rust/facerelight-core/src/render/mod.rs).
-CORNEA_RADIUS_MM = 7.8
-EYE_SHININESS = 2000.0
+CORNEA_RADIUS_MM = _core.CORNEA_RADIUS_MM
+EYE_SHININESS = _core.EYE_SHININESS
 
 
 def _barycentrics(mesh: fr.Mesh, triangle: np.ndarray, position: np.ndarray) -> np.ndarray:
@@ -47,8 +48,12 @@ def test_per_vertex_lighting_is_phong_at_the_vertices_interpolated():
     lights = [fr.Light(position=(150.0, 100.0, 300.0))]
     ambient = (0.2, 0.2, 0.2)
     r = fr.Renderer(size=cam.size, target="rgba16f")
-    vertex = r.render(sphere, cam, lights, mat, ambient=ambient, lighting="vertex")[..., :3]
-    pixel = r.render(sphere, cam, lights, mat, ambient=ambient, lighting="pixel")[..., :3]
+    vertex = r.render(sphere, cam, lights, mat, ambient=ambient, lighting="vertex", shadows=False)[
+        ..., :3
+    ]
+    pixel = r.render(sphere, cam, lights, mat, ambient=ambient, lighting="pixel", shadows=False)[
+        ..., :3
+    ]
 
     rc = raycast(sphere, cam)
     hit = rc["hit"]
@@ -107,7 +112,7 @@ def test_eye_highlight_peak_is_the_phong_eye_term():
     cam = fr.Camera.look_at(eye=(0, 0, 40), target=(0, 0, 0), fov_y_deg=8, size=(192, 192))
     matte = fr.Material(ambient=(0, 0, 0), diffuse=(0.5, 0.5, 0.5), specular=(0, 0, 0))
     r = fr.Renderer(size=cam.size, target="rgba16f")
-    r.set_eyes(centre[None], (0.0, 0.0, 1.0), radius=CORNEA_RADIUS_MM)
+    eyes = r.upload_eyes(centre[None], (0.0, 0.0, 1.0), radius=CORNEA_RADIUS_MM)
     peaks = {}
     for position, power in [
         ((30.0, 20.0, 100.0), 1.0),
@@ -115,9 +120,9 @@ def test_eye_highlight_peak_is_the_phong_eye_term():
         ((-50, 10, 80), 0.7),
     ]:
         lights = [fr.Light(position=position, power=power, color=(1.0, 0.8, 0.6))]
-        with_eyes = r.render(card, cam, lights, matte, eyes=True)
+        with_eyes = r.render(card, cam, lights, matte, eyes=eyes, shadows=False)
         assert r.last_plan["eyes"]
-        term = (with_eyes - r.render(card, cam, lights, matte, eyes=False))[..., :3]
+        term = (with_eyes - r.render(card, cam, lights, matte, shadows=False))[..., :3]
         ref = _cornea_reference(cam, centre, lights)
         peak = np.unravel_index(np.argmax(ref[..., 0]), ref.shape[:2])
         assert np.unravel_index(np.argmax(term[..., 0]), ref.shape[:2]) == peak

@@ -74,7 +74,7 @@ def edges() -> dict[tuple[int, int], tuple[float, float]]:
         r = fr.Renderer(size=CAMERA.size, target="rgba16f", shadow_map_size=size)
         g = r.gbuffer(MESH, CAMERA)
         assert (g.coverage & (g.triangle < 2)).all()  # floor only, plate out of view
-        lit = r.render(MESH, CAMERA, light, MATTE_WHITE, shadows=False)[..., 0]
+        lit = r.render(MESH, CAMERA, light, MATTE_WHITE, shadows=False, pcf_radius=0)[..., 0]
         for radius in (0, 1, 2, 3):
             img = r.render(MESH, CAMERA, light, MATTE_WHITE, shadows=True, pcf_radius=radius)
             out[size, radius] = _edge(img[..., 0] / lit, g.position[..., 0])

@@ -293,7 +293,7 @@ def test_extreme_lights_render_finite_images(target: str, shininess: float) -> N
     r = _renderer(target)
     mesh, cam = _quad(), _quad_camera()
     material = _material(shininess)
-    ambient_only = r.render(mesh, cam, [], material, ambient=_SCENE_AMBIENT)
+    ambient_only = r.render(mesh, cam, [], material, ambient=_SCENE_AMBIENT, shadows=False)
     covered = ambient_only[..., 3] > 0.5
     assert covered.sum() > 0.3 * covered.size
     # Away from the square's edges, where the ray caster and the rasterizer
@@ -311,6 +311,7 @@ def test_extreme_lights_render_finite_images(target: str, shininess: float) -> N
                 ambient=_SCENE_AMBIENT,
                 lighting=lighting,
                 shadows=shadows,
+                pcf_radius=0,
             )
             where = f"{name}, {lighting} lighting, shadows={shadows}"
             assert np.all(np.isfinite(img)), f"NaN or Inf with {where}"
@@ -358,7 +359,9 @@ def test_no_specular_where_the_reflection_points_away(target: str, shininess: fl
     for name in ("behind_reflection", "grazing_above_1e-6"):
         lights = _light_cases()[name]
         for lighting, shadows in _MODES:
-            kw: dict[str, Any] = dict(ambient=_SCENE_AMBIENT, lighting=lighting, shadows=shadows)
+            kw: dict[str, Any] = dict(
+                ambient=_SCENE_AMBIENT, lighting=lighting, shadows=shadows, pcf_radius=0
+            )
             shiny = r.render(mesh, cam, lights, _material(shininess), **kw)
             matte = r.render(mesh, cam, lights, _material(shininess, specular=0.0), **kw)
             err = float(np.abs(shiny - matte).max())
@@ -416,9 +419,9 @@ def _doubling_pair(
     detail = _ramp_detail(detail_scale)
     r8 = _renderer("rgba8", _DOUBLING_SIZE)
     r16 = _renderer("rgba16f", _DOUBLING_SIZE)
-    img8 = r8.render(mesh, cam, lights, material, detail=detail, doubling_passes=n)
+    img8 = r8.render(mesh, cam, lights, material, detail=detail, doubling_passes=n, shadows=False)
     used = int(r8.last_plan["doubling_passes"])
-    exact = r16.render(mesh, cam, lights, material, detail=detail, doubling_passes=0)
+    exact = r16.render(mesh, cam, lights, material, detail=detail, doubling_passes=0, shadows=False)
     assert np.all(np.isfinite(img8)) and np.all(np.isfinite(exact))
     assert np.all(exact[..., 3] > 0.5)
     return img8[..., :3], np.clip(exact[..., :3], 0.0, 1.0), used
@@ -733,7 +736,14 @@ def test_tiny_and_degenerate_meshes_render(target: str) -> None:
         for cam_name, cam in (("facing", facing), ("edge-on", edge_on)):
             for lighting, shadows in _MODES:
                 img = r.render(
-                    mesh, cam, lights, material, (0.1,) * 3, lighting=lighting, shadows=shadows
+                    mesh,
+                    cam,
+                    lights,
+                    material,
+                    ambient=(0.1,) * 3,
+                    lighting=lighting,
+                    shadows=shadows,
+                    pcf_radius=0,
                 )
                 assert np.all(np.isfinite(img)), (name, cam_name, lighting)
                 covered = int((img[..., 3] > 0.5).sum())
@@ -766,7 +776,7 @@ def test_a_million_triangles_render_at_128() -> None:
     lights = [fr.Light(position=(100.0, -100.0, 300.0))]
     material = fr.Material(specular=(0.3,) * 3, shininess=20.0)
     for target in TARGETS:
-        img = _renderer(target, (128, 128)).render(mesh, cam, lights, material)
+        img = _renderer(target, (128, 128)).render(mesh, cam, lights, material, shadows=False)
         assert np.all(np.isfinite(img))
         assert (img[..., 3] > 0.5).mean() > 0.2
         assert img[..., :3].max() > 0.1

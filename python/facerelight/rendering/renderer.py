@@ -529,4 +529,6 @@ class Renderer:
 
 # The per-frame arguments of render() other than its options.
 _FRAME_ARGS = {"mesh", "camera", "lights", "material", "ambient", "detail", "eyes"}
-_OPTION_FIELDS = {f.name for f in fields(FrameOptions)}
+# The options a frame may name as keywords (``eyes`` there is the frame's
+# eyes; FrameOptions.eyes is set through ``options``).
+_OPTION_FIELDS = {f.name for f in fields(FrameOptions)} - _FRAME_ARGS

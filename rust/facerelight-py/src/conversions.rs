@@ -192,7 +192,9 @@ macro_rules! frame_options {
                     $($field: self.$field,)*
                     lighting: lighting(&self.lighting)?,
                     shading: shading(&self.shading)?,
-                    read_back: matches!(readback, Readback::Queue),
+                    // Copied for readback in the frame's own submission,
+                    // then read at once (or later, when queued).
+                    read_back: !matches!(readback, Readback::None),
                 };
                 Ok((options, readback))
             }

@@ -53,26 +53,28 @@ impl Frame {
 pub struct Renderer {
     inner: core::Renderer,
     detail_format: core::DetailFormat,
-    /// The `Eyes` whose highlights the core's renderer holds now.
+    /// The `Eyes` whose highlights the core's renderer holds now (0: none,
+    /// `None`: not known, after a failed placement).
     placed_eyes: Option<u64>,
 }
 
 impl Renderer {
     /// The one place where a frame's eyes meet renderer state. Until the
     /// core takes a face's eyes with each frame (`Face { mesh, detail,
-    /// eyes }`), a frame's `eyes` are placed in the core's renderer
-    /// whenever they are not the ones placed last. Returns whether the
-    /// frame has eyes.
-    fn place_eyes(&mut self, eyes: Option<&Eyes>) -> PyResult<bool> {
-        let Some(e) = eyes else { return Ok(false) };
-        if self.placed_eyes != Some(e.id) {
+    /// eyes }`), a frame's `eyes` (or none) are placed in the core's
+    /// renderer whenever they are not the ones placed last.
+    fn place_eyes(&mut self, eyes: Option<&Eyes>) -> PyResult<()> {
+        let id = eyes.map_or(0, |e| e.id);
+        if self.placed_eyes != Some(id) {
             self.placed_eyes = None;
-            self.inner
-                .set_eyes(&e.centres, e.forward, e.radius)
-                .map_err(to_py)?;
-            self.placed_eyes = Some(e.id);
+            match eyes {
+                Some(e) => self.inner.set_eyes(&e.centres, e.forward, e.radius),
+                None => self.inner.set_eyes(&[], [0.0, 0.0, 1.0], 1.0),
+            }
+            .map_err(to_py)?;
+            self.placed_eyes = Some(id);
         }
-        Ok(true)
+        Ok(())
     }
 }
 
@@ -112,7 +114,7 @@ impl Renderer {
         Ok(Renderer {
             inner,
             detail_format,
-            placed_eyes: None,
+            placed_eyes: Some(0),
         })
     }
 
@@ -213,8 +215,8 @@ impl Renderer {
     ) -> PyResult<RenderResult<'py>> {
         let cam = camera.to_core()?;
         let scene = scene(&lights, ambient, &material)?;
-        let (mut options, readback) = options.to_core()?;
-        options.eyes &= self.place_eyes(eyes.as_deref())?;
+        let (options, readback) = options.to_core()?;
+        self.place_eyes(eyes.as_deref())?;
         let inner = &mut self.inner;
         let (image, plan) = py
             .detach(|| -> Result<_, Error> {
@@ -297,8 +299,8 @@ impl Renderer {
     ) -> PyResult<Bound<'py, PyDict>> {
         let cam = camera.map(|c| c.to_core()).transpose()?;
         let scene = scene(&lights, ambient, &material)?;
-        let (mut options, _) = options.to_core()?;
-        options.eyes &= self.place_eyes(eyes.as_deref())?;
+        let (options, _) = options.to_core()?;
+        self.place_eyes(eyes.as_deref())?;
         let plan = self
             .inner
             .plan(
