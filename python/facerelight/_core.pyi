@@ -2,10 +2,15 @@
 # Checked against the module by `python -m mypy.stubtest facerelight._core`
 # (scripts/test.sh).
 from os import PathLike
-from typing import Any, Protocol, final
+from typing import Any, final
 
 import numpy as np
 from numpy.typing import NDArray
+
+# The binding reads these by attribute (see rust/facerelight-py/src/conversions.rs).
+from facerelight.camera import Camera
+from facerelight.lights import Light, Material
+from facerelight.rendering.options import FrameOptions
 
 __all__ = [
     "CORNEA_RADIUS_MM",
@@ -42,66 +47,6 @@ DEFAULT_CASTER_ERROR_TEXELS: float
 CORNEA_RADIUS_MM: float
 EYE_SHININESS: float
 NO_TRIANGLE: int
-
-# What the binding reads by attribute (facerelight.Light, Material, Camera,
-# FrameOptions are such objects).
-class _Light(Protocol):
-    @property
-    def position(self) -> tuple[float, float, float] | None: ...
-    @property
-    def direction(self) -> tuple[float, float, float] | None: ...
-    @property
-    def color(self) -> tuple[float, float, float]: ...
-    @property
-    def power(self) -> float: ...
-    @property
-    def ambient(self) -> tuple[float, float, float]: ...
-    @property
-    def casts_shadow(self) -> bool: ...
-    @property
-    def attenuation_distance(self) -> float: ...
-
-class _Material(Protocol):
-    @property
-    def ambient(self) -> tuple[float, float, float]: ...
-    @property
-    def diffuse(self) -> tuple[float, float, float]: ...
-    @property
-    def specular(self) -> tuple[float, float, float]: ...
-    @property
-    def shininess(self) -> float: ...
-
-class _Camera(Protocol):
-    @property
-    def K(self) -> NDArray[np.float64]: ...
-    @property
-    def R(self) -> NDArray[np.float64]: ...
-    @property
-    def t(self) -> NDArray[np.float64]: ...
-    @property
-    def width(self) -> int: ...
-    @property
-    def height(self) -> int: ...
-
-class _FrameOptions(Protocol):
-    @property
-    def doubling_passes(self) -> int | None: ...
-    @property
-    def lighting(self) -> str: ...
-    @property
-    def shading(self) -> str: ...
-    @property
-    def shadows(self) -> bool: ...
-    @property
-    def pcf_radius(self) -> int: ...
-    @property
-    def eyes(self) -> bool: ...
-    @property
-    def force_all_passes(self) -> bool: ...
-    @property
-    def cull_back_faces(self) -> bool: ...
-    @property
-    def readback(self) -> str: ...
 
 @final
 class Gpu:
@@ -189,11 +134,11 @@ class Renderer:
         self,
         mesh: GpuMesh,
         detail: DetailTexture | None,
-        camera: _Camera,
-        lights: list[_Light],
+        camera: Camera,
+        lights: list[Light],
         ambient: list[float],
-        material: _Material,
-        options: _FrameOptions,
+        material: Material,
+        options: FrameOptions,
         eyes: Eyes | None = None,
     ) -> tuple[NDArray[Any] | None, dict[str, Any]]: ...
     def read_back(self, readback: str = "float32") -> NDArray[Any]: ...
@@ -202,11 +147,11 @@ class Renderer:
         self,
         mesh: GpuMesh,
         detail: DetailTexture | None,
-        camera: _Camera | None,
-        lights: list[_Light],
+        camera: Camera | None,
+        lights: list[Light],
         ambient: list[float],
-        material: _Material,
-        options: _FrameOptions,
+        material: Material,
+        options: FrameOptions,
         eyes: Eyes | None = None,
     ) -> dict[str, Any]: ...
     def gbuffer(
@@ -214,7 +159,7 @@ class Renderer:
         positions: NDArray[np.float32],
         normals: NDArray[np.float32] | None,
         indices: NDArray[np.uint32],
-        camera: _Camera,
+        camera: Camera,
     ) -> GBuffer: ...
 
 def load_obj(path: str | PathLike[str]) -> dict[str, NDArray[Any]]: ...
