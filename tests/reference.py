@@ -43,7 +43,8 @@ def ggx_specular(
     vh = np.clip(_dot(v, h), 0.0, None)
     d = alpha2 / (np.pi * (nh**2 * (alpha2 - 1.0) + 1.0) ** 2)
     vis = 0.5 / (
-        nl * np.sqrt(nv**2 * (1.0 - alpha2) + alpha2) + nv * np.sqrt(nl**2 * (1.0 - alpha2) + alpha2)
+        nl * np.sqrt(nv**2 * (1.0 - alpha2) + alpha2)
+        + nv * np.sqrt(nl**2 * (1.0 - alpha2) + alpha2)
     )
     f = f0 + (1.0 - f0) * (1.0 - vh) ** 5
     return np.pi * d * vis * f * nl

@@ -347,7 +347,7 @@ def test_eye_highlights_stay_phong_under_a_ggx_face():
     )
     cam = fr.Camera.look_at(eye=(0, 0, 40), target=(0, 0, 0), fov_y_deg=8, size=(96, 96))
     r = fr.Renderer(size=cam.size, target="rgba16f")
-    r.set_eyes(np.zeros((1, 3)), (0.0, 0.0, 1.0), radius=7.8)
+    eyes = r.upload_eyes(np.zeros((1, 3)), (0.0, 0.0, 1.0), radius=7.8)
     lights = [fr.Light(position=(30.0, 20.0, 100.0))]
     terms = []
     for models in [("phong", "lambert"), ("ggx", "burley")]:
@@ -358,8 +358,8 @@ def test_eye_highlights_stay_phong_under_a_ggx_face():
             specular_model=models[0],
             diffuse_model=models[1],
         )
-        with_eyes = r.render(card, cam, lights, m, eyes=True)
+        with_eyes = r.render(card, cam, lights, m, eyes=eyes)
         assert r.last_plan["eyes"]
-        terms.append(with_eyes - r.render(card, cam, lights, m, eyes=False))
+        terms.append(with_eyes - r.render(card, cam, lights, m))
     assert terms[0].max() > 0.5
     np.testing.assert_allclose(terms[1], terms[0], atol=2e-3)
