@@ -20,20 +20,15 @@ the capture's truth). For a set of several lights the table gives the
 power-weighted mean of their angles, the weight of a light being the mean
 of its RGB intensity (colour x power); the largest angle is in the JSON.
 
-``--ambient-rule`` changes how acquisition sets the ambient light, for
-studies (the outputs of the default rule are the committed ones):
-
-* ``fit`` — the library's rule: the probe's ambient times a factor k fitted
-  to the flash photo (section 4.1, k in [0, 4]);
-* ``probe`` — the probe's ambient as measured (k = 1, no fit of k);
-* ``bounded`` — k fitted within ``--ambient-bounds LO HI`` (default 0.5 2).
-
-``--joint-polish`` ends the fit with all five parameters free together
-(``fit_skin(joint_polish=True)``), so the skin colour follows the final k.
-Under every rule the detail texture is the photo over the fitted Phong
-render with the final ambient, so it stays consistent with the model. The
-rules are applied by wrapping acquisition's ``fit_skin`` for the run; the
-library itself is unchanged.
+The library's defaults choose the skin model per capture (``auto``: the
+microfacet model unless the flash photo supports Phong better), keep the
+ambient within ``AMBIENT_BOUNDS`` of the probe's, and size the shadow maps
+for the frame (``shadow_map_size_for``). For studies, ``--specular-model``,
+``--ambient-bounds LO HI`` and ``--shadow-map-size`` set them otherwise
+(the committed results are the defaults'). ``--before JSON`` draws an
+earlier run's curve beside this one in the figure (the committed
+``light_sweep_paper_model.json`` is the paper's model as the library had it
+before: Phong, the ambient fitted in [0, 4], 1024² shadow maps).
 
 Writes ``light_sweep.json`` and ``light_sweep.md`` under ``--out`` and the
 figure ``--figure`` (skin PSNR and CIEDE2000 against the angle).
@@ -44,23 +39,23 @@ figure ``--figure`` (skin PSNR and CIEDE2000 against the angle).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
 import statistics
 import time
-from collections.abc import Iterator
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-import facerelight.acquisition.pipeline as acquire_module
-from facerelight.acquisition.fit import FitBounds, FitResult, FitSamples
-from facerelight.acquisition.pipeline import Acquisition, acquire_sample
+from facerelight.acquisition.pipeline import (
+    SPECULAR_MODELS,
+    AcquireOptions,
+    Acquisition,
+    acquire_sample,
+)
 from facerelight.colour import SATURATION_LEVEL
 from facerelight.data import sample_capture_dir
 from facerelight.evaluate import evaluate_images, lambertian_baseline
@@ -89,43 +84,6 @@ SWEEP_LIGHTS = (
     "four_lights",
 )
 VALIDATION_LIGHTS = ("side30", "below20", "two_lights")
-AMBIENT_RULES = ("fit", "probe", "bounded")
-DEFAULT_AMBIENT_BOUNDS = (0.5, 2.0)
-# The probe's rule holds k within this much of 1 (a fit needs a non-empty box).
-_PROBE_K_SPAN = 1e-9
-
-
-@contextlib.contextmanager
-def ambient_rule(
-    rule: str, bounds: tuple[float, float], joint_polish: bool = False
-) -> Iterator[None]:
-    """Acquisition with the ambient set by `rule` (see the module notes), and
-    with `joint_polish` the fit's last stage (all five parameters together).
-
-    The rule is applied where acquisition fits the skin (its ``fit_skin``),
-    so the ambient, the asset's ambient and the detail texture's reference
-    all follow from the one fit."""
-    if rule == "fit" and not joint_polish:
-        yield
-        return
-    original = acquire_module.fit_skin
-    box = {"fit": FitBounds().ambient_scale, "probe": (1.0, 1.0 + _PROBE_K_SPAN)}.get(rule, bounds)
-
-    def fit_skin(samples: FitSamples, shininess: float, **kwargs: Any) -> FitResult:
-        fit = original(
-            samples,
-            shininess,
-            bounds=FitBounds(ambient_scale=box),
-            joint_polish=joint_polish,
-            **kwargs,
-        )
-        return replace(fit, ambient_scale=1.0) if rule == "probe" else fit
-
-    acquire_module.fit_skin = fit_skin  # type: ignore[assignment]
-    try:
-        yield
-    finally:
-        acquire_module.fit_skin = original
 
 
 def light_angles(
@@ -154,16 +112,18 @@ def _scores(s: dict[str, Any]) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    bounds = (float(args.ambient_bounds[0]), float(args.ambient_bounds[1]))
-    acquisitions: list[Acquisition] = []
-    with ambient_rule(args.ambient_rule, bounds, args.joint_polish):
-        for _ in range(args.runs):
-            acquisitions.append(acquire_sample())
+    opts = AcquireOptions(specular_model=args.specular_model)
+    if args.ambient_bounds is not None:
+        opts = AcquireOptions(
+            specular_model=args.specular_model,
+            ambient_bounds=(float(args.ambient_bounds[0]), float(args.ambient_bounds[1])),
+        )
+    acquisitions: list[Acquisition] = [acquire_sample(opts) for _ in range(args.runs)]
     a = acquisitions[-1]
     face = a.face
     cam = face.camera
     skin = read_mask(CAP / "skin_mask.png")
-    renderer = Renderer(size=cam.size, target="rgba16f")
+    renderer = Renderer(size=cam.size, target="rgba16f", shadow_map_size=args.shadow_map_size)
     g = renderer.gbuffer(face.mesh, cam)
     face_centre = g.position[g.coverage].astype(np.float64).mean(axis=0)
     truth = json.loads((CAP / "truth.json").read_text())["flash"]
@@ -224,10 +184,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for kind in ("sweep", "validation")
     }
     return {
-        "ambient_rule": args.ambient_rule,
-        "ambient_bounds": list(bounds) if args.ambient_rule == "bounded" else None,
-        "joint_polish": args.joint_polish,
+        "specular_model": a.report["shading"]["specular_model"],
+        "diffuse_model": a.report["shading"]["diffuse_model"],
+        "roughness": a.report["shading"]["roughness"],
+        "requested_model": args.specular_model,
+        "model_choice": a.report["shading"]["choice"],
+        "ambient_bounds": list(opts.ambient_bounds),
         "ambient_scale": a.report["fit"]["ambient_scale"],
+        "shadow_map_size": renderer.shadow_map_size,
         "ambient_rgb": face.ambient_rgb.tolist(),
         "probe_ambient_rgb": list(a.report["probe"]["ambient_rgb"]),
         "material": face.params()["material"],
@@ -244,42 +208,59 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def markdown(result: dict[str, Any]) -> str:
-    rule = result["ambient_rule"]
-    if rule == "bounded":
-        lo, hi = result["ambient_bounds"]
-        rule = f"bounded, k in [{lo:g}, {hi:g}]"
+def _setup(result: dict[str, Any]) -> str:
+    """The model, ambient and shadow maps of a run, in words."""
+    if "specular_model" not in result:  # a run of the paper's model, before
+        return f"Phong, k = {result['ambient_scale']:.2f} fitted in [0, 4], 1024² shadow maps"
+    model = "Phong"
+    if result["specular_model"] == "ggx":
+        model = f"GGX + {result['diffuse_model'].title()} (alpha {result['roughness']:.3f})"
+    lo, hi = result["ambient_bounds"]
+    return (
+        f"{model}, k = {result['ambient_scale']:.2f} fitted in [{lo:g}, {hi:g}], "
+        f"{result['shadow_map_size']}² shadow maps"
+    )
+
+
+def markdown(result: dict[str, Any], before: dict[str, Any] | None = None) -> str:
     lines = [
         "# Skin PSNR against the angle between light and flash",
         "",
         "`python benches/light_sweep.py`: the bundled capture acquired once with the "
-        f"library defaults (ambient rule: {rule}, k = {result['ambient_scale']:.2f} x the "
-        "probe's ambient), relit with the library defaults under the sweep's ten lights and "
+        f"library defaults ({_setup(result)}; the ambient is k x the probe's), relit with "
+        "the library defaults under the sweep's ten lights and "
         "the three validation lights; skin pixels, 8-bit sRGB. Angle: at the face centre, "
         "between the light and the flash direction found on the probe; for several lights "
         "the power-weighted mean (largest in brackets). Baseline: the flash photo times the "
         "Lambert shading ratio (true normals, true flash, no shadows, highlights or ambient).",
         "",
-        "| light | set | angle (°) | baseline (dB) | facerelight (dB) | facerelight − baseline "
-        "| ΔE2000 baseline | ΔE2000 facerelight |",
-        "|---|---|---|---|---|---|---|---|",
+        "| light | set | angle (°) | baseline (dB) | before (dB) | facerelight (dB) "
+        "| facerelight − before | ΔE2000 baseline | ΔE2000 before | ΔE2000 facerelight |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
+    earlier = {r["light"]: r["facerelight"] for r in (before or {}).get("lights", [])}
+    nothing = {"psnr": math.nan, "delta_e": math.nan}
     for r in result["lights"]:
         angle = f"{r['angle_deg']:.1f}"
         if len(r["angles_deg"]) > 1:
             angle += f" ({r['max_angle_deg']:.1f})"
-        b, f = r["baseline"], r["facerelight"]
+        b, e, f = r["baseline"], earlier.get(r["light"], nothing), r["facerelight"]
         lines.append(
-            f"| {r['light']} | {r['set']} | {angle} | {b['psnr']:.1f} | {f['psnr']:.1f} | "
-            f"{f['psnr'] - b['psnr']:+.1f} | {b['delta_e']:.2f} | {f['delta_e']:.2f} |"
+            f"| {r['light']} | {r['set']} | {angle} | {b['psnr']:.1f} | {e['psnr']:.1f} | "
+            f"{f['psnr']:.1f} | {f['psnr'] - e['psnr']:+.1f} | {b['delta_e']:.2f} | "
+            f"{e['delta_e']:.2f} | {f['delta_e']:.2f} |"
         )
     for kind in ("sweep", "validation"):
         m = result["mean"][kind]
         b, f = m["baseline"], m["facerelight"]
+        e = (before or {}).get("mean", {}).get(kind, {}).get("facerelight", nothing)
         lines.append(
-            f"| **mean** | {kind} | | {b['psnr']:.1f} | {f['psnr']:.1f} | "
-            f"{f['psnr'] - b['psnr']:+.1f} | {b['delta_e']:.2f} | {f['delta_e']:.2f} |"
+            f"| **mean** | {kind} | | {b['psnr']:.1f} | {e['psnr']:.1f} | {f['psnr']:.1f} | "
+            f"{f['psnr'] - e['psnr']:+.1f} | {b['delta_e']:.2f} | {e['delta_e']:.2f} | "
+            f"{f['delta_e']:.2f} |"
         )
+    if before is not None:
+        lines += ["", f"Before: {_setup(before)}."]
     s = result["flash_self_relight"]
     lines += [
         "",
@@ -334,7 +315,7 @@ def _label_points(ax: Any, points: list[tuple[str, float, float]]) -> None:
             )
 
 
-def figure(result: dict[str, Any], path: Path) -> None:
+def figure(result: dict[str, Any], path: Path, before: dict[str, Any] | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -364,17 +345,30 @@ def figure(result: dict[str, Any], path: Path) -> None:
                     ms=7,
                     label=f"{label} ({kind})" if ax is top else None,
                 )
+    if before is not None:
+        earlier = sorted(before["lights"], key=lambda r: r["angle_deg"])
+        xb = np.array([r["angle_deg"] for r in earlier])
+        for ax, key in ((top, "psnr"), (bottom, "delta_e")):
+            yb = np.array([r["facerelight"][key] for r in earlier])
+            ax.plot(
+                xb,
+                yb,
+                "^--",
+                color="tab:orange",
+                alpha=0.8,
+                lw=1.0,
+                ms=5,
+                label=f"before: {_setup(before)}" if ax is top else None,
+            )
     _label_points(top, [(r["light"], r["angle_deg"], r["facerelight"]["psnr"]) for r in rows])
     top.axhline(27.0, color="tab:green", ls="--", lw=1)
     top.text(56.0, 27.15, "target 27 dB (back_rim 23 dB)", color="tab:green", fontsize=8)
     top.set_ylabel("skin PSNR (dB, 8-bit sRGB)")
     top.grid(alpha=0.3)
     top.legend(fontsize=8, loc="lower left")
-    rule = result["ambient_rule"]
     top.set_title(
         "Relit skin against the reference photographs, by the angle between light and flash\n"
-        f"(ambient rule: {rule}, k = {result['ambient_scale']:.2f}; several lights: "
-        "power-weighted mean angle)",
+        f"(facerelight: {_setup(result)}; several lights: power-weighted mean angle)",
         fontsize=10,
     )
     bottom.set_ylabel("mean CIEDE2000")
@@ -391,27 +385,37 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=ROOT / "benches" / "results")
     p.add_argument("--figure", type=Path, default=ROOT / "docs" / "accuracy_vs_angle.png")
     p.add_argument("--runs", type=int, default=1, help="acquisitions timed (median)")
-    p.add_argument(
-        "--joint-polish", action="store_true", help="end the fit with all parameters together"
-    )
-    p.add_argument("--ambient-rule", choices=AMBIENT_RULES, default="fit")
+    p.add_argument("--specular-model", choices=SPECULAR_MODELS, default="auto")
     p.add_argument(
         "--ambient-bounds",
         type=float,
         nargs=2,
-        default=DEFAULT_AMBIENT_BOUNDS,
+        default=None,
         metavar=("LO", "HI"),
+        help="k's range (default: the library's AMBIENT_BOUNDS)",
+    )
+    p.add_argument(
+        "--shadow-map-size", type=int, default=None, help="default: the library's, for the frame"
+    )
+    p.add_argument(
+        "--before",
+        type=Path,
+        default=ROOT / "benches" / "results" / "light_sweep_paper_model.json",
+        help="an earlier run's light_sweep.json, drawn beside this one ('' for none)",
     )
     args = p.parse_args()
     if args.runs < 1:
         p.error("--runs: expected at least 1")
     if not SWEEP.is_dir():
         p.error(f"no sweep photographs at {SWEEP} (set FACERELIGHT_SWEEP)")
+    before = None
+    if str(args.before) not in ("", "."):
+        before = json.loads(args.before.read_text())
     result = run(args)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "light_sweep.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
-    (args.out / "light_sweep.md").write_text(markdown(result))
-    figure(result, args.figure)
+    (args.out / "light_sweep.md").write_text(markdown(result, before))
+    figure(result, args.figure, before)
     m = result["mean"]
     print(
         f"sweep mean {m['sweep']['facerelight']['psnr']:.2f} dB (baseline "

@@ -89,6 +89,18 @@ def _float_in(lo: float, hi: float | None = None) -> Callable[[str], float]:
     return parse
 
 
+def _bounds(text: str) -> tuple[float, float]:
+    """LO,HI: 0 <= LO <= HI, finite (argparse type)."""
+    parts = text.split(",")
+    try:
+        lo, hi = (float(v) for v in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
+        raise argparse.ArgumentTypeError(f"expected 0 <= LO <= HI, finite, got {text!r}")
+    return lo, hi
+
+
 def _rgb(text: str) -> tuple[float, float, float]:
     """``--flash-rgb R,G,B``: three finite non-negative numbers, not all zero."""
     try:
@@ -140,6 +152,10 @@ def cmd_acquire(args: argparse.Namespace) -> int:
         options = replace(options, map_res_deg=args.map_res)
     if args.detail_reference is not None:
         options = replace(options, detail_reference=args.detail_reference)
+    if args.specular_model is not None:
+        options = replace(options, specular_model=args.specular_model)
+    if args.ambient_bounds is not None:
+        options = replace(options, ambient_bounds=args.ambient_bounds)
     _say("acquiring" + (f" (preset {args.preset})" if args.preset else ""))
     a = acquire(
         args.mesh,
@@ -538,8 +554,20 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument(
         "--detail-reference",
         choices=("map", "phong"),
-        help="divide the photo by the fitted Phong render, or by the reflectance-map "
-        "render (the paper)",
+        help="divide the photo by the fitted skin model's render (phong), or by the "
+        "reflectance-map render (map, the paper)",
+    )
+    a.add_argument(
+        "--specular-model",
+        choices=("auto", "phong", "ggx"),
+        help="skin model: the paper's Phong, the GGX microfacet lobe with Burley's diffuse, "
+        "or auto (GGX unless the flash photo supports Phong better; the default)",
+    )
+    a.add_argument(
+        "--ambient-bounds",
+        type=_bounds,
+        metavar="LO,HI",
+        help="the ambient is the probe's times k, k fitted in [LO, HI] (default 0.8,1.25)",
     )
     a.add_argument(
         "--flash-rgb",

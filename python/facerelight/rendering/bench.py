@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _core
 from ..camera import Camera
 from ..lights import Light, Material
 from ..mesh import Mesh
@@ -68,6 +69,10 @@ def _median_hz(times: list[float]) -> dict[str, float]:
 # The benchmark's frame: the paper's engine as it was timed (no shadow maps);
 # --shadows, --pcf and the other flags of ``facerelight bench`` go over it.
 BENCH_OPTIONS = FrameOptions(shadows=False, pcf_radius=0)
+# Its shadow maps when --shadows asks for them: the core's own default, the
+# size every frame-rate table of docs/performance.md was measured at (the
+# library's default for a frame is shadow_map_size_for(size)).
+BENCH_SHADOW_MAP_SIZE = int(_core.DEFAULT_SHADOW_MAP_SIZE)
 
 
 def bench(
@@ -89,6 +94,7 @@ def bench(
     r = Renderer(
         size=size,
         target=target,
+        shadow_map_size=BENCH_SHADOW_MAP_SIZE,
         shadow_caster_error=shadow_caster_error,
         detail_format=detail_format,
     )

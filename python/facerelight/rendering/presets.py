@@ -40,6 +40,9 @@ class Preset:
     # Skin pixels the fit uses (evenly spread); None: all.
     fit_pixels: int | None
     detail_reference: str
+    # The skin model: "phong" (the paper's; the cheapest acquisition and
+    # frame) or "auto" (the microfacet model where the photo supports it).
+    specular_model: str
 
     def acquire_options(self) -> AcquireOptions:
         return AcquireOptions(
@@ -48,6 +51,7 @@ class Preset:
             fit_tol=self.fit_tol,
             fit_pixels=self.fit_pixels,
             detail_reference=self.detail_reference,
+            specular_model=self.specular_model,
         )
 
     @property
@@ -76,7 +80,9 @@ class Preset:
 # count as ties); render and acquisition knobs from their own fronts. The
 # acquisition half was measured on the one bundled capture: looser fits
 # scored as well as the library defaults there, which need not hold for
-# every capture.
+# every capture. The skin model was added after that run: "fast" keeps the
+# paper's Phong, the others the library's per-capture choice (its cost and
+# gain: benches/results/light_sweep.md and docs/performance.md's lobe rows).
 PRESETS: dict[str, Preset] = {
     "fast": Preset(
         name="fast",
@@ -93,6 +99,7 @@ PRESETS: dict[str, Preset] = {
         fit_tol=1e-3,
         fit_pixels=5000,
         detail_reference="phong",
+        specular_model="phong",
     ),
     "balanced": Preset(
         name="balanced",
@@ -109,6 +116,7 @@ PRESETS: dict[str, Preset] = {
         fit_tol=1e-3,
         fit_pixels=5000,
         detail_reference="phong",
+        specular_model="auto",
     ),
     "accurate": Preset(
         name="accurate",
@@ -125,6 +133,7 @@ PRESETS: dict[str, Preset] = {
         fit_tol=1e-3,
         fit_pixels=None,
         detail_reference="phong",
+        specular_model="auto",
     ),
 }
 

@@ -45,6 +45,7 @@ from .options import (
 
 __all__ = [
     "Renderer",
+    "shadow_map_size_for",
     "Eyes",
     "FrameOptions",
     "check_frame_size",
@@ -169,6 +170,31 @@ def check_detail(texture: ArrayLike) -> NDArray[np.float32]:
     return out
 
 
+# Shadow-map texels per pixel of the frame's longer side, and the range of
+# the default size (see shadow_map_size_for).
+SHADOW_TEXELS_PER_PIXEL = 4
+SHADOW_MAP_SIZES = (1024, 2048)
+
+
+def shadow_map_size_for(size: tuple[int, int]) -> int:
+    """The default shadow-map size for frames of `size`: the power of two at
+    or above SHADOW_TEXELS_PER_PIXEL texels per pixel of the longer side,
+    within SHADOW_MAP_SIZES.
+
+    Lights are points: their shadows have no penumbra, and what blurs a
+    shadow's edge is the map's texel and the PCF kernel (3 x 3 texels at
+    radius 1). The map spans the mesh's bounding sphere, about the frame's
+    width when the face fills the frame, so at four texels a pixel the
+    kernel spans under a pixel of the frame. Measured on the bundled sample
+    (benches/results/light_sweep.md): 1024² maps at 512² frames blur the
+    cast-shadow edges enough to cost 0.5 dB of skin PSNR on average over the
+    light sweep, 2048² maps recover it; 4096² gain 0.3 dB more for four
+    times the memory (64 MiB a light), so 2048 is the ceiling."""
+    longest = max(int(size[0]), int(size[1]))
+    want = 1 << max(0, (SHADOW_TEXELS_PER_PIXEL * longest - 1).bit_length())
+    return min(max(want, SHADOW_MAP_SIZES[0]), SHADOW_MAP_SIZES[1])
+
+
 class Renderer:
     """Draws meshes offscreen at `size` = (width, height) into `target`.
 
@@ -176,7 +202,9 @@ class Renderer:
     doubling pass costs one bit; ``"rgba16f"`` gives the same image without
     that loss.
 
-    Shadow maps have ``shadow_map_size``² texels. Each mesh is drawn into
+    Shadow maps have ``shadow_map_size``² texels; by default
+    (:func:`shadow_map_size_for`) four texels per pixel of the frame's longer
+    side, a power of two in [1024, 2048]. Each mesh is drawn into
     them as its *shadow caster*: the mesh simplified (at upload) until it
     departs from the mesh by ``shadow_caster_error`` texels of those maps,
     which the maps cannot resolve; 0 draws the full mesh.
@@ -211,14 +239,18 @@ class Renderer:
         size: tuple[int, int] = DEFAULT_SIZE,
         target: str = DEFAULT_TARGET,
         adapter: str | None = None,
-        shadow_map_size: int = int(_core.DEFAULT_SHADOW_MAP_SIZE),
+        shadow_map_size: int | None = None,
         shadow_caster_error: float = float(_core.DEFAULT_CASTER_ERROR_TEXELS),
         detail_format: str = "rgba16f",
     ) -> None:
         self._size = check_size(size, "size")
         check_choice(target, "target", TARGETS)
         check_choice(detail_format, "detail_format", DETAIL_FORMATS)
-        map_size = check_int(shadow_map_size, "shadow_map_size")
+        map_size = (
+            shadow_map_size_for(self._size)
+            if shadow_map_size is None
+            else check_int(shadow_map_size, "shadow_map_size")
+        )
         caster_error = check_number(shadow_caster_error, "shadow_caster_error")
         self._gpu = gpu(adapter)
         self._inner = _core.Renderer(
