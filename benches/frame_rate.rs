@@ -23,7 +23,7 @@
 //!
 //! The rows "8L+OE, lobe Phong" and "8L+OE, lobe GGX" time the second
 //! scene (waited for, no readback) with the paper's Phong specular and with
-//! the GGX microfacet lobe (roughness 0.5, skin's f0) in the same run, for
+//! the GGX microfacet lobe (alpha 0.2, skin's f0) in the same run, for
 //! the cost of the lobe; the doubling passes are the scene's two in both.
 //!
 //! `cargo bench --bench frame_rate -- scanner` runs one mesh's rows;
@@ -419,6 +419,8 @@ fn bench(c: &mut Criterion) {
         {
             let material = Material {
                 specular_model,
+                // The GGX width fitted to the bundled capture's skin.
+                roughness: 0.2,
                 ..material
             };
             let options = FrameOptions {
@@ -431,7 +433,7 @@ fn bench(c: &mut Criterion) {
                     frame += 1;
                     let scene = case.scene(mesh, frame, material);
                     renderer
-                        .render(&gpu_mesh, Some(&detail), camera, &scene, &options)
+                        .render(&face, camera, &scene, &options)
                         .expect("render");
                     renderer.finish().expect("finish");
                 })

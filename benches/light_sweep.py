@@ -368,7 +368,7 @@ def figure(result: dict[str, Any], path: Path, before: dict[str, Any] | None = N
     top.legend(fontsize=8, loc="lower left")
     top.set_title(
         "Relit skin against the reference photographs, by the angle between light and flash\n"
-        f"(facerelight: {_setup(result)}; several lights: power-weighted mean angle)",
+        f"facerelight: {_setup(result)}\n(several lights: their power-weighted mean angle)",
         fontsize=10,
     )
     bottom.set_ylabel("mean CIEDE2000")

@@ -2,9 +2,11 @@
 
 Each knob a user turns is swept alone from a baseline (the library's
 defaults: the 12,228-triangle scan, a float target, per-pixel lighting,
-1024² shadow maps with a 3x3 PCF, a 1° reflectance map, the fit run to
-2000 iterations / tolerance 1e-6, the detail texture against the fitted
-Phong render), and in the combinations that matter. Every point is scored
+2048² shadow maps (the default for 512² frames) with a 3x3 PCF, a 1°
+reflectance map, the skin model chosen per capture (``auto``) with the
+ambient within [0.8, 1.25] of the probe's, the fit run to 2000 iterations /
+tolerance 1e-6, the detail texture against the fitted model's render), and
+in the combinations that matter. Every point is scored
 against the three validation photographs of the capture (skin PSNR and mean
 CIEDE2000) and costed:
 
@@ -101,7 +103,7 @@ class RenderKnobs:
     target: str = "rgba16f"
     lighting: str = "pixel"
     shadows: bool = True
-    shadow_map_size: int = 1024
+    shadow_map_size: int = 2048
     pcf_radius: int = 1
     shadow_caster_error: float = 1.0
     detail_format: str = "rgba16f"
@@ -122,7 +124,7 @@ RENDER_POINTS: list[RenderKnobs] = [
     replace(BASE_R, lighting="vertex"),
     replace(BASE_R, shadow_map_size=256),
     replace(BASE_R, shadow_map_size=512),
-    replace(BASE_R, shadow_map_size=2048),
+    replace(BASE_R, shadow_map_size=1024),
     replace(BASE_R, pcf_radius=0),
     replace(BASE_R, pcf_radius=2),
     replace(BASE_R, shadow_caster_error=0.0),
@@ -154,8 +156,8 @@ RENDER_POINTS: list[RenderKnobs] = [
     replace(BASE_R, target="rgba8", lighting="vertex", detail_format="rgba8"),
     # shadow map size against filtering
     replace(BASE_R, shadow_map_size=512, pcf_radius=2),
-    replace(BASE_R, shadow_map_size=2048, pcf_radius=0),
-    replace(BASE_R, shadow_map_size=2048, pcf_radius=2),
+    replace(BASE_R, shadow_map_size=1024, pcf_radius=0),
+    replace(BASE_R, shadow_map_size=1024, pcf_radius=2),
     # the expensive end
     replace(BASE_R, mesh="large", shadow_map_size=2048, pcf_radius=2),
 ]
@@ -175,6 +177,12 @@ ACQ_POINTS: list[AcquireOptions] = [
     replace(BASE_A, fit_max_iter=50, fit_tol=1e-3),
     replace(BASE_A, fit_max_iter=200, fit_tol=1e-3),
     replace(BASE_A, fit_pixels=5000),
+    # the skin model and the ambient rule (section 4 and its microfacet
+    # alternative; the ambient as the probe measured it or fitted freely)
+    replace(BASE_A, specular_model="phong"),
+    replace(BASE_A, specular_model="ggx"),
+    replace(BASE_A, ambient_bounds=(0.0, 4.0)),
+    replace(BASE_A, specular_model="phong", ambient_bounds=(0.0, 4.0)),
     # combinations: the cheap end
     replace(BASE_A, map_res_deg=2.0, fit_max_iter=200, fit_tol=1e-3),
     replace(BASE_A, map_res_deg=5.0, fit_max_iter=50, fit_tol=1e-3, fit_pixels=5000),
@@ -194,6 +202,8 @@ _SHORT = {
     "fit_max_iter": lambda v: f"iter {v}",
     "fit_tol": lambda v: f"tol {v:g}",
     "fit_pixels": lambda v: f"{v} px",
+    "specular_model": lambda v: f"model {v}",
+    "ambient_bounds": lambda v: f"k in [{v[0]:g}, {v[1]:g}]",
 }
 
 

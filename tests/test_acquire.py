@@ -13,10 +13,11 @@ import pytest
 
 import facerelight as fr
 from facerelight.acquisition.pipeline import AcquireOptions, acquire
+from facerelight.acquisition.shading import shade
 from facerelight.colour import SATURATION_LEVEL
 from facerelight.data import sample_capture_dir, sample_face_dir
 from facerelight.evaluate import compare, evaluate_images, lambertian_baseline
-from facerelight.io.asset import RelightableFace
+from facerelight.io.asset import FORMAT_VERSION, RelightableFace
 from facerelight.io.images import read_linear, read_mask, write_png
 from facerelight.lights import load_lights
 from facerelight.rendering.relight import flash_light, relight
@@ -70,7 +71,9 @@ def test_parameters_are_sane(acquisition):
     # Skin is redder than it is blue.
     assert m.diffuse[0] > m.diffuse[2]
     assert m.shininess >= 1.0
-    assert 0 <= m.specular[0] < 1
+    # Phong's i_s is a fraction of the flash; the microfacet model's scales a
+    # normalised lobe (pi D V F n.l), within the fit's bound of 2.
+    assert 0 <= m.specular[0] < (1 if m.specular_model == "phong" else 2)
     assert acquisition.report["fit"]["converged"]
     assert len(acquisition.face.eyes) == 2
 
@@ -169,8 +172,9 @@ def test_flash_rerender_on_unclipped_skin(acquisition):
     img = relight(face, [flash_light(face)])
     skin = read_mask(CAP / "skin_mask.png") & (acquisition.photo.max(axis=2) < SATURATION_LEVEL)
     s = evaluate_images(img[..., :3], acquisition.photo, skin, img[..., 3] > 0.5)
-    # Measured 68.65 dB (the clipped pixels' filled detail costs the rest).
-    assert s["skin"]["psnr"] >= 68.0
+    # Measured 67.98 dB with the model chosen for the sample (GGX + Burley;
+    # 68.65 with Phong): the clipped pixels' filled detail costs the rest.
+    assert s["skin"]["psnr"] >= 67.5
 
 
 def test_flash_rerender_predicts_held_back_pixels(acquisition):
@@ -223,7 +227,6 @@ def test_both_detail_references_are_photo_over_their_reference(acquisition):
     """The detail texture is the photo over the reference each option names:
     the reflectance-map render ("map", the paper's) or the fitted Phong
     render ("phong", phong_flash with the fitted parameters)."""
-    from facerelight.acquisition.fit import phong_flash
 
     a = _acquire(options=AcquireOptions(detail_reference="map", map_res_deg=2.0))
     assert a.face.map_res_deg == 2.0 and a.report["detail_reference"] == "map"
@@ -235,18 +238,17 @@ def test_both_detail_references_are_photo_over_their_reference(acquisition):
 
     b = acquisition
     m, g = b.face.material, fr.Renderer(size=b.face.camera.size).gbuffer(b.face.mesh, b.face.camera)
+    # The fitted model's render under the flash: the model acquisition chose.
     phong = np.zeros_like(b.photo)
-    phong[g.coverage] = phong_flash(
+    phong[g.coverage] = shade(
+        b.face.shading,
         g.normal[g.coverage],
         g.position[g.coverage],
         b.face.camera.centre,
-        b.face.flash_position,
-        b.face.flash_rgb,
+        [(b.face.flash_position, None, b.face.flash_rgb, b.face.attenuation_distance)],
         b.face.ambient_rgb,
-        m.diffuse,
+        np.asarray(m.diffuse),
         m.specular[0],
-        m.shininess,
-        b.face.attenuation_distance,
     )
     ok = _unfilled(b, phong) & g.coverage
     assert b.report["detail_reference"] == "phong"
@@ -391,7 +393,7 @@ def test_corrupt_assets_are_refused(acquisition, tmp_path):
             lambda p: (p / "params.json").write_text(
                 (p / "params.json")
                 .read_text()
-                .replace('"format_version": 1', '"format_version": 99')
+                .replace(f'"format_version": {FORMAT_VERSION}', '"format_version": 99')
             ),
             "format_version",
         ),
@@ -464,7 +466,10 @@ def test_presets_acquire_and_render_the_face(name):
     renderer_kw, relight_kw, acquire_kw = DOCUMENTED_PRESETS[name]
     a = _acquire(options=preset(name).acquire_options())
     assert a.report["map_res_deg"] == acquire_kw["map_res_deg"]
-    assert a.report["fit"]["iterations"] <= acquire_kw["max_iter"]
+    if a.report["shading"]["specular_model"] == "phong":
+        # The preset's iteration budget is the Phong fit's; the microfacet
+        # model's roughness search runs its own Gauss-Newton steps.
+        assert a.report["fit"]["iterations"] <= acquire_kw["max_iter"]
     lights, ambient = load_lights(CAP / "lights" / "side30.json")
     size = (256, 256)
     img = relight(a.face, lights, ambient=ambient, preset=name, size=size)

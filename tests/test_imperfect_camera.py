@@ -35,7 +35,7 @@ from facerelight.rendering.renderer import Renderer
 CAP, FACE = sample_capture_dir(), sample_face_dir()
 # With the exact camera (benches/results/imperfect_camera.json, "exact_camera";
 # the same as benches/acquisition.py): side30 skin PSNR and flash direction error.
-EXACT_SIDE30_DB = 30.71
+EXACT_SIDE30_DB = 32.04
 EXACT_FLASH_ERROR_DEG = 0.045
 
 
@@ -90,16 +90,18 @@ def test_calibrated_camera_costs_what_the_study_measured(tmp_path: Path) -> None
     assert 0.15 < angle < 0.30
     assert angle > 3.0 * EXACT_FLASH_ERROR_DEG
     assert 55.0 < float(np.linalg.norm(a.face.flash_position - flash)) < 85.0
-    # Shininess 28.5 (10.4 with the exact camera), i_s 0.350 (0.149): the
-    # highlight's width on the reflectance map moves with the pose.
+    # Shininess 28.5 (10.4 with the exact camera): the highlight's width on the
+    # reflectance map moves with the pose. The microfacet model is kept, as with
+    # the exact camera, with i_s 1.12 (1.14).
     assert 22.0 < a.face.material.shininess < 35.0
-    assert 0.30 < a.report["fit"]["specular_intensity"] < 0.40
+    assert a.report["shading"]["specular_model"] == "ggx"
+    assert 1.0 < a.report["fit"]["specular_intensity"] < 1.25
 
     lights, ambient = load_lights(CAP / "lights" / "side30.json")
     img = relight(a.face, lights, ambient=ambient, renderer=renderer)
     skin = read_mask(CAP / "skin_mask.png")
     score = evaluate_images(img[..., :3], read_linear(CAP / "side30.png"), skin, img[..., 3] > 0.5)
     psnr = score["skin"]["psnr"]
-    # Relit under side30: 29.41 dB, 1.29 dB below the exact camera's 30.71.
-    assert 29.15 < psnr < 29.65
-    assert 1.0 < EXACT_SIDE30_DB - psnr < 1.6
+    # Relit under side30: 31.15 dB, 0.89 dB below the exact camera's 32.04.
+    assert 30.9 < psnr < 31.4
+    assert 0.6 < EXACT_SIDE30_DB - psnr < 1.2

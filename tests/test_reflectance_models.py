@@ -38,6 +38,9 @@ SPHERE_LIGHTS = [
 ]
 AMBIENT = (0.05, 0.04, 0.03)
 
+# The frames these tests compare with references that cast no shadows.
+NO_SHADOWS = dict(shadows=False, pcf_radius=0)
+
 
 def _material(
     specular_model: str, diffuse_model: str, roughness: float = 0.4, **kw: float
@@ -74,7 +77,15 @@ def test_sphere_matches_the_reference_per_pixel(sphere_rays, models, shading):
     the model differs from Phong's image where the check has power."""
     material = _material(*models)
     r = fr.Renderer(size=SPHERE_CAMERA.size, target="rgba16f")
-    img = r.render(SPHERE, SPHERE_CAMERA, SPHERE_LIGHTS, material, ambient=AMBIENT, shading=shading)
+    img = r.render(
+        SPHERE,
+        SPHERE_CAMERA,
+        SPHERE_LIGHTS,
+        material,
+        ambient=AMBIENT,
+        shading=shading,
+        **NO_SHADOWS,
+    )
     assert r.last_plan["deferred"] == (shading == "deferred")
     expected = _expected(sphere_rays, material)
     inside = binary_erosion(sphere_rays["hit"], iterations=2)
@@ -95,7 +106,7 @@ def test_eight_bit_target_with_doubling_matches_the_reference(sphere_rays, model
     pass costs the 8-bit target a bit.)"""
     material = _material(models[0], models[1], max(models[2], 0.6), specular=(0.6,) * 3)
     byte = fr.Renderer(size=SPHERE_CAMERA.size, target="rgba8")
-    img = byte.render(SPHERE, SPHERE_CAMERA, SPHERE_LIGHTS, material, ambient=AMBIENT)
+    img = byte.render(SPHERE, SPHERE_CAMERA, SPHERE_LIGHTS, material, ambient=AMBIENT, **NO_SHADOWS)
     n = byte.last_plan["doubling_passes"]
     assert n >= 1
     expected = _expected(sphere_rays, material)
@@ -119,7 +130,9 @@ def test_per_vertex_lighting_is_the_model_at_the_vertices_interpolated(models):
     lights = [fr.Light(position=(150.0, 100.0, 300.0))]
     material = _material(*models)
     r = fr.Renderer(size=cam.size, target="rgba16f")
-    vertex = r.render(sphere, cam, lights, material, ambient=AMBIENT, lighting="vertex")[..., :3]
+    vertex = r.render(
+        sphere, cam, lights, material, ambient=AMBIENT, lighting="vertex", **NO_SHADOWS
+    )[..., :3]
     rc = raycast(sphere, cam)
     at_vertices = phong(
         sphere.positions.astype(np.float64),
@@ -152,7 +165,7 @@ def test_sample_face_matches_the_reference(face, photo_camera, models):
         roughness=models[2],
     )
     r = fr.Renderer(size=cam.size, target="rgba16f")
-    img = r.render(face, cam, lights, material, ambient=(0.02, 0.02, 0.02))
+    img = r.render(face, cam, lights, material, ambient=(0.02, 0.02, 0.02), **NO_SHADOWS)
     rc = raycast(face, cam)
     expected = phong(rc["position"], rc["normal"], cam.centre, lights, material, (0.02,) * 3)
     inside = binary_erosion(rc["hit"], iterations=2)
@@ -184,13 +197,13 @@ def test_shadows_and_detail_apply_to_the_new_models(face, photo_camera, shading)
             diffuse_model=models[1],
         )
         kw = dict(ambient=zero, shading=shading)
-        lit = r.render(face, cam, lights, m, **kw)[..., 0]
+        lit = r.render(face, cam, lights, m, **kw, **NO_SHADOWS)[..., 0]
         shadowed = r.render(face, cam, lights, m, shadows=True, **kw)[..., 0]
         assert r.last_plan["shadow_layers"]
         vis[models] = np.where(lit > 0.02, shadowed / np.maximum(lit, 1e-6), np.nan)
         if models[0] == "ggx":
             detail = np.full((8, 8, 3), 0.6, np.float32)
-            dimmed = r.render(face, cam, lights, m, detail=detail, **kw)[..., 0]
+            dimmed = r.render(face, cam, lights, m, detail=detail, **kw, **NO_SHADOWS)[..., 0]
             np.testing.assert_allclose(dimmed[lit > 0.02], 0.6 * lit[lit > 0.02], rtol=3e-3)
     both = np.isfinite(vis["phong", "lambert"]) & np.isfinite(vis["ggx", "burley"])
     shade = vis["phong", "lambert"][both]
@@ -215,9 +228,12 @@ def test_default_material_is_the_phong_image_bit_for_bit(face, photo_camera):
             dict(shading="deferred", shadows=True),
             dict(lighting="vertex"),
         ):
-            a = r.render(face, cam, lights, base, **kw)
-            assert np.array_equal(a, r.render(face, cam, lights, other, **kw)), (target, kw)
-            assert not np.array_equal(a, r.render(face, cam, lights, ggx, **kw))
+            a = r.render(face, cam, lights, base, **{**NO_SHADOWS, **kw})
+            assert np.array_equal(a, r.render(face, cam, lights, other, **{**NO_SHADOWS, **kw})), (
+                target,
+                kw,
+            )
+            assert not np.array_equal(a, r.render(face, cam, lights, ggx, **{**NO_SHADOWS, **kw}))
 
 
 def _plane() -> fr.Mesh:
@@ -262,7 +278,7 @@ def test_grazing_highlight_rises_with_fresnel():
         for theta in (0.0, 75.0):
             cam, lights = _mirror_setup(theta)
             r = fr.Renderer(size=cam.size, target="rgba16f")
-            img = r.render(plane, cam, lights, m, ambient=zero)[..., 0]
+            img = r.render(plane, cam, lights, m, ambient=zero, **NO_SHADOWS)[..., 0]
             rc = raycast(plane, cam)
             hit = rc["hit"]
             assert hit.mean() > 0.95 and hit[16, 16]
@@ -303,9 +319,9 @@ def test_doubling_covers_the_grazing_ggx_peak():
     )
     cam, lights = _mirror_setup(80.0)
     half = fr.Renderer(size=cam.size, target="rgba16f")
-    exact = half.render(plane, cam, lights, m, ambient=(0.0,) * 3)[..., :3]
+    exact = half.render(plane, cam, lights, m, ambient=(0.0,) * 3, **NO_SHADOWS)[..., :3]
     byte = fr.Renderer(size=cam.size, target="rgba8")
-    img = byte.render(plane, cam, lights, m, ambient=(0.0,) * 3)[..., :3]
+    img = byte.render(plane, cam, lights, m, ambient=(0.0,) * 3, **NO_SHADOWS)[..., :3]
     n = byte.last_plan["doubling_passes"]
     assert exact.max() > 2.0
     assert exact.max() <= 2.0**n
@@ -358,8 +374,8 @@ def test_eye_highlights_stay_phong_under_a_ggx_face():
             specular_model=models[0],
             diffuse_model=models[1],
         )
-        with_eyes = r.render(card, cam, lights, m, eyes=eyes)
+        with_eyes = r.render(card, cam, lights, m, eyes=eyes, **NO_SHADOWS)
         assert r.last_plan["eyes"]
-        terms.append(with_eyes - r.render(card, cam, lights, m))
+        terms.append(with_eyes - r.render(card, cam, lights, m, **NO_SHADOWS))
     assert terms[0].max() > 0.5
     np.testing.assert_allclose(terms[1], terms[0], atol=2e-3)

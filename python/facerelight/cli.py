@@ -96,8 +96,8 @@ def _bounds(text: str) -> tuple[float, float]:
         lo, hi = (float(v) for v in parts)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
-        raise argparse.ArgumentTypeError(f"expected 0 <= LO <= HI, finite, got {text!r}")
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
+        raise argparse.ArgumentTypeError(f"expected 0 <= LO < HI, finite, got {text!r}")
     return lo, hi
 
 

@@ -117,9 +117,9 @@ class AcquireOptions:
                 f"got {self.detail_reference!r}"
             )
         lo, hi = self.ambient_bounds
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
             raise InputError(
-                f"ambient_bounds: expected 0 <= low <= high, finite, got {self.ambient_bounds}"
+                f"ambient_bounds: expected 0 <= low < high, finite, got {self.ambient_bounds}"
             )
         if not (0.1 <= self.map_res_deg <= 10):
             raise InputError(f"map_res_deg: expected a value in [0.1, 10], got {self.map_res_deg}")

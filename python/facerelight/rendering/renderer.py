@@ -275,6 +275,12 @@ class Renderer:
         return self._size
 
     @property
+    def shadow_map_size(self) -> int:
+        """The side of this renderer's shadow maps, in texels."""
+        with self._lock:
+            return int(self._inner.shadow_map_size)
+
+    @property
     def detail_format(self) -> str:
         """How this renderer stores detail textures (:data:`DETAIL_FORMATS`)."""
         with self._lock:
