@@ -130,7 +130,8 @@ def facts() -> dict:
         "triangles_seen": int(len(np.unique(g.triangle[g.coverage]))),
         "mesh_triangles": int(mesh.triangle_count),
         "shadow_caster_triangles": int(caster.caster_triangles),
-        "shadow_caster_error_mm": float(caster.caster_error),
+        "shadow_map_size": int(r.shadow_map_size),
+        "shadow_caster_error_mm": float(caster.caster_error_mesh_units),
     }
 
 
@@ -164,7 +165,8 @@ def markdown(r: dict) -> str:
         f"Reflectance map at 1°: {f['map_1deg_samples']:,} samples in "
         f"{f['map_1deg_cells_with_samples']:,} cells, {f['map_1deg_samples_per_cell_mean']:.1f} "
         f"a cell; built in {1000 * f['map_1deg_rust_seconds_median']:.0f} ms (Rust, median of 5). "
-        f"Shadow caster (1024² map, within one texel): {f['shadow_caster_triangles']:,} of "
+        f"Shadow caster ({f['shadow_map_size']}² map, within one texel): "
+        f"{f['shadow_caster_triangles']:,} of "
         f"{f['mesh_triangles']:,} triangles, {f['shadow_caster_error_mm']:.2f} mm.",
         "",
         "Seconds per stage (median): " + ", ".join(f"{k} {v:.3f}" for k, v in r["seconds"].items()),

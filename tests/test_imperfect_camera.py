@@ -7,7 +7,7 @@ user would; the capture is acquired with that camera and relit under the
 over ten seeds, with the focal length calibrated and known, every stage
 against the exact camera (``benches/results/imperfect_camera.json``); the
 bounds below are set near its seed-0 row. Seed 0 is among the mildest of the
-ten: their median loss on side30 is 3.3 dB, the largest 9.6 dB, the focal
+ten: their median loss on side30 is 5.05 dB, the largest 11.88 dB, the focal
 length and the camera's distance being nearly interchangeable through this
 long lens (about 8 degrees across).
 """
