@@ -159,6 +159,7 @@ def test_the_presets_table_is_the_presets() -> None:
             f"{lighting}, shadows {p.shadow_map_size} + PCF {p.pcf_radius} |",
             f"map {p.map_res_deg:g}°, ≤ {p.fit_max_iter} iterations, tol {p.fit_tol:.0e}",
             f"{p.fit_pixels} pixels" if p.fit_pixels else "all pixels",
+            f"model {p.specular_model} |",
         ]
         for part in want:
             assert part.replace("e-03", "e-3") in row, (name, part, row)
