@@ -5,6 +5,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod camera;
+pub mod env;
 pub mod error;
 pub mod gpu;
 pub mod image_io;
@@ -15,6 +16,7 @@ pub mod simplify;
 pub mod sphere;
 
 pub use camera::Camera;
+pub use env::{extract_lights, read_env, EnvLight, EnvLighting, EnvMap};
 pub use error::{Error, GpuError, InputError, IoError, Result};
 pub use gpu::{AdapterChoice, GpuContext};
 pub use mesh::Mesh;

@@ -1,0 +1,656 @@
+//! HDR environment maps and their lights: an equirectangular map read from
+//! `.exr` or Radiance `.hdr`, split by median cut (Debevec 2005) on a
+//! summed-area table into a few directional lights, and what the lights do
+//! not carry projected onto a 9-coefficient spherical-harmonic irradiance
+//! (Ramamoorthi & Hanrahan 2001).
+//!
+//! **Orientation** (the world frame of the captures): +y up; the column u
+//! (0 … W−1) is the azimuth φ = 2π (u + 0.5) / W − π, measured from +z
+//! (towards the camera) to +x; the row v (0 … H−1) is the elevation
+//! θ = π/2 − π (v + 0.5) / H; the direction of (u, v) is
+//! (cos θ sin φ, sin θ, cos θ cos φ). A yaw rotation by ρ degrees turns the
+//! environment about +y from +z towards +x (φ becomes φ + ρ).
+//!
+//! **Units: flash units.** A radiance of 1/π over the whole sphere gives
+//! every surface irradiance 1, the acquisition flash's. A light's colour is
+//! the irradiance it gives a surface facing it, so the engine's Lambert
+//! term `D_m (n·l) D_l` is the map's irradiance times `D_m` (no 1/π).
+//!
+//! **What the lights carry.** Only the radiance above the map's mean (per
+//! pixel, `L · max(1 − Ȳ/Y, 0)` with Y the luminance): the constant part
+//! is exactly representable by the spherical harmonics and casts no
+//! directional shadow. Median cut splits that excess into
+//! [`MEDIAN_CUT_REGIONS`] regions of about equal power; regions are
+//! gathered, most powerful first, into clusters that stay within a cone of
+//! [`CLUSTER_HALF_ANGLE_DEG`]; the `max_lights` most powerful clusters are
+//! the lights. A light's direction is its cluster's vector irradiance
+//! `V = ∫ L l dω` normalised, its colour `V_c · l` per channel, so its
+//! Lambert term equals the cluster's wherever the whole cluster is above
+//! the surface's horizon (the first two spherical-harmonic bands of the
+//! cluster exactly). The harmonics hold the whole map minus the lights
+//! (as deltas): lights and harmonics carry the map's total power.
+
+use std::path::Path;
+
+use crate::error::{Error, InputError, IoError};
+
+/// The largest environment read (width × height).
+pub const MAX_ENV_WIDTH: u32 = 8192;
+pub const MAX_ENV_HEIGHT: u32 = 4096;
+/// Regions of the median cut.
+pub const MEDIAN_CUT_REGIONS: usize = 64;
+/// A light gathers regions while its cluster fits a cone of this half-angle
+/// (the spread of its power: mean resultant length ≥ (1 + cos α) / 2).
+pub const CLUSTER_HALF_ANGLE_DEG: f64 = 30.0;
+
+/// Rec. 709 luminance weights.
+const LUMA: [f64; 3] = [0.2126, 0.7152, 0.0722];
+
+/// The real spherical harmonics of bands 0–2, in the order
+/// (0,0), (1,−1), (1,0), (1,1), (2,−2), (2,−1), (2,0), (2,1), (2,2), at the
+/// unit vector (x, y, z) of the world frame: 0.282095; 0.488603 (y, z, x);
+/// 1.092548 (xy, yz), 0.315392 (3z² − 1), 1.092548 xz, 0.546274 (x² − y²).
+pub fn sh_basis(d: [f64; 3]) -> [f64; 9] {
+    let [x, y, z] = d;
+    [
+        0.282_094_792,
+        0.488_602_512 * y,
+        0.488_602_512 * z,
+        0.488_602_512 * x,
+        1.092_548_431 * x * y,
+        1.092_548_431 * y * z,
+        0.315_391_565 * (3.0 * z * z - 1.0),
+        1.092_548_431 * x * z,
+        0.546_274_215 * (x * x - y * y),
+    ]
+}
+
+/// The largest |Y_i| over the sphere, per coefficient of [`sh_basis`].
+pub const SH_BASIS_MAX: [f32; 9] = [
+    0.282_094_8,
+    0.488_602_5,
+    0.488_602_5,
+    0.488_602_5,
+    0.546_274_2,
+    0.546_274_2,
+    0.630_783_1,
+    0.546_274_2,
+    0.546_274_2,
+];
+
+/// Ramamoorthi & Hanrahan's convolution of radiance with the clamped
+/// cosine, per band: π, 2π/3, π/4.
+pub const SH_BAND_FACTOR: [f64; 9] = [
+    std::f64::consts::PI,
+    2.0 * std::f64::consts::PI / 3.0,
+    2.0 * std::f64::consts::PI / 3.0,
+    2.0 * std::f64::consts::PI / 3.0,
+    std::f64::consts::FRAC_PI_4,
+    std::f64::consts::FRAC_PI_4,
+    std::f64::consts::FRAC_PI_4,
+    std::f64::consts::FRAC_PI_4,
+    std::f64::consts::FRAC_PI_4,
+];
+
+/// The irradiance of 9 coefficients (of [`sh_basis`]) at the unit normal
+/// `n`, per channel, not clamped.
+pub fn sh_irradiance(sh: &[[f32; 3]; 9], n: [f64; 3]) -> [f64; 3] {
+    let y = sh_basis(n);
+    let mut e = [0.0; 3];
+    for (c, yi) in sh.iter().zip(y) {
+        for k in 0..3 {
+            e[k] += f64::from(c[k]) * yi;
+        }
+    }
+    e
+}
+
+/// A bound on the irradiance of `sh` in any direction and channel:
+/// |c0| Y0 + Σ |c_i| max |Y_i|.
+pub fn sh_bound(sh: &[[f32; 3]; 9]) -> f32 {
+    (0..3)
+        .map(|k| {
+            sh.iter()
+                .zip(SH_BASIS_MAX)
+                .map(|(c, m)| c[k].abs() * m)
+                .sum::<f32>()
+        })
+        .fold(0.0, f32::max)
+}
+
+/// An equirectangular environment: linear RGB, rows top (up) to bottom.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvMap {
+    pub width: u32,
+    pub height: u32,
+    /// width × height × 3 values.
+    pub data: Vec<f32>,
+}
+
+impl EnvMap {
+    /// Checks a map: 2:1, within [`MAX_ENV_WIDTH`] × [`MAX_ENV_HEIGHT`],
+    /// finite and non-negative. `what` names it in errors.
+    pub fn new(what: &str, width: u32, height: u32, data: Vec<f32>) -> Result<Self, InputError> {
+        check_size(what, width, height)?;
+        let expected = width as usize * height as usize * 3;
+        if data.len() != expected {
+            return Err(InputError::new(
+                what,
+                format!(
+                    "expected {width}x{height}x3 = {expected} values, got {}",
+                    data.len()
+                ),
+            ));
+        }
+        if let Some(i) = data.iter().position(|v| !v.is_finite() || *v < 0.0) {
+            let px = i / 3;
+            return Err(InputError::new(
+                what,
+                format!(
+                    "radiance must be finite and >= 0, found {} at pixel (x {}, y {})",
+                    data[i],
+                    px % width as usize,
+                    px / width as usize
+                ),
+            ));
+        }
+        Ok(EnvMap {
+            width,
+            height,
+            data,
+        })
+    }
+}
+
+fn check_size(what: &str, width: u32, height: u32) -> Result<(), InputError> {
+    if width == 0 || height == 0 {
+        return Err(InputError::new(what, "the environment map is empty"));
+    }
+    if width != 2 * height {
+        return Err(InputError::new(
+            what,
+            format!("an equirectangular map is twice as wide as high, got {width}x{height}"),
+        ));
+    }
+    if width > MAX_ENV_WIDTH || height > MAX_ENV_HEIGHT {
+        return Err(InputError::new(
+            what,
+            format!("{width}x{height} is larger than the {MAX_ENV_WIDTH}x{MAX_ENV_HEIGHT} read"),
+        ));
+    }
+    Ok(())
+}
+
+/// Reads an equirectangular environment from `.exr` (half or float, the
+/// first RGB(A) layer) or Radiance `.hdr` (by its extension), checked as
+/// [`EnvMap::new`] does; errors name the path.
+pub fn read_env(path: &Path) -> Result<EnvMap, Error> {
+    let shown = path.display().to_string();
+    if !path.is_file() {
+        return Err(IoError::NotFound { path: shown }.into());
+    }
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let format_err = |message: String| -> Error {
+        IoError::Format {
+            path: shown.clone(),
+            message,
+        }
+        .into()
+    };
+    let (width, height, rgb) = match ext.as_str() {
+        "exr" => {
+            let meta = exr::meta::MetaData::read_from_file(path, false)
+                .map_err(|e| format_err(format!("not a readable EXR file: {e}")))?;
+            let header = meta
+                .headers
+                .first()
+                .ok_or_else(|| format_err("an EXR file without layers".into()))?;
+            let (w, h) = (header.layer_size.0 as u32, header.layer_size.1 as u32);
+            check_size(&shown, w, h)?;
+            let (w, h, rgba) = crate::image_io::read_exr(path)?;
+            let rgb: Vec<f32> = rgba
+                .chunks_exact(4)
+                .flat_map(|p| [p[0], p[1], p[2]])
+                .collect();
+            (w, h, rgb)
+        }
+        "hdr" => {
+            let open = || {
+                image::ImageReader::open(path)
+                    .map_err(|e| format_err(format!("could not open: {e}")))
+                    .map(|r| {
+                        let mut r = r;
+                        r.set_format(image::ImageFormat::Hdr);
+                        r
+                    })
+            };
+            let (w, h) = open()?
+                .into_dimensions()
+                .map_err(|e| format_err(format!("not a readable Radiance HDR file: {e}")))?;
+            check_size(&shown, w, h)?;
+            let img = open()?
+                .decode()
+                .map_err(|e| format_err(format!("not a readable Radiance HDR file: {e}")))?
+                .into_rgb32f();
+            (img.width(), img.height(), img.into_raw())
+        }
+        _ => {
+            return Err(format_err(format!(
+                "expected an .exr or .hdr environment, got the extension {ext:?}"
+            )))
+        }
+    };
+    Ok(EnvMap::new(&shown, width, height, rgb)?)
+}
+
+/// One light of an environment: the direction towards it (unit), its
+/// colour (the irradiance it gives a surface facing it, flash units) and
+/// the solid angle of the uniform cap of the same spread as its region
+/// (4π (1 − |V| / P); 0 for a point), for shadow softness.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EnvLight {
+    pub direction: [f32; 3],
+    pub rgb: [f32; 3],
+    pub solid_angle: f32,
+}
+
+/// An environment as lights plus a spherical-harmonic irradiance:
+/// `E(n) = Σ sh[i] Y_i(n)` ([`sh_basis`]), flash units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvLighting {
+    pub lights: Vec<EnvLight>,
+    pub sh: [[f32; 3]; 9],
+}
+
+/// A rectangle of pixels [u0, u1) × [v0, v1).
+#[derive(Debug, Clone, Copy)]
+struct Region {
+    u0: usize,
+    u1: usize,
+    v0: usize,
+    v1: usize,
+    power: f64,
+}
+
+/// A summed-area table of per-pixel weights, (H + 1) × (W + 1).
+struct Sat {
+    w: usize,
+    s: Vec<f64>,
+}
+
+impl Sat {
+    fn new(w: usize, h: usize, weight: &[f64]) -> Self {
+        let mut s = vec![0.0; (w + 1) * (h + 1)];
+        for v in 0..h {
+            let mut row = 0.0;
+            for u in 0..w {
+                row += weight[v * w + u];
+                s[(v + 1) * (w + 1) + u + 1] = s[v * (w + 1) + u + 1] + row;
+            }
+        }
+        Sat { w, s }
+    }
+    fn sum(&self, u0: usize, u1: usize, v0: usize, v1: usize) -> f64 {
+        let at = |u: usize, v: usize| self.s[v * (self.w + 1) + u];
+        at(u1, v1) - at(u0, v1) - at(u1, v0) + at(u0, v0)
+    }
+}
+
+/// Splits `r` in two of about equal power across its longer side (its
+/// width measured at its mid latitude); None for a single pixel.
+fn split(r: &Region, sat: &Sat, width: usize, height: usize) -> Option<(Region, Region)> {
+    let du = r.u1 - r.u0;
+    let dv = r.v1 - r.v0;
+    let mid_v = (r.v0 + r.v1) as f64 * 0.5;
+    let lat = std::f64::consts::FRAC_PI_2 - std::f64::consts::PI * mid_v / height as f64;
+    let angular_w = du as f64 * 2.0 * std::f64::consts::PI / width as f64 * lat.cos();
+    let angular_h = dv as f64 * std::f64::consts::PI / height as f64;
+    let across_u = (angular_w >= angular_h && du > 1) || dv == 1;
+    if du == 1 && dv == 1 {
+        return None;
+    }
+    let half = r.power * 0.5;
+    let (lo, hi) = if across_u { (r.u0, r.u1) } else { (r.v0, r.v1) };
+    let part = |k: usize| {
+        if across_u {
+            sat.sum(r.u0, k, r.v0, r.v1)
+        } else {
+            sat.sum(r.u0, r.u1, r.v0, k)
+        }
+    };
+    // The first cut k in (lo, hi) whose first part holds half the power.
+    let (mut a, mut b) = (lo + 1, hi - 1);
+    while a < b {
+        let m = (a + b) / 2;
+        if part(m) >= half {
+            b = m;
+        } else {
+            a = m + 1;
+        }
+    }
+    let k = a;
+    let first_power = part(k);
+    let (first, second) = if across_u {
+        (Region { u1: k, ..*r }, Region { u0: k, ..*r })
+    } else {
+        (Region { v1: k, ..*r }, Region { v0: k, ..*r })
+    };
+    Some((
+        Region {
+            power: first_power,
+            ..first
+        },
+        Region {
+            power: r.power - first_power,
+            ..second
+        },
+    ))
+}
+
+/// Per-cluster sums: excess power per channel and vector irradiance per channel.
+#[derive(Debug, Clone, Copy, Default)]
+struct Cluster {
+    power: [f64; 3],
+    vector: [[f64; 3]; 3],
+}
+
+impl Cluster {
+    fn lum_power(&self) -> f64 {
+        (0..3).map(|c| LUMA[c] * self.power[c]).sum()
+    }
+    fn lum_vector(&self) -> [f64; 3] {
+        let mut v = [0.0; 3];
+        for (c, vc) in self.vector.iter().enumerate() {
+            for k in 0..3 {
+                v[k] += LUMA[c] * vc[k];
+            }
+        }
+        v
+    }
+    /// Mean resultant length |V| / P of the luminance (1 for a point).
+    fn spread(&self) -> f64 {
+        let p = self.lum_power();
+        if p <= 0.0 {
+            return 1.0;
+        }
+        norm(self.lum_vector()) / p
+    }
+    fn add(&self, o: &Cluster) -> Cluster {
+        let mut r = *self;
+        for c in 0..3 {
+            r.power[c] += o.power[c];
+            for k in 0..3 {
+                r.vector[c][k] += o.vector[c][k];
+            }
+        }
+        r
+    }
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// Splits `env` into at most `max_lights` directional lights and a
+/// spherical-harmonic irradiance (see the module's notes), the map turned
+/// by `rotate_deg` about +y and scaled by `scale` (2^EV for an exposure).
+pub fn extract_lights(
+    env: &EnvMap,
+    max_lights: usize,
+    rotate_deg: f32,
+    scale: f32,
+) -> Result<EnvLighting, InputError> {
+    if !rotate_deg.is_finite() {
+        return Err(InputError::new(
+            "rotate_deg",
+            format!("expected a finite angle, got {rotate_deg}"),
+        ));
+    }
+    if !(scale.is_finite() && scale >= 0.0) {
+        return Err(InputError::new(
+            "scale",
+            format!("expected a finite scale >= 0, got {scale}"),
+        ));
+    }
+    if max_lights > crate::scene::MAX_LIGHTS {
+        return Err(InputError::new(
+            "max_lights",
+            format!(
+                "at most {} lights, got {max_lights}",
+                crate::scene::MAX_LIGHTS
+            ),
+        ));
+    }
+    let (w, h) = (env.width as usize, env.height as usize);
+    let pi = std::f64::consts::PI;
+    let rot = f64::from(rotate_deg).to_radians();
+    let d_phi = 2.0 * pi / w as f64;
+    // Per column: sin φ, cos φ of the turned map; per row: the band's
+    // solid angle per pixel (exact: (sin θ_top − sin θ_bottom) dφ), cos θ, sin θ.
+    let (sin_phi, cos_phi): (Vec<f64>, Vec<f64>) = (0..w)
+        .map(|u| {
+            let phi = d_phi * (u as f64 + 0.5) - pi + rot;
+            (phi.sin(), phi.cos())
+        })
+        .unzip();
+    let rows: Vec<(f64, f64, f64)> = (0..h)
+        .map(|v| {
+            let top = pi / 2.0 - pi * v as f64 / h as f64;
+            let bottom = pi / 2.0 - pi * (v + 1) as f64 / h as f64;
+            let theta = pi / 2.0 - pi * (v as f64 + 0.5) / h as f64;
+            ((top.sin() - bottom.sin()) * d_phi, theta.cos(), theta.sin())
+        })
+        .collect();
+    let data = &env.data;
+    let luma = |i: usize| {
+        LUMA[0] * f64::from(data[i])
+            + LUMA[1] * f64::from(data[i + 1])
+            + LUMA[2] * f64::from(data[i + 2])
+    };
+
+    // The whole map projected onto the harmonics, per row through the
+    // azimuth sums of 1, sin φ, cos φ, sin φ cos φ, cos² φ (per channel).
+    let mut total_power = 0.0_f64;
+    let mut sh = [[0.0_f64; 3]; 9];
+    for (v, &(d_omega, ct, st)) in rows.iter().enumerate() {
+        let mut acc = [[0.0_f64; 5]; 3];
+        let base = v * w * 3;
+        for u in 0..w {
+            let (s, c) = (sin_phi[u], cos_phi[u]);
+            let f = [1.0, s, c, s * c, c * c];
+            for ch in 0..3 {
+                let l = f64::from(data[base + u * 3 + ch]);
+                for (a, fk) in acc[ch].iter_mut().zip(f) {
+                    *a += l * fk;
+                }
+            }
+        }
+        for ch in 0..3 {
+            let [one, s, c, sc, cc] = acc[ch].map(|a| a * d_omega);
+            let ss = one - cc;
+            // x = ct s, y = st, z = ct c.
+            let moments = [
+                0.282_094_792 * one,
+                0.488_602_512 * st * one,
+                0.488_602_512 * ct * c,
+                0.488_602_512 * ct * s,
+                1.092_548_431 * ct * st * s,
+                1.092_548_431 * st * ct * c,
+                0.315_391_565 * (3.0 * ct * ct * cc - one),
+                1.092_548_431 * ct * ct * sc,
+                0.546_274_215 * (ct * ct * ss - st * st * one),
+            ];
+            for (i, m) in moments.into_iter().enumerate() {
+                sh[i][ch] += m;
+            }
+            total_power += LUMA[ch] * one;
+        }
+    }
+
+    // The excess over the mean luminance, weighted by solid angle.
+    let mean = total_power / (4.0 * pi);
+    let mut weight = vec![0.0_f64; w * h];
+    for (v, &(d_omega, _, _)) in rows.iter().enumerate() {
+        for u in 0..w {
+            let y = luma((v * w + u) * 3);
+            if y > mean {
+                weight[v * w + u] = (y - mean) * d_omega;
+            }
+        }
+    }
+    let sat = Sat::new(w, h, &weight);
+    let excess = sat.sum(0, w, 0, h);
+
+    // Median cut: the most powerful region split until there are enough.
+    let mut regions = vec![Region {
+        u0: 0,
+        u1: w,
+        v0: 0,
+        v1: h,
+        power: excess,
+    }];
+    let mut done: Vec<Region> = Vec::new();
+    while regions.len() + done.len() < MEDIAN_CUT_REGIONS && !regions.is_empty() {
+        let (i, _) = regions
+            .iter()
+            .enumerate()
+            .fold((0, f64::MIN), |best, (i, r)| {
+                if r.power > best.1 {
+                    (i, r.power)
+                } else {
+                    best
+                }
+            });
+        let r = regions.swap_remove(i);
+        if r.power <= 0.0 {
+            done.push(r);
+            continue;
+        }
+        match split(&r, &sat, w, h) {
+            Some((a, b)) => {
+                regions.push(a);
+                regions.push(b);
+            }
+            None => done.push(r),
+        }
+    }
+    regions.extend(done);
+    regions.retain(|r| r.power > 0.0);
+
+    // Each region's excess power and vector irradiance.
+    let mut stats: Vec<Cluster> = regions
+        .iter()
+        .map(|r| {
+            let mut cl = Cluster::default();
+            for v in r.v0..r.v1 {
+                let (_, ct, st) = rows[v];
+                for u in r.u0..r.u1 {
+                    let wgt = weight[v * w + u];
+                    if wgt <= 0.0 {
+                        continue;
+                    }
+                    let i = (v * w + u) * 3;
+                    // The pixel's excess luminance over its luminance, per channel.
+                    let k = wgt / luma(i);
+                    let dir = [ct * sin_phi[u], st, ct * cos_phi[u]];
+                    for ch in 0..3 {
+                        let p = f64::from(data[i + ch]) * k;
+                        cl.power[ch] += p;
+                        for (a, d) in cl.vector[ch].iter_mut().zip(dir) {
+                            *a += p * d;
+                        }
+                    }
+                }
+            }
+            cl
+        })
+        .collect();
+    stats.sort_by(|a, b| b.lum_power().total_cmp(&a.lum_power()));
+
+    // Gathered into clusters that fit the cone, most powerful first.
+    let min_spread = (1.0 + CLUSTER_HALF_ANGLE_DEG.to_radians().cos()) / 2.0;
+    let mut clusters: Vec<Cluster> = Vec::new();
+    for s in &stats {
+        let best = clusters
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (i, c.add(s).spread()))
+            .filter(|&(_, spread)| spread >= min_spread)
+            .fold(None, |best: Option<(usize, f64)>, x| match best {
+                Some(b) if b.1 >= x.1 => Some(b),
+                _ => Some(x),
+            });
+        match best {
+            Some((i, _)) => clusters[i] = clusters[i].add(s),
+            None => clusters.push(*s),
+        }
+    }
+    clusters.sort_by(|a, b| b.lum_power().total_cmp(&a.lum_power()));
+
+    let scale64 = f64::from(scale);
+    let mut lights = Vec::new();
+    for cl in clusters.iter().take(max_lights) {
+        let v = cl.lum_vector();
+        let len = norm(v);
+        if len <= 0.0 {
+            continue;
+        }
+        let d = [v[0] / len, v[1] / len, v[2] / len];
+        let rgb: [f64; 3] = std::array::from_fn(|ch| {
+            (0..3)
+                .map(|k| cl.vector[ch][k] * d[k])
+                .sum::<f64>()
+                .max(0.0)
+        });
+        // The lights leave the harmonics as deltas of their colour.
+        let y = sh_basis(d);
+        for (i, yi) in y.iter().enumerate() {
+            for ch in 0..3 {
+                sh[i][ch] -= rgb[ch] * yi;
+            }
+        }
+        let solid_angle = 4.0 * pi * (1.0 - cl.spread()).max(0.0);
+        lights.push(EnvLight {
+            direction: d.map(|x| x as f32),
+            rgb: rgb.map(|x| (x * scale64) as f32),
+            solid_angle: solid_angle as f32,
+        });
+    }
+    let sh: [[f32; 3]; 9] =
+        std::array::from_fn(|i| sh[i].map(|x| (x * SH_BAND_FACTOR[i] * scale64) as f32));
+    Ok(EnvLighting { lights, sh })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn uniform(w: u32, value: f32) -> EnvMap {
+        EnvMap::new("env", w, w / 2, vec![value; (w * w / 2 * 3) as usize]).unwrap()
+    }
+
+    #[test]
+    fn uniform_map_is_constant_irradiance() {
+        let env = uniform(256, 1.0 / std::f32::consts::PI);
+        let out = extract_lights(&env, 8, 0.0, 1.0).unwrap();
+        assert!(out.lights.is_empty(), "{:?}", out.lights);
+        for n in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]] {
+            let e = sh_irradiance(&out.sh, n);
+            for v in e {
+                assert!((v - 1.0).abs() < 1e-4, "{e:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn bad_maps_are_refused() {
+        assert!(EnvMap::new("env", 4, 4, vec![0.0; 48]).is_err());
+        assert!(EnvMap::new("env", 4, 2, vec![f32::NAN; 24]).is_err());
+        assert!(EnvMap::new("env", 4, 2, vec![-1.0; 24]).is_err());
+        assert!(EnvMap::new("env", 0, 0, vec![]).is_err());
+        assert!(EnvMap::new("env", 16384, 8192, vec![]).is_err());
+    }
+}
