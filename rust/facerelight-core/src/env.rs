@@ -282,13 +282,18 @@ struct Sat {
 }
 
 impl Sat {
-    fn new(w: usize, h: usize, weight: &[f64]) -> Self {
+    /// `row(v, out)` writes row v's weights into `out`.
+    fn new(w: usize, h: usize, mut row: impl FnMut(usize, &mut [f64])) -> Self {
         let mut s = vec![0.0; (w + 1) * (h + 1)];
+        let mut weights = vec![0.0; w];
         for v in 0..h {
-            let mut row = 0.0;
+            row(v, &mut weights);
+            let mut sum = 0.0;
+            let (above, below) = s.split_at_mut((v + 1) * (w + 1));
+            let above = &above[v * (w + 1)..];
             for u in 0..w {
-                row += weight[v * w + u];
-                s[(v + 1) * (w + 1) + u + 1] = s[v * (w + 1) + u + 1] + row;
+                sum += weights[u];
+                below[u + 1] = above[u + 1] + sum;
             }
         }
         Sat { w, s }
@@ -436,6 +441,8 @@ pub fn extract_lights(
             (phi.sin(), phi.cos())
         })
         .unzip();
+    let sin_phi32: Vec<f32> = sin_phi.iter().map(|&x| x as f32).collect();
+    let cos_phi32: Vec<f32> = cos_phi.iter().map(|&x| x as f32).collect();
     let rows: Vec<(f64, f64, f64)> = (0..h)
         .map(|v| {
             let top = pi / 2.0 - pi * v as f64 / h as f64;
@@ -445,29 +452,24 @@ pub fn extract_lights(
         })
         .collect();
     let data = &env.data;
-    let luma = |i: usize| {
-        LUMA[0] * f64::from(data[i])
-            + LUMA[1] * f64::from(data[i + 1])
-            + LUMA[2] * f64::from(data[i + 2])
-    };
-
     // The whole map projected onto the harmonics, per row through the
     // azimuth sums of 1, sin φ, cos φ, sin φ cos φ, cos² φ (per channel).
     let mut total_power = 0.0_f64;
     let mut sh = [[0.0_f64; 3]; 9];
     for (v, &(d_omega, ct, st)) in rows.iter().enumerate() {
-        let mut acc = [[0.0_f64; 5]; 3];
-        let base = v * w * 3;
-        for u in 0..w {
-            let (s, c) = (sin_phi[u], cos_phi[u]);
+        // f32 within a row (at most 8192 terms), f64 across rows.
+        let mut acc = [[0.0_f32; 5]; 3];
+        let row = &data[v * w * 3..(v + 1) * w * 3];
+        for ((px, &s), &c) in row.chunks_exact(3).zip(&sin_phi32).zip(&cos_phi32) {
             let f = [1.0, s, c, s * c, c * c];
             for ch in 0..3 {
-                let l = f64::from(data[base + u * 3 + ch]);
+                let l = px[ch];
                 for (a, fk) in acc[ch].iter_mut().zip(f) {
                     *a += l * fk;
                 }
             }
         }
+        let acc = acc.map(|a| a.map(f64::from));
         for ch in 0..3 {
             let [one, s, c, sc, cc] = acc[ch].map(|a| a * d_omega);
             let ss = one - cc;
@@ -490,18 +492,19 @@ pub fn extract_lights(
         }
     }
 
-    // The excess over the mean luminance, weighted by solid angle.
+    // The excess over the mean luminance, weighted by solid angle, as a
+    // summed-area table.
     let mean = total_power / (4.0 * pi);
-    let mut weight = vec![0.0_f64; w * h];
-    for (v, &(d_omega, _, _)) in rows.iter().enumerate() {
-        for u in 0..w {
-            let y = luma((v * w + u) * 3);
-            if y > mean {
-                weight[v * w + u] = (y - mean) * d_omega;
-            }
+    let mean32 = mean as f32;
+    let luma32 =
+        |px: &[f32]| LUMA[0] as f32 * px[0] + LUMA[1] as f32 * px[1] + LUMA[2] as f32 * px[2];
+    let sat = Sat::new(w, h, |v, out: &mut [f64]| {
+        let d_omega = rows[v].0;
+        let row = &data[v * w * 3..(v + 1) * w * 3];
+        for (o, px) in out.iter_mut().zip(row.chunks_exact(3)) {
+            *o = f64::from((luma32(px) - mean32).max(0.0)) * d_omega;
         }
-    }
-    let sat = Sat::new(w, h, &weight);
+    });
     let excess = sat.sum(0, w, 0, h);
 
     // Median cut: the most powerful region split until there are enough.
@@ -546,15 +549,15 @@ pub fn extract_lights(
         .map(|r| {
             let mut cl = Cluster::default();
             for v in r.v0..r.v1 {
-                let (_, ct, st) = rows[v];
+                let (d_omega, ct, st) = rows[v];
                 for u in r.u0..r.u1 {
-                    let wgt = weight[v * w + u];
-                    if wgt <= 0.0 {
+                    let i = (v * w + u) * 3;
+                    let y = luma32(&data[i..i + 3]);
+                    if y <= mean32 {
                         continue;
                     }
-                    let i = (v * w + u) * 3;
                     // The pixel's excess luminance over its luminance, per channel.
-                    let k = wgt / luma(i);
+                    let k = f64::from(1.0 - mean32 / y) * d_omega;
                     let dir = [ct * sin_phi[u], st, ct * cos_phi[u]];
                     for ch in 0..3 {
                         let p = f64::from(data[i + ch]) * k;

@@ -5,8 +5,8 @@
 use super::phong::{PipelineKey, Stage};
 use super::{draw_mesh, uniform_buffer};
 use crate::render::eyes::GpuEyes;
-use crate::scene::{DiffuseModel, SpecularModel};
 use crate::render::gpu_data::PhongFrame;
+use crate::scene::{DiffuseModel, SpecularModel};
 
 /// The highlights' uniforms (their own material) and bind group. The
 /// pipeline is a variant of the lighting pass's, cached with the others in

@@ -339,7 +339,10 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
             Lighting::PerPixel => "per-pixel",
             Lighting::PerVertex => "per-vertex",
         },
-        match (inputs.scene.material.specular_model, inputs.scene.material.diffuse_model) {
+        match (
+            inputs.scene.material.specular_model,
+            inputs.scene.material.diffuse_model
+        ) {
             (SpecularModel::Phong, DiffuseModel::Lambert) => "Phong",
             (SpecularModel::Ggx, DiffuseModel::Lambert) => "GGX + Lambert",
             (SpecularModel::Phong, DiffuseModel::Burley) => "Phong + Burley",
