@@ -242,6 +242,7 @@ impl SceneCase {
         Scene {
             lights: ring_of_lights(mesh, self.lights, self.shadows_and_eyes, frame, self.moving),
             ambient: [0.02; 3],
+            sh_ambient: None,
             material,
         }
     }

@@ -30,6 +30,9 @@ override DETAIL_SQUARED: bool = false;
 // Burley's diffuse instead of Lambert's. Both off: the paper's Phong.
 override SPECULAR_GGX: bool = false;
 override DIFFUSE_BURLEY: bool = false;
+// A normal-dependent ambient: the irradiance of 9 spherical-harmonic
+// coefficients (Frame.sh) added to the constant ambient.
+override SH_AMBIENT: bool = false;
 // Below this r.v is treated as 0; keeps log2 finite for any shininess.
 const MIN_COSINE: f32 = 1e-30;
 // Below this n.l a light grazes the surface and adds nothing: a point
@@ -69,6 +72,11 @@ struct Frame {
     // The microfacet models' parameters: x: alpha^2 (alpha = roughness^2),
     // y: f0, z: roughness, w: unused.
     reflectance: vec4<f32>,
+    // The spherical-harmonic ambient (SH_AMBIENT): rgb: A_m times the
+    // irradiance coefficient c_i times the exposure, in the order Y00,
+    // Y1-1, Y10, Y11, Y2-2, Y2-1, Y20, Y21, Y22 (facerelight-core's
+    // env::sh_basis); w unused.
+    sh: array<vec4<f32>, 9>,
 }
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -250,6 +258,18 @@ fn light_term(
     return select(vec3<f32>(0.0), lit * (falloff * seen), n_dot_l > GRAZING_COSINE);
 }
 
+// A_m max(E(n), 0), E(n) = sum c_i Y_i(n) at the unit normal n: the real
+// spherical harmonics of bands 0-2 in world x, y, z.
+fn sh_ambient(n: vec3<f32>) -> vec3<f32> {
+    let c = frame.sh;
+    var e = c[0].rgb * 0.282094792;
+    e += (c[1].rgb * n.y + c[2].rgb * n.z + c[3].rgb * n.x) * 0.488602512;
+    e += (c[4].rgb * (n.x * n.y) + c[5].rgb * (n.y * n.z) + c[7].rgb * (n.x * n.z)) * 1.092548431;
+    e += c[6].rgb * (0.315391565 * (3.0 * n.z * n.z - 1.0));
+    e += c[8].rgb * (0.546274215 * (n.x * n.x - n.y * n.y));
+    return max(e, vec3<f32>(0.0));
+}
+
 fn phong(p: vec3<f32>, normal: vec3<f32>, s: Eye, lights: array<LightData, MAX_LIGHTS>) -> vec3<f32> {
     let n = normalize(normal);
     let v = normalize(s.centre.xyz - p);
@@ -260,6 +280,9 @@ fn phong(p: vec3<f32>, normal: vec3<f32>, s: Eye, lights: array<LightData, MAX_L
     }
     // The ambient of the scene and of every light, times the material's.
     var colour = s.ambient.rgb;
+    if (SH_AMBIENT) {
+        colour += sh_ambient(n);
+    }
     // Unrolled by hand with constant indices; LIGHT_COUNT removes the
     // lights the frame does not have.
     if (LIGHT_COUNT > 0u) { colour += light_term(lights[0], 0u, p, n, v, n_dot_v, s, m); }

@@ -131,6 +131,11 @@ impl Default for Material {
 pub struct Scene {
     pub lights: Vec<Light>,
     pub ambient: [f32; 3],
+    /// A normal-dependent ambient: 9 spherical-harmonic coefficients (RGB)
+    /// of irradiance, `E(n) = Σ c_i Y_i(n)` in the order of
+    /// [`crate::env::sh_basis`] (an environment's remainder, see
+    /// [`crate::env`]). The ambient term is then `A_m (ambient + max(E(n), 0))`.
+    pub sh_ambient: Option<[[f32; 3]; 9]>,
     pub material: Material,
 }
 
@@ -175,6 +180,14 @@ impl Scene {
             }
         }
         finite_nonneg("ambient", &self.ambient)?;
+        if let Some(sh) = &self.sh_ambient {
+            if let Some(x) = sh.iter().flatten().find(|x| !x.is_finite()) {
+                return Err(InputError::new(
+                    "sh_ambient",
+                    format!("expected finite coefficients, found {x}"),
+                ));
+            }
+        }
         let m = &self.material;
         finite_nonneg("material.ambient", &m.ambient)?;
         finite_nonneg("material.diffuse", &m.diffuse)?;

@@ -55,6 +55,7 @@ fn flat_quad_under_a_frontal_light_is_uniform() {
     let scene = Scene {
         lights: vec![Light::directional([0.0, 0.0, 1.0], [0.5, 0.25, 1.0])],
         ambient: [0.1, 0.1, 0.1],
+        sh_ambient: None,
         material: Material {
             ambient: [1.0; 3],
             diffuse: [0.8; 3],
@@ -89,6 +90,7 @@ fn doubling_passes_double_on_8_bit_targets() {
     let scene = Scene {
         lights: vec![Light::directional([0.0, 0.0, 1.0], [3.0, 1.0, 0.3])],
         ambient: [0.0; 3],
+        sh_ambient: None,
         material: Material {
             ambient: [0.0; 3],
             diffuse: [0.25; 3],
@@ -141,6 +143,7 @@ fn frontal_scene(power: f32, diffuse: f32) -> Scene {
     Scene {
         lights: vec![Light::directional([0.0, 0.0, 1.0], [power; 3])],
         ambient: [0.0; 3],
+        sh_ambient: None,
         material: Material {
             ambient: [0.0; 3],
             diffuse: [diffuse; 3],
@@ -191,6 +194,7 @@ fn native_readback_holds_the_float_readback_unconverted() {
         let scene = Scene {
             lights: vec![Light::directional([0.3, 0.2, 1.0], [0.9, 0.6, 0.3])],
             ambient: [0.05; 3],
+            sh_ambient: None,
             material: Material {
                 ambient: [1.0; 3],
                 diffuse: [0.7; 3],
@@ -255,6 +259,7 @@ fn eight_bit_detail_renders_the_multipliers_it_stores() {
     let scene = Scene {
         lights: vec![Light::directional([0.0, 0.0, 1.0], [1.0; 3])],
         ambient: [0.0; 3],
+        sh_ambient: None,
         material: Material {
             ambient: [0.0; 3],
             diffuse: [0.25; 3],

@@ -33,11 +33,13 @@ fn scene(lights: Vec<Light>) -> Scene {
     Scene {
         lights,
         ambient: [0.0; 3],
+        sh_ambient: None,
         material: Material {
             ambient: [0.0; 3],
             diffuse: [1.0; 3],
             specular: [0.0; 3],
             shininess: 10.0,
+            ..Material::default()
         },
     }
 }

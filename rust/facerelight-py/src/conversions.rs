@@ -106,15 +106,18 @@ impl MaterialArg {
     }
 }
 
-/// The scene of a frame: lights, the scene's ambient and the material.
+/// The scene of a frame: lights, the scene's ambient, the optional
+/// spherical-harmonic ambient (9 × RGB irradiance) and the material.
 pub fn scene(
     lights: &[LightArg],
     ambient: [f32; 3],
+    sh: Option<[[f32; 3]; 9]>,
     material: &MaterialArg,
 ) -> PyResult<core::Scene> {
     let scene = core::Scene {
         lights: lights.iter().map(LightArg::to_core).collect(),
         ambient,
+        sh_ambient: sh,
         material: material.to_core()?,
     };
     scene.validate().map_err(core_err)?;

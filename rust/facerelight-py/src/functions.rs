@@ -106,6 +106,54 @@ pub fn read_exr<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAr
     )
 }
 
+/// Reads an equirectangular environment (`.exr` or Radiance `.hdr`) as
+/// (H, W, 3) linear float32, checked (2:1, finite, >= 0, within 8192 × 4096).
+#[pyfunction]
+pub fn read_env<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let env = py.detach(|| core::env::read_env(&path)).map_err(to_py)?;
+    array3(
+        py,
+        "env",
+        (env.height as usize, env.width as usize, 3),
+        env.data,
+    )
+}
+
+/// An environment (H, W, 3) float32 as at most `max_lights` directional
+/// lights and a spherical-harmonic irradiance, turned by `rotate_deg` about
+/// +y and scaled by `scale`: ([(direction, rgb, solid_angle)], sh (9, 3)).
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+pub fn env_lights<'py>(
+    py: Python<'py>,
+    env: PyReadonlyArray3<'py, f32>,
+    max_lights: usize,
+    rotate_deg: f32,
+    scale: f32,
+) -> PyResult<(Vec<([f32; 3], [f32; 3], f32)>, Bound<'py, PyArray2<f32>>)> {
+    let (w, h, c, data) = image_arg(&env);
+    if c != 3 {
+        return Err(crate::errors::input(
+            "env",
+            format!("expected (H, W, 3) radiance, got {c} channels"),
+        ));
+    }
+    let out = py
+        .detach(|| -> Result<_, Error> {
+            let map = core::env::EnvMap::new("env", w, h, data)?;
+            Ok(core::env::extract_lights(
+                &map, max_lights, rotate_deg, scale,
+            )?)
+        })
+        .map_err(to_py)?;
+    let lights = out
+        .lights
+        .iter()
+        .map(|l| (l.direction, l.rgb, l.solid_angle))
+        .collect();
+    Ok((lights, array2(py, "sh", (9, 3), flat3(&out.sh))?))
+}
+
 /// The Gaussian-sphere reflectance map (section 3) of colour samples at
 /// camera-frame normals: clusters with robust means, then the dense fill.
 /// Returns a dict: map (n_lat, n_lon, 3) f32, cluster_mean (n_lat, n_lon, 3)

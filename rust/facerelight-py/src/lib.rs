@@ -40,6 +40,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(functions::write_exr, m)?)?;
     m.add_function(wrap_pyfunction!(functions::read_exr, m)?)?;
     m.add_function(wrap_pyfunction!(functions::reflectance_map, m)?)?;
+    m.add_function(wrap_pyfunction!(functions::read_env, m)?)?;
+    m.add_function(wrap_pyfunction!(functions::env_lights, m)?)?;
     m.add_function(wrap_pyfunction!(functions::sample_reflectance_map, m)?)?;
     m.add("MAX_LIGHTS", core::MAX_LIGHTS)?;
     m.add("MAX_DOUBLING_PASSES", core::render::MAX_DOUBLING_PASSES)?;

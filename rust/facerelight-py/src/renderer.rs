@@ -178,7 +178,7 @@ impl Renderer {
     /// own values (uint8 on RGBA8, float16 bits as uint16 on RGBA16F);
     /// "queue" copies the frame for `read_back` (no image, no wait);
     /// "none" waits for the frame and returns no image.
-    #[pyo3(signature = (mesh, detail, camera, lights, ambient, material, options, eyes=None))]
+    #[pyo3(signature = (mesh, detail, camera, lights, ambient, material, options, eyes=None, sh=None))]
     #[allow(clippy::too_many_arguments)]
     fn render<'py>(
         &mut self,
@@ -191,9 +191,10 @@ impl Renderer {
         material: MaterialArg,
         options: FrameOptionsArg,
         eyes: Option<PyRef<'py, Eyes>>,
+        sh: Option<[[f32; 3]; 9]>,
     ) -> PyResult<RenderResult<'py>> {
         let cam = camera.to_core()?;
-        let scene = scene(&lights, ambient, &material)?;
+        let scene = scene(&lights, ambient, sh, &material)?;
         let (options, readback) = options.to_core()?;
         let face = core::Face {
             mesh: &mesh.inner,
@@ -260,7 +261,7 @@ impl Renderer {
     /// The passes a frame would run, and why (nothing is drawn). With the
     /// frame's `camera` this is the plan `render` runs; without one the
     /// mesh is taken to fill the image.
-    #[pyo3(signature = (mesh, detail, camera, lights, ambient, material, options, eyes=None))]
+    #[pyo3(signature = (mesh, detail, camera, lights, ambient, material, options, eyes=None, sh=None))]
     #[allow(clippy::too_many_arguments)]
     fn plan<'py>(
         &mut self,
@@ -273,9 +274,10 @@ impl Renderer {
         material: MaterialArg,
         options: FrameOptionsArg,
         eyes: Option<PyRef<'py, Eyes>>,
+        sh: Option<[[f32; 3]; 9]>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let cam = camera.map(|c| c.to_core()).transpose()?;
-        let scene = scene(&lights, ambient, &material)?;
+        let scene = scene(&lights, ambient, sh, &material)?;
         let (options, _) = options.to_core()?;
         let face = core::Face {
             mesh: &mesh.inner,

@@ -29,6 +29,9 @@ pub struct PhongFrame {
     pub lights: [LightUniform; MAX_LIGHTS],
     /// The microfacet models' α² (α = roughness²), f0, roughness, 0.
     pub reflectance: [f32; 4],
+    /// The spherical-harmonic ambient's coefficients times A_m and the
+    /// exposure (rgb; w unused); zero without one.
+    pub sh: [[f32; 4]; 9],
 }
 
 #[repr(C)]

@@ -329,6 +329,7 @@ impl Renderer {
             cull_back_faces: mesh.culls_back_faces(options.cull_back_faces),
             specular: scene.material.specular_model,
             diffuse: scene.material.diffuse_model,
+            sh_ambient: scene.sh_ambient.is_some(),
         };
         let eye_key = eyes.map(|_| EyeHighlightPass::key(key));
         let pipelines = self

@@ -26,12 +26,13 @@ impl FrameUniforms<'_> {
     /// with the scene ambient `ambient`. The exposure 2^-n of the doubling
     /// passes, times `gain` (the detail texture's scale), is folded into
     /// the ambient and the lights' colours (scaling by a power of two is
-    /// exact).
+    /// exact). `sh`: the spherical-harmonic ambient, times A_m too.
     pub fn phong(
         &self,
         bounds: Bounds,
         material: &Material,
         ambient: [f32; 3],
+        sh: Option<&[[f32; 3]; 9]>,
         gain: f32,
     ) -> PhongFrame {
         let (camera, scene, plan) = (self.camera, self.scene, self.plan);
@@ -95,19 +96,29 @@ impl FrameUniforms<'_> {
             lights,
             // GGX: α², f0; Burley: √α (see phong.wgsl's reflectance()).
             reflectance: [m.roughness * m.roughness, m.f0, m.roughness.sqrt(), 0.0],
+            sh: match sh {
+                Some(c) => c.map(|ci| pad3(exposed(ci, m.ambient), 0.0)),
+                None => [[0.0; 4]; 9],
+            },
         }
     }
 
     /// The face's lighting uniforms: the scene's material and ambient.
     pub fn face(&self, bounds: Bounds, detail_scale: f32) -> PhongFrame {
         let scene = self.scene;
-        self.phong(bounds, &scene.material, scene.ambient, detail_scale)
+        self.phong(
+            bounds,
+            &scene.material,
+            scene.ambient,
+            scene.sh_ambient.as_ref(),
+            detail_scale,
+        )
     }
 
     /// The eye highlights' uniforms: their own material, no ambient, and
     /// the face's clip transform (`face`), since both share one depth buffer.
     pub fn eyes(&self, bounds: Bounds, face: &PhongFrame) -> PhongFrame {
-        let eyes = self.phong(bounds, &super::eyes::EYE_MATERIAL, [0.0; 3], 1.0);
+        let eyes = self.phong(bounds, &super::eyes::EYE_MATERIAL, [0.0; 3], None, 1.0);
         PhongFrame {
             clip_from_world: face.clip_from_world,
             ..eyes

@@ -39,6 +39,8 @@ impl EyeHighlightPass {
             // The cornea's highlight stays Phong's.
             specular: SpecularModel::Phong,
             diffuse: DiffuseModel::Lambert,
+            // The highlights have no ambient.
+            sh_ambient: false,
             ..face
         }
     }

@@ -51,6 +51,8 @@ pub struct PipelineKey {
     /// The reflectance models (SPECULAR_GGX, DIFFUSE_BURLEY).
     pub specular: SpecularModel,
     pub diffuse: DiffuseModel,
+    /// A spherical-harmonic ambient is added (SH_AMBIENT).
+    pub sh_ambient: bool,
 }
 
 pub struct PhongPass {
@@ -194,6 +196,7 @@ impl PhongPass {
                     0.0
                 },
             ),
+            ("SH_AMBIENT", if key.sh_ambient { 1.0 } else { 0.0 }),
         ];
         let options = wgpu::PipelineCompilationOptions {
             constants: &constants,
@@ -332,6 +335,7 @@ impl PhongPass {
                     detail: None,
                     specular: SpecularModel::Phong,
                     diffuse: DiffuseModel::Lambert,
+                    sh_ambient: false,
                     ..key
                 },
             )

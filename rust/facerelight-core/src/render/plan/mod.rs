@@ -333,7 +333,7 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
     };
     plan.push("surface".into(), deferred, surface);
     let lighting = format!(
-        "{}{} {}, {lights} light(s){}{}",
+        "{}{} {}, {lights} light(s){}{}{}",
         if deferred { "deferred " } else { "" },
         match options.lighting {
             Lighting::PerPixel => "per-pixel",
@@ -358,6 +358,11 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
             String::new()
         } else {
             format!(", {} shadowed", plan.shadows.len())
+        },
+        if inputs.scene.sh_ambient.is_some() {
+            ", SH ambient (9 coefficients)"
+        } else {
+            ""
         },
     );
     plan.push("lighting".into(), true, lighting);

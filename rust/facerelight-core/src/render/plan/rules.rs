@@ -45,9 +45,11 @@ pub fn light_bound(light: &Light, m: &Material) -> f32 {
         + max3(&light.specular) * max3(&m.specular) * specular_peak(m)
 }
 
-/// The brightest the whole scene can make a pixel before the detail texture.
+/// The brightest the whole scene can make a pixel before the detail texture
+/// (a spherical-harmonic ambient bounded by [`crate::env::sh_bound`]).
 pub fn scene_bound(scene: &Scene, lights: &[usize]) -> f32 {
-    max3(&scene.ambient) * max3(&scene.material.ambient)
+    let sh = scene.sh_ambient.as_ref().map_or(0.0, crate::env::sh_bound);
+    (max3(&scene.ambient) + sh) * max3(&scene.material.ambient)
         + lights
             .iter()
             .map(|&i| light_bound(&scene.lights[i], &scene.material))
