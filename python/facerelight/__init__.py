@@ -26,6 +26,9 @@ What is here, by stage:
   `Mesh` seen by a `Camera` under `Light`s with a `Material`; `preset`
   and `PRESETS` name trade-offs of speed and accuracy. More in
   `facerelight.rendering`.
+- environments: `lights_from_env` turns an HDR environment map into
+  lights and an `SHAmbient` (a normal-dependent ambient);
+  `relight(face, env=PATH)` lights a face by one.
 - files: `RelightableFace.save` / `RelightableFace.load`, `load_lights`,
   `read_linear`, `write_png`, `write_exr`; every format is in
   `facerelight.io`.
@@ -66,6 +69,7 @@ __version__ = "0.1.0"
 
 if TYPE_CHECKING:
     from .acquisition.pipeline import AcquireOptions, acquire, acquire_sample
+    from .environment_lights import SHAmbient, lights_from_env
     from .evaluate import compare, evaluate_images
     from .io.asset import RelightableFace
     from .io.images import read_linear, write_exr, write_png
@@ -84,6 +88,8 @@ _LAZY = {
     "Preset": "rendering.presets",
     "preset": "rendering.presets",
     "PRESETS": "rendering.presets",
+    "lights_from_env": "environment_lights",
+    "SHAmbient": "environment_lights",
     "compare": "evaluate",
     "evaluate_images": "evaluate",
     "read_linear": "io.images",
@@ -128,10 +134,12 @@ __all__ = [
     "RelightableFace",
     "Renderer",
     "RendererBusyError",
+    "SHAmbient",
     "acquire",
     "acquire_sample",
     "compare",
     "evaluate_images",
+    "lights_from_env",
     "load_lights",
     "preset",
     "read_linear",

@@ -28,7 +28,9 @@ __all__ = [
     "MAX_QUEUED_READBACKS",
     "NO_TRIANGLE",
     "Renderer",
+    "env_lights",
     "load_obj",
+    "read_env",
     "read_exr",
     "reflectance_map",
     "sample_reflectance_map",
@@ -140,6 +142,7 @@ class Renderer:
         material: Material,
         options: FrameOptions,
         eyes: Eyes | None = None,
+        sh: list[list[float]] | None = None,
     ) -> tuple[NDArray[Any] | None, dict[str, Any]]: ...
     def read_back(self, readback: str = "float32") -> NDArray[Any]: ...
     def drop_queued_readbacks(self) -> None: ...
@@ -153,6 +156,7 @@ class Renderer:
         material: Material,
         options: FrameOptions,
         eyes: Eyes | None = None,
+        sh: list[list[float]] | None = None,
     ) -> dict[str, Any]: ...
     def gbuffer(
         self,
@@ -169,6 +173,10 @@ def vertex_normals(
 def write_png(path: str | PathLike[str], image: NDArray[np.float32]) -> None: ...
 def write_exr(path: str | PathLike[str], image: NDArray[np.float32]) -> None: ...
 def read_exr(path: str | PathLike[str]) -> NDArray[np.float32]: ...
+def read_env(path: str | PathLike[str]) -> NDArray[np.float32]: ...
+def env_lights(
+    env: NDArray[np.float32], max_lights: int, rotate_deg: float, scale: float
+) -> tuple[list[tuple[list[float], list[float], float]], NDArray[np.float32]]: ...
 def reflectance_map(
     normals: NDArray[np.float32], colors: NDArray[np.float32], res_deg: float
 ) -> dict[str, Any]: ...

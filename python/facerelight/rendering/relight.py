@@ -11,8 +11,10 @@ from numpy.typing import NDArray
 
 from .._checks import check_instance, check_lights, check_optional, check_size
 from ..camera import Camera
+from ..environment_lights import SHAmbient
+from ..errors import InputError
 from ..io.asset import RelightableFace
-from ..lights import Light
+from ..lights import MAX_LIGHTS, Light
 from .options import FrameOptions, with_overrides
 from .renderer import CORNEA_RADIUS_MM, DEFAULT_TARGET, Eyes, Renderer
 
@@ -77,7 +79,7 @@ def _eyes(face: RelightableFace, r: Renderer) -> Eyes | None:
 
 def relight(
     face: RelightableFace,
-    lights: list[Light],
+    lights: list[Light] | None = None,
     ambient: Any = ...,
     camera: Camera | None = None,
     size: tuple[int, int] | None = None,
@@ -85,6 +87,11 @@ def relight(
     options: FrameOptions | None = None,
     preset: str | None = None,
     target: str = DEFAULT_TARGET,
+    *,
+    env: Any = None,
+    env_lights: int = 8,
+    env_rotate_deg: float = 0.0,
+    exposure_ev: float = 0.0,
     **overrides: Any,
 ) -> NDArray[np.float32]:
     """Renders `face` under `lights` (flash units). `ambient` defaults to the
@@ -96,8 +103,31 @@ def relight(
     (``shadows=False``). A `preset` (``fast``, ``balanced``, ``accurate``)
     gives the options and the renderer's settings instead (target, shadow-map
     size and caster, mesh resolution); keywords still apply over it. Without
-    a `renderer`, one of `target` is made for the frame."""
+    a `renderer`, one of `target` is made for the frame.
+
+    `ambient` may also be a :class:`~facerelight.SHAmbient`. With `env` (an
+    environment map's path or (H, W, 3) array, see
+    :mod:`facerelight.environment_lights`) the face is lit by it instead of
+    the room: `env_lights` directional lights (at most, and after any
+    `lights` given) and its spherical-harmonic ambient, the map turned by
+    `env_rotate_deg` about +y and scaled by 2^`exposure_ev`."""
     check_instance(face, "face", RelightableFace)
+    if env is not None:
+        from ..environment_lights import lights_from_env
+
+        if ambient is not ...:
+            raise InputError("ambient: an environment gives the ambient; pass env or ambient")
+        given = [] if lights is None else check_lights(lights)
+        if isinstance(env_lights, bool) or not isinstance(env_lights, int):
+            raise InputError(f"env_lights: expected an integer, got {env_lights!r}")
+        room = MAX_LIGHTS - len(given)
+        if not 0 <= env_lights <= room:
+            raise InputError(
+                f"env_lights: expected 0..{room} ({MAX_LIGHTS} lights a frame, "
+                f"{len(given)} given), got {env_lights}"
+            )
+        env_light_list, ambient = lights_from_env(env, env_lights, env_rotate_deg, exposure_ev)
+        lights = given + env_light_list
     lights = check_lights(lights)
     check_optional(camera, "camera", Camera, "a facerelight.Camera or None")
     size = None if size is None else check_size(size, "size")
@@ -119,7 +149,13 @@ def relight(
     amb = (
         face.ambient_rgb
         if ambient is ...
-        else (np.zeros(3) if ambient is None else np.asarray(ambient))
+        else (
+            np.zeros(3)
+            if ambient is None
+            else ambient
+            if isinstance(ambient, SHAmbient)
+            else np.asarray(ambient)
+        )
     )
     r = renderer or Renderer(size=cam.size, **settings)
     lights = in_face_units(face, lights)

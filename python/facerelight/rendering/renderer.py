@@ -30,6 +30,7 @@ from .._checks import (
     type_error,
 )
 from ..camera import Camera
+from ..environment_lights import SHAmbient
 from ..errors import InputError, RendererBusyError
 from ..lights import MAX_LIGHTS, Light, Material
 from ..mesh import Mesh
@@ -332,7 +333,7 @@ class Renderer:
         mesh: Mesh,
         lights: list[Light],
         material: Material | None,
-        ambient: ArrayLike,
+        ambient: ArrayLike | SHAmbient,
         detail: ArrayLike | DetailHandle | None,
         eyes: Eyes | None,
     ) -> tuple[Any, ...]:
@@ -344,6 +345,11 @@ class Renderer:
         check_optional(eyes, "eyes", Eyes, "a handle of Renderer.upload_eyes or None")
         if len(lights) > MAX_LIGHTS:
             raise InputError(f"lights: at most {MAX_LIGHTS} lights, got {len(lights)}")
+        sh = None
+        if isinstance(ambient, SHAmbient):
+            # A normal-dependent ambient in place of the constant one.
+            sh = ambient.coefficients.astype(np.float64).tolist()
+            ambient = (0.0, 0.0, 0.0)
         amb = check_vector(ambient, "ambient").astype(np.float32)
         if amb.shape != (3,) or not np.all(np.isfinite(amb)) or np.any(amb < 0):
             raise InputError(f"ambient: expected 3 finite values >= 0, got {ambient!r}")
@@ -359,6 +365,7 @@ class Renderer:
             [float(v) for v in amb],
             material or Material(),
             None if eyes is None else eyes._inner,
+            sh,
         )
 
     def _camera(self, camera: Camera) -> Camera:
@@ -373,13 +380,18 @@ class Renderer:
         material: Material | None = None,
         options: FrameOptions | None = None,
         *,
-        ambient: ArrayLike = (0.0, 0.0, 0.0),
+        ambient: ArrayLike | SHAmbient = (0.0, 0.0, 0.0),
         detail: ArrayLike | DetailHandle | None = None,
         eyes: Eyes | None = None,
         **overrides: Any,
     ) -> NDArray[Any] | None:
         """Draws one frame of `mesh` seen by `camera` under `lights`, with its
         `detail` texture and `eyes` (:meth:`upload_eyes`) when given.
+
+        `ambient` is the scene's constant RGB ambient (times the material's
+        ambient colour), or a :class:`~facerelight.SHAmbient` (an
+        environment's, :func:`facerelight.lights_from_env`): a
+        normal-dependent ambient in its place.
 
         `options` (:class:`FrameOptions`, its defaults when None), with any
         of its fields given as keywords over it (``shadows=False``), say how.
@@ -404,17 +416,17 @@ class Renderer:
         camera: Camera,
         lights: list[Light],
         material: Material | None,
-        ambient: ArrayLike,
+        ambient: ArrayLike | SHAmbient,
         detail: ArrayLike | DetailHandle | None,
         eyes: Eyes | None,
         options: FrameOptions,
     ) -> NDArray[Any] | None:
         camera = self._camera(camera)
         with self._lock:
-            gm, handle, la, amb, mat, eh = self._frame_args(
+            gm, handle, la, amb, mat, eh, sh = self._frame_args(
                 mesh, lights, material, ambient, detail, eyes
             )
-            out, plan = self._inner.render(gm, handle, camera, la, amb, mat, options, eh)
+            out, plan = self._inner.render(gm, handle, camera, la, amb, mat, options, eh, sh)
             self.last_plan = dict(plan)
             return None if out is None else self._image(out)
 
@@ -524,7 +536,7 @@ class Renderer:
         options: FrameOptions | None = None,
         *,
         camera: Camera | None = None,
-        ambient: ArrayLike = (0.0, 0.0, 0.0),
+        ambient: ArrayLike | SHAmbient = (0.0, 0.0, 0.0),
         detail: ArrayLike | DetailHandle | None = None,
         eyes: Eyes | None = None,
         **overrides: Any,
@@ -540,10 +552,10 @@ class Renderer:
         opts = with_overrides(options, overrides)
         cam = None if camera is None else self._camera(camera)
         with self._lock:
-            gm, handle, la, amb, mat, eh = self._frame_args(
+            gm, handle, la, amb, mat, eh, sh = self._frame_args(
                 mesh, lights, material, ambient, detail, eyes
             )
-            plan = self._inner.plan(gm, handle, cam, la, amb, mat, opts, eh)
+            plan = self._inner.plan(gm, handle, cam, la, amb, mat, opts, eh, sh)
         return dict(plan)
 
     def gbuffer(self, mesh: Mesh, camera: Camera) -> GBuffer:

@@ -131,6 +131,18 @@ impl EnvMap {
     /// Checks a map: 2:1, within [`MAX_ENV_WIDTH`] × [`MAX_ENV_HEIGHT`],
     /// finite and non-negative. `what` names it in errors.
     pub fn new(what: &str, width: u32, height: u32, data: Vec<f32>) -> Result<Self, InputError> {
+        check_env(what, width, height, &data)?;
+        Ok(EnvMap {
+            width,
+            height,
+            data,
+        })
+    }
+}
+
+/// The checks of [`EnvMap::new`] on borrowed values.
+pub fn check_env(what: &str, width: u32, height: u32, data: &[f32]) -> Result<(), InputError> {
+    {
         check_size(what, width, height)?;
         let expected = width as usize * height as usize * 3;
         if data.len() != expected {
@@ -154,11 +166,7 @@ impl EnvMap {
                 ),
             ));
         }
-        Ok(EnvMap {
-            width,
-            height,
-            data,
-        })
+        Ok(())
     }
 }
 
@@ -408,6 +416,34 @@ pub fn extract_lights(
     rotate_deg: f32,
     scale: f32,
 ) -> Result<EnvLighting, InputError> {
+    extract(
+        env.width, env.height, &env.data, max_lights, rotate_deg, scale,
+    )
+}
+
+/// [`extract_lights`] of a borrowed map (width × height × 3 values, checked
+/// as [`EnvMap::new`] does, `what` naming it).
+pub fn extract_lights_from(
+    what: &str,
+    width: u32,
+    height: u32,
+    data: &[f32],
+    max_lights: usize,
+    rotate_deg: f32,
+    scale: f32,
+) -> Result<EnvLighting, InputError> {
+    check_env(what, width, height, data)?;
+    extract(width, height, data, max_lights, rotate_deg, scale)
+}
+
+fn extract(
+    width: u32,
+    height: u32,
+    data: &[f32],
+    max_lights: usize,
+    rotate_deg: f32,
+    scale: f32,
+) -> Result<EnvLighting, InputError> {
     if !rotate_deg.is_finite() {
         return Err(InputError::new(
             "rotate_deg",
@@ -429,7 +465,7 @@ pub fn extract_lights(
             ),
         ));
     }
-    let (w, h) = (env.width as usize, env.height as usize);
+    let (w, h) = (width as usize, height as usize);
     let pi = std::f64::consts::PI;
     let rot = f64::from(rotate_deg).to_radians();
     let d_phi = 2.0 * pi / w as f64;
@@ -451,7 +487,6 @@ pub fn extract_lights(
             ((top.sin() - bottom.sin()) * d_phi, theta.cos(), theta.sin())
         })
         .collect();
-    let data = &env.data;
     // The whole map projected onto the harmonics, per row through the
     // azimuth sums of 1, sin φ, cos φ, sin φ cos φ, cos² φ (per channel).
     let mut total_power = 0.0_f64;
@@ -495,7 +530,8 @@ pub fn extract_lights(
     // The excess over the mean luminance, weighted by solid angle, as a
     // summed-area table.
     let mean = total_power / (4.0 * pi);
-    let mean32 = mean as f32;
+    // Above the mean by more than float rounding (a uniform map has no excess).
+    let mean32 = (mean * (1.0 + 1e-4)) as f32;
     let luma32 =
         |px: &[f32]| LUMA[0] as f32 * px[0] + LUMA[1] as f32 * px[1] + LUMA[2] as f32 * px[2];
     let sat = Sat::new(w, h, |v, out: &mut [f64]| {

@@ -131,21 +131,30 @@ pub fn env_lights<'py>(
     rotate_deg: f32,
     scale: f32,
 ) -> PyResult<(Vec<([f32; 3], [f32; 3], f32)>, Bound<'py, PyArray2<f32>>)> {
-    let (w, h, c, data) = image_arg(&env);
+    let view = env.as_array();
+    let (h, w, c) = (view.shape()[0], view.shape()[1], view.shape()[2]);
     if c != 3 {
         return Err(crate::errors::input(
             "env",
             format!("expected (H, W, 3) radiance, got {c} channels"),
         ));
     }
+    let (w, h) = (
+        u32::try_from(w).unwrap_or(u32::MAX),
+        u32::try_from(h).unwrap_or(u32::MAX),
+    );
+    // Read in place when contiguous (the Python side makes it so).
+    let owned;
+    let data = match view.as_slice() {
+        Some(s) => s,
+        None => {
+            owned = view.iter().copied().collect::<Vec<f32>>();
+            &owned[..]
+        }
+    };
     let out = py
-        .detach(|| -> Result<_, Error> {
-            let map = core::env::EnvMap::new("env", w, h, data)?;
-            Ok(core::env::extract_lights(
-                &map, max_lights, rotate_deg, scale,
-            )?)
-        })
-        .map_err(to_py)?;
+        .detach(|| core::env::extract_lights_from("env", w, h, data, max_lights, rotate_deg, scale))
+        .map_err(core_err)?;
     let lights = out
         .lights
         .iter()

@@ -1,0 +1,187 @@
+"""HDR environment maps as lights: a few directional lights and a
+spherical-harmonic ambient.
+
+An environment is an equirectangular (latitude-longitude) map, twice as wide
+as high, linear RGB, read from ``.exr`` (half or float) or Radiance ``.hdr``.
+
+**Convention** (the world frame of the captures' ``camera.json``): +y up;
+the column u (0 ... W-1) is the azimuth phi = 2 pi (u + 0.5) / W - pi,
+measured from +z (the camera's side) towards +x; the row v (0 ... H-1) is
+the elevation theta = pi/2 - pi (v + 0.5) / H; the direction towards the
+pixel is (cos theta sin phi, sin theta, cos theta cos phi). The image
+centre is straight ahead of the face, the left quarter its -x side, the top
+row straight up. Maps made for another convention are turned with
+``rotate_deg`` (a yaw about +y, from +z towards +x).
+
+**Units: flash units.** A uniform radiance of 1/pi gives every surface the
+irradiance of the acquisition flash (1). Maps from elsewhere come in
+arbitrary units: ``exposure_ev`` scales them by 2^EV.
+
+The extraction (in the Rust core, ``facerelight-core/src/env.rs``): median
+cut (Debevec 2005) on a solid-angle-weighted summed-area table of the
+radiance above the map's mean, regions gathered into clusters within a
+30-degree cone, the ``max_lights`` most powerful clusters as directional
+lights (each one's Lambert term is its cluster's irradiance), and the rest
+of the map as 9 spherical-harmonic coefficients of irradiance (Ramamoorthi
+& Hanrahan 2001), drawn as a normal-dependent ambient: the ambient term of
+the frame becomes ``A_m * max(E_SH(n), 0)``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _core
+from ._checks import check_number
+from ._paths import require_file
+from .errors import InputError
+from .lights import MAX_LIGHTS, Light
+
+__all__ = ["SHAmbient", "EnvLighting", "read_env", "extract_env", "lights_from_env", "sh_basis"]
+
+# The largest |Y_i| of each basis function over the sphere (sh_basis order).
+SH_BASIS_MAX = np.array(
+    [0.2820948, 0.4886025, 0.4886025, 0.4886025, 0.5462742, 0.5462742, 0.6307831, 0.5462742,
+     0.5462742]
+)  # fmt: skip
+
+
+def sh_basis(normals: Any) -> NDArray[np.float64]:
+    """The 9 real spherical harmonics of bands 0-2 at unit vectors (N, 3) of
+    the world frame, (N, 9), in the order Y00, Y1-1 (y), Y10 (z), Y11 (x),
+    Y2-2 (xy), Y2-1 (yz), Y20 (3z^2 - 1), Y21 (xz), Y22 (x^2 - y^2)."""
+    n = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    x, y, z = n[:, 0], n[:, 1], n[:, 2]
+    return np.stack(
+        [
+            np.full_like(x, 0.282094792),
+            0.488602512 * y,
+            0.488602512 * z,
+            0.488602512 * x,
+            1.092548431 * x * y,
+            1.092548431 * y * z,
+            0.315391565 * (3.0 * z * z - 1.0),
+            1.092548431 * x * z,
+            0.546274215 * (x * x - y * y),
+        ],
+        axis=1,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class SHAmbient:
+    """A normal-dependent ambient: 9 spherical-harmonic coefficients (RGB)
+    of irradiance in flash units, ``E(n) = sum_i c_i Y_i(n)`` (:func:`sh_basis`).
+    Given as the ``ambient`` of :meth:`facerelight.Renderer.render` or
+    :func:`facerelight.relight`, the ambient term is ``A_m * max(E(n), 0)``
+    per pixel (per vertex with per-vertex lighting)."""
+
+    coefficients: NDArray[np.float32] = field(default_factory=lambda: np.zeros((9, 3), np.float32))
+
+    def __post_init__(self) -> None:
+        try:
+            c = np.array(self.coefficients, dtype=np.float32)
+        except (TypeError, ValueError) as e:
+            raise InputError(
+                f"ambient: expected 9x3 SH coefficients, got {self.coefficients!r}"
+            ) from e
+        if c.shape != (9, 3) or not np.all(np.isfinite(c)):
+            raise InputError(f"ambient: expected 9x3 finite SH coefficients, got shape {c.shape}")
+        c.setflags(write=False)
+        object.__setattr__(self, "coefficients", c)
+
+    def irradiance(self, normals: Any) -> NDArray[np.float64]:
+        """E(n) at unit normals (N, 3), (N, 3) RGB, clamped at 0."""
+        e = sh_basis(normals) @ self.coefficients.astype(np.float64)
+        return np.maximum(e, 0.0)
+
+    def bound(self) -> float:
+        """|c0| Y0 + sum |c_i| max |Y_i|: no channel of E exceeds it."""
+        return float((np.abs(self.coefficients) * SH_BASIS_MAX[:, None]).sum(axis=0).max())
+
+
+@dataclass(frozen=True, eq=False)
+class EnvLighting:
+    """An environment as lights: the directional `lights`, each one's
+    `solid_angles` (steradians: the uniform cap of the same spread as its
+    region, 0 for a point; for shadow softness) and the `ambient` of what
+    the lights do not carry."""
+
+    lights: list[Light]
+    solid_angles: list[float]
+    ambient: SHAmbient
+
+
+def read_env(path: str | os.PathLike[str]) -> NDArray[np.float32]:
+    """Reads an environment map (``.exr`` or Radiance ``.hdr``) as (H, W, 3)
+    linear float32, refusing maps that are not 2:1, larger than 8192 x 4096,
+    empty, or hold NaN, infinite or negative values (errors name the file)."""
+    p = require_file(path, "env")
+    return np.asarray(_core.read_env(str(p)))
+
+
+def _env_array(env: Any) -> NDArray[np.float32]:
+    if isinstance(env, (str, os.PathLike)):
+        return read_env(env)
+    try:
+        a = np.asarray(env, dtype=np.float32)
+    except (TypeError, ValueError) as e:
+        raise InputError(
+            f"env: expected a path or an (H, W, 3) array, got {type(env).__name__}"
+        ) from e
+    if a.ndim != 3 or a.shape[2] not in (3, 4):
+        raise InputError(f"env: expected an (H, W, 3) radiance array, got shape {a.shape}")
+    return np.ascontiguousarray(a[:, :, :3])
+
+
+def extract_env(
+    env: Any, max_lights: int = 8, rotate_deg: float = 0.0, exposure_ev: float = 0.0
+) -> EnvLighting:
+    """`env` (a path or an (H, W, 3) array) as at most `max_lights`
+    directional lights (casting shadows) and a spherical-harmonic ambient,
+    the map turned by `rotate_deg` about +y and scaled by 2^`exposure_ev`."""
+    if isinstance(max_lights, bool) or not isinstance(max_lights, (int, np.integer)):
+        raise InputError(f"max_lights: expected an integer 0..{MAX_LIGHTS}, got {max_lights!r}")
+    if not 0 <= int(max_lights) <= MAX_LIGHTS:
+        raise InputError(f"max_lights: expected 0..{MAX_LIGHTS}, got {max_lights}")
+    rot = check_number(rotate_deg, "rotate_deg")
+    ev = check_number(exposure_ev, "exposure_ev")
+    if not np.isfinite(rot):
+        raise InputError(f"rotate_deg: expected a finite angle, got {rot}")
+    if not abs(ev) <= 64:
+        raise InputError(f"exposure_ev: expected a finite exposure within +-64, got {ev}")
+    a = _env_array(env)
+    raw, sh = _core.env_lights(a, int(max_lights), float(rot), float(2.0**ev))
+    lights = []
+    solid = []
+    for direction, rgb, solid_angle in raw:
+        power = max(rgb)
+        if power <= 0:
+            continue
+        d = [float(v) for v in direction]
+        c = [float(v) / power for v in rgb]
+        lights.append(
+            Light(
+                direction=(d[0], d[1], d[2]),
+                color=(c[0], c[1], c[2]),
+                power=float(power),
+                casts_shadow=True,
+            )
+        )
+        solid.append(float(solid_angle))
+    return EnvLighting(lights, solid, SHAmbient(np.asarray(sh)))
+
+
+def lights_from_env(
+    env: Any, max_lights: int = 8, rotate_deg: float = 0.0, exposure_ev: float = 0.0
+) -> tuple[list[Light], SHAmbient]:
+    """``lights, ambient`` of an environment (see :func:`extract_env`):
+    pass them to :func:`facerelight.relight` (``relight(face, lights,
+    ambient=ambient)``) or :meth:`facerelight.Renderer.render`."""
+    out = extract_env(env, max_lights, rotate_deg, exposure_ev)
+    return out.lights, out.ambient
