@@ -290,18 +290,32 @@ struct Sat {
 }
 
 impl Sat {
-    /// `row(v, out)` writes row v's weights into `out`.
-    fn new(w: usize, h: usize, mut row: impl FnMut(usize, &mut [f64])) -> Self {
-        let mut s = vec![0.0; (w + 1) * (h + 1)];
-        let mut weights = vec![0.0; w];
-        for v in 0..h {
-            row(v, &mut weights);
-            let mut sum = 0.0;
-            let (above, below) = s.split_at_mut((v + 1) * (w + 1));
-            let above = &above[v * (w + 1)..];
-            for u in 0..w {
-                sum += weights[u];
-                below[u + 1] = above[u + 1] + sum;
+    /// `row(v, out)` writes row v's weights into `out`. Rows are summed on
+    /// `threads` threads, then accumulated down the columns.
+    fn new(w: usize, h: usize, threads: usize, row: impl Fn(usize, &mut [f64]) + Sync) -> Self {
+        let stride = w + 1;
+        let mut s = vec![0.0; stride * (h + 1)];
+        let per = h.div_ceil(threads.max(1)).max(1);
+        std::thread::scope(|scope| {
+            for (chunk_index, chunk) in s[stride..].chunks_mut(per * stride).enumerate() {
+                let row = &row;
+                scope.spawn(move || {
+                    let mut weights = vec![0.0; w];
+                    for (k, out) in chunk.chunks_exact_mut(stride).enumerate() {
+                        row(chunk_index * per + k, &mut weights);
+                        let mut sum = 0.0;
+                        for (o, x) in out[1..].iter_mut().zip(&weights) {
+                            sum += x;
+                            *o = sum;
+                        }
+                    }
+                });
+            }
+        });
+        for v in 1..h {
+            let (above, below) = s.split_at_mut((v + 1) * stride);
+            for (b, a) in below[..stride].iter_mut().zip(&above[v * stride..]) {
+                *b += a;
             }
         }
         Sat { w, s }
@@ -489,41 +503,72 @@ fn extract(
         .collect();
     // The whole map projected onto the harmonics, per row through the
     // azimuth sums of 1, sin φ, cos φ, sin φ cos φ, cos² φ (per channel).
-    let mut total_power = 0.0_f64;
-    let mut sh = [[0.0_f64; 3]; 9];
-    for (v, &(d_omega, ct, st)) in rows.iter().enumerate() {
-        // f32 within a row (at most 8192 terms), f64 across rows.
-        let mut acc = [[0.0_f32; 5]; 3];
-        let row = &data[v * w * 3..(v + 1) * w * 3];
-        for ((px, &s), &c) in row.chunks_exact(3).zip(&sin_phi32).zip(&cos_phi32) {
-            let f = [1.0, s, c, s * c, c * c];
-            for ch in 0..3 {
-                let l = px[ch];
-                for (a, fk) in acc[ch].iter_mut().zip(f) {
-                    *a += l * fk;
+    let threads = if w * h >= 1 << 18 {
+        std::thread::available_parallelism().map_or(1, |n| n.get().min(8))
+    } else {
+        1
+    };
+    let per = h.div_ceil(threads);
+    let project = |rows_from: usize, rows_to: usize| {
+        let mut total_power = 0.0_f64;
+        let mut sh = [[0.0_f64; 3]; 9];
+        for (v, &(d_omega, ct, st)) in rows.iter().enumerate().take(rows_to).skip(rows_from) {
+            // f32 within a row (at most 8192 terms), f64 across rows.
+            let mut acc = [[0.0_f32; 5]; 3];
+            let row = &data[v * w * 3..(v + 1) * w * 3];
+            for ((px, &s), &c) in row.chunks_exact(3).zip(&sin_phi32).zip(&cos_phi32) {
+                let f = [1.0, s, c, s * c, c * c];
+                for ch in 0..3 {
+                    let l = px[ch];
+                    for (a, fk) in acc[ch].iter_mut().zip(f) {
+                        *a += l * fk;
+                    }
                 }
             }
-        }
-        let acc = acc.map(|a| a.map(f64::from));
-        for ch in 0..3 {
-            let [one, s, c, sc, cc] = acc[ch].map(|a| a * d_omega);
-            let ss = one - cc;
-            // x = ct s, y = st, z = ct c.
-            let moments = [
-                0.282_094_792 * one,
-                0.488_602_512 * st * one,
-                0.488_602_512 * ct * c,
-                0.488_602_512 * ct * s,
-                1.092_548_431 * ct * st * s,
-                1.092_548_431 * st * ct * c,
-                0.315_391_565 * (3.0 * ct * ct * cc - one),
-                1.092_548_431 * ct * ct * sc,
-                0.546_274_215 * (ct * ct * ss - st * st * one),
-            ];
-            for (i, m) in moments.into_iter().enumerate() {
-                sh[i][ch] += m;
+            let acc = acc.map(|a| a.map(f64::from));
+            for ch in 0..3 {
+                let [one, s, c, sc, cc] = acc[ch].map(|a| a * d_omega);
+                let ss = one - cc;
+                // x = ct s, y = st, z = ct c.
+                let moments = [
+                    0.282_094_792 * one,
+                    0.488_602_512 * st * one,
+                    0.488_602_512 * ct * c,
+                    0.488_602_512 * ct * s,
+                    1.092_548_431 * ct * st * s,
+                    1.092_548_431 * st * ct * c,
+                    0.315_391_565 * (3.0 * ct * ct * cc - one),
+                    1.092_548_431 * ct * ct * sc,
+                    0.546_274_215 * (ct * ct * ss - st * st * one),
+                ];
+                for (i, m) in moments.into_iter().enumerate() {
+                    sh[i][ch] += m;
+                }
+                total_power += LUMA[ch] * one;
             }
-            total_power += LUMA[ch] * one;
+        }
+        (total_power, sh)
+    };
+    let parts: Vec<(f64, [[f64; 3]; 9])> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let project = &project;
+                scope.spawn(move || project(t * per, ((t + 1) * per).min(h)))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|j| j.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
+    let mut total_power = 0.0_f64;
+    let mut sh = [[0.0_f64; 3]; 9];
+    for (p, part) in parts {
+        total_power += p;
+        for (a, b) in sh.iter_mut().zip(part) {
+            for ch in 0..3 {
+                a[ch] += b[ch];
+            }
         }
     }
 
@@ -534,7 +579,7 @@ fn extract(
     let mean32 = (mean * (1.0 + 1e-4)) as f32;
     let luma32 =
         |px: &[f32]| LUMA[0] as f32 * px[0] + LUMA[1] as f32 * px[1] + LUMA[2] as f32 * px[2];
-    let sat = Sat::new(w, h, |v, out: &mut [f64]| {
+    let sat = Sat::new(w, h, threads, |v, out: &mut [f64]| {
         let d_omega = rows[v].0;
         let row = &data[v * w * 3..(v + 1) * w * 3];
         for (o, px) in out.iter_mut().zip(row.chunks_exact(3)) {
@@ -579,34 +624,50 @@ fn extract(
     regions.extend(done);
     regions.retain(|r| r.power > 0.0);
 
-    // Each region's excess power and vector irradiance.
-    let mut stats: Vec<Cluster> = regions
-        .iter()
-        .map(|r| {
-            let mut cl = Cluster::default();
-            for v in r.v0..r.v1 {
-                let (d_omega, ct, st) = rows[v];
-                for u in r.u0..r.u1 {
-                    let i = (v * w + u) * 3;
-                    let y = luma32(&data[i..i + 3]);
-                    if y <= mean32 {
-                        continue;
-                    }
-                    // The pixel's excess luminance over its luminance, per channel.
-                    let k = f64::from(1.0 - mean32 / y) * d_omega;
-                    let dir = [ct * sin_phi[u], st, ct * cos_phi[u]];
-                    for ch in 0..3 {
-                        let p = f64::from(data[i + ch]) * k;
-                        cl.power[ch] += p;
-                        for (a, d) in cl.vector[ch].iter_mut().zip(dir) {
-                            *a += p * d;
-                        }
+    // Each region's excess power and vector irradiance, regions dealt out
+    // to the threads in turn.
+    let region_stats = |r: &Region| {
+        let mut cl = Cluster::default();
+        for (v, &(d_omega, ct, st)) in rows.iter().enumerate().take(r.v1).skip(r.v0) {
+            let row = &data[(v * w + r.u0) * 3..(v * w + r.u1) * 3];
+            for (px, u) in row.chunks_exact(3).zip(r.u0..r.u1) {
+                let y = luma32(px);
+                if y <= mean32 {
+                    continue;
+                }
+                // The pixel's excess luminance over its luminance, per channel.
+                let k = f64::from(1.0 - mean32 / y) * d_omega;
+                let dir = [ct * sin_phi[u], st, ct * cos_phi[u]];
+                for ((power, vector), &x) in cl.power.iter_mut().zip(&mut cl.vector).zip(px) {
+                    let p = f64::from(x) * k;
+                    *power += p;
+                    for (a, d) in vector.iter_mut().zip(dir) {
+                        *a += p * d;
                     }
                 }
             }
-            cl
-        })
-        .collect();
+        }
+        cl
+    };
+    let mut stats: Vec<Cluster> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let (regions, region_stats) = (&regions, &region_stats);
+                scope.spawn(move || {
+                    regions
+                        .iter()
+                        .skip(t)
+                        .step_by(threads)
+                        .map(region_stats)
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|j| j.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
     stats.sort_by(|a, b| b.lum_power().total_cmp(&a.lum_power()));
 
     // Gathered into clusters that fit the cone, most powerful first.

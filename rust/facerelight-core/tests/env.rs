@@ -1,7 +1,7 @@
 //! Environment lights: median cut and the spherical-harmonic remainder
 //! against analytic environments.
 
-#![allow(clippy::unwrap_used)]
+#![allow(clippy::unwrap_used, clippy::needless_range_loop)]
 
 use std::f64::consts::PI;
 
