@@ -211,3 +211,43 @@ def test_bad_maps_are_refused_naming_the_input(tmp_path):
         read_env(tmp_path / "missing.hdr")
     with pytest.raises(fr.InputError, match="max_lights"):
         fr.lights_from_env(np.ones((16, 32, 3), np.float32), max_lights=9)
+
+
+def _quad_face():
+    from facerelight.io.asset import RelightableFace
+
+    positions = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32)
+    mesh = fr.Mesh(positions, np.array([[0, 1, 2], [0, 2, 3]], np.uint32))
+    camera = fr.Camera.look_at((0, 0, 10), (0, 0, 0), size=(32, 32))
+    return RelightableFace(
+        mesh=mesh.with_uvs(np.array([[0, 1], [1, 1], [1, 0], [0, 0]], np.float32)),
+        detail=np.ones((4, 4, 3), np.float32),
+        material=fr.Material(ambient=(0.5,) * 3, diffuse=(0.5,) * 3, specular=(0, 0, 0)),
+        flash_position=np.array([0.0, 0.0, 10.0]),
+        flash_direction=np.array([0.0, 0.0, 1.0]),
+        flash_rgb=np.ones(3),
+        ambient_rgb=np.full(3, 0.25),
+        camera=camera,
+    )
+
+
+def test_relight_under_an_environment():
+    """relight(face, env=...) is the face under lights_from_env's lights and
+    SH ambient (not the room's ambient); a map behind the face leaves it dark."""
+    face = _quad_face()
+    front, _, _ = _disc(128, (0.0, 0.2, 1.0), 8.0, (3.0, 3.0, 3.0), 0.02)
+    lights, ambient = fr.lights_from_env(front, max_lights=2)
+    by_hand = fr.relight(face, lights, ambient=ambient)
+    by_env = fr.relight(face, env=front, env_lights=2)
+    np.testing.assert_array_equal(by_env, by_hand)
+    back, _, _ = _disc(128, (0.0, 0.2, -1.0), 8.0, (3.0, 3.0, 3.0), 0.0)
+    dark = fr.relight(face, env=back, shadows=False)
+    centre = (slice(12, 20), slice(12, 20))
+    assert by_env[centre][..., :3].mean() > 0.1
+    assert dark[centre][..., :3].mean() < 0.1 * by_env[centre][..., :3].mean()
+    turned = fr.relight(face, env=back, env_rotate_deg=180.0, shadows=False)
+    assert turned[centre][..., :3].mean() > 0.5 * by_env[centre][..., :3].mean()
+    with pytest.raises(fr.InputError, match="ambient"):
+        fr.relight(face, env=front, ambient=(0.1, 0.1, 0.1))
+    with pytest.raises(fr.InputError, match="env_lights"):
+        fr.relight(face, [fr.Light(direction=(0, 0, 1))], env=front, env_lights=8)
