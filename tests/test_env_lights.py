@@ -251,3 +251,32 @@ def test_relight_under_an_environment():
         fr.relight(face, env=front, ambient=(0.1, 0.1, 0.1))
     with pytest.raises(fr.InputError, match="env_lights"):
         fr.relight(face, [fr.Light(direction=(0, 0, 1))], env=front, env_lights=8)
+
+
+def _write_hdr(path: Path, img: np.ndarray) -> None:
+    """A flat (uncompressed) Radiance RGBE file."""
+    h, w, _ = img.shape
+    m = img.max(axis=2)
+    e = np.where(m > 1e-32, np.floor(np.log2(np.maximum(m, 1e-32))) + 1, 0)
+    scale = np.where(m > 1e-32, 256.0 / np.exp2(e), 0)
+    rgb = np.clip(img * scale[..., None], 0, 255).astype(np.uint8)
+    exponent = np.where(m > 1e-32, e + 128, 0).astype(np.uint8)[..., None]
+    header = b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n" + f"-Y {h} +X {w}\n".encode()
+    path.write_bytes(header + np.concatenate([rgb, exponent], axis=2).tobytes())
+
+
+def test_radiance_hdr_maps_are_read_and_checked(tmp_path):
+    img = np.random.default_rng(0).uniform(0, 4, (16, 32, 3)).astype(np.float32)
+    _write_hdr(tmp_path / "env.hdr", img)
+    back = read_env(tmp_path / "env.hdr")
+    assert back.shape == (16, 32, 3) and back.dtype == np.float32
+    # RGBE keeps 8 bits of mantissa under the pixel's largest channel.
+    assert np.all(np.abs(back - img) <= img.max(axis=2, keepdims=True) / 128)
+    lights, _ = fr.lights_from_env(tmp_path / "env.hdr")
+    assert len(lights) <= 8
+    _write_hdr(tmp_path / "square.hdr", img[:, :16])
+    with pytest.raises(fr.InputError, match="square.hdr.*twice as wide"):
+        read_env(tmp_path / "square.hdr")
+    (tmp_path / "env.png").write_bytes(b"x")
+    with pytest.raises(fr.InputError, match="env.png.*.exr or .hdr"):
+        read_env(tmp_path / "env.png")
