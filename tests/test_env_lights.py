@@ -277,6 +277,11 @@ def test_radiance_hdr_maps_are_read_and_checked(tmp_path):
     _write_hdr(tmp_path / "square.hdr", img[:, :16])
     with pytest.raises(fr.InputError, match="square.hdr.*twice as wide"):
         read_env(tmp_path / "square.hdr")
+    # A header claiming a huge map is refused before its pixels are read.
+    huge = tmp_path / "huge.hdr"
+    huge.write_bytes(b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 50000 +X 100000\n" + bytes(64))
+    with pytest.raises(fr.InputError, match="huge.hdr.*larger than"):
+        read_env(huge)
     (tmp_path / "env.png").write_bytes(b"x")
     with pytest.raises(fr.InputError, match="env.png.*.exr or .hdr"):
         read_env(tmp_path / "env.png")
