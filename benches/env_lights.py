@@ -104,7 +104,41 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 }
             )
             print(rows[-1]["env"], n, sh, f"{scores['psnr']:.2f} dB", file=sys.stderr)
-    return {"machine": machine(), "rows": rows, "extraction": extraction}
+    turntable = _turntable(face, renderer, read_env(SHARED / "envs" / "overcast.exr"))
+    return {"machine": machine(), "rows": rows, "extraction": extraction, "turntable": turntable}
+
+
+def _turntable(face: Any, renderer: Renderer, env: Any) -> dict[str, float]:
+    """A turning environment (overcast: 8 lights) against 8 moving point
+    lights, shadowed, on the scan: extraction and frame per step."""
+    from facerelight.lights import Light
+
+    centre = face.mesh.positions.mean(axis=0).astype(float)
+    distance = float(np.linalg.norm(face.camera.centre - centre))
+    steps = 12
+
+    def env_frame(k: int) -> None:
+        out = extract_env(env, 8, rotate_deg=360.0 * k / steps)
+        relight(face, out.lights, ambient=out.ambient, renderer=renderer)
+
+    def point_frame(k: int) -> None:
+        lights = []
+        for i in range(8):
+            a = 2 * np.pi * (k / steps + i / 8)
+            p = centre + distance * np.array([np.sin(a), 0.3, np.cos(a)])
+            lights.append(Light(position=tuple(p), power=0.125))
+        relight(face, lights, ambient=None, renderer=renderer)
+
+    env_frame(0)
+    point_frame(0)
+    result: dict[str, float] = {}
+    for name, f in (("env_ms_per_frame", env_frame), ("points_ms_per_frame", point_frame)):
+        t0 = time.perf_counter()
+        for k in range(steps):
+            f(k)
+        result[name] = (time.perf_counter() - t0) * 1e3 / steps
+    result["ratio_of_rates"] = result["points_ms_per_frame"] / result["env_ms_per_frame"]
+    return result
 
 
 def markdown(data: dict[str, Any]) -> str:
@@ -140,6 +174,15 @@ def markdown(data: dict[str, Any]) -> str:
     ]
     for name, e in data["extraction"].items():
         lines.append(f"| {name} | {e['ms_512x256']:.1f} | {e['ms_2048x1024']:.1f} |")
+    t = data["turntable"]
+    lines += [
+        "",
+        "Turntable (overcast turned a step a frame, 8 extracted shadowed lights + SH, "
+        "extraction included, against 8 moving shadowed point lights, same renderer, "
+        f"12 frames each, float32 readback): {t['env_ms_per_frame']:.0f} ms/frame against "
+        f"{t['points_ms_per_frame']:.0f} ms/frame, a frame rate ratio of "
+        f"{t['ratio_of_rates']:.2f} (the issue's target: >= 0.9).",
+    ]
     lines += [
         "",
         "For context, the Lambertian floor of the issue (the flash photo times the Lambert "
