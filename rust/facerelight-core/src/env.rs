@@ -37,6 +37,8 @@ use crate::error::{Error, InputError, IoError};
 /// The largest environment read (width × height).
 pub const MAX_ENV_WIDTH: u32 = 8192;
 pub const MAX_ENV_HEIGHT: u32 = 4096;
+/// The median cut runs on a table at most about this wide (see `extract`).
+const SAT_WIDTH: usize = 1024;
 /// Regions of the median cut.
 pub const MEDIAN_CUT_REGIONS: usize = 64;
 /// A light gathers regions while its cluster fits a cone of this half-angle
@@ -579,21 +581,36 @@ fn extract(
     let mean32 = (mean * (1.0 + 1e-4)) as f32;
     let luma32 =
         |px: &[f32]| LUMA[0] as f32 * px[0] + LUMA[1] as f32 * px[1] + LUMA[2] as f32 * px[2];
-    let sat = Sat::new(w, h, threads, |v, out: &mut [f64]| {
-        let d_omega = rows[v].0;
-        let row = &data[v * w * 3..(v + 1) * w * 3];
-        for (o, px) in out.iter_mut().zip(row.chunks_exact(3)) {
-            *o = f64::from((luma32(px) - mean32).max(0.0)) * d_omega;
+    // Cut on blocks of f × f pixels for maps wider than SAT_WIDTH (their
+    // sums: nothing is lost, a cut falls on a block's edge); the regions'
+    // sums below are over their full-resolution pixels.
+    let mut f = 1;
+    while w / (2 * f) >= SAT_WIDTH && w % (2 * f) == 0 && h % (2 * f) == 0 {
+        f *= 2;
+    }
+    let (cw, ch) = (w / f, h / f);
+    let sat = Sat::new(cw, ch, threads, |cv, out: &mut [f64]| {
+        out.fill(0.0);
+        for v in cv * f..(cv + 1) * f {
+            let d_omega = rows[v].0;
+            let row = &data[v * w * 3..(v + 1) * w * 3];
+            for (o, block) in out.iter_mut().zip(row.chunks_exact(3 * f)) {
+                let sum: f32 = block
+                    .chunks_exact(3)
+                    .map(|px| (luma32(px) - mean32).max(0.0))
+                    .sum();
+                *o += f64::from(sum) * d_omega;
+            }
         }
     });
-    let excess = sat.sum(0, w, 0, h);
+    let excess = sat.sum(0, cw, 0, ch);
 
     // Median cut: the most powerful region split until there are enough.
     let mut regions = vec![Region {
         u0: 0,
-        u1: w,
+        u1: cw,
         v0: 0,
-        v1: h,
+        v1: ch,
         power: excess,
     }];
     let mut done: Vec<Region> = Vec::new();
@@ -613,7 +630,7 @@ fn extract(
             done.push(r);
             continue;
         }
-        match split(&r, &sat, w, h) {
+        match split(&r, &sat, cw, ch) {
             Some((a, b)) => {
                 regions.push(a);
                 regions.push(b);
@@ -623,28 +640,40 @@ fn extract(
     }
     regions.extend(done);
     regions.retain(|r| r.power > 0.0);
+    for r in &mut regions {
+        (r.u0, r.u1, r.v0, r.v1) = (r.u0 * f, r.u1 * f, r.v0 * f, r.v1 * f);
+    }
 
     // Each region's excess power and vector irradiance, regions dealt out
     // to the threads in turn.
     let region_stats = |r: &Region| {
         let mut cl = Cluster::default();
         for (v, &(d_omega, ct, st)) in rows.iter().enumerate().take(r.v1).skip(r.v0) {
+            // Per channel, f32 within the row: Σ L k, Σ L k sin φ, Σ L k cos φ,
+            // k = 1 − Ȳ/Y the pixel's share above the mean.
+            let mut acc = [[0.0_f32; 3]; 3];
             let row = &data[(v * w + r.u0) * 3..(v * w + r.u1) * 3];
-            for (px, u) in row.chunks_exact(3).zip(r.u0..r.u1) {
+            let (sin_row, cos_row) = (&sin_phi32[r.u0..r.u1], &cos_phi32[r.u0..r.u1]);
+            for ((px, &s), &c) in row.chunks_exact(3).zip(sin_row).zip(cos_row) {
                 let y = luma32(px);
                 if y <= mean32 {
                     continue;
                 }
-                // The pixel's excess luminance over its luminance, per channel.
-                let k = f64::from(1.0 - mean32 / y) * d_omega;
-                let dir = [ct * sin_phi[u], st, ct * cos_phi[u]];
-                for ((power, vector), &x) in cl.power.iter_mut().zip(&mut cl.vector).zip(px) {
-                    let p = f64::from(x) * k;
-                    *power += p;
-                    for (a, d) in vector.iter_mut().zip(dir) {
-                        *a += p * d;
-                    }
+                let k = 1.0 - mean32 / y;
+                for (a, &x) in acc.iter_mut().zip(px) {
+                    let p = x * k;
+                    a[0] += p;
+                    a[1] += p * s;
+                    a[2] += p * c;
                 }
+            }
+            for ((power, vector), a) in cl.power.iter_mut().zip(&mut cl.vector).zip(acc) {
+                let [p, ps, pc] = a.map(|x| f64::from(x) * d_omega);
+                *power += p;
+                // dir = (cos θ sin φ, sin θ, cos θ cos φ).
+                vector[0] += ct * ps;
+                vector[1] += st * p;
+                vector[2] += ct * pc;
             }
         }
         cl

@@ -63,18 +63,21 @@ fn angle_deg(a: [f32; 3], b: [f64; 3]) -> f64 {
 
 #[test]
 fn a_small_disc_is_one_light_in_its_direction_with_its_power() {
-    let centre = normalise([0.6, 0.3, -0.5]);
-    let (env, power) = disc_map(1024, centre, 3.0, [40.0, 30.0, 20.0], 0.0);
-    let out = extract_lights(&env, 8, 0.0, 1.0).unwrap();
-    assert_eq!(out.lights.len(), 1, "{:?}", out.lights);
-    let light = out.lights[0];
-    assert!(angle_deg(light.direction, centre) < 0.5);
-    for c in 0..3 {
-        let rel = (f64::from(light.rgb[c]) - power[c]).abs() / power[c];
-        assert!(rel < 0.01, "channel {c}: {} vs {}", light.rgb[c], power[c]);
+    // 2048 wide: the median cut runs on 2 x 2 blocks.
+    for width in [1024, 2048] {
+        let centre = normalise([0.6, 0.3, -0.5]);
+        let (env, power) = disc_map(width, centre, 3.0, [40.0, 30.0, 20.0], 0.0);
+        let out = extract_lights(&env, 8, 0.0, 1.0).unwrap();
+        assert_eq!(out.lights.len(), 1, "{:?}", out.lights);
+        let light = out.lights[0];
+        assert!(angle_deg(light.direction, centre) < 0.5);
+        for c in 0..3 {
+            let rel = (f64::from(light.rgb[c]) - power[c]).abs() / power[c];
+            assert!(rel < 0.01, "channel {c}: {} vs {}", light.rgb[c], power[c]);
+        }
+        let peak = out.sh.iter().flatten().fold(0.0_f32, |m, v| m.max(v.abs()));
+        assert!(peak < 0.01 * power[0] as f32, "{:?}", out.sh);
     }
-    let peak = out.sh.iter().flatten().fold(0.0_f32, |m, v| m.max(v.abs()));
-    assert!(peak < 0.01 * power[0] as f32, "{:?}", out.sh);
 }
 
 #[test]
