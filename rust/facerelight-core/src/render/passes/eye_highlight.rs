@@ -5,8 +5,8 @@
 use super::phong::{PipelineKey, Stage};
 use super::{draw_mesh, uniform_buffer};
 use crate::render::eyes::GpuEyes;
-use crate::scene::{DiffuseModel, SpecularModel};
 use crate::render::gpu_data::PhongFrame;
+use crate::scene::{DiffuseModel, SpecularModel};
 
 /// The highlights' uniforms (their own material) and bind group. The
 /// pipeline is a variant of the lighting pass's, cached with the others in
@@ -39,6 +39,8 @@ impl EyeHighlightPass {
             // The cornea's highlight stays Phong's.
             specular: SpecularModel::Phong,
             diffuse: DiffuseModel::Lambert,
+            // The highlights have no ambient.
+            sh_ambient: false,
             ..face
         }
     }

@@ -333,13 +333,16 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
     };
     plan.push("surface".into(), deferred, surface);
     let lighting = format!(
-        "{}{} {}, {lights} light(s){}{}",
+        "{}{} {}, {lights} light(s){}{}{}",
         if deferred { "deferred " } else { "" },
         match options.lighting {
             Lighting::PerPixel => "per-pixel",
             Lighting::PerVertex => "per-vertex",
         },
-        match (inputs.scene.material.specular_model, inputs.scene.material.diffuse_model) {
+        match (
+            inputs.scene.material.specular_model,
+            inputs.scene.material.diffuse_model
+        ) {
             (SpecularModel::Phong, DiffuseModel::Lambert) => "Phong",
             (SpecularModel::Ggx, DiffuseModel::Lambert) => "GGX + Lambert",
             (SpecularModel::Phong, DiffuseModel::Burley) => "Phong + Burley",
@@ -355,6 +358,11 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
             String::new()
         } else {
             format!(", {} shadowed", plan.shadows.len())
+        },
+        if inputs.scene.sh_ambient.is_some() {
+            ", SH ambient (9 coefficients)"
+        } else {
+            ""
         },
     );
     plan.push("lighting".into(), true, lighting);
