@@ -304,11 +304,13 @@ def test_grazing_highlight_rises_with_fresnel():
     assert rise / rise_without_fresnel == pytest.approx(fresnel, rel=0.03)
 
 
-def test_doubling_covers_the_grazing_ggx_peak():
-    """A lobe seen and lit near grazing (80 degrees) peaks above what Phong's
-    bound D_l D_m + S_l S_m = 1.7 covers (one pass, up to 2): the planner's
-    doubling count still covers the float image's brightest pixel, and the
-    8-bit image is min(1, that image) to half a step."""
+def test_doubling_on_a_grazing_ggx_peak_loses_nothing_but_steps():
+    """A lobe seen and lit near grazing (80 degrees) peaks far above what
+    Phong's bound D_l D_m + S_l S_m = 1.7 covers. The planner counts the
+    doubling passes from the models' peak over the mesh's samples seen from
+    the camera (fewer than the analytic bound's 6), and a pixel brighter
+    than their cover clips where the 8-bit frame clips it anyway: the 8-bit
+    image is min(1, the float image) to half a step."""
     plane = _plane()
     m = fr.Material(
         ambient=(0.0,) * 3,
@@ -324,7 +326,9 @@ def test_doubling_covers_the_grazing_ggx_peak():
     img = byte.render(plane, cam, lights, m, ambient=(0.0,) * 3, **NO_SHADOWS)[..., :3]
     n = byte.last_plan["doubling_passes"]
     assert exact.max() > 2.0
-    assert exact.max() <= 2.0**n
+    assert n < 6
+    blind = byte.plan(plane, lights, m, ambient=(0.0,) * 3, **NO_SHADOWS)
+    assert blind["doubling_passes"] == 6  # no camera: the analytic bound
     step = 2.0**n / 255.0
     assert np.abs(img - np.minimum(exact, 1.0)).max() <= step / 2 + 2e-3
 

@@ -2,12 +2,15 @@
 
 use facerelight_core::mesh::Bounds;
 use facerelight_core::render::plan::{
-    plan_frame, DetailFacts, FramePlan, MeshFacts, PlanInputs, ShadowCache, SHADOW_DEPTH_SLICES,
+    plan_frame, sampled_peaks, DetailFacts, FramePlan, MeshFacts, PlanInputs, ShadowCache,
+    SHADOW_DEPTH_SLICES,
 };
 use facerelight_core::render::{
     DetailFormat, FrameOptions, Lighting, Shading, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS,
 };
-use facerelight_core::{Camera, Error, Light, Material, Scene, TargetFormat};
+use facerelight_core::{
+    Camera, Error, Light, Material, Scene, SpecularModel, TargetFormat, SKIN_F0,
+};
 use glam::Vec3;
 
 /// A flat 2 x 2 mesh at the origin facing +z, of 1000 triangles.
@@ -434,4 +437,58 @@ fn the_plan_explains_every_pass_in_order() {
         .next()
         .unwrap_or("")
         .starts_with("skip light 0"));
+}
+
+#[test]
+fn microfacet_doubling_counts_the_peak_the_frame_sees() {
+    // GGX (alpha 0.19, skin's f0) lit and seen head-on: at the mesh's one
+    // sample n = v = l, so pi D V F n.l = (1 / alpha^2) (1 / 4) f0.
+    let alpha = 0.19_f32;
+    let mut s = scene(vec![frontal(1.0)]);
+    s.material = Material {
+        diffuse: [0.0; 3],
+        specular: [1.0; 3],
+        specular_model: SpecularModel::Ggx,
+        roughness: alpha,
+        ..s.material
+    };
+    let options = FrameOptions::default();
+    // Without a camera the analytic bound 1 / (2 alpha^3) = 73 holds.
+    let blind = plan(&inputs(&s, &options));
+    assert_eq!(blind.doubling_passes, 7, "{}", blind.explain());
+    let cam = camera(10.0);
+    let seen = plan(&PlanInputs {
+        camera: Some(&cam),
+        ..inputs(&s, &options)
+    });
+    let peak = 0.25 * SKIN_F0 / (alpha * alpha);
+    assert!(peak < 1.0);
+    assert_eq!(seen.doubling_passes, 0, "{}", seen.explain());
+    let (_, fs) = sampled_peaks(
+        &s.lights[0],
+        &s.material,
+        &SAMPLES,
+        Vec3::new(0.0, 0.0, 10.0),
+    );
+    assert!(
+        (fs - peak).abs() < 1e-5 * peak.max(1.0),
+        "{fs} against {peak}"
+    );
+    // Seen at grazing, lit from the mirror direction: the lobe rises far
+    // above its value head-on, and the count follows it.
+    let v = Vec3::new(
+        0.0,
+        (80.0_f32).to_radians().sin(),
+        (80.0_f32).to_radians().cos(),
+    );
+    let mirror = Light::directional([0.0, -v.y, v.z], [1.0; 3]);
+    let (_, grazing) = sampled_peaks(&mirror, &s.material, &SAMPLES, v * 10.0);
+    assert!(grazing > 4.0 && grazing <= 0.5 / alpha.powi(3), "{grazing}");
+    // Phong keeps its analytic bound, camera or not.
+    let phong = scene(vec![frontal(3.0)]);
+    let p = plan(&PlanInputs {
+        camera: Some(&cam),
+        ..inputs(&phong, &options)
+    });
+    assert_eq!(p.doubling_passes, 2);
 }

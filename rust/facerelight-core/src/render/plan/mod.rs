@@ -394,7 +394,20 @@ fn plan_eyes(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
 fn plan_doubling(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
     let scene = inputs.scene;
     let detail_max = inputs.detail.map_or(1.0, |d| d.max_value);
-    let mut brightest = detail_max * scene_bound(scene, &plan.lights);
+    let float_target = inputs.target == TargetFormat::Rgba16Float;
+    let counted = inputs.options.doubling_passes.is_none() && !float_target;
+    let bound = match inputs.camera {
+        // Only where the count is the planner's: the samples cost a few
+        // thousand evaluations of the models a light.
+        Some(camera) if counted => sampled_scene_bound(
+            scene,
+            &plan.lights,
+            inputs.mesh.samples,
+            camera.centre().as_vec3(),
+        ),
+        _ => scene_bound(scene, &plan.lights),
+    };
+    let mut brightest = detail_max * bound;
     if plan.eyes {
         brightest += plan
             .lights
@@ -408,7 +421,6 @@ fn plan_doubling(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
             })
             .sum::<f32>();
     }
-    let float_target = inputs.target == TargetFormat::Rgba16Float;
     let n = match inputs.options.doubling_passes {
         Some(n) => n,
         None if float_target => 0,

@@ -56,6 +56,106 @@ pub fn scene_bound(scene: &Scene, lights: &[usize]) -> f32 {
             .sum::<f32>()
 }
 
+/// The diffuse and specular factors on `D_l D_m` and `S_l S_m` of the
+/// microfacet models (see `shaders/phong.wgsl`'s `reflectance`) for unit
+/// `n`, `v` (towards the eye) and `l` (towards the light), with the
+/// shader's clamps; Lambert's and Phong's factors are bounded by 1 instead.
+fn microfacet_factors(n: Vec3, v: Vec3, l: Vec3, m: &Material) -> (f32, f32) {
+    let nl = n.dot(l);
+    if nl <= 1e-4 {
+        return (0.0, 0.0);
+    }
+    let nv = n.dot(v).max(1e-4);
+    let h = (l + v).normalize_or_zero();
+    let vh = v.dot(h).max(0.0);
+    let diffuse = match m.diffuse_model {
+        DiffuseModel::Lambert => nl,
+        DiffuseModel::Burley => {
+            let f90_less_1 = 2.0 * m.roughness.sqrt() * vh * vh - 0.5;
+            nl * (1.0 + f90_less_1 * (1.0 - nl).powi(5)) * (1.0 + f90_less_1 * (1.0 - nv).powi(5))
+        }
+    };
+    let specular = match m.specular_model {
+        SpecularModel::Phong => 1.0,
+        SpecularModel::Ggx => {
+            let nh = n.dot(h).max(0.0);
+            let a2 = m.roughness * m.roughness;
+            let t = nh * nh * (a2 - 1.0) + 1.0;
+            let lam_v = (nv * nv * (1.0 - a2) + a2).sqrt();
+            let lam_l = (nl * nl * (1.0 - a2) + a2).sqrt();
+            let f = m.f0 + (1.0 - m.f0) * (1.0 - vh).powi(5);
+            a2 / (t * t) * (0.5 / (nl * lam_v + nv * lam_l)) * f * nl
+        }
+    };
+    (diffuse, specular)
+}
+
+/// The microfacet models' largest diffuse and specular factors over the
+/// mesh's light-test `samples` seen from `eye` under `light` (each at most
+/// its analytic bound, [`diffuse_peak`] and [`specular_peak`]).
+///
+/// The analytic bounds are reached only at grazing mirror angles, where
+/// the GGX lobe rises to 1 / (2 α³) (about 70 for skin's α = 0.19): as a
+/// doubling count on an 8-bit target that would cost every pixel of the
+/// frame 6 bits for a sliver of silhouette. The samples are vertices, and
+/// a highlight can peak between them above the count's cover 2^n; such a
+/// pixel clips at 2^n ≥ 1 in the lighting pass, where the 8-bit frame
+/// clips it anyway (min(1, 2^n min(1, v / 2^n)) = min(1, v)), so the
+/// estimate needs no margin.
+pub fn sampled_peaks(
+    light: &Light,
+    m: &Material,
+    samples: &[([f32; 3], [f32; 3])],
+    eye: Vec3,
+) -> (f32, f32) {
+    let (fd, fs) = samples
+        .iter()
+        .map(|(p, n)| {
+            let p = Vec3::from_array(*p);
+            let l = match light.kind {
+                LightKind::Point { position } => Vec3::from_array(position) - p,
+                LightKind::Directional { direction } => Vec3::from_array(direction),
+            };
+            microfacet_factors(
+                Vec3::from_array(*n).normalize_or_zero(),
+                (eye - p).normalize_or_zero(),
+                l.normalize_or_zero(),
+                m,
+            )
+        })
+        .fold((0.0_f32, 0.0_f32), |(a, b), (d, s)| (a.max(d), b.max(s)));
+    (fd.min(diffuse_peak(m)), fs.min(specular_peak(m)))
+}
+
+/// [`scene_bound`] with the microfacet models' peaks taken over the mesh's
+/// samples seen from `eye` ([`sampled_peaks`]); the paper's Phong keeps
+/// its analytic bound.
+pub fn sampled_scene_bound(
+    scene: &Scene,
+    lights: &[usize],
+    samples: &[([f32; 3], [f32; 3])],
+    eye: Vec3,
+) -> f32 {
+    let m = &scene.material;
+    let phong =
+        m.specular_model == SpecularModel::Phong && m.diffuse_model == DiffuseModel::Lambert;
+    if phong || samples.is_empty() {
+        return scene_bound(scene, lights);
+    }
+    let sh = scene.sh_ambient.as_ref().map_or(0.0, crate::env::sh_bound);
+    (max3(&scene.ambient) + sh) * max3(&m.ambient)
+        + lights
+            .iter()
+            .map(|&i| {
+                let light = &scene.lights[i];
+                let (fd, fs) = sampled_peaks(light, m, samples, eye);
+                max3(&light.ambient) * max3(&m.ambient)
+                    + max3(&light.diffuse) * max3(&m.diffuse) * fd
+                    + max3(&light.specular) * max3(&m.specular) * fs
+            })
+            .sum::<f32>()
+}
+
 /// Below this many pixels per front-facing triangle a mesh counts as dense.
 pub const DENSE_PIXELS_PER_TRIANGLE: f32 = 100.0;
 /// Below this many, even one light is cheaper deferred.
