@@ -15,7 +15,7 @@ import facerelight as fr
 from facerelight.acquisition.pipeline import AcquireOptions, acquire
 from facerelight.acquisition.shading import shade
 from facerelight.colour import SATURATION_LEVEL
-from facerelight.data import sample_capture_dir, sample_face_dir
+from facerelight.data import sample_capture_dir, sample_face_dir, sample_inputs
 from facerelight.evaluate import compare, evaluate_images, lambertian_baseline
 from facerelight.io.asset import FORMAT_VERSION, RelightableFace
 from facerelight.io.images import read_linear, read_mask, write_png
@@ -27,16 +27,7 @@ FACE = sample_face_dir()
 
 
 def _acquire(**kw):
-    args = dict(
-        mesh=FACE / "james.obj",
-        photo=CAP / "flash.png",
-        camera=CAP / "camera.json",
-        probe=CAP / "probe.png",
-        mask=CAP / "skin_mask.png",
-        landmarks=FACE / "james.ljson",
-    )
-    args.update(kw)
-    return acquire(**args)
+    return acquire(**{**sample_inputs(), **kw})
 
 
 @pytest.fixture(scope="module")

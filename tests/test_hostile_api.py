@@ -20,7 +20,7 @@ import pytest
 
 import facerelight as fr
 from facerelight.acquisition.pipeline import acquire
-from facerelight.data import sample_capture_dir, sample_face_dir
+from facerelight.data import sample_capture_dir, sample_face_dir, sample_inputs
 from facerelight.errors import ArgumentTypeError, FaceRelightError, InputError
 from facerelight.io.asset import RelightableFace
 from facerelight.io.images import read_linear, read_mask, write_exr, write_png
@@ -64,16 +64,7 @@ def scene() -> Scene:
 
 
 def _acquire(**kw: Any) -> Any:
-    args: dict[str, Any] = dict(
-        mesh=FACE / "james.obj",
-        photo=CAP / "flash.png",
-        camera=CAP / "camera.json",
-        probe=CAP / "probe.png",
-        mask=CAP / "skin_mask.png",
-        landmarks=FACE / "james.ljson",
-    )
-    args.update(kw)
-    return acquire(**args)
+    return acquire(**{**sample_inputs(), **kw})
 
 
 def _render(s: Scene, **kw: Any) -> Any:

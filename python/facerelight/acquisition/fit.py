@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -320,6 +321,21 @@ def phong_flash(
     return skin * (a + c * diffuse[:, None]) + i_s * c * specular[:, None]
 
 
+def phong_terms(
+    samples: FitSamples, shininess: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Phong's diffuse and specular factors under the flash at the samples
+    (the paper's model's :data:`FlashTerms`)."""
+    return _flash_terms(
+        samples.normals,
+        samples.positions,
+        samples.camera_centre,
+        samples.light_position,
+        shininess,
+        samples.attenuation_distance,
+    )
+
+
 def _luv_vjp(rgb: NDArray[np.float64], residual: NDArray[np.float64]) -> NDArray[np.float64]:
     """residual (N, 3) in Luv pulled back to RGB: J_luv(rgb)^T residual, per pixel.
 
@@ -365,17 +381,7 @@ class _Problem:
     def __init__(
         self, samples: FitSamples, shininess: float, terms: FlashTerms | None = None
     ) -> None:
-        if terms is not None:
-            diffuse, specular = terms(samples)
-        else:
-            diffuse, specular = _flash_terms(
-                samples.normals,
-                samples.positions,
-                samples.camera_centre,
-                samples.light_position,
-                shininess,
-                samples.attenuation_distance,
-            )
+        diffuse, specular = (terms or partial(phong_terms, shininess=shininess))(samples)
         self.ambient = samples.ambient_rgb
         self.diffuse = samples.light_rgb[None, :] * diffuse[:, None]
         self.specular = samples.light_rgb[None, :] * specular[:, None]

@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..colour import linear_to_luv
-from .fit import FitSamples, _even_subset, _flash_terms, _luv_vjp
+from .fit import FitSamples, _even_subset, _luv_vjp, phong_terms
 from .shading import SKIN_F0, ShadingModel, light_factors
 
 __all__ = [
@@ -202,14 +202,7 @@ def _gauss_newton(
 
 
 def _phong_factors(samples: FitSamples, shininess: float) -> tuple[Any, Any]:
-    return _flash_terms(
-        samples.normals,
-        samples.positions,
-        samples.camera_centre,
-        samples.light_position,
-        shininess,
-        samples.attenuation_distance,
-    )
+    return phong_terms(samples, shininess)
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ from ..io.landmarks import Landmarks
 from ..mesh import Mesh
 from ..rendering.renderer import Renderer, check_frame_size
 from .eyes import detect_eyes
-from .fit import FitBounds, FitResult, FitSamples, fit_skin, phong_flash
+from .fit import FitBounds, FitResult, FitSamples, fit_skin
 from .model_choice import AMBIENT_BOUNDS, RoughnessFit, choose_model, fit_roughness
 from .probe import ProbeWarning, analyse_probe, probe_figure
 from .shading import DIFFUSE_MODELS, ShadingModel, shade
@@ -439,7 +439,7 @@ def acquire(
 
     if opts.detail_reference == "map":
         reference = shaded
-    elif model.specular != "phong":
+    else:
         reference = np.zeros_like(img)
         reference[coverage] = _model_flash(
             model,
@@ -451,20 +451,6 @@ def acquire(
             ambient,
             fit.skin_rgb,
             fit.specular_intensity,
-            distance if opts.inverse_square else 0.0,
-        )
-    else:
-        reference = np.zeros_like(img)
-        reference[coverage] = phong_flash(
-            g.normal[coverage].astype(np.float64),
-            g.position[coverage].astype(np.float64),
-            cam.centre,
-            flash_pos,
-            flash_rgb,
-            ambient,
-            fit.skin_rgb,
-            fit.specular_intensity,
-            est.shininess,
             distance if opts.inverse_square else 0.0,
         )
     detail = (img / np.maximum(reference, _SHADED_EPSILON)).astype(np.float32)
@@ -622,16 +608,16 @@ def acquire_sample(
     """:func:`acquire` on the bundled sample capture (``facerelight.data``):
     the scan, the flash photo, its camera, the probe, the painted skin mask
     and the scan's landmarks."""
-    from ..data import sample_capture_dir, sample_face_dir
+    from ..data import sample_inputs
 
-    cap, face = sample_capture_dir(), sample_face_dir()
+    i = sample_inputs()
     return acquire(
-        face / "james.obj",
-        cap / "flash.png",
-        cap / "camera.json",
-        cap / "probe.png",
-        mask=cap / "skin_mask.png",
-        landmarks=face / "james.ljson",
+        i["mesh"],
+        i["photo"],
+        i["camera"],
+        i["probe"],
+        mask=i["mask"],
+        landmarks=i["landmarks"],
         options=options,
         progress=progress,
         renderer=renderer,

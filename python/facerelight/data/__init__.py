@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["sample_face_dir", "sample_face_obj", "sample_capture_dir"]
+__all__ = ["sample_face_dir", "sample_face_obj", "sample_capture_dir", "sample_inputs"]
 
 _HERE = Path(__file__).resolve().parent
 
@@ -27,3 +27,18 @@ def sample_face_obj() -> Path:
 
 def sample_capture_dir() -> Path:
     return _HERE / "james_flash"
+
+
+def sample_inputs() -> dict[str, Path]:
+    """The sample capture as :func:`facerelight.acquire`'s keyword
+    arguments: the scan, the flash photo, its camera, the probe, the painted
+    skin mask and the scan's landmarks."""
+    face, cap = sample_face_dir(), sample_capture_dir()
+    return {
+        "mesh": face / "james.obj",
+        "photo": cap / "flash.png",
+        "camera": cap / "camera.json",
+        "probe": cap / "probe.png",
+        "mask": cap / "skin_mask.png",
+        "landmarks": face / "james.ljson",
+    }
