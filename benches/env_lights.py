@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -47,9 +48,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import machine  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = Path("/work/shared/data")
-if not SHARED.is_dir():
-    SHARED = ROOT / "shared" / "data"
+# The project's shared data, beside the checkout (or where
+# FACERELIGHT_SHARED_DATA points).
+SHARED = Path(os.environ.get("FACERELIGHT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 ENVS = ("studio", "sunset_sky", "overcast")
 COUNTS = (1, 2, 4, 8)
 TIMED_FRAMES = 3

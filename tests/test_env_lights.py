@@ -15,9 +15,6 @@ import facerelight as fr
 from facerelight.environment_lights import extract_env, read_env, sh_basis
 from reference import raycast, uv_sphere
 
-ENVS = Path("/work/shared/data/envs")
-if not ENVS.is_dir():  # the checkout's shared folder
-    ENVS = Path(__file__).resolve().parents[1] / "shared" / "data" / "envs"
 Y00 = 0.282094792
 
 
@@ -80,9 +77,34 @@ def test_a_uniform_map_needs_no_light_and_is_a_constant_sh_irradiance():
     np.testing.assert_allclose(unit.irradiance(normals), 1.0, rtol=1e-3)
 
 
+def _synthetic(kind: str, w: int = 512) -> np.ndarray:
+    """Maps of the three kinds a user brings, made here (radiance, flash units):
+    a dark room with a softbox, a fill and a small rim light; a sky with a
+    small bright sun low on one side over dark ground; a smooth overcast
+    sky brighter at the zenith."""
+    d = _directions(w)
+    up = d[..., 1:2]
+    if kind == "studio":
+        env = np.full(d.shape, 0.002, np.float32)
+        key = (d @ np.array([-0.5, 0.5, 0.7])) / np.linalg.norm([-0.5, 0.5, 0.7]) > 0.95
+        fill = (d @ np.array([0.8, 0.1, 0.6])) / np.linalg.norm([0.8, 0.1, 0.6]) > 0.97
+        rim = d @ np.array([0.0, 0.2, -1.0]) / np.linalg.norm([0.0, 0.2, -1.0]) > 0.995
+        env[key] = (3.0, 2.9, 2.7)
+        env[fill] = (0.5, 0.6, 0.8)
+        env[rim] = (6.0, 6.0, 6.0)
+    elif kind == "sunset_sky":
+        sky = np.where(up > 0, 0.05 + 0.1 * up, 0.005)
+        env = np.concatenate([sky * 1.2, sky * 0.9, sky * (0.6 + up.clip(0))], axis=-1)
+        sun = d @ np.array([0.95, 0.1, 0.3]) / np.linalg.norm([0.95, 0.1, 0.3]) > 0.9995
+        env[sun] = (400.0, 250.0, 120.0)
+    else:
+        env = np.where(up > 0, 0.1 + 0.2 * up, 0.02) * np.array([0.95, 1.0, 1.05])
+    return np.ascontiguousarray(env, dtype=np.float32)
+
+
 @pytest.mark.parametrize("name", ["studio", "sunset_sky", "overcast"])
 def test_lights_and_sh_carry_the_maps_energy(name):
-    env = read_env(ENVS / f"{name}.exr")
+    env = _synthetic(name)
     out = extract_env(env, max_lights=8)
     carried = 4 * Y00 * out.ambient.coefficients[0].astype(np.float64)
     for light in out.lights:
