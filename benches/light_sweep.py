@@ -44,6 +44,7 @@ import math
 import os
 import statistics
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from facerelight.acquisition.pipeline import (
-    SPECULAR_MODELS,
+    SPECULAR_MODEL_CHOICES,
     AcquireOptions,
     Acquisition,
     acquire_sample,
@@ -114,9 +115,8 @@ def _scores(s: dict[str, Any]) -> dict[str, float]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     opts = AcquireOptions(specular_model=args.specular_model)
     if args.ambient_bounds is not None:
-        opts = AcquireOptions(
-            specular_model=args.specular_model,
-            ambient_bounds=(float(args.ambient_bounds[0]), float(args.ambient_bounds[1])),
+        opts = replace(
+            opts, ambient_bounds=(float(args.ambient_bounds[0]), float(args.ambient_bounds[1]))
         )
     acquisitions: list[Acquisition] = [acquire_sample(opts) for _ in range(args.runs)]
     a = acquisitions[-1]
@@ -385,7 +385,7 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=ROOT / "benches" / "results")
     p.add_argument("--figure", type=Path, default=ROOT / "docs" / "accuracy_vs_angle.png")
     p.add_argument("--runs", type=int, default=1, help="acquisitions timed (median)")
-    p.add_argument("--specular-model", choices=SPECULAR_MODELS, default="auto")
+    p.add_argument("--specular-model", choices=SPECULAR_MODEL_CHOICES, default="auto")
     p.add_argument(
         "--ambient-bounds",
         type=float,

@@ -43,7 +43,7 @@ from .eyes import detect_eyes
 from .fit import FitBounds, FitResult, FitSamples, fit_skin
 from .model_choice import AMBIENT_BOUNDS, RoughnessFit, choose_model, fit_roughness
 from .probe import ProbeWarning, analyse_probe, probe_figure
-from .shading import DIFFUSE_MODELS, ShadingModel, shade
+from .shading import DIFFUSE_MODELS, SPECULAR_MODELS, ShadingModel, shade
 from .shininess import estimate_shininess
 from .skin import auto_skin_mask
 
@@ -52,7 +52,8 @@ __all__ = ["AcquireOptions", "Acquisition", "acquire", "acquire_sample", "DETAIL
 # Which skin model: the paper's Phong, the microfacet model (GGX specular
 # with Smith and Schlick, see facerelight.shading), or "auto", the rule of
 # facerelight.model_choice.
-SPECULAR_MODELS = ("phong", "ggx", "auto")
+# What AcquireOptions.specular_model takes: a model, or "auto" (the choice).
+SPECULAR_MODEL_CHOICES = SPECULAR_MODELS + ("auto",)
 
 # "shaded" divides by the reflectance-map render, as the paper; "phong" by
 # the fitted Phong render of the flash photo.
@@ -92,7 +93,7 @@ class AcquireOptions:
     # face (the light of a real flash does); False: constant intensity, as
     # GL's default attenuation.
     inverse_square: bool = True
-    # The skin model (SPECULAR_MODELS): "phong" (the paper's), "ggx" (the
+    # The skin model (SPECULAR_MODEL_CHOICES): "phong" (the paper's), "ggx" (the
     # microfacet model of docs/specular_model.md) or "auto", which keeps
     # Phong only where the flash photo supports it better (model_choice);
     # and, for the microfacet model, its diffuse term (shading.DIFFUSE_MODELS).
@@ -103,9 +104,10 @@ class AcquireOptions:
     ambient_bounds: tuple[float, float] = AMBIENT_BOUNDS
 
     def __post_init__(self) -> None:
-        if self.specular_model not in SPECULAR_MODELS:
+        if self.specular_model not in SPECULAR_MODEL_CHOICES:
             raise InputError(
-                f"specular_model: expected one of {SPECULAR_MODELS}, got {self.specular_model!r}"
+                f"specular_model: expected one of {SPECULAR_MODEL_CHOICES}, "
+                f"got {self.specular_model!r}"
             )
         if self.diffuse_model not in DIFFUSE_MODELS:
             raise InputError(

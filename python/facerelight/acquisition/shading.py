@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
-from ..lights import Material
+from ..lights import DIFFUSE_MODELS, SPECULAR_MODELS, Material
 
 __all__ = [
     "SPECULAR_MODELS",
@@ -51,8 +51,6 @@ __all__ = [
     "shade",
 ]
 
-SPECULAR_MODELS = ("phong", "ggx")
-DIFFUSE_MODELS = ("lambert", "burley")
 # Schlick's F0 of skin's oily layer, refractive index 1.4: ((n - 1) / (n + 1))^2.
 SKIN_F0 = ((1.4 - 1.0) / (1.4 + 1.0)) ** 2
 # As the shaders: a light lights a point only where n.l exceeds this.

@@ -49,6 +49,19 @@ impl Frame {
     }
 }
 
+/// The core's view of one face's resources, as a frame takes them.
+fn face<'a>(
+    mesh: &'a GpuMesh,
+    detail: Option<&'a DetailTexture>,
+    eyes: Option<&'a Eyes>,
+) -> core::Face<'a> {
+    core::Face {
+        mesh: &mesh.inner,
+        detail: detail.map(|d| &d.inner),
+        eyes: eyes.map(|e| &e.inner),
+    }
+}
+
 #[pyclass(module = "facerelight._core")]
 pub struct Renderer {
     inner: core::Renderer,
@@ -196,11 +209,7 @@ impl Renderer {
         let cam = camera.to_core()?;
         let scene = scene(&lights, ambient, sh, &material)?;
         let (options, readback) = options.to_core()?;
-        let face = core::Face {
-            mesh: &mesh.inner,
-            detail: detail.map(|d| &d.inner),
-            eyes: eyes.as_deref().map(|e| &e.inner),
-        };
+        let face = face(mesh, detail, eyes.as_deref());
         let inner = &mut self.inner;
         let (image, plan) = py
             .detach(|| -> Result<_, Error> {
@@ -279,11 +288,7 @@ impl Renderer {
         let cam = camera.map(|c| c.to_core()).transpose()?;
         let scene = scene(&lights, ambient, sh, &material)?;
         let (options, _) = options.to_core()?;
-        let face = core::Face {
-            mesh: &mesh.inner,
-            detail: detail.map(|d| &d.inner),
-            eyes: eyes.as_deref().map(|e| &e.inner),
-        };
+        let face = face(mesh, detail, eyes.as_deref());
         let plan = self
             .inner
             .plan(&face, cam.as_ref(), &scene, &options)
