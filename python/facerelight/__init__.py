@@ -26,8 +26,9 @@ What is here, by stage:
   `Mesh` seen by a `Camera` under `Light`s with a `Material`; `preset`
   and `PRESETS` name trade-offs of speed and accuracy. More in
   `facerelight.rendering`.
-- environments: `lights_from_env` turns an HDR environment map into
-  lights and an `SHAmbient` (a normal-dependent ambient);
+- environments: `lights_from_env` (and `extract_env`) turns an HDR
+  environment map into lights and an `SHAmbient` (a normal-dependent
+  ambient); `choose_env_lights` finds the fewest lights a frame needs;
   `relight(face, env=PATH)` lights a face by one.
 - files: `RelightableFace.save` / `RelightableFace.load`, `load_lights`,
   `read_linear`, `write_png`, `write_exr`; every format is in
@@ -69,11 +70,12 @@ __version__ = "0.1.0"
 
 if TYPE_CHECKING:
     from .acquisition.pipeline import AcquireOptions, acquire, acquire_sample
-    from .environment_lights import SHAmbient, lights_from_env
+    from .environment_lights import SHAmbient, extract_env, lights_from_env
     from .evaluate import compare, evaluate_images
     from .io.asset import RelightableFace
     from .io.images import read_linear, write_exr, write_png
     from .rendering.presets import PRESETS, Preset, preset
+    from .rendering.env_choice import choose_env_lights
     from .rendering.relight import relight
 
 # The pipeline's entry points load OpenCV and the fitting code; they are
@@ -89,6 +91,8 @@ _LAZY = {
     "preset": "rendering.presets",
     "PRESETS": "rendering.presets",
     "lights_from_env": "environment_lights",
+    "extract_env": "environment_lights",
+    "choose_env_lights": "rendering.env_choice",
     "SHAmbient": "environment_lights",
     "compare": "evaluate",
     "evaluate_images": "evaluate",
@@ -137,8 +141,10 @@ __all__ = [
     "SHAmbient",
     "acquire",
     "acquire_sample",
+    "choose_env_lights",
     "compare",
     "evaluate_images",
+    "extract_env",
     "lights_from_env",
     "load_lights",
     "preset",

@@ -175,7 +175,11 @@ def write_exr(path: str | PathLike[str], image: NDArray[np.float32]) -> None: ..
 def read_exr(path: str | PathLike[str]) -> NDArray[np.float32]: ...
 def read_env(path: str | PathLike[str]) -> NDArray[np.float32]: ...
 def env_lights(
-    env: NDArray[np.float32], max_lights: int, rotate_deg: float, scale: float
+    env: NDArray[np.float32],
+    max_lights: int,
+    rotate_deg: float,
+    scale: float,
+    regions: bool = False,
 ) -> tuple[list[tuple[list[float], list[float], float]], NDArray[np.float32]]: ...
 def reflectance_map(
     normals: NDArray[np.float32], colors: NDArray[np.float32], res_deg: float

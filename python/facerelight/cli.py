@@ -18,7 +18,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from .camera import MAX_IMAGE_SIDE
-from .errors import FaceRelightError
+from .errors import FaceRelightError, InputError
 from .lights import MAX_LIGHTS
 from .rendering.bench import BENCH_OPTIONS
 from .rendering.options import LIGHTING, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS, SHADING, FrameOptions
@@ -87,6 +87,18 @@ def _float_in(lo: float, hi: float | None = None) -> Callable[[str], float]:
 
     parse.__name__ = "number"
     return parse
+
+
+def _env_count(text: str) -> str:
+    if text == "auto":
+        return text
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if not 0 <= n <= MAX_LIGHTS:
+        raise argparse.ArgumentTypeError(f"expected 0 to {MAX_LIGHTS} or auto, got {text!r}")
+    return str(n)
 
 
 def _bounds(text: str) -> tuple[float, float]:
@@ -262,8 +274,18 @@ def cmd_render(args: argparse.Namespace) -> int:
     from .rendering.relight import relight
     from .rendering.renderer import check_frame_size
 
+    if args.lights is None and args.env is None:
+        raise InputError("render: give --lights LIGHTS.json, --env MAP (.exr/.hdr) or both")
+    if args.env is None:
+        for flag, value in (
+            ("--env-lights", args.env_lights),
+            ("--env-rotate", args.env_rotate),
+            ("--exposure", args.exposure),
+        ):
+            if value is not None:
+                raise InputError(f"{flag}: only with --env MAP")
     # Every output is checked before any work, and before any is written.
-    inputs = (args.asset, args.lights, args.camera)
+    inputs = (args.asset, args.lights, args.camera, args.env)
     ow = {"overwrite": args.overwrite, "inputs": inputs, "hint": CLI_HINT}
     check_file(args.output, "output", suffixes=WRITERS, **ow)
     if args.exr:
@@ -279,14 +301,46 @@ def cmd_render(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     # The small files first: a bad lights or camera file is refused before
     # the asset (mesh and textures) is read.
-    lights, ambient = load_lights(args.lights)
+    lights, ambient = load_lights(args.lights) if args.lights else ([], ...)
     user_camera = Camera.load(args.camera) if args.camera else None
+    env = None
+    if args.env is not None:
+        from .environment_lights import read_env
+
+        env = read_env(args.env)
     face = RelightableFace.load(args.asset)
     from .rendering.renderer import Renderer
 
     cam = user_camera if user_camera is not None else face.camera
     if args.size:
         cam = cam.resized(*args.size)
+    choice_note = ""
+    if env is not None:
+        # The environment's lights after the file's; its harmonics replace
+        # the file's ambient (the room's light is the map's).
+        rotate, ev = args.env_rotate or 0.0, args.exposure or 0.0
+        room = MAX_LIGHTS - len(lights)
+        if args.env_lights in (None, "auto"):
+            from .rendering.env_choice import choose_env_lights
+
+            choice = choose_env_lights(
+                face, env, rotate, ev, max_lights=room, options=options, camera=cam
+            )
+            lighting = choice.lighting
+            choice_note = choice.explain()
+        else:
+            from .environment_lights import extract_env
+
+            n = int(args.env_lights)
+            if n > room:
+                raise InputError(
+                    f"--env-lights: {n} with {len(lights)} from --lights is more than "
+                    f"{MAX_LIGHTS} a frame; at most {room}"
+                )
+            lighting = extract_env(env, n, rotate, ev)
+            choice_note = f"env lights: {len(lighting.lights)} (asked for {n})"
+        lights = list(lights) + lighting.lights
+        ambient = lighting.ambient
     r = Renderer(size=cam.size, **settings)
     img = relight(
         face, lights, ambient=ambient, camera=cam, renderer=r, options=options, preset=args.preset
@@ -296,6 +350,8 @@ def cmd_render(args: argparse.Namespace) -> int:
         write_exr(args.exr, img)
     # Printed once the files are written: a reader that goes away early
     # (| head) does not cost the render.
+    if args.explain and choice_note:
+        print(choice_note)
     if args.explain and r.last_plan:
         print(r.last_plan["explain"])
     _say(f"rendered {len(lights)} light(s) in {time.perf_counter() - t:.2f} s -> {args.output}")
@@ -597,7 +653,21 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     r.add_argument("asset")
-    r.add_argument("--lights", required=True, help="LIGHTS.json")
+    r.add_argument("--lights", help="LIGHTS.json (with --env: lights drawn besides the map's)")
+    r.add_argument(
+        "--env",
+        help="HDR environment map (.exr or .hdr, equirectangular; see docs/environments.md)",
+    )
+    r.add_argument(
+        "--env-lights",
+        type=_env_count,
+        help=f"lights taken from --env: 0 to {MAX_LIGHTS}, or auto (default): the fewest "
+        "predicted within 40 dB of a dense reference",
+    )
+    r.add_argument(
+        "--env-rotate", type=_float_in(-1e6, 1e6), help="turn --env by DEG about +y (default 0)"
+    )
+    r.add_argument("--exposure", type=_float_in(-64, 64), help="scale --env by 2^EV (default 0)")
     r.add_argument(
         "-o",
         "--output",

@@ -30,7 +30,7 @@ the frame becomes ``A_m * max(E_SH(n), 0)``.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -42,7 +42,20 @@ from ._paths import require_file
 from .errors import InputError
 from .lights import MAX_LIGHTS, Light
 
-__all__ = ["SHAmbient", "EnvLighting", "read_env", "extract_env", "lights_from_env", "sh_basis"]
+__all__ = [
+    "SHAmbient",
+    "EnvLighting",
+    "read_env",
+    "extract_env",
+    "lights_from_env",
+    "sh_basis",
+    "yaw_matrix",
+    "DENSE_LIGHTS",
+]
+
+# Lights of a dense extraction (extract_env(dense=True)): the median cut's
+# regions, each a light.
+DENSE_LIGHTS = 64
 
 # The largest |Y_i| of each basis function over the sphere (sh_basis order).
 SH_BASIS_MAX = np.array(
@@ -71,6 +84,28 @@ def sh_basis(normals: Any) -> NDArray[np.float64]:
         ],
         axis=1,
     )
+
+
+def yaw_matrix(rotate_deg: float) -> NDArray[np.float64]:
+    """The rotation of an environment turned by `rotate_deg` about +y (from
+    +z towards +x, the convention above): ``R @ d`` is where direction d of
+    the map points once turned."""
+    r = np.radians(float(rotate_deg))
+    c, s = np.cos(r), np.sin(r)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _fibonacci_sphere(n: int) -> NDArray[np.float64]:
+    i = np.arange(n) + 0.5
+    y = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - y * y)
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * i
+    return np.stack([r * np.sin(phi), y, r * np.cos(phi)], axis=1)
+
+
+# Directions the harmonics are refitted at when turned (bands 0-2 need 9;
+# more make the fit well conditioned and exact to float rounding).
+_SH_FIT_DIRECTIONS = _fibonacci_sphere(64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,6 +139,15 @@ class SHAmbient:
         """|c0| Y0 + sum |c_i| max |Y_i|: no channel of E exceeds it."""
         return float((np.abs(self.coefficients) * SH_BASIS_MAX[:, None]).sum(axis=0).max())
 
+    def rotated(self, rotate_deg: float) -> SHAmbient:
+        """This irradiance turned by `rotate_deg` about +y (see
+        :func:`yaw_matrix`): ``E'(R n) = E(n)``. A rotation keeps each band,
+        so refitting the turned function at a few dozen directions is exact."""
+        d = _SH_FIT_DIRECTIONS
+        turned = sh_basis(d @ yaw_matrix(rotate_deg)) @ self.coefficients.astype(np.float64)
+        c, *_ = np.linalg.lstsq(sh_basis(d), turned, rcond=None)
+        return SHAmbient(c.astype(np.float32))
+
 
 @dataclass(frozen=True, eq=False)
 class EnvLighting:
@@ -115,6 +159,21 @@ class EnvLighting:
     lights: list[Light]
     solid_angles: list[float]
     ambient: SHAmbient
+
+    def rotated(self, rotate_deg: float) -> EnvLighting:
+        """The same lighting turned by `rotate_deg` about +y: what
+        :func:`extract_env` gives for the map turned by that much more (the
+        median cut runs on the map's pixel grid, which a yaw does not change,
+        so only directions turn), save where float rounding of the turned
+        directions settles a near tie of the gathering the other way. A
+        turntable extracts once and turns: cheaper, and no light changes
+        its cluster from one frame to the next."""
+        rot = yaw_matrix(check_number(rotate_deg, "rotate_deg"))
+        lights = []
+        for light in self.lights:
+            x, y, z = (float(v) for v in rot @ np.asarray(light.direction))
+            lights.append(replace(light, direction=(x, y, z)))
+        return EnvLighting(lights, list(self.solid_angles), self.ambient.rotated(rotate_deg))
 
 
 def read_env(path: str | os.PathLike[str]) -> NDArray[np.float32]:
@@ -140,15 +199,26 @@ def _env_array(env: Any) -> NDArray[np.float32]:
 
 
 def extract_env(
-    env: Any, max_lights: int = 8, rotate_deg: float = 0.0, exposure_ev: float = 0.0
+    env: Any,
+    max_lights: int = 8,
+    rotate_deg: float = 0.0,
+    exposure_ev: float = 0.0,
+    *,
+    dense: bool = False,
 ) -> EnvLighting:
     """`env` (a path or an (H, W, 3) array) as at most `max_lights`
     directional lights (casting shadows) and a spherical-harmonic ambient,
-    the map turned by `rotate_deg` about +y and scaled by 2^`exposure_ev`."""
+    the map turned by `rotate_deg` about +y and scaled by 2^`exposure_ev`.
+
+    With `dense`, every region of the median cut is a light of its own (up
+    to :data:`DENSE_LIGHTS`, more than a frame draws: a reference to measure
+    a frame's few lights against, drawn over several frames) instead of the
+    regions gathered into 30-degree clusters (up to 8)."""
+    most = DENSE_LIGHTS if dense else MAX_LIGHTS
     if isinstance(max_lights, bool) or not isinstance(max_lights, (int, np.integer)):
-        raise InputError(f"max_lights: expected an integer 0..{MAX_LIGHTS}, got {max_lights!r}")
-    if not 0 <= int(max_lights) <= MAX_LIGHTS:
-        raise InputError(f"max_lights: expected 0..{MAX_LIGHTS}, got {max_lights}")
+        raise InputError(f"max_lights: expected an integer 0..{most}, got {max_lights!r}")
+    if not 0 <= int(max_lights) <= most:
+        raise InputError(f"max_lights: expected 0..{most}, got {max_lights}")
     rot = check_number(rotate_deg, "rotate_deg")
     ev = check_number(exposure_ev, "exposure_ev")
     if not np.isfinite(rot):
@@ -156,7 +226,7 @@ def extract_env(
     if not abs(ev) <= 64:
         raise InputError(f"exposure_ev: expected a finite exposure within +-64, got {ev}")
     a = _env_array(env)
-    raw, sh = _core.env_lights(a, int(max_lights), float(rot), float(2.0**ev))
+    raw, sh = _core.env_lights(a, int(max_lights), float(rot), float(2.0**ev), bool(dense))
     lights = []
     solid = []
     for direction, rgb, solid_angle in raw:

@@ -89,7 +89,7 @@ def relight(
     target: str = DEFAULT_TARGET,
     *,
     env: Any = None,
-    env_lights: int = 8,
+    env_lights: int | str = 8,
     env_rotate_deg: float = 0.0,
     exposure_ev: float = 0.0,
     **overrides: Any,
@@ -109,28 +109,45 @@ def relight(
     environment map's path or (H, W, 3) array, see
     :mod:`facerelight.environment_lights`) the face is lit by it instead of
     the room: `env_lights` directional lights (at most, and after any
-    `lights` given) and its spherical-harmonic ambient, the map turned by
-    `env_rotate_deg` about +y and scaled by 2^`exposure_ev`."""
+    `lights` given; ``"auto"``: the fewest the frame needs, see
+    :func:`facerelight.rendering.env_choice.choose_env_lights`) and its
+    spherical-harmonic ambient, the map turned by `env_rotate_deg` about +y
+    and scaled by 2^`exposure_ev`."""
     check_instance(face, "face", RelightableFace)
+    check_optional(camera, "camera", Camera, "a facerelight.Camera or None")
+    size = None if size is None else check_size(size, "size")
     if env is not None:
-        from ..environment_lights import lights_from_env
-
         if ambient is not ...:
             raise InputError("ambient: an environment gives the ambient; pass env or ambient")
         given = [] if lights is None else check_lights(lights)
-        if isinstance(env_lights, bool) or not isinstance(env_lights, int):
-            raise InputError(f"env_lights: expected an integer, got {env_lights!r}")
         room = MAX_LIGHTS - len(given)
-        if not 0 <= env_lights <= room:
-            raise InputError(
-                f"env_lights: expected 0..{room} ({MAX_LIGHTS} lights a frame, "
-                f"{len(given)} given), got {env_lights}"
-            )
-        env_light_list, ambient = lights_from_env(env, env_lights, env_rotate_deg, exposure_ev)
+        if env_lights == "auto":
+            from .env_choice import choose_env_lights
+
+            env_cam = camera or face.camera
+            chosen = choose_env_lights(
+                face,
+                env,
+                env_rotate_deg,
+                exposure_ev,
+                max_lights=room,
+                options=with_overrides(options, overrides),
+                camera=env_cam if size is None else env_cam.resized(*size),
+            ).lighting
+            env_light_list, ambient = chosen.lights, chosen.ambient
+        else:
+            from ..environment_lights import lights_from_env
+
+            if isinstance(env_lights, bool) or not isinstance(env_lights, int):
+                raise InputError(f'env_lights: expected an integer or "auto", got {env_lights!r}')
+            if not 0 <= env_lights <= room:
+                raise InputError(
+                    f"env_lights: expected 0..{room} ({MAX_LIGHTS} lights a frame, "
+                    f"{len(given)} given), got {env_lights}"
+                )
+            env_light_list, ambient = lights_from_env(env, env_lights, env_rotate_deg, exposure_ev)
         lights = given + env_light_list
     lights = check_lights(lights)
-    check_optional(camera, "camera", Camera, "a facerelight.Camera or None")
-    size = None if size is None else check_size(size, "size")
     check_optional(renderer, "renderer", Renderer, "a facerelight.Renderer or None")
     check_optional(preset, "preset", str, '"fast", "balanced", "accurate" or None')
     cam = camera or face.camera

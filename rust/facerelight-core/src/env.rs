@@ -423,6 +423,16 @@ fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
+/// What becomes a light: the median cut's regions gathered into cones
+/// (a frame's few lights), or each region alone (up to
+/// [`MEDIAN_CUT_REGIONS`] lights: a dense reference to measure the few
+/// against, drawn over several frames).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Grouping {
+    Clusters,
+    Regions,
+}
+
 /// Splits `env` into at most `max_lights` directional lights and a
 /// spherical-harmonic irradiance (see the module's notes), the map turned
 /// by `rotate_deg` about +y and scaled by `scale` (2^EV for an exposure).
@@ -433,12 +443,20 @@ pub fn extract_lights(
     scale: f32,
 ) -> Result<EnvLighting, InputError> {
     extract(
-        env.width, env.height, &env.data, max_lights, rotate_deg, scale,
+        env.width,
+        env.height,
+        &env.data,
+        max_lights,
+        rotate_deg,
+        scale,
+        Grouping::Clusters,
     )
 }
 
 /// [`extract_lights`] of a borrowed map (width × height × 3 values, checked
-/// as [`EnvMap::new`] does, `what` naming it).
+/// as [`EnvMap::new`] does, `what` naming it), its regions grouped as
+/// `grouping` says.
+#[allow(clippy::too_many_arguments)]
 pub fn extract_lights_from(
     what: &str,
     width: u32,
@@ -447,9 +465,10 @@ pub fn extract_lights_from(
     max_lights: usize,
     rotate_deg: f32,
     scale: f32,
+    grouping: Grouping,
 ) -> Result<EnvLighting, InputError> {
     check_env(what, width, height, data)?;
-    extract(width, height, data, max_lights, rotate_deg, scale)
+    extract(width, height, data, max_lights, rotate_deg, scale, grouping)
 }
 
 fn extract(
@@ -459,6 +478,7 @@ fn extract(
     max_lights: usize,
     rotate_deg: f32,
     scale: f32,
+    grouping: Grouping,
 ) -> Result<EnvLighting, InputError> {
     if !rotate_deg.is_finite() {
         return Err(InputError::new(
@@ -472,13 +492,14 @@ fn extract(
             format!("expected a finite scale >= 0, got {scale}"),
         ));
     }
-    if max_lights > crate::scene::MAX_LIGHTS {
+    let most = match grouping {
+        Grouping::Clusters => crate::scene::MAX_LIGHTS,
+        Grouping::Regions => MEDIAN_CUT_REGIONS,
+    };
+    if max_lights > most {
         return Err(InputError::new(
             "max_lights",
-            format!(
-                "at most {} lights, got {max_lights}",
-                crate::scene::MAX_LIGHTS
-            ),
+            format!("at most {most} lights, got {max_lights}"),
         ));
     }
     let (w, h) = (width as usize, height as usize);
@@ -702,7 +723,14 @@ fn extract(
     // Gathered into clusters that fit the cone, most powerful first.
     let min_spread = (1.0 + CLUSTER_HALF_ANGLE_DEG.to_radians().cos()) / 2.0;
     let mut clusters: Vec<Cluster> = Vec::new();
-    for s in &stats {
+    let gathered: &[Cluster] = match grouping {
+        Grouping::Clusters => &stats,
+        Grouping::Regions => {
+            clusters.clone_from(&stats);
+            &[]
+        }
+    };
+    for s in gathered {
         let best = clusters
             .iter()
             .enumerate()

@@ -122,7 +122,10 @@ pub fn read_env<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAr
 /// An environment (H, W, 3) float32 as at most `max_lights` directional
 /// lights and a spherical-harmonic irradiance, turned by `rotate_deg` about
 /// +y and scaled by `scale`: ([(direction, rgb, solid_angle)], sh (9, 3)).
+/// With `regions`, each median-cut region is a light (up to 64: a dense
+/// reference), not the regions gathered into cones (up to 8).
 #[pyfunction]
+#[pyo3(signature = (env, max_lights, rotate_deg, scale, regions = false))]
 #[allow(clippy::type_complexity)]
 pub fn env_lights<'py>(
     py: Python<'py>,
@@ -130,6 +133,7 @@ pub fn env_lights<'py>(
     max_lights: usize,
     rotate_deg: f32,
     scale: f32,
+    regions: bool,
 ) -> PyResult<(Vec<([f32; 3], [f32; 3], f32)>, Bound<'py, PyArray2<f32>>)> {
     let view = env.as_array();
     let (h, w, c) = (view.shape()[0], view.shape()[1], view.shape()[2]);
@@ -153,7 +157,16 @@ pub fn env_lights<'py>(
         }
     };
     let out = py
-        .detach(|| core::env::extract_lights_from("env", w, h, data, max_lights, rotate_deg, scale))
+        .detach(|| {
+            let grouping = if regions {
+                core::env::Grouping::Regions
+            } else {
+                core::env::Grouping::Clusters
+            };
+            core::env::extract_lights_from(
+                "env", w, h, data, max_lights, rotate_deg, scale, grouping,
+            )
+        })
         .map_err(core_err)?;
     let lights = out
         .lights

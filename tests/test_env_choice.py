@@ -1,0 +1,162 @@
+"""Environments beyond one extraction: a turned extraction against
+extracting the turned map, the dense reference, ``--env-lights auto`` (the
+fewest lights the frame needs) and the render command's environment flags."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import facerelight as fr
+from facerelight.environment_lights import DENSE_LIGHTS, extract_env, yaw_matrix
+from facerelight.rendering.env_choice import AUTO_ENV_PSNR_DB, choose_env_lights
+from reference import uv_sphere
+from test_env_lights import _directions, _disc, _power, _synthetic
+
+Y00 = 0.282094792
+
+
+def _carried(out) -> np.ndarray:
+    total = 4 * Y00 * out.ambient.coefficients[0].astype(np.float64)
+    for light in out.lights:
+        total = total + np.asarray(light.color) * light.power
+    return total
+
+
+def _two_discs(w: int = 256) -> np.ndarray:
+    """A dark room with two small lights on either side of the face, a
+    little in front, one brighter."""
+    a, _, _ = _disc(w, (-1.0, 0.1, 0.3), 4.0, (60.0, 60.0, 60.0), 0.005)
+    b, _, _ = _disc(w, (1.0, 0.1, 0.3), 4.0, (40.0, 40.0, 40.0), 0.0)
+    return a + b
+
+
+def test_turning_an_extraction_is_extracting_the_turned_map():
+    env = _two_discs()
+    once = extract_env(env, 8)
+    for deg in (30.0, 90.0, -135.0):
+        direct = extract_env(env, 8, rotate_deg=deg)
+        turned = once.rotated(deg)
+        assert len(turned.lights) == len(direct.lights) == 2
+        for a, b in zip(direct.lights, turned.lights):
+            np.testing.assert_allclose(a.direction, b.direction, atol=1e-5)
+            assert a.power == pytest.approx(b.power, rel=1e-6)
+        np.testing.assert_allclose(
+            turned.ambient.coefficients, direct.ambient.coefficients, atol=1e-5
+        )
+    # The harmonics turn with the map: E'(R n) = E(n).
+    n = _directions(16).reshape(-1, 3)
+    rot = yaw_matrix(50.0)
+    np.testing.assert_allclose(
+        once.rotated(50.0).ambient.irradiance(n @ rot.T), once.ambient.irradiance(n), atol=1e-5
+    )
+
+
+@pytest.mark.parametrize("name", ["studio", "sunset_sky", "overcast"])
+def test_the_dense_reference_splits_the_map_into_regions_and_keeps_its_energy(name):
+    env = _synthetic(name)
+    dense = extract_env(env, DENSE_LIGHTS, dense=True)
+    few = extract_env(env, 8)
+    # Every region a light: more than the clusters, never more than the cut made.
+    assert len(few.lights) < len(dense.lights) <= DENSE_LIGHTS
+    np.testing.assert_allclose(_carried(dense), _power(env), rtol=0.01)
+    with pytest.raises(fr.InputError, match="max_lights"):
+        extract_env(env, DENSE_LIGHTS + 1, dense=True)
+    with pytest.raises(fr.InputError, match="max_lights"):
+        extract_env(env, 9)
+
+
+def _ball_face(size: int = 64):
+    from facerelight.io.asset import RelightableFace
+
+    sphere = uv_sphere(50.0, (0.0, 0.0, 0.0), rings=24, segments=48)
+    n = sphere.positions / 50.0
+    uv = np.stack([0.5 + np.arctan2(n[:, 0], n[:, 2]) / (2 * np.pi), np.arccos(n[:, 1]) / np.pi], 1)
+    uv = uv.astype(np.float32)
+    cam = fr.Camera.look_at(eye=(0, 0, 300), target=(0, 0, 0), fov_y_deg=22, size=(size, size))
+    return RelightableFace(
+        mesh=sphere.with_uvs(uv),
+        detail=np.ones((4, 4, 3), np.float32),
+        material=fr.Material(ambient=(0.5,) * 3, diffuse=(0.5,) * 3, specular=(0, 0, 0)),
+        flash_position=np.array([0.0, 0.0, 300.0]),
+        flash_direction=np.array([0.0, 0.0, 1.0]),
+        flash_rgb=np.ones(3),
+        ambient_rgb=np.zeros(3),
+        camera=cam,
+    )
+
+
+def test_auto_keeps_the_fewest_lights_within_the_bound():
+    face = _ball_face()
+    env = _two_discs()
+    choice = choose_env_lights(face, env)
+    # Two small lights: one is not enough (the missing one's terminator is
+    # beyond the harmonics), two are the map.
+    assert choice.count == 2 and choice.met_bound
+    assert list(choice.predicted_db) == [0, 1, 2]
+    assert choice.predicted_db[1] < AUTO_ENV_PSNR_DB <= choice.predicted_db[2]
+    assert len(choice.lighting.lights) == 2
+    assert "auto chose 2" in choice.explain() and "40.0 dB" in choice.explain()
+    # A looser bound stops earlier; an unreachable one keeps the closest.
+    loose = choose_env_lights(face, env, bound_db=choice.predicted_db[0] - 1.0)
+    assert loose.count == 0
+    strict = choose_env_lights(face, env, bound_db=1000.0)
+    assert not strict.met_bound
+    assert strict.predicted_db[strict.count] == max(strict.predicted_db.values())
+    # A uniform room has no light to draw.
+    assert choose_env_lights(face, np.full((64, 128, 3), 0.3, np.float32)).count == 0
+    # relight takes "auto" as a count.
+    by_auto = fr.relight(face, env=env, env_lights="auto")
+    by_two = fr.relight(face, env=env, env_lights=2)
+    np.testing.assert_array_equal(by_auto, by_two)
+    with pytest.raises(fr.InputError, match="env_lights"):
+        fr.relight(face, env=env, env_lights="all")
+    with pytest.raises(fr.InputError, match="bound_db"):
+        choose_env_lights(face, env, bound_db=float("nan"))
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "facerelight", *args], capture_output=True, text=True, timeout=600
+    )
+
+
+def test_render_under_an_environment_from_the_command_line(tmp_path):
+    face = _ball_face(96)
+    face.save(tmp_path / "ball.face")
+    from facerelight.io.images import write_exr
+
+    write_exr(tmp_path / "room.exr", np.dstack([_two_discs(), np.ones((128, 256))]))
+    asset, env = str(tmp_path / "ball.face"), str(tmp_path / "room.exr")
+    out = tmp_path / "auto.png"
+    run = _cli("render", asset, "--env", env, "-o", str(out), "--exr", str(tmp_path / "a.exr"),
+               "--explain")  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert "env lights: auto chose 2" in run.stdout
+    img = fr.read_linear(out)
+    assert img.shape[:2] == (96, 96) and img.max() > 0.1
+    # A fixed count, a turn and an exposure: turned half a turn, the brighter
+    # light (the map's -x, image left) lights the right of the image.
+    run = _cli("render", asset, "--env", env, "--env-lights", "1", "--env-rotate", "180",
+               "--exposure", "1", "-o", str(tmp_path / "one.png"), "--explain")  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert "env lights: 1 (asked for 1)" in run.stdout
+
+    def left_over_right(path) -> float:
+        lum = fr.read_linear(path)[..., :3].mean(axis=2)
+        return float(lum[:, :48].mean() / max(lum[:, 48:].mean(), 1e-6))
+
+    assert left_over_right(out) > 1.2
+    assert left_over_right(tmp_path / "one.png") < 1 / 1.2
+    for bad, message in (
+        (("--env", env, "--env-lights", "9"), "--env-lights"),
+        (("--lights", "x.json", "--exposure", "1"), "--exposure: only with --env"),
+        ((), "give --lights"),
+        (("--env", str(tmp_path / "missing.exr")), "missing.exr"),
+    ):
+        run = _cli("render", asset, *bad, "-o", str(tmp_path / "bad.png"))
+        assert run.returncode != 0 and message in run.stderr, (bad, run.stderr)
+        assert not (tmp_path / "bad.png").exists()
