@@ -41,7 +41,10 @@ DOCS = ROOT / "docs"
 # The pages whose numbers are checked against the results.
 PAGES = (
     "README.md",
-    *(f"docs/{p}" for p in ("performance.md", "accuracy.md", "tradeoff.md", "method.md")),
+    *(
+        f"docs/{p}"
+        for p in ("performance.md", "accuracy.md", "tradeoff.md", "method.md", "environments.md")
+    ),
 )
 
 BEGIN = re.compile(
@@ -71,6 +74,8 @@ NOT_MEASURED = frozenset(
         "12,228",  # the sample scan's triangles
         "106,111",  # the template head's triangles
         "1,143",  # the paper's simple model
+        "0.5",  # --env-lights auto: the slack below the best count, dB
+        "0.41",  # ... and what an error 10 dB below the model's costs, dB
     }
 )
 

@@ -151,8 +151,14 @@ def test_render_under_an_environment_from_the_command_line(tmp_path):
 
     assert left_over_right(out) > 1.2
     assert left_over_right(tmp_path / "one.png") < 1 / 1.2
+    # The dense frame: the whole map in passes of 8.
+    run = _cli("render", asset, "--env", env, "--env-lights", "16", "-o",
+               str(tmp_path / "dense.png"), "--explain")  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert "env lights: 16 (asked for 16), the whole map in 2 passes" in run.stdout
     for bad, message in (
-        (("--env", env, "--env-lights", "9"), "--env-lights"),
+        (("--env", env, "--env-lights", "65"), "--env-lights"),
+        (("--env", env, "--env-lights", "64", "--target", "rgba8"), "float target"),
         (("--lights", "x.json", "--exposure", "1"), "--exposure: only with --env"),
         ((), "give --lights"),
         (("--env", str(tmp_path / "missing.exr")), "missing.exr"),
@@ -160,3 +166,27 @@ def test_render_under_an_environment_from_the_command_line(tmp_path):
         run = _cli("render", asset, *bad, "-o", str(tmp_path / "bad.png"))
         assert run.returncode != 0 and message in run.stderr, (bad, run.stderr)
         assert not (tmp_path / "bad.png").exists()
+
+
+def test_a_dense_frame_is_the_sum_of_its_passes():
+    face = _ball_face()
+    env = _two_discs()
+    dense = extract_env(env, 20, dense=True)
+    assert len(dense.lights) == 20
+    r = fr.Renderer(size=face.camera.size, target="rgba16f")
+    got = fr.relight(face, env=env, env_lights=20, renderer=r)
+    by_hand = fr.relight(face, [], ambient=dense.ambient, renderer=r).astype(np.float64)
+    for i in range(0, 20, 8):
+        by_hand[..., :3] += fr.relight(face, dense.lights[i : i + 8], ambient=None, renderer=r)[
+            ..., :3
+        ]
+    # The same light in other passes: equal to the target's half-float rounding.
+    np.testing.assert_allclose(got, by_hand, rtol=2e-3, atol=1e-4)
+    # Every direction shadowed: the dense frame is the map's own light.
+    np.testing.assert_allclose(_carried(dense), _power(env), rtol=0.01)
+    with pytest.raises(fr.InputError, match="float target"):
+        fr.relight(
+            face, env=env, env_lights=20, renderer=fr.Renderer(size=(64, 64), target="rgba8")
+        )
+    with pytest.raises(fr.InputError, match="env_lights"):
+        fr.relight(face, [fr.Light(direction=(0, 0, 1))], env=env, env_lights=20)

@@ -74,8 +74,8 @@ if TYPE_CHECKING:
     from .evaluate import compare, evaluate_images
     from .io.asset import RelightableFace
     from .io.images import read_linear, write_exr, write_png
-    from .rendering.presets import PRESETS, Preset, preset
     from .rendering.env_choice import choose_env_lights
+    from .rendering.presets import PRESETS, Preset, preset
     from .rendering.relight import relight
 
 # The pipeline's entry points load OpenCV and the fitting code; they are

@@ -27,7 +27,10 @@ __all__ = [
     "MAX_PCF_RADIUS",
     "MAX_QUEUED_READBACKS",
     "NO_TRIANGLE",
+    "OCCLUSION_RAYS",
+    "OCCLUSION_TEXTURE_SIZE",
     "Renderer",
+    "bake_occlusion",
     "env_lights",
     "load_obj",
     "read_env",
@@ -49,6 +52,8 @@ DEFAULT_CASTER_ERROR_TEXELS: float
 CORNEA_RADIUS_MM: float
 EYE_SHININESS: float
 NO_TRIANGLE: int
+OCCLUSION_RAYS: int
+OCCLUSION_TEXTURE_SIZE: int
 
 @final
 class Gpu:
@@ -128,7 +133,9 @@ class Renderer:
         uvs: NDArray[np.float32] | None,
         indices: NDArray[np.uint32],
     ) -> GpuMesh: ...
-    def upload_detail(self, texture: NDArray[np.float32]) -> DetailTexture: ...
+    def upload_detail(
+        self, texture: NDArray[np.float32], occlusion: NDArray[np.float32] | None = None
+    ) -> DetailTexture: ...
     def upload_eyes(
         self, centres: NDArray[np.float32], forward: list[float], radius: float
     ) -> Eyes: ...
@@ -174,6 +181,14 @@ def write_png(path: str | PathLike[str], image: NDArray[np.float32]) -> None: ..
 def write_exr(path: str | PathLike[str], image: NDArray[np.float32]) -> None: ...
 def read_exr(path: str | PathLike[str]) -> NDArray[np.float32]: ...
 def read_env(path: str | PathLike[str]) -> NDArray[np.float32]: ...
+def bake_occlusion(
+    positions: NDArray[np.float32],
+    normals: NDArray[np.float32] | None,
+    uvs: NDArray[np.float32] | None,
+    indices: NDArray[np.uint32],
+    size: int,
+    rays: int,
+) -> NDArray[np.float32]: ...
 def env_lights(
     env: NDArray[np.float32],
     max_lights: int,

@@ -90,14 +90,19 @@ def _float_in(lo: float, hi: float | None = None) -> Callable[[str], float]:
 
 
 def _env_count(text: str) -> str:
+    from .environment_lights import DENSE_LIGHTS
+
     if text == "auto":
         return text
     try:
         n = int(text)
     except ValueError:
         n = -1
-    if not 0 <= n <= MAX_LIGHTS:
-        raise argparse.ArgumentTypeError(f"expected 0 to {MAX_LIGHTS} or auto, got {text!r}")
+    if not 0 <= n <= DENSE_LIGHTS:
+        raise argparse.ArgumentTypeError(
+            f"expected 0 to {MAX_LIGHTS}, up to {DENSE_LIGHTS} (passes of {MAX_LIGHTS}), "
+            f"or auto, got {text!r}"
+        )
     return str(n)
 
 
@@ -332,13 +337,23 @@ def cmd_render(args: argparse.Namespace) -> int:
             from .environment_lights import extract_env
 
             n = int(args.env_lights)
-            if n > room:
+            if n > MAX_LIGHTS and lights:
+                raise InputError(
+                    f"--env-lights: {n} lights are drawn in passes of the map alone; "
+                    f"drop --lights or ask for at most {room}"
+                )
+            if MAX_LIGHTS >= n > room:
                 raise InputError(
                     f"--env-lights: {n} with {len(lights)} from --lights is more than "
                     f"{MAX_LIGHTS} a frame; at most {room}"
                 )
-            lighting = extract_env(env, n, rotate, ev)
-            choice_note = f"env lights: {len(lighting.lights)} (asked for {n})"
+            dense = n > MAX_LIGHTS
+            lighting = extract_env(env, n, rotate, ev, dense=dense)
+            choice_note = f"env lights: {len(lighting.lights)} (asked for {n})" + (
+                f", the whole map in {-(-len(lighting.lights) // MAX_LIGHTS)} passes"
+                if dense
+                else ""
+            )
         lights = list(lights) + lighting.lights
         ambient = lighting.ambient
     r = Renderer(size=cam.size, **settings)
@@ -661,8 +676,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--env-lights",
         type=_env_count,
-        help=f"lights taken from --env: 0 to {MAX_LIGHTS}, or auto (default): the fewest "
-        "predicted within 40 dB of a dense reference",
+        help=f"lights taken from --env: 0 to {MAX_LIGHTS}; auto (default): the fewest the "
+        "frame needs, predicted against a dense reference; 9 to 64: the whole map as that "
+        "many shadowed lights, drawn in passes (offline quality, float target)",
     )
     r.add_argument(
         "--env-rotate", type=_float_in(-1e6, 1e6), help="turn --env by DEG about +y (default 0)"

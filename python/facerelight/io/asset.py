@@ -21,7 +21,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -72,6 +72,33 @@ class RelightableFace:
     attenuation_distance: float = 0.0
     # The skin model; Phong (the paper's) unless acquisition chose another.
     shading: ShadingModel = field(default_factory=ShadingModel)
+
+    def occlusion(self) -> NDArray[np.float32]:
+        """The mesh's ambient occlusion and bent normals baked in its uv space
+        (the detail texture's): (512, 512, 4) float32 of ``(A b, A)``, A the
+        cosine-weighted share of the sky a point sees, b the mean direction
+        it sees it in (see ``facerelight-core/src/occlusion.rs``). A
+        spherical-harmonic ambient is weighted by it. Baked on first use
+        (128 rays a vertex, a fraction of a second for a scan) and kept."""
+        cached = self.__dict__.get("_occlusion")
+        if cached is not None and cached[0] is self.mesh:
+            return cast(NDArray[np.float32], cached[1])
+        from .. import _core
+
+        m = self.mesh
+        occ = np.asarray(
+            _core.bake_occlusion(
+                m.positions,
+                m.normals,
+                m.uvs,
+                m.indices,
+                _core.OCCLUSION_TEXTURE_SIZE,
+                _core.OCCLUSION_RAYS,
+            )
+        )
+        occ.setflags(write=False)
+        self.__dict__["_occlusion"] = (self.mesh, occ)
+        return occ
 
     def params(self) -> dict[str, Any]:
         """What ``params.json`` holds: the format version, the material, the flash,

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._checks import check_instance, check_lights, check_optional, check_size
+from .._checks import check_flag, check_instance, check_lights, check_optional, check_size
 from ..camera import Camera
 from ..environment_lights import SHAmbient
 from ..errors import InputError
@@ -77,6 +77,19 @@ def _eyes(face: RelightableFace, r: Renderer) -> Eyes | None:
     return cache[r]
 
 
+def _detail(face: RelightableFace, r: Renderer, occluded: bool) -> Any:
+    """The face's detail texture on renderer `r` (with its occlusion texture
+    when `occluded`), uploaded once per (renderer, face, occluded)."""
+    cache: weakref.WeakKeyDictionary[Renderer, dict[bool, Any]] = face.__dict__.setdefault(
+        "_detail_on", weakref.WeakKeyDictionary()
+    )
+    handles = cache.setdefault(r, {})
+    if occluded not in handles:
+        occlusion = face.occlusion() if occluded else None
+        handles[occluded] = r.upload_detail(face.detail, occlusion=occlusion)
+    return handles[occluded]
+
+
 def relight(
     face: RelightableFace,
     lights: list[Light] | None = None,
@@ -92,6 +105,7 @@ def relight(
     env_lights: int | str = 8,
     env_rotate_deg: float = 0.0,
     exposure_ev: float = 0.0,
+    ambient_occlusion: bool = True,
     **overrides: Any,
 ) -> NDArray[np.float32]:
     """Renders `face` under `lights` (flash units). `ambient` defaults to the
@@ -112,7 +126,14 @@ def relight(
     `lights` given; ``"auto"``: the fewest the frame needs, see
     :func:`facerelight.rendering.env_choice.choose_env_lights`) and its
     spherical-harmonic ambient, the map turned by `env_rotate_deg` about +y
-    and scaled by 2^`exposure_ev`."""
+    and scaled by 2^`exposure_ev`. Beyond 8 (up to 64, the map alone) the
+    whole map is cut into that many shadowed lights
+    (``extract_env(dense=True)``), drawn in passes of 8 and summed: an
+    offline frame, more accurate and about that many eighths slower.
+
+    A spherical-harmonic ambient is weighted by the face's ambient occlusion
+    along its bent normals (:meth:`RelightableFace.occlusion`, baked on
+    first use) unless `ambient_occlusion` is False."""
     check_instance(face, "face", RelightableFace)
     check_optional(camera, "camera", Camera, "a facerelight.Camera or None")
     size = None if size is None else check_size(size, "size")
@@ -136,16 +157,23 @@ def relight(
             ).lighting
             env_light_list, ambient = chosen.lights, chosen.ambient
         else:
-            from ..environment_lights import lights_from_env
+            from ..environment_lights import DENSE_LIGHTS, extract_env
 
             if isinstance(env_lights, bool) or not isinstance(env_lights, int):
                 raise InputError(f'env_lights: expected an integer or "auto", got {env_lights!r}')
-            if not 0 <= env_lights <= room:
+            if env_lights > MAX_LIGHTS and not given and env_lights <= DENSE_LIGHTS:
+                # Offline quality: the whole map in regions, drawn in passes.
+                dense = extract_env(env, env_lights, env_rotate_deg, exposure_ev, dense=True)
+                env_light_list, ambient = dense.lights, dense.ambient
+            elif not 0 <= env_lights <= room:
                 raise InputError(
                     f"env_lights: expected 0..{room} ({MAX_LIGHTS} lights a frame, "
-                    f"{len(given)} given), got {env_lights}"
+                    f"{len(given)} given), or {MAX_LIGHTS + 1}..{DENSE_LIGHTS} without other "
+                    f"lights (drawn in passes of {MAX_LIGHTS}), got {env_lights}"
                 )
-            env_light_list, ambient = lights_from_env(env, env_lights, env_rotate_deg, exposure_ev)
+            else:
+                lit = extract_env(env, env_lights, env_rotate_deg, exposure_ev)
+                env_light_list, ambient = lit.lights, lit.ambient
         lights = given + env_light_list
     lights = check_lights(lights)
     check_optional(renderer, "renderer", Renderer, "a facerelight.Renderer or None")
@@ -176,19 +204,34 @@ def relight(
     )
     r = renderer or Renderer(size=cam.size, **settings)
     lights = in_face_units(face, lights)
-    with r._lock:
-        if getattr(face, "_detail_renderer", None) is not r:
-            face._detail_handle = r.upload_detail(face.detail)  # type: ignore[attr-defined]
-            face._detail_renderer = r  # type: ignore[attr-defined]
-        out = r.render(
-            face.mesh,
-            cam,
-            lights,
-            face.material,
-            opts,
-            ambient=amb,
-            detail=face._detail_handle,  # type: ignore[attr-defined]
-            eyes=_eyes(face, r),
+    occluded = isinstance(amb, SHAmbient) and check_flag(ambient_occlusion, "ambient_occlusion")
+    # More lights than a frame draws (a dense environment): passes of
+    # MAX_LIGHTS summed, which only a float target keeps linear.
+    passes = [lights[i : i + MAX_LIGHTS] for i in range(0, len(lights), MAX_LIGHTS)] or [[]]
+    if len(passes) > 1 and (r.target == "rgba8" or opts.readback != "float32"):
+        raise InputError(
+            f"lights: {len(lights)} lights take {len(passes)} passes, summed in linear light: "
+            'that needs a float target (rgba16f) and readback="float32"'
         )
+    with r._lock:
+        detail = _detail(face, r, occluded)
+        eyes = _eyes(face, r)
+        out = None
+        for i, pass_lights in enumerate(passes):
+            image = r.render(
+                face.mesh,
+                cam,
+                pass_lights,
+                face.material,
+                opts,
+                ambient=amb if i == 0 else np.zeros(3),
+                detail=detail,
+                eyes=eyes,
+            )
+            assert image is not None
+            if out is None:
+                out = image
+            else:
+                out[..., :3] += image[..., :3]
     assert out is not None
     return out

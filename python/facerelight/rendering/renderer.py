@@ -304,14 +304,23 @@ class Renderer:
                 self._meshes[mesh] = handle
             return handle
 
-    def upload_detail(self, texture: ArrayLike) -> DetailHandle:
+    def upload_detail(self, texture: ArrayLike, occlusion: ArrayLike | None = None) -> DetailHandle:
         """Uploads a detail texture (H, W, 3) of linear RGB multipliers, stored
-        as this renderer's ``detail_format``."""
+        as this renderer's ``detail_format``, and with it the face's
+        `occlusion` texture in the same uv space when given ((H', W', 4) of
+        ``(A b, A)``: the ambient occlusion A times the bent normal b, see
+        :meth:`facerelight.RelightableFace.occlusion`), which weights a
+        spherical-harmonic ambient."""
         if not isinstance(texture, np.ndarray):
             check_vector(texture, "detail")
         detail = check_detail(texture)
+        occ = None
+        if occlusion is not None:
+            occ = np.ascontiguousarray(occlusion, dtype=np.float32)
+            if occ.ndim != 3 or occ.shape[2] != 4:
+                raise InputError(f"occlusion: expected shape (H, W, 4), got {occ.shape}")
         with self._lock:
-            return DetailHandle(self._inner.upload_detail(detail))
+            return DetailHandle(self._inner.upload_detail(detail, occ))
 
     def upload_eyes(
         self,

@@ -33,6 +33,10 @@ override DIFFUSE_BURLEY: bool = false;
 // A normal-dependent ambient: the irradiance of 9 spherical-harmonic
 // coefficients (Frame.sh) added to the constant ambient.
 override SH_AMBIENT: bool = false;
+// The SH ambient weighted by the face's occlusion texture (binding 5, in the
+// detail's uv space: the bent normal times the occlusion A, and A): the
+// ambient becomes A E(bent normal) (see facerelight-core/src/occlusion.rs).
+override SH_OCCLUSION: bool = false;
 // Below this r.v is treated as 0; keeps log2 finite for any shininess.
 const MIN_COSINE: f32 = 1e-30;
 // Below this n.l a light grazes the surface and adds nothing: a point
@@ -77,6 +81,12 @@ struct Frame {
     // Y1-1, Y10, Y11, Y2-2, Y2-1, Y20, Y21, Y22 (facerelight-core's
     // env::sh_basis); w unused.
     sh: array<vec4<f32>, 9>,
+    // The same coefficients times S_m (not A_m) and the exposure: the
+    // environment's specular reflection under the GGX model (see phong()).
+    sh_specular: array<vec4<f32>, 9>,
+    // The GGX lobe's directional albedo f0 A + B against n.v: (A, B) at
+    // n.v = i / 15, two a vec4 (facerelight-core's uniforms::dfg_table).
+    dfg: array<vec4<f32>, 8>,
 }
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -84,6 +94,7 @@ struct Frame {
 @group(0) @binding(2) var detail_sampler: sampler;
 @group(0) @binding(3) var shadow_maps: texture_depth_2d_array;
 @group(0) @binding(4) var shadow_sampler: sampler_comparison;
+@group(0) @binding(5) var occlusion_texture: texture_2d<f32>;
 // Deferred lighting only: what fs_surface stored, and the depth buffer.
 @group(1) @binding(0) var surface: texture_2d<u32>;
 @group(1) @binding(1) var surface_depth: texture_depth_2d;
@@ -258,10 +269,9 @@ fn light_term(
     return select(vec3<f32>(0.0), lit * (falloff * seen), n_dot_l > GRAZING_COSINE);
 }
 
-// A_m max(E(n), 0), E(n) = sum c_i Y_i(n) at the unit normal n: the real
+// max(E(n), 0), E(n) = sum c_i Y_i(n) at the unit normal n: the real
 // spherical harmonics of bands 0-2 in world x, y, z.
-fn sh_ambient(n: vec3<f32>) -> vec3<f32> {
-    let c = frame.sh;
+fn sh_ambient(c: array<vec4<f32>, 9>, n: vec3<f32>) -> vec3<f32> {
     var e = c[0].rgb * 0.282094792;
     e += (c[1].rgb * n.y + c[2].rgb * n.z + c[3].rgb * n.x) * 0.488602512;
     e += (c[4].rgb * (n.x * n.y) + c[5].rgb * (n.y * n.z) + c[7].rgb * (n.x * n.z)) * 1.092548431;
@@ -270,7 +280,33 @@ fn sh_ambient(n: vec3<f32>) -> vec3<f32> {
     return max(e, vec3<f32>(0.0));
 }
 
-fn phong(p: vec3<f32>, normal: vec3<f32>, s: Eye, lights: array<LightData, MAX_LIGHTS>) -> vec3<f32> {
+// (A, B) of the GGX lobe's directional albedo at n.v, linear in the table.
+fn dfg_at(n_dot_v: f32) -> vec2<f32> {
+    let x = clamp(n_dot_v, 0.0, 1.0) * 15.0;
+    let i = min(u32(x), 14u);
+    let t = x - f32(i);
+    let lo = frame.dfg[i / 2u];
+    let hi = frame.dfg[(i + 1u) / 2u];
+    let a = select(lo.xy, lo.zw, (i & 1u) == 1u);
+    let b = select(hi.xy, hi.zw, ((i + 1u) & 1u) == 1u);
+    return mix(a, b, t);
+}
+
+// The environment's specular reflection off the GGX lobe, S_m DFG E(r): the
+// split-sum approximation, the lobe's integral over the light directions
+// (DFG = f0 A + B, its directional albedo with Smith shadowing and
+// Schlick's Fresnel, tabulated for the frame's roughness) times the radiance
+// prefiltered about the mirror direction r, the band-limited E(r) / pi for
+// a lobe as wide as skin's (the engine's lights carry the pi: S_l =
+// irradiance).
+fn sh_specular(n: vec3<f32>, v: vec3<f32>, n_dot_v: f32, m: vec4<f32>) -> vec3<f32> {
+    let nv = max(n_dot_v, MIN_N_DOT_V);
+    let ab = dfg_at(nv);
+    let dfg = m.y * ab.x + ab.y;
+    return dfg * sh_ambient(frame.sh_specular, 2.0 * nv * n - v);
+}
+
+fn phong(p: vec3<f32>, normal: vec3<f32>, uv: vec2<f32>, s: Eye, lights: array<LightData, MAX_LIGHTS>) -> vec3<f32> {
     let n = normalize(normal);
     let v = normalize(s.centre.xyz - p);
     let n_dot_v = dot(n, v);
@@ -281,7 +317,19 @@ fn phong(p: vec3<f32>, normal: vec3<f32>, s: Eye, lights: array<LightData, MAX_L
     // The ambient of the scene and of every light, times the material's.
     var colour = s.ambient.rgb;
     if (SH_AMBIENT) {
-        colour += sh_ambient(n);
+        var occlusion = 1.0;
+        var bent = n;
+        if (SH_OCCLUSION) {
+            // Level 0: no derivatives (per-vertex lighting reads it too).
+            let o = textureSampleLevel(occlusion_texture, detail_sampler, uv, 0.0);
+            let b = length(o.xyz);
+            occlusion = o.w;
+            bent = select(n, o.xyz / b, b > 1e-4);
+        }
+        colour += occlusion * sh_ambient(frame.sh, bent);
+        if (SPECULAR_GGX) {
+            colour += occlusion * sh_specular(n, v, n_dot_v, m);
+        }
     }
     // Unrolled by hand with constant indices; LIGHT_COUNT removes the
     // lights the frame does not have.
@@ -330,7 +378,7 @@ fn vs_main(v: VertexIn) -> VertexOut {
 fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
     var lights = uniform_lights();
     lights[0] = LightData(in.light0_position, in.light0_diffuse, in.light0_specular);
-    let shade = phong(in.position_in_world, in.normal_in_world, Eye(in.eye_centre, in.eye_ambient), lights);
+    let shade = phong(in.position_in_world, in.normal_in_world, in.uv, Eye(in.eye_centre, in.eye_ambient), lights);
     return modulate(shade, in.uv);
 }
 
@@ -346,7 +394,7 @@ fn vs_vertex(v: VertexIn) -> ShadedOut {
     var out: ShadedOut;
     out.clip = to_clip(v.position);
     out.uv = v.uv;
-    out.shade = phong(v.position, v.normal, uniform_eye(), uniform_lights());
+    out.shade = phong(v.position, v.normal, v.uv, uniform_eye(), uniform_lights());
     return out;
 }
 
@@ -466,6 +514,7 @@ fn fs_screen(in: ScreenOut) -> @location(0) vec4<f32> {
         LightData(in.light6_position, in.light6_diffuse, in.light6_specular),
         LightData(in.light7_position, in.light7_diffuse, in.light7_specular)
     );
-    let shade = phong(q.xyz / q.w, bitcast<vec3<f32>>(stored.xyz), Eye(in.eye_centre, in.eye_ambient), lights);
-    return modulate(shade, unpack2x16unorm(stored.w));
+    let uv = unpack2x16unorm(stored.w);
+    let shade = phong(q.xyz / q.w, bitcast<vec3<f32>>(stored.xyz), uv, Eye(in.eye_centre, in.eye_ambient), lights);
+    return modulate(shade, uv);
 }

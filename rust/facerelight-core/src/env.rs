@@ -423,10 +423,11 @@ fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
-/// What becomes a light: the median cut's regions gathered into cones
-/// (a frame's few lights), or each region alone (up to
-/// [`MEDIAN_CUT_REGIONS`] lights: a dense reference to measure the few
-/// against, drawn over several frames).
+/// What becomes a light: the median cut's regions of the radiance above
+/// the map's mean gathered into cones (a frame's few lights), or the
+/// regions of the whole map, each alone (up to [`MEDIAN_CUT_REGIONS`]
+/// lights, every direction shadowed: a dense reference to measure the few
+/// against, or an offline frame, drawn over several passes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Grouping {
     Clusters,
@@ -597,8 +598,13 @@ fn extract(
 
     // The excess over the mean luminance, weighted by solid angle, as a
     // summed-area table.
-    let mean = total_power / (4.0 * pi);
-    // Above the mean by more than float rounding (a uniform map has no excess).
+    // Clusters: above the mean by more than float rounding (a uniform map
+    // has no excess). Regions: the whole map (a dense reference shadows all
+    // of it; what the lights leave to the harmonics is their truncation).
+    let mean = match grouping {
+        Grouping::Clusters => total_power / (4.0 * pi),
+        Grouping::Regions => 0.0,
+    };
     let mean32 = (mean * (1.0 + 1e-4)) as f32;
     let luma32 =
         |px: &[f32]| LUMA[0] as f32 * px[0] + LUMA[1] as f32 * px[1] + LUMA[2] as f32 * px[2];

@@ -10,6 +10,7 @@ pub mod error;
 pub mod gpu;
 pub mod image_io;
 pub mod mesh;
+pub mod occlusion;
 pub mod render;
 pub mod scene;
 pub mod simplify;

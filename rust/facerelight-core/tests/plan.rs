@@ -239,6 +239,7 @@ fn doubling_passes_cover_the_brightest_pixel_on_8_bit_targets_only() {
         format: DetailFormat::Rgba8,
         scale: 2.0,
         max_value: 2.0,
+        occlusion: false,
     };
     let p = plan(&PlanInputs {
         detail: Some(detail),

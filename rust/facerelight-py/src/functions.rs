@@ -62,6 +62,32 @@ pub fn vertex_normals<'py>(
     array2(py, "normals", (mesh.normals.len(), 3), flat3(&mesh.normals))
 }
 
+/// The mesh's ambient occlusion and bent normals baked in its uv space
+/// (see facerelight-core's `occlusion`): (size, size, 4) float32 of
+/// (A b, A), from `rays` rays per vertex.
+#[pyfunction]
+pub fn bake_occlusion<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f32>,
+    normals: Option<PyReadonlyArray2<'py, f32>>,
+    uvs: Option<PyReadonlyArray2<'py, f32>>,
+    indices: PyReadonlyArray2<'py, u32>,
+    size: u32,
+    rays: u32,
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let mesh = mesh_from_arrays(&positions, normals.as_ref(), uvs.as_ref(), &indices)?;
+    let map = py
+        .detach(|| core::occlusion::bake_occlusion(&mesh, size, rays))
+        .map_err(|e| core_err(Error::from(e)))?;
+    let flat: Vec<f32> = map.texels.iter().flatten().copied().collect();
+    array3(
+        py,
+        "occlusion",
+        (map.height as usize, map.width as usize, 4),
+        flat,
+    )
+}
+
 fn image_arg(a: &PyReadonlyArray3<'_, f32>) -> (u32, u32, u32, Vec<f32>) {
     let v = a.as_array();
     let s = v.shape();

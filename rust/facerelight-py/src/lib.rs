@@ -42,6 +42,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(functions::reflectance_map, m)?)?;
     m.add_function(wrap_pyfunction!(functions::read_env, m)?)?;
     m.add_function(wrap_pyfunction!(functions::env_lights, m)?)?;
+    m.add_function(wrap_pyfunction!(functions::bake_occlusion, m)?)?;
     m.add_function(wrap_pyfunction!(functions::sample_reflectance_map, m)?)?;
     m.add("MAX_LIGHTS", core::MAX_LIGHTS)?;
     m.add("MAX_DOUBLING_PASSES", core::render::MAX_DOUBLING_PASSES)?;
@@ -61,5 +62,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add("EYE_SHININESS", as_written(core::render::EYE_SHININESS))?;
     m.add("NO_TRIANGLE", core::render::NO_TRIANGLE)?;
+    m.add("OCCLUSION_RAYS", core::occlusion::OCCLUSION_RAYS)?;
+    m.add(
+        "OCCLUSION_TEXTURE_SIZE",
+        core::occlusion::OCCLUSION_TEXTURE_SIZE,
+    )?;
     Ok(())
 }

@@ -149,10 +149,12 @@ impl Renderer {
         Ok(GpuMesh { inner })
     }
 
+    #[pyo3(signature = (texture, occlusion = None))]
     fn upload_detail(
         &self,
         py: Python<'_>,
         texture: PyReadonlyArray3<'_, f32>,
+        occlusion: Option<PyReadonlyArray3<'_, f32>>,
     ) -> PyResult<DetailTexture> {
         let v = texture.as_array();
         let shape = v.shape().to_vec();
@@ -164,8 +166,37 @@ impl Renderer {
         }
         let data: Vec<f32> = v.iter().copied().collect();
         let (h, w) = (shape[0] as u32, shape[1] as u32);
+        let occlusion = match occlusion {
+            None => None,
+            Some(o) => {
+                let o = o.as_array();
+                let s = o.shape().to_vec();
+                if s[2] != 4 {
+                    return Err(input(
+                        "occlusion",
+                        format!("expected shape (H, W, 4), got {s:?}"),
+                    ));
+                }
+                let texels: Vec<[f32; 4]> = o
+                    .as_standard_layout()
+                    .as_slice()
+                    .unwrap_or(&[])
+                    .chunks_exact(4)
+                    .map(|c| [c[0], c[1], c[2], c[3]])
+                    .collect();
+                Some(core::occlusion::OcclusionMap {
+                    width: s[1] as u32,
+                    height: s[0] as u32,
+                    texels,
+                })
+            }
+        };
+        let format = self.detail_format;
         let inner = py
-            .detach(|| self.inner.upload_detail_as(w, h, &data, self.detail_format))
+            .detach(|| {
+                self.inner
+                    .upload_detail_with(w, h, &data, format, occlusion.as_ref())
+            })
             .map_err(to_py)?;
         Ok(DetailTexture { inner })
     }

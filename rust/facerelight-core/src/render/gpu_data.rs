@@ -32,6 +32,12 @@ pub struct PhongFrame {
     /// The spherical-harmonic ambient's coefficients times A_m and the
     /// exposure (rgb; w unused); zero without one.
     pub sh: [[f32; 4]; 9],
+    /// The same coefficients times S_m and the exposure: the environment's
+    /// specular reflection (microfacet model only).
+    pub sh_specular: [[f32; 4]; 9],
+    /// The GGX lobe's directional albedo f0 A + B against n.v, (A, B) at
+    /// n.v = i / 15 for i = 0..16, two a vec4 (see [`super::uniforms::dfg_table`]).
+    pub dfg: [[f32; 4]; 8],
 }
 
 #[repr(C)]

@@ -89,6 +89,8 @@ pub struct Renderer {
     caster_error_texels: f32,
     sampler: wgpu::Sampler,
     no_detail: DetailTexture,
+    /// A 1x1 texture bound where a face has no detail or occlusion texture.
+    blank_view: wgpu::TextureView,
 }
 
 impl Renderer {
@@ -173,6 +175,7 @@ impl Renderer {
                 &sampler,
                 &shadow.array_view,
                 &shadow.sampler,
+                &blank,
             )
         };
         let no_detail = DetailTexture {
@@ -182,11 +185,13 @@ impl Renderer {
             max_value: 1.0,
             format: DetailFormat::Rgba16Float,
             scale: 1.0,
+            occlusion: false,
         };
         let eye_highlight = EyeHighlightPass::new(device, bind);
         let target = Target::new(&ctx, width, height, format);
         Renderer {
             no_detail,
+            blank_view: blank,
             eye_highlight,
             target,
             phong,
@@ -330,6 +335,7 @@ impl Renderer {
             specular: scene.material.specular_model,
             diffuse: scene.material.diffuse_model,
             sh_ambient: scene.sh_ambient.is_some(),
+            sh_occlusion: scene.sh_ambient.is_some() && face.detail.is_some_and(|d| d.occlusion),
         };
         let eye_key = eyes.map(|_| EyeHighlightPass::key(key));
         let pipelines = self

@@ -9,6 +9,7 @@ use wgpu::util::DeviceExt;
 use crate::error::{Error, InputError};
 use crate::gpu::GpuContext;
 use crate::mesh::{Bounds, Mesh};
+use crate::occlusion::OcclusionMap;
 
 use super::caster::{self, ShadowCaster};
 use super::gpu_data::Vertex;
@@ -201,6 +202,9 @@ pub struct DetailTexture {
     /// lighting pass multiplies its lights by `scale` instead (a power of
     /// two: exact).
     pub scale: f32,
+    /// An occlusion texture is bound with it (see [`crate::occlusion`]):
+    /// frames with a spherical-harmonic ambient weight it by occlusion.
+    pub occlusion: bool,
 }
 
 impl DetailTexture {
@@ -210,22 +214,28 @@ impl DetailTexture {
             format: self.format,
             scale: self.scale,
             max_value: self.max_value,
+            occlusion: self.occlusion,
         }
     }
 }
 
 /// Uploads `rgb` (`height` rows of `width` RGB multipliers, linear, any
-/// value >= 0) stored as `format`; `bind` makes the lighting pass's bind
-/// group of the texture's view.
+/// value >= 0) stored as `format`, and `occlusion` when given; `bind`
+/// makes the lighting pass's bind group of the texture's view and the
+/// occlusion's (None: the renderer's blank one).
 pub(crate) fn upload_detail(
     ctx: &GpuContext,
     width: u32,
     height: u32,
     rgb: &[f32],
     format: DetailFormat,
-    bind: impl FnOnce(&wgpu::TextureView) -> wgpu::BindGroup,
+    occlusion: Option<&OcclusionMap>,
+    bind: impl FnOnce(&wgpu::TextureView, Option<&wgpu::TextureView>) -> wgpu::BindGroup,
 ) -> Result<DetailTexture, Error> {
     check_size(ctx, "detail", width, height)?;
+    let occlusion_view = occlusion
+        .map(|map| upload_occlusion(ctx, map))
+        .transpose()?;
     let expected = width as usize * height as usize * 3;
     if rgb.len() != expected {
         return Err(InputError::new(
@@ -268,13 +278,68 @@ pub(crate) fn upload_detail(
     );
     let view = texture.create_view(&Default::default());
     Ok(DetailTexture {
-        bind_group: bind(&view),
+        bind_group: bind(&view, occlusion_view.as_ref()),
         width,
         height,
         max_value,
         format,
         scale,
+        occlusion: occlusion_view.is_some(),
     })
+}
+
+/// An occlusion texture (`(A b, A)` per texel, see [`crate::occlusion`])
+/// on the GPU as half floats.
+fn upload_occlusion(ctx: &GpuContext, map: &OcclusionMap) -> Result<wgpu::TextureView, Error> {
+    check_size(ctx, "occlusion", map.width, map.height)?;
+    if map.texels.len() != map.width as usize * map.height as usize {
+        return Err(InputError::new(
+            "occlusion",
+            format!(
+                "expected {}x{} texels, got {}",
+                map.width,
+                map.height,
+                map.texels.len()
+            ),
+        )
+        .into());
+    }
+    if let Some(t) = map
+        .texels
+        .iter()
+        .find(|t| t.iter().any(|v| !v.is_finite()) || !(0.0..=1.0).contains(&t[3]))
+    {
+        return Err(InputError::new(
+            "occlusion",
+            format!("texels must be finite with an occlusion in [0, 1], found {t:?}"),
+        )
+        .into());
+    }
+    let bytes: Vec<u8> = map
+        .texels
+        .iter()
+        .flat_map(|t| t.iter().flat_map(|&v| half::f16::from_f32(v).to_le_bytes()))
+        .collect();
+    let texture = ctx.device.create_texture_with_data(
+        &ctx.queue,
+        &wgpu::TextureDescriptor {
+            label: Some("DetailTexture::occlusion"),
+            size: wgpu::Extent3d {
+                width: map.width,
+                height: map.height,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba16Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        },
+        wgpu::util::TextureDataOrder::LayerMajor,
+        &bytes,
+    );
+    Ok(texture.create_view(&Default::default()))
 }
 
 /// The texels of RGB multipliers over `scale` (1 on half floats: exact),
@@ -330,15 +395,37 @@ impl Renderer {
         rgb: &[f32],
         format: DetailFormat,
     ) -> Result<DetailTexture, Error> {
-        upload_detail(&self.ctx, width, height, rgb, format, |view| {
-            self.phong.bind_group(
-                &self.ctx.device,
-                &self.phong.uniform_buf,
-                view,
-                &self.sampler,
-                &self.shadow.array_view,
-                &self.shadow.sampler,
-            )
-        })
+        self.upload_detail_with(width, height, rgb, format, None)
+    }
+
+    /// [`Renderer::upload_detail_as`] with the face's occlusion texture
+    /// (see [`crate::occlusion::bake_occlusion`]), in the same uv space.
+    pub fn upload_detail_with(
+        &self,
+        width: u32,
+        height: u32,
+        rgb: &[f32],
+        format: DetailFormat,
+        occlusion: Option<&OcclusionMap>,
+    ) -> Result<DetailTexture, Error> {
+        upload_detail(
+            &self.ctx,
+            width,
+            height,
+            rgb,
+            format,
+            occlusion,
+            |view, occlusion_view| {
+                self.phong.bind_group(
+                    &self.ctx.device,
+                    &self.phong.uniform_buf,
+                    view,
+                    &self.sampler,
+                    &self.shadow.array_view,
+                    &self.shadow.sampler,
+                    occlusion_view.unwrap_or(&self.blank_view),
+                )
+            },
+        )
     }
 }

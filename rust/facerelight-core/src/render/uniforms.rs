@@ -5,7 +5,7 @@ use bytemuck::Zeroable;
 
 use crate::camera::Camera;
 use crate::mesh::Bounds;
-use crate::scene::{LightKind, Material, Scene, MAX_LIGHTS};
+use crate::scene::{LightKind, Material, Scene, SpecularModel, MAX_LIGHTS};
 
 use super::gpu_data::{pad3, LightUniform, PhongFrame, ShadowFrame};
 use super::plan::{FramePlan, ShadowPlan};
@@ -100,6 +100,14 @@ impl FrameUniforms<'_> {
                 Some(c) => c.map(|ci| pad3(exposed(ci, m.ambient), 0.0)),
                 None => [[0.0; 4]; 9],
             },
+            sh_specular: match sh {
+                Some(c) => c.map(|ci| pad3(exposed(ci, m.specular), 0.0)),
+                None => [[0.0; 4]; 9],
+            },
+            dfg: match (sh, m.specular_model) {
+                (Some(_), SpecularModel::Ggx) => dfg_table(m.roughness),
+                _ => [[0.0; 4]; 8],
+            },
         }
     }
 
@@ -124,6 +132,55 @@ impl FrameUniforms<'_> {
             ..eyes
         }
     }
+}
+
+/// Samples of the integral over directions (importance-sampled from the
+/// lobe, a Hammersley set).
+const DFG_SAMPLES: u32 = 512;
+
+/// The GGX lobe's directional albedo, split as `f0 A + B` (Karis 2013's
+/// split sum): for n.v = i / 15 (i = 0..16), `A = ∫ (1 − F_c) D V (n.l)` and
+/// `B = ∫ F_c D V (n.l)` over the hemisphere, `F_c = (1 − v.h)^5`, with the
+/// lighting pass's own D and height-correlated Smith V for GGX width
+/// `alpha`. Packed two (A, B) pairs a vec4.
+pub(crate) fn dfg_table(alpha: f32) -> [[f32; 4]; 8] {
+    let a = f64::from(alpha.max(1e-3));
+    let a2 = a * a;
+    let mut pairs = [[0.0_f64; 2]; 16];
+    for (i, pair) in pairs.iter_mut().enumerate() {
+        let nv = (i as f64 / 15.0).max(1e-3);
+        let v = [(1.0 - nv * nv).sqrt(), 0.0, nv];
+        let (mut sum_a, mut sum_b) = (0.0, 0.0);
+        for k in 0..DFG_SAMPLES {
+            // Hammersley point (k / N, radical inverse of k).
+            let u = (f64::from(k) + 0.5) / f64::from(DFG_SAMPLES);
+            let w = f64::from(k.reverse_bits()) / 4_294_967_296.0;
+            // A half vector distributed as D (n.h).
+            let cos_h = ((1.0 - u) / (1.0 + (a2 - 1.0) * u)).sqrt();
+            let sin_h = (1.0 - cos_h * cos_h).max(0.0).sqrt();
+            let phi = 2.0 * std::f64::consts::PI * w;
+            let h = [sin_h * phi.cos(), sin_h * phi.sin(), cos_h];
+            let vh = v[0] * h[0] + v[2] * h[2];
+            let nl = 2.0 * vh * h[2] - nv;
+            if nl <= 0.0 || vh <= 0.0 {
+                continue;
+            }
+            let vis = 0.5
+                / (nl * (nv * nv * (1.0 - a2) + a2).sqrt()
+                    + nv * (nl * nl * (1.0 - a2) + a2).sqrt());
+            // D V (n.l) over the sample's density D (n.h) / (4 v.h).
+            let g = vis * nl * 4.0 * vh / cos_h;
+            let fc = (1.0 - vh).powi(5);
+            sum_a += (1.0 - fc) * g;
+            sum_b += fc * g;
+        }
+        let n = f64::from(DFG_SAMPLES);
+        *pair = [sum_a / n, sum_b / n];
+    }
+    std::array::from_fn(|j| {
+        let (p, q) = (pairs[2 * j], pairs[2 * j + 1]);
+        [p[0] as f32, p[1] as f32, q[0] as f32, q[1] as f32]
+    })
 }
 
 /// A shadow pass's uniforms: the light's clip transform.

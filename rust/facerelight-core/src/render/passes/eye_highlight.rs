@@ -41,6 +41,7 @@ impl EyeHighlightPass {
             diffuse: DiffuseModel::Lambert,
             // The highlights have no ambient.
             sh_ambient: false,
+            sh_occlusion: false,
             ..face
         }
     }

@@ -53,6 +53,8 @@ pub struct PipelineKey {
     pub diffuse: DiffuseModel,
     /// A spherical-harmonic ambient is added (SH_AMBIENT).
     pub sh_ambient: bool,
+    /// ... weighted by the face's occlusion texture (SH_OCCLUSION).
+    pub sh_occlusion: bool,
 }
 
 pub struct PhongPass {
@@ -103,10 +105,17 @@ impl PhongPass {
                 ),
                 wgpu::BindGroupLayoutEntry {
                     binding: 2,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    // Per-vertex lighting reads the occlusion texture.
+                    visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
                     ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
                     count: None,
                 },
+                texture_entry(
+                    5,
+                    wgpu::ShaderStages::VERTEX_FRAGMENT,
+                    wgpu::TextureSampleType::Float { filterable: true },
+                    wgpu::TextureViewDimension::D2,
+                ),
                 texture_entry(
                     3,
                     wgpu::ShaderStages::VERTEX_FRAGMENT,
@@ -197,6 +206,7 @@ impl PhongPass {
                 },
             ),
             ("SH_AMBIENT", if key.sh_ambient { 1.0 } else { 0.0 }),
+            ("SH_OCCLUSION", if key.sh_occlusion { 1.0 } else { 0.0 }),
         ];
         let options = wgpu::PipelineCompilationOptions {
             constants: &constants,
@@ -271,6 +281,7 @@ impl PhongPass {
         sampler: &wgpu::Sampler,
         shadow_view: &wgpu::TextureView,
         shadow_sampler: &wgpu::Sampler,
+        occlusion_view: &wgpu::TextureView,
     ) -> wgpu::BindGroup {
         device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("PhongPass::bind_group"),
@@ -295,6 +306,10 @@ impl PhongPass {
                 wgpu::BindGroupEntry {
                     binding: 4,
                     resource: wgpu::BindingResource::Sampler(shadow_sampler),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 5,
+                    resource: wgpu::BindingResource::TextureView(occlusion_view),
                 },
             ],
         })
@@ -336,6 +351,7 @@ impl PhongPass {
                     specular: SpecularModel::Phong,
                     diffuse: DiffuseModel::Lambert,
                     sh_ambient: false,
+                    sh_occlusion: false,
                     ..key
                 },
             )

@@ -114,6 +114,8 @@ pub struct DetailFacts {
     pub scale: f32,
     /// The largest multiplier in the texture.
     pub max_value: f32,
+    /// An occlusion texture came with it (see [`crate::occlusion`]).
+    pub occlusion: bool,
 }
 
 /// Everything a frame's plan depends on, apart from the shadow maps
@@ -359,10 +361,11 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
         } else {
             format!(", {} shadowed", plan.shadows.len())
         },
-        if inputs.scene.sh_ambient.is_some() {
-            ", SH ambient (9 coefficients)"
-        } else {
-            ""
+        match (inputs.scene.sh_ambient.is_some(), inputs.detail) {
+            (true, Some(d)) if d.occlusion =>
+                ", SH ambient (9 coefficients) x occlusion along bent normals",
+            (true, _) => ", SH ambient (9 coefficients)",
+            (false, _) => "",
         },
     );
     plan.push("lighting".into(), true, lighting);

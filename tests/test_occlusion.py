@@ -1,0 +1,128 @@
+"""The environment's ambient on a face with relief: ambient occlusion and
+bent normals baked in uv space weight the spherical-harmonic ambient, and
+the GGX lobe reflects the harmonics (split-sum), against analytic cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import facerelight as fr
+from facerelight.environment_lights import SHAmbient
+from facerelight.io.asset import RelightableFace
+
+Y00 = 0.282094792
+
+
+def _uniform_sh(irradiance: float) -> SHAmbient:
+    c = np.zeros((9, 3), np.float32)
+    # E(n) = c0 Y00 for a constant irradiance.
+    c[0] = irradiance / Y00
+    return SHAmbient(c)
+
+
+def _floor_and_wall(wall: bool, size: int = 64) -> RelightableFace:
+    """A 2 x 2 floor facing +z (uv: the floor seen from above), seen from
+    straight above, with a tall wall facing +x along its left edge."""
+    n = 17
+    xs = np.linspace(-1, 1, n)
+    gx, gy = np.meshgrid(xs, xs)
+    pos = np.stack([gx.ravel(), gy.ravel(), np.zeros(n * n)], 1)
+    uv = np.stack([(gx.ravel() + 1) / 2, (1 - gy.ravel()) / 2], 1)
+    tris = []
+    for j in range(n - 1):
+        for i in range(n - 1):
+            a = j * n + i
+            tris += [[a, a + 1, a + n + 1], [a, a + n + 1, a + n]]
+    if wall:
+        base = len(pos)
+        w = np.array([[-1.0, -5, -1], [-1.0, 5, -1], [-1.0, 5, 6], [-1.0, -5, 6]])
+        pos = np.vstack([pos, w])
+        uv = np.vstack([uv, np.zeros((4, 2))])
+        tris += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
+    mesh = fr.Mesh(pos.astype(np.float32), np.array(tris, np.uint32)).with_uvs(
+        uv.astype(np.float32)
+    )
+    cam = fr.Camera.look_at((0, 0, 40), (0, 0, 0), fov_y_deg=3.2, size=(size, size))
+    return RelightableFace(
+        mesh=mesh,
+        detail=np.ones((8, 8, 3), np.float32),
+        material=fr.Material(ambient=(0.5,) * 3, diffuse=(0.5,) * 3, specular=(0, 0, 0)),
+        flash_position=np.array([0.0, 0.0, 40.0]),
+        flash_direction=np.array([0.0, 0.0, 1.0]),
+        flash_rgb=np.ones(3),
+        ambient_rgb=np.zeros(3),
+        camera=cam,
+    )
+
+
+def test_a_wall_darkens_the_floor_beside_it_and_only_with_occlusion():
+    sky = _uniform_sh(1.0)
+    open_floor = _floor_and_wall(wall=False)
+    walled = _floor_and_wall(wall=True)
+    occ = open_floor.occlusion()
+    assert occ.shape == (512, 512, 4) and occ.dtype == np.float32
+    # An open plane sees the whole sky along its normal.
+    np.testing.assert_allclose(occ[..., 3], 1.0, atol=1e-6)
+    np.testing.assert_allclose(occ[..., 2], 1.0, atol=1e-3)
+    flat = fr.relight(open_floor, [], ambient=sky)[..., 0]
+    img = fr.relight(walled, [], ambient=sky)[..., 0]
+    plain = fr.relight(walled, [], ambient=sky, ambient_occlusion=False)[..., 0]
+    row = 32
+    # No occlusion: A_m E = 0.5 everywhere; the open floor is the same.
+    np.testing.assert_allclose(plain[row, 4:60], 0.5, atol=2e-3)
+    np.testing.assert_allclose(flat[row, 4:60], 0.5, atol=2e-3)
+    # With it: half the sky at the wall's foot (image left, world -x),
+    # more away from it (the wall, 7 high, still hides a third of the sky
+    # two units away).
+    assert img[row, 8] == pytest.approx(0.25, abs=0.03)
+    assert np.all(np.diff(img[row, 8:60]) >= -2e-3)
+    assert img[row, 60] > 1.2 * img[row, 8]
+    # The baked texture says the same: A at the wall's foot about 1/2,
+    # bent away from it (+x).
+    o = walled.occlusion()[256, 40]
+    assert o[3] == pytest.approx(0.5, abs=0.08) and o[0] > 0.2
+
+
+def _directional_albedo(alpha: float, f0: float, n_dot_v: float, samples: int = 400) -> float:
+    """The integral over the hemisphere of the engine's GGX term,
+    D V F (n.l) (the specular light term over pi, see phong.wgsl), by
+    quadrature in (theta, phi)."""
+    v = np.array([np.sqrt(1 - n_dot_v**2), 0.0, n_dot_v])
+    th = (np.arange(samples) + 0.5) / samples * np.pi / 2
+    ph = (np.arange(2 * samples) + 0.5) / (2 * samples) * 2 * np.pi
+    t, p = np.meshgrid(th, ph, indexing="ij")
+    lv = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1)
+    nl = lv[..., 2]
+    h = lv + v
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    nh, vh = h[..., 2], (h * v).sum(-1)
+    a2 = alpha * alpha
+    d = a2 / (np.pi * (nh * nh * (a2 - 1) + 1) ** 2)
+    smith = nl * np.sqrt(n_dot_v**2 * (1 - a2) + a2) + n_dot_v * np.sqrt(nl**2 * (1 - a2) + a2)
+    vis = 0.5 / smith
+    f = f0 + (1 - f0) * (1 - vh) ** 5
+    d_omega = np.sin(t) * (np.pi / 2 / samples) * (2 * np.pi / (2 * samples))
+    return float((d * vis * f * nl * d_omega).sum())
+
+
+@pytest.mark.parametrize("alpha", [0.1, 0.2, 0.4])
+def test_the_lobe_reflects_a_uniform_sky_as_its_directional_albedo(alpha):
+    """Under a uniform sky (irradiance 1 everywhere) a GGX surface with no
+    diffuse and no ambient reflects S_m times the lobe's directional albedo:
+    the table of the split sum against quadrature of the engine's own lobe."""
+    face = _floor_and_wall(wall=False, size=32)
+    face.material = fr.Material(
+        ambient=(0, 0, 0),
+        diffuse=(0, 0, 0),
+        specular=(1, 1, 1),
+        specular_model="ggx",
+        roughness=alpha,
+        f0=0.04,
+    )
+    img = fr.relight(face, [], ambient=_uniform_sh(1.0), eyes=False)
+    got = float(img[16, 16, 0])
+    assert got == pytest.approx(_directional_albedo(alpha, 0.04, 1.0), rel=0.01)
+    # The Phong model reflects no ambient (the paper's).
+    face.material = fr.Material(ambient=(0, 0, 0), diffuse=(0, 0, 0), specular=(1, 1, 1))
+    assert float(fr.relight(face, [], ambient=_uniform_sh(1.0))[16, 16, 0]) == 0.0
