@@ -450,6 +450,61 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rotations(text: str) -> list[float]:
+    """``--env-rotations 0,90,180``: finite angles in degrees (argparse type)."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if not values or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected degrees A,B,..., finite numbers, got {text!r}")
+    return values
+
+
+def cmd_batch(args: argparse.Namespace) -> int:
+    from .batch.manifest import Manifest, load_manifest, with_paths_from
+    from .batch.run import ERRORS, run_batch
+    from .errors import InputError
+    from .io._schemas import validate
+
+    content = {
+        "assets": args.assets,
+        "lights": args.lights,
+        "envs": args.envs,
+        "env_rotations": args.env_rotations,
+        "env_lights": args.env_lights,
+        "exposure_ev": args.exposure_ev,
+        "olat": args.olat,
+        "size": None if args.size is None else list(args.size),
+        "exr": args.exr or None,
+        "preset": args.preset,
+    }
+    given = {k: v for k, v in content.items() if v is not None}
+    if args.manifest is not None:
+        if given:
+            flags = ", ".join("--" + k.replace("_", "-") for k in given)
+            raise InputError(f"{flags}: the manifest {args.manifest} says what to draw; give one")
+        m = load_manifest(args.manifest)
+    else:
+        if not args.assets:
+            raise InputError("--assets: give the assets to draw (or a MANIFEST file)")
+        m = with_paths_from(validate(Manifest, given, "batch"), Path.cwd(), "batch")
+    summary = run_batch(
+        m,
+        args.output,
+        engine=args.engine,
+        workers=args.workers,
+        address=args.address,
+        threads_per_worker=args.threads_per_worker,
+        progress=not args.no_progress,
+        say=_say,
+    )
+    if summary.failed:
+        _say(f"{summary.failed} item(s) failed: see {Path(args.output) / ERRORS}")
+        return 2
+    return 0
+
+
 # Set (to anything but "" or "0") to print the traceback of any error.
 DEBUG_ENV = "FACERELIGHT_DEBUG"
 
@@ -498,6 +553,11 @@ EXAMPLES = {
   facerelight bench me.face --lights 1 --json""",
     "demo": """\
   facerelight demo --out out --overwrite""",
+    "batch": f"""\
+  facerelight batch --assets me.face --lights {_SAMPLE}/james_flash/lights/*.json \\
+      --envs studio.exr --env-rotations 0,90,180,270 -o out/batch
+  facerelight batch --assets me.face --olat 64 --size 256x256 -o out/olat
+  facerelight batch dataset.yaml -o out/batch --engine ray --address auto""",
 }
 
 
@@ -743,6 +803,71 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="replace an earlier demo output at --out"
     )
     d.set_defaults(func=cmd_demo)
+
+    bt = sub.add_parser(
+        "batch",
+        help="relight many assets under many lightings (local processes or a Ray cluster)",
+        description=(
+            "Draws every asset under every condition (each lights file, each environment\n"
+            "at each rotation, each direction of an OLAT basis) into OUT/ASSET/CONDITION.png\n"
+            "(or .exr), with OUT/index.jsonl (one line per image) and OUT/errors.jsonl.\n"
+            "A rerun skips the images already complete. See docs/batch.md."
+        ),
+        epilog=_epilog("batch"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    bt.add_argument("manifest", nargs="?", help="a manifest (.json or .yaml) instead of the flags")
+    bt.add_argument(
+        "--assets", nargs="+", metavar="A", help="asset folders, or capture folders to acquire"
+    )
+    bt.add_argument("--lights", nargs="+", metavar="L.json", help="LIGHTS.json files")
+    bt.add_argument("--envs", nargs="+", metavar="E.exr", help="environment maps (.exr, .hdr)")
+    bt.add_argument(
+        "--env-rotations",
+        type=_rotations,
+        metavar="A,B,...",
+        help="each environment turned by each of these degrees about +y (default 0)",
+    )
+    bt.add_argument(
+        "--env-lights",
+        type=_int_in(0, MAX_LIGHTS),
+        help=f"lights drawn from each environment, 0 to {MAX_LIGHTS} (default 8)",
+    )
+    bt.add_argument(
+        "--exposure-ev", type=_float_in(-64.0, 64.0), help="environments scaled by 2^EV"
+    )
+    bt.add_argument(
+        "--olat",
+        type=_int_in(1, 4096),
+        metavar="N",
+        help="an OLAT basis: N directional lights on a Fibonacci lattice (written as EXR)",
+    )
+    bt.add_argument("--size", type=_size, help="WxH (default: each asset's camera)")
+    bt.add_argument(
+        "--exr", action="store_true", default=None, help="write linear EXR instead of PNG"
+    )
+    bt.add_argument("--preset", choices=("fast", "balanced", "accurate"), help="rendering knobs")
+    bt.add_argument("-o", "--output", required=True, help="output folder (a rerun resumes it)")
+    bt.add_argument(
+        "--engine", choices=("local", "ray"), help="local processes (default) or a Ray cluster"
+    )
+    bt.add_argument(
+        "--workers",
+        type=_int_in(1, 1024),
+        help="workers (default: the cores here; the GPUs, else CPUs, of a Ray cluster)",
+    )
+    bt.add_argument(
+        "--address", help="the Ray cluster: auto or HOST:PORT (default: start one here)"
+    )
+    bt.add_argument(
+        "--threads-per-worker",
+        type=_int_in(1, 1024),
+        metavar="N",
+        help="lavapipe's threads per worker (LP_NUM_THREADS; CPU rendering only)",
+    )
+    bt.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_max_pixels(bt)
+    bt.set_defaults(func=cmd_batch)
     return p
 
 
