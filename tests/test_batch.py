@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from batch_cases import (
     LIGHT_FILES,
     batch_argv,
@@ -22,7 +23,6 @@ from batch_cases import (
     save_asset,
     sha,
 )
-
 from facerelight.batch import load_manifest, read_index, run_batch
 from facerelight.batch.manifest import Manifest, with_paths_from
 from facerelight.data import sample_capture_dir, sample_face_obj
@@ -67,7 +67,10 @@ def test_manifest_json_and_yaml_read_alike_with_paths_from_their_folder(tmp_path
         ({"assets": ["a"], "olat": "8"}, "olat: expected an integer"),
         ({"assets": ["a"], "size": [64]}, "size: at least 2 items"),
         ({"assets": ["a"], "engine": "dask"}, "engine: expected 'local' or 'ray'"),
-        ({"assets": [{"path": "a", "capture": "b"}]}, "assets[0]: give one of 'path' and 'capture'"),
+        (
+            {"assets": [{"path": "a", "capture": "b"}]},
+            "assets[0]: give one of 'path' and 'capture'",
+        ),
         ({"assets": [{"path": "a", "mesh": "m.obj"}]}, "'mesh' goes with a 'capture'"),
         ({"assets": [{"path": "a", "colour": 1}]}, "unknown key 'colour'"),
     ],
@@ -179,9 +182,13 @@ def test_bad_asset_and_bad_map_land_in_errors_and_the_rest_is_drawn(tmp_path, as
     conds = [STEMS[0], "bad-rot0", "bad-rot180", "sky-rot0", "sky-rot180"]
     expected_failed = {("broken", c) for c in conds} | {("me", "bad-rot0"), ("me", "bad-rot180")}
     assert failed == expected_failed
-    by_asset = [e for e in errors if e["asset"] == "broken" and not e["condition"].startswith("bad")]
+    by_asset = [
+        e for e in errors if e["asset"] == "broken" and not e["condition"].startswith("bad")
+    ]
     assert by_asset and all("detail.exr" in e["error"] for e in by_asset), errors
-    assert all(str(bad_env) in e["error"] for e in errors if e["condition"].startswith("bad")), errors
+    assert all(str(bad_env) in e["error"] for e in errors if e["condition"].startswith("bad")), (
+        errors
+    )
     entries = check_output(out, {("me", STEMS[0]), ("me", "sky-rot0"), ("me", "sky-rot180")})
     sky = [e for e in entries if e["condition"] == "sky-rot180"][0]
     assert sky["inputs"]["rotate_deg"] == 180 and isinstance(sky["inputs"]["ambient"], dict)

@@ -32,6 +32,9 @@ What is here, by stage:
 - files: `RelightableFace.save` / `RelightableFace.load`, `load_lights`,
   `read_linear`, `write_png`, `write_exr`; every format is in
   `facerelight.io`.
+- datasets: `run_batch` draws many faces under many lightings (the
+  ``facerelight batch`` command; :mod:`facerelight.batch`), and
+  `olat_relight` relights a one-light-at-a-time basis by an environment.
 - scores: `evaluate_images`, `compare` (PSNR, SSIM, CIEDE2000).
 - errors: everything raised on purpose is a `FaceRelightError`; a bad
   argument or input file is an `InputError` (also a `ValueError`), a bad
@@ -69,6 +72,8 @@ __version__ = "0.1.0"
 
 if TYPE_CHECKING:
     from .acquisition.pipeline import AcquireOptions, acquire, acquire_sample
+    from .batch.olat import olat_relight
+    from .batch.run import run_batch
     from .environment_lights import SHAmbient, lights_from_env
     from .evaluate import compare, evaluate_images
     from .io.asset import RelightableFace
@@ -95,6 +100,8 @@ _LAZY = {
     "read_linear": "io.images",
     "write_png": "io.images",
     "write_exr": "io.images",
+    "olat_relight": "batch.olat",
+    "run_batch": "batch.run",
 }
 
 
@@ -141,9 +148,11 @@ __all__ = [
     "evaluate_images",
     "lights_from_env",
     "load_lights",
+    "olat_relight",
     "preset",
     "read_linear",
     "relight",
+    "run_batch",
     "write_exr",
     "write_png",
 ]

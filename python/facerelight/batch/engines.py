@@ -155,7 +155,7 @@ class RayEngine:
         from .worker import Worker
 
         actor = ray.remote(Worker).options(**opts)
-        self._actors = [actor.remote(env) for _ in range(n)]
+        self._actors: list[Any] = [actor.remote(env) for _ in range(n)]
         self.gpus = gpus
         self._blobs: dict[str, Any] = {}
         self.restarts = 0
@@ -218,7 +218,7 @@ class RayEngine:
                 ray.kill(a)
             except Exception:
                 pass
-        self._actors = []
+        self._actors.clear()
         if self._started:
             ray.shutdown()
 

@@ -33,7 +33,7 @@ from typing import Annotated, Any, Literal, Optional
 from pydantic import Field, field_validator
 
 from ..errors import InputError
-from ..io._schemas import _FAST, _Schema, _check_tree, plain, read_json, validate
+from ..io._schemas import _FAST, _check_tree, _Schema, plain, read_json, validate
 from ..lights import MAX_LIGHTS
 
 __all__ = ["Manifest", "AssetEntry", "load_manifest", "MANIFEST_SUFFIXES", "MAX_OLAT"]
@@ -85,7 +85,12 @@ class Manifest(_Schema):
 
 
 def _read_yaml(p: Path) -> Any:
-    import yaml
+    try:
+        import yaml
+    except ImportError as e:
+        raise InputError(
+            f"manifest: reading {p} needs PyYAML (pip install 'facerelight[batch]'), or give JSON"
+        ) from e
 
     try:
         size = p.stat().st_size

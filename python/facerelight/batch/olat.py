@@ -142,7 +142,9 @@ def olat_weights(
     rot = check_number(rotate_deg, "rotate_deg")
     ev = check_number(exposure_ev, "exposure_ev")
     if not math.isfinite(rot) or not abs(ev) <= 64:
-        raise InputError(f"olat: expected a finite rotate_deg and |exposure_ev| <= 64, got {rot}, {ev}")
+        raise InputError(
+            f"olat: expected a finite rotate_deg and |exposure_ev| <= 64, got {rot}, {ev}"
+        )
     w = np.zeros((len(d), 3))
     if isinstance(env, list):
         for i, light in enumerate(env):
@@ -195,7 +197,11 @@ def basis_files(folder: Path, n: int) -> list[Path]:
     out = []
     for i in range(n):
         stem = olat_condition(i)
-        found = [folder / f"{stem}{ext}" for ext in (".exr", ".png") if (folder / f"{stem}{ext}").is_file()]
+        found = [
+            folder / f"{stem}{ext}"
+            for ext in (".exr", ".png")
+            if (folder / f"{stem}{ext}").is_file()
+        ]
         if not found:
             raise FileNotFoundError(f"basis: no image of direction {i} ({stem}.exr) in {folder}")
         out.append(found[0])

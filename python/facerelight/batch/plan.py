@@ -190,8 +190,8 @@ def resolve_conditions(m: Manifest) -> tuple[list[Condition], Any]:
                 conds.append(Condition(name, "env", path, rotate_deg=rot, error=error))
                 continue
             try:
-                e = extract_env(env, m.env_lights, rot, m.exposure_ev)
-                conds.append(Condition(name, "env", path, e.lights, e.ambient, rotate_deg=rot))
+                lit = extract_env(env, m.env_lights, rot, m.exposure_ev)
+                conds.append(Condition(name, "env", path, lit.lights, lit.ambient, rotate_deg=rot))
             except Exception as ex:
                 conds.append(
                     Condition(name, "env", path, rotate_deg=rot, error=f"env: {_one_line(ex)}")
@@ -229,9 +229,7 @@ def fingerprint(asset: AssetSource, cond: Condition, settings: dict[str, Any]) -
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
-def items_of(
-    assets: list[AssetSource], conds: list[Condition], m: Manifest
-) -> list[Item]:
+def items_of(assets: list[AssetSource], conds: list[Condition], m: Manifest) -> list[Item]:
     """Every asset under every condition, in that order."""
     settings = {"size": m.size, "preset": m.preset}
     out = []

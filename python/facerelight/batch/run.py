@@ -57,7 +57,13 @@ class BatchSummary:
     interrupted: bool = False
     seconds: float = 0.0
     times: dict[str, float] = field(
-        default_factory=lambda: {"acquire": 0.0, "load": 0.0, "render": 0.0, "encode": 0.0, "write": 0.0}
+        default_factory=lambda: {
+            "acquire": 0.0,
+            "load": 0.0,
+            "render": 0.0,
+            "encode": 0.0,
+            "write": 0.0,
+        }
     )
     engine: str = ""
     workers: int = 0
@@ -298,7 +304,15 @@ def run_batch(
             summary.workers = eng.workers
             say(f"{len(ready)} items to draw on {eng.name} ({eng.workers} workers)")
             _draw(
-                eng, ready, root, journal, summary, progress, on_result, manifest.size, manifest.preset
+                eng,
+                ready,
+                root,
+                journal,
+                summary,
+                progress,
+                on_result,
+                manifest.size,
+                manifest.preset,
             )
     except KeyboardInterrupt:
         summary.interrupted = True
@@ -366,7 +380,9 @@ def _resume(
         f = root / str(e["file"])
         sound = _file_sha(f) == e["sha256"]
         it = wanted.get(k)
-        if it is not None and (not sound or e["fingerprint"] != it.fingerprint or e["file"] != it.file):
+        if it is not None and (
+            not sound or e["fingerprint"] != it.fingerprint or e["file"] != it.file
+        ):
             dropped += 1
             continue
         if not sound:
@@ -396,7 +412,12 @@ def _record_error(
     on_result: Callable[[dict[str, Any]], None] | None,
     worker: Any = None,
 ) -> None:
-    entry = {"asset": it.asset.name, "condition": it.condition.name, "file": it.file, "error": error}
+    entry = {
+        "asset": it.asset.name,
+        "condition": it.condition.name,
+        "file": it.file,
+        "error": error,
+    }
     if worker is not None:
         entry["worker"] = worker
     journal.append(ERRORS, entry)
@@ -428,7 +449,12 @@ def _draw(
     size: Any,
     preset: Any,
 ) -> None:
-    from tqdm import tqdm
+    try:
+        from tqdm import tqdm
+    except ImportError as e:
+        raise InputError(
+            "batch: the progress bar needs tqdm (pip install 'facerelight[batch]')"
+        ) from e
 
     by_key = {i.key: i for i in items}
     recorded: set[str] = set()

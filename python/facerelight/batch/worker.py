@@ -53,7 +53,9 @@ class Worker:
             from ..rendering.presets import preset as get_preset
             from ..rendering.renderer import DEFAULT_TARGET, Renderer
 
-            settings = get_preset(preset).renderer_settings() if preset else {"target": DEFAULT_TARGET}
+            settings = (
+                get_preset(preset).renderer_settings() if preset else {"target": DEFAULT_TARGET}
+            )
             r = self._renderers[key] = Renderer(size=size, **settings)
         return r
 
