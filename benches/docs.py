@@ -41,7 +41,10 @@ DOCS = ROOT / "docs"
 # The pages whose numbers are checked against the results.
 PAGES = (
     "README.md",
-    *(f"docs/{p}" for p in ("performance.md", "accuracy.md", "tradeoff.md", "method.md")),
+    *(
+        f"docs/{p}"
+        for p in ("performance.md", "accuracy.md", "tradeoff.md", "method.md", "batch.md")
+    ),
 )
 
 BEGIN = re.compile(
