@@ -141,11 +141,63 @@ def _resume(asset: Path, lights: list[str], out: Path) -> dict[str, Any]:
     }
 
 
+def markdown(data: dict[str, Any]) -> str:
+    """The results page of `data` (the JSON this bench writes)."""
+    runs, med, resume = data["runs"], data["median_images_per_s"], data["resume"]
+    items, rounds = data["items_per_run"], data["rounds"]
+    rows = []
+    for name, _ in CONFIGS:
+        per = " / ".join(f"{x['images_per_s']:.2f}" for x in runs[name])
+        total = " / ".join(f"{x['total_s']:.1f}" for x in runs[name])
+        loads = " / ".join(f"{x['load_average_1min_after']:.1f}" for x in runs[name])
+        rows.append(f"| {name} | {per} | {med[name]:.2f} | {total} | {loads} |")
+    return "\n".join(
+        [
+            "# Batch scaling",
+            "",
+            f"{data['machine']['cpus']} CPUs, {data['machine']['adapter']}; the sample face at "
+            f"{SIZE}x{SIZE}, 2 shadowed lights, PNG; {items} items per run, {rounds} rounds "
+            f"(commit {data['machine']['commit']}). The machine is shared with other work: "
+            "its 1-minute load average (this bench's driver and workers included) is given "
+            f"after each run, and was {data['machine']['load_average_1min']:.1f} at the end.",
+            "",
+            "| configuration | images/s, round 1 / 2 | median | total s, round 1 / 2 "
+            "| load average after |",
+            "|---|---|---|---|---|",
+            *rows,
+            "",
+            "- 2 workers over 1, lavapipe's default threads: "
+            f"{data['speedup_2_workers_default_threads']:.2f}x",
+            f"- 2 workers over 1, one thread each: {data['speedup_2_workers_1_thread']:.2f}x "
+            "(the target: 1.6x)",
+            f"- Ray over local, 2 workers, one thread each: {data['ray_vs_local_2_workers']:.2f}x "
+            "(the target: within 15 %, 0.85x or more)",
+            "",
+            "## Resume after SIGKILL",
+            "",
+            f"- {resume['items']} items; killed with {resume['indexed_when_killed']} indexed "
+            f"({resume['lines_dropped_on_resume']} torn line(s) dropped on resume)",
+            f"- rerun: {resume['skipped_on_rerun']} skipped, {resume['drawn_on_rerun']} drawn, "
+            f"{resume['complete_items_redone']} complete item(s) redone, "
+            f"in {resume['rerun_s']:.1f} s",
+            f"- index after: {resume['index_lines_after']} lines, "
+            f"{resume['duplicate_lines']} duplicate(s)",
+        ]
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=None, help="results folder (default: print)")
     ap.add_argument("--items", type=int, default=60, help="items per configuration and round")
+    ap.add_argument(
+        "--redraw", action="store_true", help="rewrite the page from the stored JSON in --out"
+    )
     args = ap.parse_args()
+    if args.redraw:
+        data = json.loads((args.out / "batch_scaling.json").read_text())
+        write("batch_scaling", data, markdown(data), args.out)
+        return
 
     import ray
 
@@ -183,39 +235,7 @@ def main() -> None:
         "ray_vs_local_2_workers": ray_t / two_t,
         "resume": resume,
     }
-    rows = []
-    for name, _ in CONFIGS:
-        per = " / ".join(f"{x['images_per_s']:.2f}" for x in runs[name])
-        total = " / ".join(f"{x['total_s']:.1f}" for x in runs[name])
-        rows.append(f"| {name} | {per} | {med[name]:.2f} | {total} |")
-    md = "\n".join(
-        [
-            "# Batch scaling",
-            "",
-            f"{data['machine']['cpus']} CPUs, {data['machine']['adapter']}; the sample face at "
-            f"{SIZE}x{SIZE}, 2 shadowed lights, PNG; {args.items} items per run, {ROUNDS} rounds "
-            f"(commit {data['machine']['commit']}).",
-            "",
-            "| configuration | images/s, round 1 / 2 | median | total s, round 1 / 2 |",
-            "|---|---|---|---|",
-            *rows,
-            "",
-            "- 2 workers over 1, lavapipe's default threads: "
-            f"{data['speedup_2_workers_default_threads']:.2f}x",
-            f"- 2 workers over 1, one thread each: {data['speedup_2_workers_1_thread']:.2f}x",
-            f"- Ray over local, 2 workers, one thread each: {data['ray_vs_local_2_workers']:.2f}x",
-            "",
-            "## Resume after SIGKILL",
-            "",
-            f"- {resume['items']} items; killed with {resume['indexed_when_killed']} indexed "
-            f"({resume['lines_dropped_on_resume']} torn line(s) dropped on resume)",
-            f"- rerun: {resume['skipped_on_rerun']} skipped, {resume['drawn_on_rerun']} drawn, "
-            f"{resume['complete_items_redone']} complete item(s) redone, "
-            f"in {resume['rerun_s']:.1f} s",
-            f"- index after: {resume['index_lines_after']} lines, "
-            f"{resume['duplicate_lines']} duplicate(s)",
-        ]
-    )
+    md = markdown(data)
     if args.out is None:
         print(md)
     else:
