@@ -285,13 +285,21 @@ def test_sigkill_of_the_whole_batch_then_rerun_redoes_nothing_complete(tmp_path,
     assert len(entries) == 24
 
 
-def test_ctrl_c_stops_cleanly_and_the_rerun_resumes(tmp_path, asset):
+@pytest.mark.parametrize(
+    ("signum", "group", "status"),
+    [(signal.SIGINT, True, 130), (signal.SIGTERM, False, 143)],
+    ids=["ctrl-c", "sigterm"],
+)
+def test_ctrl_c_or_sigterm_stops_cleanly_and_the_rerun_resumes(
+    tmp_path, asset, signum, group, status
+):
     out = tmp_path / "out"
     proc = _start(_olat_args(asset, out))
     _wait_for_lines(out, 4, proc)
-    os.killpg(proc.pid, signal.SIGINT)
+    # Ctrl-C reaches the terminal's whole process group; a SIGTERM the batch alone.
+    (os.killpg if group else os.kill)(proc.pid, signum)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    assert proc.returncode == status, err
     assert "interrupted" in err and "Traceback" not in err, err
     first, dropped = read_index(out)
     assert dropped == 0 and len(first) < 24

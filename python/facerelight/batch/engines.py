@@ -213,6 +213,10 @@ class RayEngine:
 
     def close(self) -> None:
         ray = self._ray
+        try:  # the copies of the assets each actor made
+            ray.get([a.close.remote() for a in self._actors], timeout=10)
+        except Exception:
+            pass
         for a in self._actors:
             try:
                 ray.kill(a)

@@ -32,13 +32,18 @@ class Worker:
             os.environ[k] = v
         self._renderers: dict[tuple[Any, ...], Any] = {}
         self._assets: dict[str, Any] = {}
-        base = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
-        self._tmp = Path(tempfile.mkdtemp(prefix="facerelight-batch-", dir=base))
+        # Frames are encoded through a file (the core's writers take paths):
+        # in memory where there is a tmpfs, one file per item, removed at once.
+        shm = "/dev/shm"
+        self._tmp_dir = shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else None
+        self._asset_dirs: list[str] = []
         self.pid = os.getpid()
         self.host = socket.gethostname()
 
     def close(self) -> None:
-        shutil.rmtree(self._tmp, ignore_errors=True)
+        for d in self._asset_dirs:
+            shutil.rmtree(d, ignore_errors=True)
+        self._asset_dirs.clear()
 
     def __del__(self) -> None:
         try:
@@ -73,7 +78,8 @@ class Worker:
                     import ray
 
                     files: dict[str, bytes] = ray.get(ref["blob"])
-                    path = self._tmp / f"asset-{len(self._assets)}"
+                    path = Path(tempfile.mkdtemp(prefix="facerelight-asset-"))
+                    self._asset_dirs.append(str(path))
                     for name, data in files.items():
                         (path / name).parent.mkdir(parents=True, exist_ok=True)
                         (path / name).write_bytes(data)
@@ -129,9 +135,12 @@ class Worker:
         from .. import _core
         from ..io.images import _as_rgb
 
-        p = self._tmp / f"frame{ext}"
-        (_core.write_png if ext == ".png" else _core.write_exr)(str(p), _as_rgb(image, "image"))
+        fd, name = tempfile.mkstemp(prefix="facerelight-frame-", suffix=ext, dir=self._tmp_dir)
+        os.close(fd)
+        p = Path(name)
         try:
+            writer = _core.write_png if ext == ".png" else _core.write_exr
+            writer(str(p), _as_rgb(image, "image"))
             return p.read_bytes()
         finally:
             p.unlink(missing_ok=True)
