@@ -46,7 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import adapter_name, machine, write  # noqa: E402
 
 SIZE = 512
-ROUNDS = 2
+ROUNDS = 3
 STEADY_FROM = 10
 
 
@@ -161,8 +161,8 @@ def markdown(data: dict[str, Any]) -> str:
             "its 1-minute load average (this bench's driver and workers included) is given "
             f"after each run, and was {data['machine']['load_average_1min']:.1f} at the end.",
             "",
-            "| configuration | images/s, round 1 / 2 | median | total s, round 1 / 2 "
-            "| load average after |",
+            f"| configuration | images/s, rounds 1 to {rounds} | median "
+            f"| total s, rounds 1 to {rounds} | load average after |",
             "|---|---|---|---|---|",
             *rows,
             "",

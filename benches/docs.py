@@ -292,6 +292,7 @@ def api(out: Path) -> None:
         "facerelight.acquisition",
         "facerelight.rendering",
         "facerelight.io",
+        "facerelight.batch",
         "!facerelight.io._.*",
         output_directory=out,
     )
