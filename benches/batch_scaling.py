@@ -14,7 +14,9 @@ same items into a fresh folder:
 - Ray, 2 workers (actors) on a local cluster of 2 CPUs, with one thread each.
 
 images/s is measured from the 10th recorded image to the last (the steady
-rate, without starting the workers, which ``total s`` includes). Rounds
+rate, without starting the workers, which ``total s`` includes); the
+medians over rounds give the headline ratios, and the ratios within each
+round are listed too. Rounds
 alternate the configurations, so a load on the shared machine falls on
 all of them alike.
 
@@ -141,6 +143,12 @@ def _resume(asset: Path, lights: list[str], out: Path) -> dict[str, Any]:
     }
 
 
+def _frame_ms(run: dict[str, Any]) -> float:
+    """A worker's mean time an image (drawing and encoding it), ms."""
+    t = run["summary"]["times_s"]
+    return 1000.0 * (t["render"] + t["encode"]) / run["summary"]["done"]
+
+
 def markdown(data: dict[str, Any]) -> str:
     """The results page of `data` (the JSON this bench writes)."""
     runs, med, resume = data["runs"], data["median_images_per_s"], data["resume"]
@@ -150,7 +158,13 @@ def markdown(data: dict[str, Any]) -> str:
         per = " / ".join(f"{x['images_per_s']:.2f}" for x in runs[name])
         total = " / ".join(f"{x['total_s']:.1f}" for x in runs[name])
         loads = " / ".join(f"{x['load_average_1min_after']:.1f}" for x in runs[name])
-        rows.append(f"| {name} | {per} | {med[name]:.2f} | {total} | {loads} |")
+        ms = " / ".join(f"{_frame_ms(x):.0f}" for x in runs[name])
+        rows.append(f"| {name} | {per} | {med[name]:.2f} | {total} | {ms} | {loads} |")
+
+    def per_round(a: str, b: str) -> str:
+        pairs = zip(runs[CONFIGS[int(a)][0]], runs[CONFIGS[int(b)][0]])
+        return " / ".join(f"{x['images_per_s'] / y['images_per_s']:.2f}" for x, y in pairs)
+
     return "\n".join(
         [
             "# Batch scaling",
@@ -162,8 +176,8 @@ def markdown(data: dict[str, Any]) -> str:
             f"after each run, and was {data['machine']['load_average_1min']:.1f} at the end.",
             "",
             f"| configuration | images/s, rounds 1 to {rounds} | median "
-            f"| total s, rounds 1 to {rounds} | load average after |",
-            "|---|---|---|---|---|",
+            f"| total s, rounds 1 to {rounds} | ms of a worker an image | load average after |",
+            "|---|---|---|---|---|---|",
             *rows,
             "",
             "- 2 workers over 1, lavapipe's default threads: "
@@ -172,6 +186,13 @@ def markdown(data: dict[str, Any]) -> str:
             "(the target: 1.6x)",
             f"- Ray over local, 2 workers, one thread each: {data['ray_vs_local_2_workers']:.2f}x "
             "(the target: within 15 %, 0.85x or more)",
+            "",
+            "The same ratios round by round (each round's runs follow one another, so they "
+            "share its load):",
+            "",
+            f"- 2 workers over 1, default threads: {per_round('1', '0')}",
+            f"- 2 workers over 1, one thread each: {per_round('3', '2')}",
+            f"- Ray over local, 2 workers, one thread each: {per_round('4', '3')}",
             "",
             "## Resume after SIGKILL",
             "",

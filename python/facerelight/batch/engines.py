@@ -78,11 +78,16 @@ class LocalEngine:
         in_flight: dict[Any, dict[str, Any]] = {}
         pool = self._pool or self._start()
         while pending or in_flight:
+            broken = False
             while pending and len(in_flight) < self.workers * _PER_WORKER:
                 t = pending.popleft()
-                in_flight[pool.submit(run_task, t)] = t
-            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
-            broken = False
+                try:
+                    in_flight[pool.submit(run_task, t)] = t
+                except BrokenProcessPool:  # a process ended since the last wait
+                    pending.appendleft(t)
+                    broken = True
+                    break
+            done, _ = wait(in_flight, return_when=FIRST_COMPLETED) if in_flight else (set(), set())
             for f in done:
                 t = in_flight.pop(f)
                 try:

@@ -280,8 +280,10 @@ def run_batch(
     summary = BatchSummary(engine=engine or manifest.engine)
     t_start = time.perf_counter()
     eng: Any = None
+    planned = False
     try:
         items, directions = _plan(manifest, root, summary, say)
+        planned = True
         todo = _resume(root, items, summary, say)
         write_bytes(root / ERRORS, b"", "errors")
         if directions is not None:
@@ -326,13 +328,15 @@ def run_batch(
                 pass
         journal.close()
         summary.seconds = time.perf_counter() - t_start - summary.times["acquire"]
-        try:
-            write_bytes(root / SUMMARY, (json.dumps(summary.to_dict(), indent=1) + "\n").encode())
-        except OutputError:
-            pass
+        if planned:  # not for a batch refused before it began
+            try:
+                body = (json.dumps(summary.to_dict(), indent=1) + "\n").encode()
+                write_bytes(root / SUMMARY, body, "summary")
+            except OutputError:
+                pass
+            for line in summary.lines():
+                say(line)
         os.close(lock)
-        for line in summary.lines():
-            say(line)
     return summary
 
 
