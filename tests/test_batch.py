@@ -94,6 +94,23 @@ def test_manifest_refuses_bad_yaml_and_other_extensions(tmp_path):
         load_manifest(tmp_path / "gone.yaml")
 
 
+def test_cli_runs_a_yaml_manifest_with_its_relative_paths(tmp_path, asset):
+    import shutil
+
+    import yaml
+
+    shutil.copytree(asset, tmp_path / "faces" / "anna.face")
+    shutil.copy(LIGHT_FILES[0], tmp_path / "key.json")
+    doc = {"assets": ["faces/anna.face"], "lights": ["key.json"], "size": [48, 32],
+           "exr": True, "workers": 1}  # fmt: skip
+    (tmp_path / "set.yaml").write_text(yaml.safe_dump(doc))
+    res = batch_cli(str(tmp_path / "set.yaml"), "-o", str(tmp_path / "out"), cwd="/")
+    assert res.returncode == 0, res.stderr
+    (e,) = check_output(tmp_path / "out", {("anna", "key")})
+    assert e["file"] == "anna/key.exr" and e["size"] == [48, 32]
+    assert (tmp_path / "out" / e["file"]).read_bytes()[:4] == b"\x76\x2f\x31\x01"
+
+
 def test_cli_refuses_flags_with_a_manifest_and_no_conditions(tmp_path, asset):
     (tmp_path / "m.json").write_text(json.dumps({"assets": [str(asset)], "olat": 2}))
     res = batch_cli(str(tmp_path / "m.json"), "--olat", "4", "-o", str(tmp_path / "o"))

@@ -479,7 +479,8 @@ def _draw(
                 continue  # a retried item that had already come back
             recorded.add(key)
             if "error" in r:
-                _record_error(journal, summary, it, r["error"], on_result, r.get("worker"))
+                error = r["error"] + (f"\n{r['traceback']}" if "traceback" in r else "")
+                _record_error(journal, summary, it, error, on_result, r.get("worker"))
             else:
                 entry = _write(root, it, r, summary)
                 journal.append(INDEX, entry)
