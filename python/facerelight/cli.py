@@ -866,7 +866,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="lavapipe's threads per worker (LP_NUM_THREADS; CPU rendering only)",
     )
     bt.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _add_max_pixels(bt)
     bt.set_defaults(func=cmd_batch)
     return p
 
