@@ -68,6 +68,9 @@ def test_a_ray_worker_killed_mid_batch_leaves_every_item_done_once(cluster, asse
     assert killed
     assert (s.done, s.failed) == (30, 0)
     entries = check_output(tmp_path / "out", {("me", f"olat-{i:03d}") for i in range(30)})
-    # What the killed actor held went to the actors alive (it is restarted).
-    assert s.worker_restarts >= 1
-    assert killed[0] in {e["worker"]["pid"] for e in entries}
+    # The killed actor is restarted as a new process: what it held when it
+    # died was drawn again (a restart counted), or it held nothing then and
+    # the new process drew what came to it after (a third pid).
+    pids = {e["worker"]["pid"] for e in entries}
+    assert killed[0] in pids
+    assert s.worker_restarts >= 1 or len(pids) >= 3, (s.worker_restarts, pids)
