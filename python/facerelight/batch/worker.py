@@ -37,6 +37,7 @@ class Worker:
         shm = "/dev/shm"
         self._tmp_dir = shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else None
         self._asset_dirs: list[str] = []
+        _clean_asset_copies()
         self.pid = os.getpid()
         self.host = socket.gethostname()
 
@@ -78,7 +79,7 @@ class Worker:
                     import ray
 
                     files: dict[str, bytes] = ray.get(ref["blob"])
-                    path = Path(tempfile.mkdtemp(prefix="facerelight-asset-"))
+                    path = Path(tempfile.mkdtemp(prefix=f"{_COPY_PREFIX}{os.getpid()}-"))
                     self._asset_dirs.append(str(path))
                     for name, data in files.items():
                         (path / name).parent.mkdir(parents=True, exist_ok=True)
@@ -144,6 +145,30 @@ class Worker:
             return p.read_bytes()
         finally:
             p.unlink(missing_ok=True)
+
+
+# The copies of assets a worker makes from the object store:
+# TMPDIR/facerelight-asset-PID-XXXX, removed by the worker at the end, or
+# by the next worker on the machine when the one that made it was killed.
+_COPY_PREFIX = "facerelight-asset-"
+
+
+def _clean_asset_copies() -> None:
+    base = Path(tempfile.gettempdir())
+    try:
+        found = [p for p in base.iterdir() if p.name.startswith(_COPY_PREFIX)]
+    except OSError:
+        return
+    for p in found:
+        pid = p.name[len(_COPY_PREFIX) :].split("-", 1)[0]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(p, ignore_errors=True)
+        except OSError:
+            pass
 
 
 def _params(face: Any) -> dict[str, Any]:
