@@ -43,7 +43,14 @@ PAGES = (
     "README.md",
     *(
         f"docs/{p}"
-        for p in ("performance.md", "accuracy.md", "tradeoff.md", "method.md", "environments.md")
+        for p in (
+            "performance.md",
+            "accuracy.md",
+            "tradeoff.md",
+            "method.md",
+            "environments.md",
+            "batch.md",
+        )
     ),
 )
 
@@ -294,6 +301,7 @@ def api(out: Path) -> None:
         "facerelight.acquisition",
         "facerelight.rendering",
         "facerelight.io",
+        "facerelight.batch",
         "!facerelight.io._.*",
         output_directory=out,
     )
