@@ -190,3 +190,29 @@ def test_a_dense_frame_is_the_sum_of_its_passes():
         )
     with pytest.raises(fr.InputError, match="env_lights"):
         fr.relight(face, [fr.Light(direction=(0, 0, 1))], env=env, env_lights=20)
+
+
+def test_render_the_sample_under_a_studio_map(tmp_path):
+    """The command line on the bundled capture: a softbox room made here
+    lights the face from its key's side, auto picks lights, --explain says
+    why, and the EXR is the PNG's linear light."""
+    from facerelight.acquisition.pipeline import acquire_sample
+    from facerelight.io.images import write_exr
+
+    acquire_sample().face.save(tmp_path / "me.face")
+    env = _synthetic("studio")
+    write_exr(tmp_path / "studio.exr", np.dstack([env, np.ones(env.shape[:2])]))
+    out, exr = tmp_path / "relit.png", tmp_path / "relit.exr"
+    run = _cli("render", str(tmp_path / "me.face"), "--env", str(tmp_path / "studio.exr"),
+               "-o", str(out), "--exr", str(exr), "--explain")  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert "env lights: auto chose" in run.stdout and "x occlusion along bent normals" in run.stdout
+    img = fr.read_linear(exr)
+    face = img[..., :3].max(axis=2) > 1e-3  # the background is black
+    assert face.mean() > 0.2
+    # The key light is at the map's -x (image left): the left half is brighter.
+    lum = img[..., :3].mean(axis=2)
+    w = lum.shape[1] // 2
+    assert lum[:, :w][face[:, :w]].mean() > 1.1 * lum[:, w:][face[:, w:]].mean()
+    png = fr.read_linear(out)[..., :3]
+    assert np.abs(png[face] - np.clip(img[..., :3][face], 0, 1)).max() < 0.02
