@@ -190,7 +190,7 @@ def _find_mesh(folder: Path) -> Path:
     found = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".obj", ".ply"))
     if len(found) != 1:
         raise InputError(
-            f"capture: {folder} holds {len(found)} meshes (.obj/.ply); give the scan as 'mesh'"
+            f"{folder} holds {len(found)} meshes (.obj/.ply); give the scan as 'mesh' in a manifest"
         )
     return found[0]
 
@@ -351,7 +351,7 @@ def _plan(
             except KeyboardInterrupt:
                 raise
             except Exception as e:
-                a.error = f"capture: {a.name}: {' '.join(str(e).split())}"
+                a.error = f"capture: {' '.join(str(e).split())}"
         if a.path is not None and a.error is None:
             p = Path(a.path)
             if not p.is_dir():
