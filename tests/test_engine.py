@@ -552,6 +552,14 @@ def test_bench_prints_rates_adapter_triangles_and_plan(capsys):
     assert main([*args, "--caster-error", "0", "--detail-format", "rgba8"]) == 0
     text = capsys.readouterr().out
     assert "shadow caster: 12228 triangles" in text and "Hz" in text
+    # --moving-lights N moves the first N lights: only their shadow maps are
+    # redrawn; with no N every light moves.
+    for flag, moving in ((["--moving-lights", "1"], 1), (["--moving-lights"], 3), ([], 0)):
+        assert main([*args, *flag, "--json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        assert out["moving_lights"] == moving
+        drawn = [name for name, runs, _ in out["plan"] if name.startswith("shadow") and runs]
+        assert len(drawn) == moving, out["plan"]
 
 
 def test_plan_with_the_frame_camera_is_the_plan_render_runs(face, photo_camera, renderer):

@@ -840,7 +840,15 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"n: lights sum to 2^n, 0 to {MAX_DOUBLING_PASSES}",
     )
     _add_option_flags(b, BENCH_OPTIONS, eyes_flag=False)
-    b.add_argument("--moving-lights", action="store_true", help="lights move each frame")
+    b.add_argument(
+        "--moving-lights",
+        nargs="?",
+        const=True,
+        default=False,
+        type=_int_in(0),
+        metavar="N",
+        help="N of the lights move each frame (no N: all of them)",
+    )
     b.add_argument(
         "--eyes", action="store_true", help="eye highlights (asset with eyes)", dest="bench_eyes"
     )

@@ -86,7 +86,7 @@ def bench(
     size: tuple[int, int] = (512, 512),
     target: str = "rgba8",
     options: FrameOptions = BENCH_OPTIONS,
-    moving_lights: bool = False,
+    moving_lights: bool | int = False,
     warmup: int = 5,
     shadow_caster_error: float = 1.0,
     detail_format: str = "rgba16f",
@@ -103,16 +103,19 @@ def bench(
     face_eyes = r.upload_eyes(*eyes) if eyes is not None else None
     kw: dict[str, Any] = dict(detail=handle, eyes=face_eyes)
 
+    # How many of the lights move: all (True), the first N (an int), none.
+    moving = len(lights) if moving_lights is True else int(moving_lights)
+
     def frame_lights(i: int) -> list[Light]:
-        if not moving_lights:
+        if not moving:
             return lights
-        # Every light moves a little every frame: no shadow map can be kept.
+        # A moving light moves a little every frame: its shadow map cannot be kept.
         d = np.array([math.sin(i * 0.1), math.cos(i * 0.1), 0.0]) * 5.0
         return [
             replace(light, position=tuple(np.asarray(light.position) + d))
-            if light.position
+            if light.position and k < moving
             else light
-            for light in lights
+            for k, light in enumerate(lights)
         ]
 
     out: dict[str, Any] = {}
@@ -156,6 +159,7 @@ def bench(
             "target": target,
             "detail_format": detail_format,
             "lights": len(lights),
+            "moving_lights": min(moving, len(lights)),
             "frames": frames,
             "plan": r.last_plan["passes"] if r.last_plan else [],
             "readback_cost": 1.0 - out["hz_readback"] / out["hz"],
