@@ -70,3 +70,19 @@ def renderer() -> fr.Renderer:
 @pytest.fixture(scope="session")
 def float_renderer() -> fr.Renderer:
     return fr.Renderer(size=(512, 512), target="rgba16f")
+
+
+@pytest.fixture(scope="session")
+def sample_asset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The bundled capture acquired once, saved as an asset folder."""
+    from facerelight.acquisition.pipeline import acquire_sample
+
+    path = tmp_path_factory.mktemp("sample") / "sample.face"
+    acquire_sample().face.save(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def sample_face(sample_asset: Path) -> Any:
+    """The asset of :func:`sample_asset`, loaded (a RelightableFace)."""
+    return fr.RelightableFace.load(sample_asset)

@@ -450,6 +450,56 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_animate(args: argparse.Namespace) -> int:
+    from .animate import animate, check_output
+    from .io.asset import RelightableFace
+    from .io.outputs import CLI_HINT
+    from .rendering.renderer import check_frame_size
+
+    size = args.size or (512, 512)
+    check_frame_size(size, "--size")
+    # The output is checked before the asset is read and any frame drawn.
+    check_output(args.output, size, args.overwrite, (args.asset, args.rotate_env), CLI_HINT)
+    face = RelightableFace.load(args.asset)
+    t = time.perf_counter()
+    out = animate(
+        face,
+        args.output,
+        orbit_light=args.orbit_light,
+        env=args.rotate_env,
+        frames=args.frames,
+        fps=args.fps,
+        size=size,
+        arc_deg=args.arc,
+        elevation_deg=args.elevation,
+        power=args.power,
+        exposure_ev=args.exposure,
+        frame_format=args.frame_format,
+        preset=args.preset,
+        overwrite=args.overwrite,
+        progress=not args.quiet,
+    )
+    _say(f"{args.frames} frames in {time.perf_counter() - t:.2f} s -> {out}")
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from .io.asset import RelightableFace
+    from .viewer.server import serve
+
+    face = RelightableFace.load(args.asset)
+    serve(
+        face,
+        env=args.env,
+        host=args.host,
+        port=args.port,
+        open_browser=not args.no_browser,
+        size=args.size or (512, 512),
+        say=_say,
+    )
+    return 0
+
+
 # Set (to anything but "" or "0") to print the traceback of any error.
 DEBUG_ENV = "FACERELIGHT_DEBUG"
 
@@ -498,6 +548,13 @@ EXAMPLES = {
   facerelight bench me.face --lights 1 --json""",
     "demo": """\
   facerelight demo --out out --overwrite""",
+    "animate": """\
+  facerelight animate me.face --orbit-light -o orbit.mp4
+  facerelight animate me.face --rotate-env room.exr --frames 60 --size 256x256 -o turn.gif
+  facerelight animate me.face --orbit-light --frame-format exr -o frames/""",
+    "view": """\
+  facerelight view me.face
+  facerelight view me.face --env room.exr --port 8081 --no-browser""",
 }
 
 
@@ -743,7 +800,98 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="replace an earlier demo output at --out"
     )
     d.set_defaults(func=cmd_demo)
+    _add_animate_parser(sub)
+    _add_view_parser(sub)
     return p
+
+
+def _add_animate_parser(sub: Any) -> None:
+    n = sub.add_parser(
+        "animate",
+        help="a relighting animation: a light orbiting the face, or the environment turning",
+        description=(
+            "Writes an animation of an asset: one light sweeping an arc in front of the face\n"
+            "(--orbit-light), or an environment map turning a whole turn (--rotate-env), as an\n"
+            "H.264 MP4, a GIF or a folder of numbered PNG/EXR frames (OUT/). Written under a\n"
+            "temporary name and renamed once complete."
+        ),
+        epilog=_epilog("animate"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    n.add_argument("asset")
+    motion = n.add_mutually_exclusive_group(required=True)
+    motion.add_argument("--orbit-light", action="store_true", help="a light orbits the face")
+    motion.add_argument(
+        "--rotate-env", metavar="FILE", help="an environment map (.exr, .hdr) turns"
+    )
+    n.add_argument("--frames", type=_int_in(1, 100000), default=120, help="frames (default 120)")
+    n.add_argument("--fps", type=_int_in(1, 240), default=30, help="frames a second (default 30)")
+    n.add_argument("--size", type=_size, help="WxH (default 512x512; even sides for MP4)")
+    n.add_argument(
+        "--arc",
+        type=_float_in(0.0, 360.0),
+        default=180.0,
+        help="--orbit-light: degrees the light sweeps, from the face's left to its right "
+        "past the camera (default 180)",
+    )
+    n.add_argument(
+        "--elevation",
+        type=_float_in(-90.0, 90.0),
+        default=20.0,
+        help="--orbit-light: the light's elevation in degrees (default 20)",
+    )
+    n.add_argument(
+        "--power",
+        type=_float_in(0.0),
+        default=1.0,
+        help="--orbit-light: the light's power in flash units (default 1)",
+    )
+    n.add_argument(
+        "--exposure", type=_float_in(-16.0, 16.0), default=0.0, help="exposure in EV (default 0)"
+    )
+    n.add_argument(
+        "--frame-format",
+        choices=("png", "exr"),
+        default="png",
+        help="frames of a folder output: 8-bit sRGB PNG or linear EXR (default png)",
+    )
+    n.add_argument("--preset", choices=("fast", "balanced", "accurate"), help="rendering knobs")
+    n.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="OUT.mp4, OUT.gif, or OUT/ (a folder of frame_NNNNN.png|exr)",
+    )
+    n.add_argument("--overwrite", action="store_true", help="replace an existing output at -o")
+    n.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_max_pixels(n)
+    n.set_defaults(func=cmd_animate)
+
+
+def _add_view_parser(sub: Any) -> None:
+    v = sub.add_parser(
+        "view",
+        help="a live relighting view in the browser",
+        description=(
+            "Serves a local web page showing the asset relit live: drag a light on the image,\n"
+            "change its colour and power, add lights, turn an environment map, change the\n"
+            "exposure, the preset and the frame options. Ctrl-C stops it."
+        ),
+        epilog=_epilog("view"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    v.add_argument("asset")
+    v.add_argument("--env", metavar="FILE", help="an environment map (.exr, .hdr) to offer")
+    v.add_argument("--port", type=_int_in(0, 65535), default=8080, help="port (default 8080)")
+    v.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to listen on (default 127.0.0.1: this machine only)",
+    )
+    v.add_argument("--size", type=_size, help="frame WxH (default 512x512)")
+    v.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    _add_max_pixels(v)
+    v.set_defaults(func=cmd_view)
 
 
 def _one_line(e: BaseException) -> str:
