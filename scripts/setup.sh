@@ -16,6 +16,11 @@ dpkg -s libvulkan1 >/dev/null 2>&1 || need_apt+=(libvulkan1)
 for pkg in libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri; do
     dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
+# Headless Chromium and its driver: the browser tests of the live view
+# (tests/test_viewer_browser.py) drive them with Selenium; nothing is downloaded.
+for pkg in chromium chromium-driver; do
+    dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
+done
 if [ ${#need_apt[@]} -gt 0 ]; then
     echo "== installing ${need_apt[*]}"
     SUDO=""

@@ -171,6 +171,18 @@ class _Palette:
         return self.table[(q[:, :, 0] << 10) | (q[:, :, 1] << 5) | q[:, :, 2]]
 
 
+def _need(module: str) -> Any:
+    """An optional dependency of animate, or an error saying how to get it."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as e:
+        raise InputError(
+            f"animate needs the {module!r} package: pip install 'facerelight[animate]'"
+        ) from e
+
+
 def _encode_video(
     tmp: Path,
     fmt: str,
@@ -180,8 +192,7 @@ def _encode_video(
     exposure_ev: float,
     tick: Callable[[], Any],
 ) -> None:
-    import av
-
+    av = _need("av")
     w, h = size
     with av.open(str(tmp), "w", format=fmt) as container:
         if fmt == "mp4":
@@ -346,8 +357,7 @@ def animate(
         float(power),
         radiance,
     )
-    from tqdm import tqdm
-
+    tqdm = _need("tqdm").tqdm
     with tqdm(
         total=motion.frames,
         unit="frame",

@@ -25,7 +25,7 @@ from ._checks import check_instance, check_lights, check_number, check_size
 from .colour import linear_to_srgb
 from .errors import InputError
 from .io.asset import RelightableFace
-from .lights import MAX_LIGHTS, Light
+from .lights import MAX_LIGHTS, Light, Material
 from .rendering.options import FrameOptions
 from .rendering.renderer import Renderer
 
@@ -146,12 +146,16 @@ class FaceFrames:
         return hit
 
     def frame(
-        self, lights: list[Light], ambient: Any = ..., options: FrameOptions | None = None
+        self,
+        lights: list[Light],
+        ambient: Any = ...,
+        options: FrameOptions | None = None,
+        material: Material | None = None,
     ) -> dict[str, Any]:
         """render()'s keyword arguments for the face under `lights` (flash
         units; at most :data:`~facerelight.MAX_LIGHTS`). `ambient`: the
         room's measured ambient when ``...``, none when None, else RGB or an
-        :class:`~facerelight.SHAmbient`."""
+        :class:`~facerelight.SHAmbient`; `material`: the face's when None."""
         from .rendering.relight import in_face_units
 
         lights = check_lights(lights)
@@ -167,7 +171,7 @@ class FaceFrames:
             "mesh": self.face.mesh,
             "camera": self.camera,
             "lights": in_face_units(self.face, lights),
-            "material": self.face.material,
+            "material": self.face.material if material is None else material,
             "ambient": amb,
             "detail": self.detail,
             "eyes": self.eyes,
@@ -175,11 +179,15 @@ class FaceFrames:
         }
 
     def render(
-        self, lights: list[Light], ambient: Any = ..., options: FrameOptions | None = None
+        self,
+        lights: list[Light],
+        ambient: Any = ...,
+        options: FrameOptions | None = None,
+        material: Material | None = None,
     ) -> NDArray[Any]:
         """One frame (``(H, W, 4)``, float16 on the half-float target) under
         `lights`; :attr:`last_plan` holds its plan."""
-        kw = self.frame(lights, ambient, options)
+        kw = self.frame(lights, ambient, options, material)
         opts = replace(kw.pop("options"), readback="native")
         out = self.renderer.render(options=opts, **kw)
         assert out is not None

@@ -1,0 +1,1 @@
+"""The live relighting view in the browser (``facerelight view``)."""
