@@ -11,11 +11,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from browser import CANVAS_MEAN, chromium, wait_for
 from selenium.webdriver.common.action_chains import ActionChains
 from selenium.webdriver.common.by import By
 
 import facerelight as fr
+from browser import CANVAS_MEAN, chromium, wait_for
 from facerelight.live import light_direction
 from facerelight.viewer.server import Viewer, ViewerThread
 
