@@ -70,6 +70,10 @@ def test_dragging_a_light_changes_the_frame_within_a_second(page: Any) -> None:
     assert time.perf_counter() - moved < 1.0
     light = page.execute_script("return window.viewer.state.lights[0]")
     assert light["azimuth"] > 45
+    # Drafts while the pointer moved; the frame left on screen is the full one.
+    stats = _stats(page)
+    assert stats["drafts"] > 0 and stats["lastDraft"] is False
+    assert "draft" not in page.find_element(By.ID, "ms").text
     # The first light (the brighter) now lights the image's right half more.
     assert page.execute_script(CANVAS_MEAN, *right) > page.execute_script(CANVAS_MEAN, *left)
     # And back to the left.

@@ -44,6 +44,8 @@ from .state import ViewState, parse_state
 __all__ = ["Viewer", "ViewerThread", "serve", "JPEG_QUALITY"]
 
 JPEG_QUALITY = 85
+# The preset whose renderer draws the frames of a drag (state.draft).
+DRAFT_PRESET = "fast"
 # The largest message the page may send (a state is well under 4 KiB).
 MAX_MESSAGE_BYTES = 64 << 10
 _STATIC = {
@@ -99,7 +101,8 @@ class Viewer:
             self.envs[Path(env).name] = read_env(env)
         self.last: Frame | None = None
         self._lock = threading.Lock()
-        # The first frame compiles the pipelines: drawn now, not on the first drag.
+        # The first frames compile the pipelines: drawn now, not on the first drag.
+        self.draw(ViewState(draft=True))
         self.draw(ViewState())
 
     def frames_for(self, preset: str | None) -> FaceFrames:
@@ -112,8 +115,9 @@ class Viewer:
         return parse_state(state, tuple(self.envs))
 
     def draw(self, state: ViewState) -> Frame:
-        """Draws `state`'s frame (in the calling thread)."""
-        ff = self.frames_for(state.preset)
+        """Draws `state`'s frame (in the calling thread); a draft (a drag
+        going on) with the ``fast`` preset's renderer settings."""
+        ff = self.frames_for(DRAFT_PRESET if state.draft else state.preset)
         lights = [c.light() for c in state.lights]
         ambient: Any = ...
         env_lights: list[Any] = []
@@ -180,26 +184,46 @@ class _Connection:
         self.wake.set()
 
     async def render_loop(self) -> None:
+        """Draws the latest state, again and again. A frame is encoded and
+        sent while the next one draws; frames go out in order."""
         loop = asyncio.get_running_loop()
-        while True:
-            await self.wake.wait()
-            self.wake.clear()
-            message, self.latest = self.latest, None
-            if message is None:
-                continue
-            seq, t = message.get("seq"), message.get("t")
-            try:
-                state = self.viewer.parse(message.get("state"))
-                frame = await loop.run_in_executor(None, self.viewer.draw, state)
-                jpeg = await loop.run_in_executor(None, self.viewer.jpeg, frame)
-            except FaceRelightError as e:
-                await self.ws.send_json({"type": "error", "seq": seq, "message": str(e)})
-                continue
-            meta = {"type": "frame", "seq": seq, "t": t, "ms": round(frame.ms, 2)}
-            meta["plan"] = frame.plan
-            meta["width"], meta["height"] = self.viewer.size
-            await self.ws.send_json(meta)
-            await self.ws.send_bytes(jpeg)
+        sending: asyncio.Task[None] | None = None
+        try:
+            while True:
+                await self.wake.wait()
+                self.wake.clear()
+                message, self.latest = self.latest, None
+                if message is None:
+                    continue
+                seq = message.get("seq")
+                try:
+                    state = self.viewer.parse(message.get("state"))
+                    frame = await loop.run_in_executor(None, self.viewer.draw, state)
+                except FaceRelightError as e:
+                    if sending is not None:
+                        await sending
+                    await self.ws.send_json({"type": "error", "seq": seq, "message": str(e)})
+                    continue
+                if sending is not None:
+                    await sending
+                sending = asyncio.create_task(self._send(frame, seq, message.get("t")))
+        finally:
+            if sending is not None:
+                sending.cancel()
+
+    async def _send(self, frame: Frame, seq: Any, t: Any) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            jpeg = await loop.run_in_executor(None, self.viewer.jpeg, frame)
+        except FaceRelightError as e:
+            await self.ws.send_json({"type": "error", "seq": seq, "message": str(e)})
+            return
+        meta = {"type": "frame", "seq": seq, "t": t, "ms": round(frame.ms, 2)}
+        meta["plan"] = frame.plan
+        meta["draft"] = frame.state.draft
+        meta["width"], meta["height"] = self.viewer.size
+        await self.ws.send_json(meta)
+        await self.ws.send_bytes(jpeg)
 
 
 def _number_or_none(v: Any) -> Any:

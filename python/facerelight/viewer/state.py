@@ -7,7 +7,12 @@ The page sends its whole state as JSON each time a control changes::
      "env": "room.exr" or null, "env_rotation": deg,
      "exposure": ev, "preset": null | "fast" | "balanced" | "accurate",
      "shadows": true, "eyes": true, "lighting": "pixel" | "vertex",
-     "specular": "phong" | "ggx"}
+     "specular": "phong" | "ggx", "draft": false}
+
+``draft`` is set by the page while a light is being dragged: the frame is
+then drawn with the ``fast`` preset's shadow settings (1024² maps, one
+bilinear tap), and the page sends the state again without it when the drag
+ends, so the frame left on screen is drawn as asked.
 
 Angles are those of :mod:`facerelight.live` (azimuth about +y from the
 camera's side towards +x, elevation up). Every value is checked; a bad one
@@ -36,7 +41,7 @@ MAX_POWER = 64.0
 MAX_EXPOSURE = 16.0
 _STATE_KEYS = {
     "lights", "env", "env_rotation", "exposure", "preset", "shadows", "eyes", "lighting",
-    "specular",
+    "specular", "draft",
 }  # fmt: skip
 _LIGHT_KEYS = {"azimuth", "elevation", "color", "power", "shadow"}
 
@@ -87,6 +92,7 @@ class ViewState:
     eyes: bool = True
     lighting: str = "pixel"
     specular: str | None = None  # None: the face's own model
+    draft: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -99,6 +105,7 @@ class ViewState:
             "eyes": self.eyes,
             "lighting": self.lighting,
             "specular": self.specular,
+            "draft": self.draft,
         }
 
     def material(self, face_material: Material) -> Material:
@@ -188,4 +195,5 @@ def parse_state(d: Any, envs: tuple[str, ...] = ()) -> ViewState:
         eyes=check_flag(full["eyes"], "eyes"),
         lighting=lighting,
         specular=_choice(full["specular"], "specular", SPECULAR),
+        draft=check_flag(full["draft"], "draft"),
     )

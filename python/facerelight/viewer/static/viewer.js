@@ -10,7 +10,10 @@ const viewer = {
   maxLights: 8,
   seq: 0,
   shown: -1,
-  stats: { frames: 0, latencies: [], errors: 0, lastMs: null, firstFrameAt: null },
+  dragging: false,
+  // What was shown: the count, when (performance.now()), the latency of each
+  // frame from its control change, the server's render times.
+  stats: { frames: 0, drafts: 0, lastDraft: false, shownAt: [], latencies: [], renderMs: [], errors: 0, lastMs: null },
 };
 window.viewer = viewer;
 let ws = null;
@@ -26,6 +29,7 @@ function unhex(h) {
 function send() {
   if (!ws || ws.readyState !== WebSocket.OPEN) return;
   viewer.seq += 1;
+  viewer.state.draft = viewer.dragging && $("draft").checked;
   ws.send(JSON.stringify({ type: "state", seq: viewer.seq, t: performance.now(), state: viewer.state }));
 }
 viewer.send = send;
@@ -75,7 +79,6 @@ function setDirection(i, azimuth, elevation) {
 viewer.setDirection = setDirection;
 
 function dragOn(canvas, toAngles) {
-  let dragging = false;
   const move = (ev) => {
     const r = canvas.getBoundingClientRect();
     const x = ((ev.clientX - r.left) / r.width) * 2 - 1;
@@ -85,12 +88,17 @@ function dragOn(canvas, toAngles) {
   };
   canvas.addEventListener("pointerdown", (ev) => {
     if (!viewer.state.lights.length) return;
-    dragging = true;
+    viewer.dragging = true;
     canvas.setPointerCapture(ev.pointerId);
     move(ev);
   });
-  canvas.addEventListener("pointermove", (ev) => dragging && move(ev));
-  const stop = () => { dragging = false; };
+  canvas.addEventListener("pointermove", (ev) => viewer.dragging && move(ev));
+  // The drag's end: its last position drawn again in full (no draft).
+  const stop = () => {
+    if (!viewer.dragging) return;
+    viewer.dragging = false;
+    send();
+  };
   canvas.addEventListener("pointerup", stop);
   canvas.addEventListener("pointercancel", stop);
 }
@@ -184,6 +192,7 @@ function bindGlobals() {
     send();
   });
   $("specular").addEventListener("change", (ev) => { s.specular = ev.target.value; send(); });
+  $("draft").addEventListener("change", () => send());
 }
 
 function onFrame(blob) {
@@ -203,10 +212,18 @@ function onFrame(blob) {
     const now = performance.now();
     const st = viewer.stats;
     st.frames += 1;
-    if (st.firstFrameAt === null) st.firstFrameAt = now;
+    if (st.shownAt.length >= 100000) {
+      st.shownAt = [];
+      st.latencies = [];
+      st.renderMs = [];
+    }
+    st.shownAt.push(now);
     if (typeof m.t === "number") st.latencies.push(now - m.t);
+    st.renderMs.push(m.ms);
+    st.lastDraft = Boolean(m.draft);
+    if (m.draft) st.drafts += 1;
     st.lastMs = m.ms;
-    $("ms").textContent = `frame ${m.ms.toFixed(1)} ms`;
+    $("ms").textContent = `frame ${m.ms.toFixed(1)} ms${m.draft ? " (draft)" : ""}`;
     $("plan").textContent = m.plan;
     showError("");
   });

@@ -1,0 +1,206 @@
+"""The live view and the animations, measured: frames a second the page
+shows while a light is dragged, the latency from a control change to its
+frame on screen, and the wall time of a 120-frame animation.
+
+The bundled capture is acquired once (library defaults) and served by
+``facerelight view``'s server at 512x512 with the page's default lights
+(two, both casting shadows). Headless Chromium (Debian's, driven by
+Selenium as the browser tests do) loads the page; the drag is real input:
+one pointer held on the image and moved every 16 ms for ``--drag`` seconds
+(WebDriver actions), back and forth across the face. The page records
+when each frame is drawn on its canvas and, since every state message
+carries the page's timestamp and the server echoes it with the frame, the
+time from the control change to that frame drawn:
+
+- frames/s: frames drawn during the drag over its duration;
+- latency while dragging: median and 90th percentile over those frames;
+- latency of single changes: the light moved once through the page's own
+  control function, with the view idle, the frame waited for, ``--changes``
+  times; median and 90th percentile.
+
+``animate``: ``facerelight.animate.animate`` of the orbit (120 frames,
+512x512, MP4) in this process, ``--runs`` times; the median and each run.
+The screenshot of the page (``docs/viewer.png``) is taken after the drag.
+
+Writes ``viewer.json`` and ``viewer.md`` under ``--out``.
+
+    nice -n 10 python benches/viewer.py --out benches/results --screenshot docs/viewer.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from facerelight.acquisition.pipeline import acquire_sample
+from facerelight.animate import animate
+from facerelight.viewer.server import Viewer, ViewerThread
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent / "tests"))
+from _results import adapter_name, machine, write  # noqa: E402
+
+from browser import chromium, wait_for  # noqa: E402
+
+SIZE = 512
+STEP_MS = 16
+
+
+def _drag(driver: Any, seconds: float) -> tuple[float, float]:
+    """Holds the pointer on the image and sweeps it back and forth for
+    `seconds`; returns the page's clock (ms) at the start and the end."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    canvas = driver.find_element(By.ID, "frame")
+    steps = int(seconds * 1000 / STEP_MS)
+    chain = ActionChains(driver, duration=STEP_MS)
+    half = SIZE // 2 - 40
+    chain.move_to_element_with_offset(canvas, -half, 0).click_and_hold()
+    x = -half
+    for i in range(steps):
+        # A sweep across the face each second, a little up and down.
+        target = int(half * np.sin(2 * np.pi * (i * STEP_MS / 1000.0) - np.pi / 2))
+        dy = 1 if (i // 10) % 2 == 0 else -1
+        chain.move_by_offset(target - x, dy)
+        x = target
+    chain.release()
+    start = float(driver.execute_script("return performance.now()"))
+    chain.perform()
+    end = float(driver.execute_script("return performance.now()"))
+    return start, end
+
+
+def _percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values, dtype=np.float64), q))
+
+
+def _drag_stats(driver: Any, drag_s: float) -> dict[str, Any]:
+    """A drag of `drag_s` seconds: what the page showed during it."""
+    start, end = _drag(driver, drag_s)
+    # The last frames of the drag arrive after the pointer stops.
+    time.sleep(0.5)
+    stats = driver.execute_script("return viewer.stats")
+    shown = np.asarray(stats["shownAt"])
+    during = (shown >= start) & (shown <= end)
+    latencies = list(np.asarray(stats["latencies"])[during])
+    render_ms = list(np.asarray(stats["renderMs"])[during])
+    seconds = (end - start) / 1000.0
+    return {
+        "drag_seconds": seconds,
+        "frames_during_drag": int(during.sum()),
+        "fps_during_drag": float(during.sum()) / seconds,
+        "latency_drag_median_ms": statistics.median(latencies),
+        "latency_drag_p90_ms": _percentile(latencies, 90),
+        "render_drag_median_ms": statistics.median(render_ms),
+    }
+
+
+def measure_view(drag_s: float, changes: int, screenshot: Path | None) -> dict[str, Any]:
+    from selenium.webdriver.common.by import By
+
+    face = acquire_sample().face
+    viewer = Viewer(face, size=(SIZE, SIZE))
+    with ViewerThread(viewer) as server:
+        driver = chromium(size=(1100, 720))
+        try:
+            driver.get(server.url)
+            wait_for(lambda: driver.execute_script("return viewer.stats.frames"), 60, "a frame")
+            # Single changes, the view idle: the light moved, its frame waited for.
+            single = []
+            for i in range(changes):
+                az = -60.0 + 120.0 * (i % 7) / 6
+                driver.execute_script(f"viewer.setDirection(0, {az}, 15)")
+                sent = driver.execute_script("return viewer.seq")
+                wait_for(lambda s=sent: driver.execute_script("return viewer.shown") >= s, 10,
+                         "the frame")  # fmt: skip
+                single.append(float(driver.execute_script("return viewer.stats.latencies.at(-1)")))
+                time.sleep(0.05)
+            drags = {}
+            for draft in (True, False):
+                if driver.execute_script("return $('draft').checked") != draft:
+                    driver.find_element(By.ID, "draft").click()
+                drags["draft" if draft else "full"] = _drag_stats(driver, drag_s)
+            severe = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+            if screenshot is not None:
+                screenshot.parent.mkdir(parents=True, exist_ok=True)
+                driver.save_screenshot(str(screenshot))
+        finally:
+            driver.quit()
+    out: dict[str, Any] = {f"{k}_{name}": v for name, d in drags.items() for k, v in d.items()}
+    return {
+        **out,
+        "latency_single_median_ms": statistics.median(single),
+        "latency_single_p90_ms": _percentile(single, 90),
+        "single_changes": changes,
+        "console_errors": len(severe),
+    }
+
+
+def measure_animate(runs: int) -> dict[str, Any]:
+    face = acquire_sample().face
+    times = []
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(runs):
+            t = time.perf_counter()
+            animate(face, Path(d) / f"orbit{i}.mp4", orbit_light=True, frames=120, fps=30,
+                    size=(SIZE, SIZE), progress=False)  # fmt: skip
+            times.append(time.perf_counter() - t)
+    return {"animate_120_seconds": times, "animate_120_median_s": statistics.median(times)}
+
+
+def markdown(r: dict[str, Any]) -> str:
+    m = r["machine"]
+    runs = ", ".join(f"{t:.2f}" for t in r["animate_120_seconds"])
+    return f"""# The live view and animate
+
+The bundled capture at {SIZE}x{SIZE}, two shadowed lights, headless
+Chromium on the same machine ({m["cpus"]} cores, {r["adapter"]}; load
+average {m["load_average_1min"]:.2f} at the start), commit {m["commit"]}.
+
+While dragging, the page asks by default for draft frames (the `fast`
+preset's shadows: 1024² maps, one bilinear tap; the drag's last position is
+drawn again in full); the second column has that off (2048² maps, 3x3 PCF).
+
+| while a light is dragged | draft frames (default) | full frames |
+|---|---|---|
+| frames shown a second | {r["fps_during_drag_draft"]:.1f} ({r["frames_during_drag_draft"]} in {r["drag_seconds_draft"]:.1f} s) | {r["fps_during_drag_full"]:.1f} ({r["frames_during_drag_full"]} in {r["drag_seconds_full"]:.1f} s) |
+| control change to frame on screen: median / 90th percentile | {r["latency_drag_median_ms_draft"]:.1f} / {r["latency_drag_p90_ms_draft"]:.1f} ms | {r["latency_drag_median_ms_full"]:.1f} / {r["latency_drag_p90_ms_full"]:.1f} ms |
+| the server's render of a frame, median | {r["render_drag_median_ms_draft"]:.1f} ms | {r["render_drag_median_ms_full"]:.1f} ms |
+
+| | measured |
+|---|---|
+| control change to frame on screen, single changes ({r["single_changes"]}): median / 90th percentile | {r["latency_single_median_ms"]:.1f} / {r["latency_single_p90_ms"]:.1f} ms |
+| `animate`, 120 frames of the orbit, MP4: median of {len(r["animate_120_seconds"])} runs | {r["animate_120_median_s"]:.2f} s (runs {runs}) |
+| console errors in the page | {r["console_errors"]} |
+"""  # noqa: E501
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--drag", type=float, default=5.0, help="seconds of dragging (default 5)")
+    p.add_argument("--changes", type=int, default=30, help="single changes timed (default 30)")
+    p.add_argument("--runs", type=int, default=3, help="animate runs (default 3)")
+    p.add_argument("--screenshot", type=Path, help="save the page's screenshot here (PNG)")
+    p.add_argument("--out", type=Path, help="folder for viewer.json / viewer.md")
+    args = p.parse_args(argv)
+    result: dict[str, Any] = {"machine": machine(), "adapter": adapter_name()}
+    result.update(measure_view(args.drag, args.changes, args.screenshot))
+    result.update(measure_animate(args.runs))
+    text = markdown(result)
+    print(text)
+    if args.out is not None:
+        write("viewer", result, text, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
