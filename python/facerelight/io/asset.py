@@ -116,6 +116,12 @@ class RelightableFace:
             **{k: v for k, v in self.extra.items() if k != "written_by"},
         }
 
+    def _repr_png_(self) -> bytes:
+        """A small relit preview, for notebooks (see :mod:`facerelight.notebook`)."""
+        from ..notebook import preview_png
+
+        return preview_png(self)
+
     def save(
         self,
         path: str | os.PathLike[str],
