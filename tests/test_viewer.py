@@ -178,3 +178,34 @@ def test_state_checks_name_the_bad_value() -> None:
         parse_state(_state(shadows="yes"))
     s = parse_state(_state(preset="fast", lighting="vertex"))
     assert s.preset == "fast" and s.lighting == "vertex"
+
+
+def test_the_view_command_serves_on_localhost_and_stops_on_sigterm(sample_asset: Path) -> None:
+    import os
+    import re
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "facerelight", "view", str(sample_asset), "--port", "0",
+         "--no-browser", "--size", "128x128"],
+        stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    try:
+        assert proc.stderr is not None
+        line = proc.stderr.readline()
+        m = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
+        assert m, line
+        with urllib.request.urlopen(m.group(0), timeout=10) as r:
+            assert r.status == 200 and b"/viewer.js" in r.read()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 143
+        assert "terminated" in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if proc.stderr is not None:
+            proc.stderr.close()
