@@ -41,7 +41,10 @@ DOCS = ROOT / "docs"
 # The pages whose numbers are checked against the results.
 PAGES = (
     "README.md",
-    *(f"docs/{p}" for p in ("performance.md", "accuracy.md", "tradeoff.md", "method.md")),
+    *(
+        f"docs/{p}"
+        for p in ("performance.md", "accuracy.md", "tradeoff.md", "method.md", "viewer.md")
+    ),
 )
 
 BEGIN = re.compile(
@@ -289,6 +292,10 @@ def api(out: Path) -> None:
         "facerelight.acquisition",
         "facerelight.rendering",
         "facerelight.io",
+        "facerelight.live",
+        "facerelight.animate",
+        "facerelight.viewer",
+        "facerelight.notebook",
         "!facerelight.io._.*",
         output_directory=out,
     )

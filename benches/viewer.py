@@ -110,7 +110,7 @@ def measure_view(drag_s: float, changes: int, screenshot: Path | None) -> dict[s
     face = acquire_sample().face
     viewer = Viewer(face, size=(SIZE, SIZE))
     with ViewerThread(viewer) as server:
-        driver = chromium(size=(1100, 720))
+        driver = chromium(size=(1000, 1060))
         try:
             driver.get(server.url)
             wait_for(lambda: driver.execute_script("return viewer.stats.frames"), 60, "a frame")
@@ -131,6 +131,11 @@ def measure_view(drag_s: float, changes: int, screenshot: Path | None) -> dict[s
                 drags["draft" if draft else "full"] = _drag_stats(driver, drag_s)
             severe = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
             if screenshot is not None:
+                # The page as it opens, the first light a little to the left.
+                driver.find_element(By.ID, "draft").click()
+                driver.execute_script("window.scrollTo(0, 0); viewer.setDirection(0, -40, 20)")
+                sent = driver.execute_script("return viewer.seq")
+                wait_for(lambda: driver.execute_script("return viewer.shown") >= sent, 10, "frame")
                 screenshot.parent.mkdir(parents=True, exist_ok=True)
                 driver.save_screenshot(str(screenshot))
         finally:

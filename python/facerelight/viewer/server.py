@@ -232,7 +232,10 @@ def _number_or_none(v: Any) -> Any:
 
 def make_app(viewer: Viewer) -> Any:
     """The aiohttp application of `viewer`."""
-    from aiohttp import WSMsgType, web
+    try:
+        from aiohttp import WSMsgType, web
+    except ImportError as e:
+        raise InputError("the live view needs aiohttp: pip install 'facerelight[view]'") from e
 
     static = _static_files()
 
@@ -341,9 +344,10 @@ class ViewerThread:
         loop.close()
 
     async def _start(self) -> None:
+        app = make_app(self.viewer)  # first: says so when aiohttp is missing
         from aiohttp import web
 
-        self._runner = web.AppRunner(make_app(self.viewer), access_log=None)
+        self._runner = web.AppRunner(app, access_log=None)
         await self._runner.setup()
         site = web.TCPSite(self._runner, self.host, self.port)
         await site.start()
