@@ -30,6 +30,7 @@ Writes ``viewer.json`` and ``viewer.md`` under ``--out``.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -169,7 +170,8 @@ def markdown(r: dict[str, Any]) -> str:
 
 The bundled capture at {SIZE}x{SIZE}, two shadowed lights, headless
 Chromium on the same machine ({m["cpus"]} cores, {r["adapter"]}; load
-average {m["load_average_1min"]:.2f} at the start), commit {m["commit"]}.
+average {m["load_average_1min"]:.2f} at the start, {r["load_average_1min_end"]:.2f} at the
+end: the machine is shared, and frame times grow with the load), commit {m["commit"]}.
 
 While dragging, the page asks by default for draft frames (the `fast`
 preset's shadows: 1024² maps, one bilinear tap; the drag's last position is
@@ -200,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     result: dict[str, Any] = {"machine": machine(), "adapter": adapter_name()}
     result.update(measure_view(args.drag, args.changes, args.screenshot))
     result.update(measure_animate(args.runs))
+    # The machine is shared: the load at the end says whether it changed meanwhile.
+    result["load_average_1min_end"] = os.getloadavg()[0]
     text = markdown(result)
     print(text)
     if args.out is not None:
