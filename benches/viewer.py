@@ -105,7 +105,9 @@ def _drag_stats(driver: Any, drag_s: float) -> dict[str, Any]:
     }
 
 
-def measure_view(drag_s: float, changes: int, screenshot: Path | None) -> dict[str, Any]:
+def measure_view(
+    drag_s: float, changes: int, screenshot: Path | None, rounds: int
+) -> dict[str, Any]:
     from selenium.webdriver.common.by import By
 
     face = acquire_sample().face
@@ -125,11 +127,14 @@ def measure_view(drag_s: float, changes: int, screenshot: Path | None) -> dict[s
                          "the frame")  # fmt: skip
                 single.append(float(driver.execute_script("return viewer.stats.latencies.at(-1)")))
                 time.sleep(0.05)
-            drags = {}
-            for draft in (True, False):
-                if driver.execute_script("return $('draft').checked") != draft:
-                    driver.find_element(By.ID, "draft").click()
-                drags["draft" if draft else "full"] = _drag_stats(driver, drag_s)
+            # Draft and full drags alternated, so a change of the machine's
+            # load meanwhile falls on both.
+            drags: dict[str, list[dict[str, Any]]] = {"draft": [], "full": []}
+            for _ in range(rounds):
+                for draft in (True, False):
+                    if driver.execute_script("return $('draft').checked") != draft:
+                        driver.find_element(By.ID, "draft").click()
+                    drags["draft" if draft else "full"].append(_drag_stats(driver, drag_s))
             severe = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
             if screenshot is not None:
                 # The page as it opens, the first light a little to the left.
@@ -141,7 +146,12 @@ def measure_view(drag_s: float, changes: int, screenshot: Path | None) -> dict[s
                 driver.save_screenshot(str(screenshot))
         finally:
             driver.quit()
-    out: dict[str, Any] = {f"{k}_{name}": v for name, d in drags.items() for k, v in d.items()}
+    out: dict[str, Any] = {"rounds": rounds, "drag_asked_s": drag_s}
+    for name, runs in drags.items():
+        for key in runs[0]:
+            values = [run[key] for run in runs]
+            out[f"{key}_{name}_runs"] = values
+            out[f"{key}_{name}"] = statistics.median(values)
     return {
         **out,
         "latency_single_median_ms": statistics.median(single),
@@ -163,8 +173,13 @@ def measure_animate(runs: int) -> dict[str, Any]:
     return {"animate_120_seconds": times, "animate_120_median_s": statistics.median(times)}
 
 
+def _runs(values: list[float]) -> str:
+    return ", ".join(f"{v:.1f}" for v in values)
+
+
 def markdown(r: dict[str, Any]) -> str:
     m = r["machine"]
+    spans = r["drag_seconds_draft_runs"] + r["drag_seconds_full_runs"]
     runs = ", ".join(f"{t:.2f}" for t in r["animate_120_seconds"])
     return f"""# The live view and animate
 
@@ -176,11 +191,14 @@ end: the machine is shared, and frame times grow with the load), commit {m["comm
 While dragging, the page asks by default for draft frames (the `fast`
 preset's shadows: 1024² maps, one bilinear tap; the drag's last position is
 drawn again in full); the second column has that off (2048² maps, 3x3 PCF).
+{r["rounds"]} drags of each kind, alternated; the medians, and each drag's in brackets. Each
+drag asks for {r["drag_asked_s"]:g} s of {STEP_MS} ms pointer steps; the driver stretches them under
+load (the drags took {min(spans):.1f} to {max(spans):.1f} s); frames are counted in each drag's span.
 
 | while a light is dragged | draft frames (default) | full frames |
 |---|---|---|
-| frames shown a second | {r["fps_during_drag_draft"]:.1f} ({r["frames_during_drag_draft"]} in {r["drag_seconds_draft"]:.1f} s) | {r["fps_during_drag_full"]:.1f} ({r["frames_during_drag_full"]} in {r["drag_seconds_full"]:.1f} s) |
-| control change to frame on screen: median / 90th percentile | {r["latency_drag_median_ms_draft"]:.1f} / {r["latency_drag_p90_ms_draft"]:.1f} ms | {r["latency_drag_median_ms_full"]:.1f} / {r["latency_drag_p90_ms_full"]:.1f} ms |
+| frames shown a second (each drag) | {r["fps_during_drag_draft"]:.1f} ({_runs(r["fps_during_drag_draft_runs"])}) | {r["fps_during_drag_full"]:.1f} ({_runs(r["fps_during_drag_full_runs"])}) |
+| control change to frame on screen: median / 90th percentile (medians over the drags) | {r["latency_drag_median_ms_draft"]:.1f} / {r["latency_drag_p90_ms_draft"]:.1f} ms | {r["latency_drag_median_ms_full"]:.1f} / {r["latency_drag_p90_ms_full"]:.1f} ms |
 | the server's render of a frame, median | {r["render_drag_median_ms_draft"]:.1f} ms | {r["render_drag_median_ms_full"]:.1f} ms |
 
 | | measured |
@@ -194,13 +212,16 @@ drawn again in full); the second column has that off (2048² maps, 3x3 PCF).
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--drag", type=float, default=5.0, help="seconds of dragging (default 5)")
+    p.add_argument(
+        "--rounds", type=int, default=3, help="drags of each kind, alternated (default 3)"
+    )
     p.add_argument("--changes", type=int, default=30, help="single changes timed (default 30)")
     p.add_argument("--runs", type=int, default=3, help="animate runs (default 3)")
     p.add_argument("--screenshot", type=Path, help="save the page's screenshot here (PNG)")
     p.add_argument("--out", type=Path, help="folder for viewer.json / viewer.md")
     args = p.parse_args(argv)
     result: dict[str, Any] = {"machine": machine(), "adapter": adapter_name()}
-    result.update(measure_view(args.drag, args.changes, args.screenshot))
+    result.update(measure_view(args.drag, args.changes, args.screenshot, args.rounds))
     result.update(measure_animate(args.runs))
     # The machine is shared: the load at the end says whether it changed meanwhile.
     result["load_average_1min_end"] = os.getloadavg()[0]
