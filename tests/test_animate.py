@@ -118,3 +118,24 @@ def test_orbit_lights_sweep_from_minus_x_to_plus_x() -> None:
     xs = [light.direction[0] for light in (ls[0] for ls in lights)]
     assert xs[0] == pytest.approx(-1.0) and xs[-1] == pytest.approx(1.0)
     assert lights[2][0].direction == pytest.approx((0.0, 0.0, 1.0))
+
+
+@pytest.mark.parametrize("name", ["cut.mp4", "cut.gif", "cut"])
+def test_an_interrupted_animation_leaves_nothing(
+    sample_face: fr.RelightableFace, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str
+) -> None:
+    import facerelight.animate as animate_module
+
+    real = animate_module._frames
+
+    def two_then_interrupt(*args: object):  # type: ignore[no-untyped-def]
+        frames = real(*args)  # type: ignore[arg-type]
+        yield next(frames)
+        yield next(frames)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(animate_module, "_frames", two_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        animate(sample_face, tmp_path / name, orbit_light=True, frames=10, size=(64, 64),
+                progress=False)  # fmt: skip
+    assert list(tmp_path.iterdir()) == []

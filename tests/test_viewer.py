@@ -209,3 +209,31 @@ def test_the_view_command_serves_on_localhost_and_stops_on_sigterm(sample_asset:
             proc.wait()
         if proc.stderr is not None:
             proc.stderr.close()
+
+
+def test_a_failing_frame_is_said_and_a_page_that_leaves_costs_nothing(
+    server: ViewerThread, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    real = server.viewer.draw
+    calls = []
+
+    def broken(state: Any) -> Any:
+        calls.append(state)
+        if len(calls) == 1:
+            raise RuntimeError("the GPU caught fire")
+        return real(state)
+
+    monkeypatch.setattr(server.viewer, "draw", broken)
+    msg = {"type": "state", "seq": 1, "state": _state()}
+    (error,) = asyncio.run(_exchange(server.url, [msg], 1))
+    assert error["type"] == "error" and "internal error" in error["message"]
+
+    async def leave_mid_frame() -> None:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(server.url + "ws") as ws:
+                await ws.send_str(json.dumps({**msg, "seq": 2}))
+            # closed before the frame came back
+
+    asyncio.run(leave_mid_frame())
+    meta, jpeg = asyncio.run(_exchange(server.url, [{**msg, "seq": 3}], 2))
+    assert meta["type"] == "frame" and meta["seq"] == 3 and len(jpeg) > 1000

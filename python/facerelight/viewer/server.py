@@ -199,10 +199,11 @@ class _Connection:
                 try:
                     state = self.viewer.parse(message.get("state"))
                     frame = await loop.run_in_executor(None, self.viewer.draw, state)
-                except FaceRelightError as e:
+                except Exception as e:  # said in the page; the view goes on
                     if sending is not None:
                         await sending
-                    await self.ws.send_json({"type": "error", "seq": seq, "message": str(e)})
+                    text = str(e) if isinstance(e, FaceRelightError) else _internal(e)
+                    await self.ws.send_json({"type": "error", "seq": seq, "message": text})
                     continue
                 if sending is not None:
                     await sending
@@ -214,16 +215,24 @@ class _Connection:
     async def _send(self, frame: Frame, seq: Any, t: Any) -> None:
         loop = asyncio.get_running_loop()
         try:
-            jpeg = await loop.run_in_executor(None, self.viewer.jpeg, frame)
-        except FaceRelightError as e:
-            await self.ws.send_json({"type": "error", "seq": seq, "message": str(e)})
-            return
-        meta = {"type": "frame", "seq": seq, "t": t, "ms": round(frame.ms, 2)}
-        meta["plan"] = frame.plan
-        meta["draft"] = frame.state.draft
-        meta["width"], meta["height"] = self.viewer.size
-        await self.ws.send_json(meta)
-        await self.ws.send_bytes(jpeg)
+            try:
+                jpeg = await loop.run_in_executor(None, self.viewer.jpeg, frame)
+            except Exception as e:
+                text = str(e) if isinstance(e, FaceRelightError) else _internal(e)
+                await self.ws.send_json({"type": "error", "seq": seq, "message": text})
+                return
+            meta = {"type": "frame", "seq": seq, "t": t, "ms": round(frame.ms, 2)}
+            meta["plan"] = frame.plan
+            meta["draft"] = frame.state.draft
+            meta["width"], meta["height"] = self.viewer.size
+            await self.ws.send_json(meta)
+            await self.ws.send_bytes(jpeg)
+        except ConnectionError:
+            pass  # the page went away; its socket's handler ends the loop
+
+
+def _internal(e: BaseException) -> str:
+    return f"internal error: {type(e).__name__}: {e} (a bug; please report it)"
 
 
 def _number_or_none(v: Any) -> Any:
@@ -292,6 +301,10 @@ def make_app(viewer: Viewer) -> Any:
                 conn.offer(message)
         finally:
             loop_task.cancel()
+            try:
+                await loop_task
+            except (asyncio.CancelledError, ConnectionError):
+                pass
         return ws
 
     app = web.Application(client_max_size=MAX_MESSAGE_BYTES)
