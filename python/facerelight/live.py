@@ -29,7 +29,7 @@ from .lights import MAX_LIGHTS, Light, Material
 from .rendering.options import FrameOptions
 from .rendering.renderer import Renderer
 
-__all__ = ["light_direction", "light_angles", "srgb8", "FaceFrames"]
+__all__ = ["light_direction", "light_angles", "srgb8", "bgr8", "FaceFrames"]
 
 
 def light_direction(azimuth_deg: float, elevation_deg: float) -> tuple[float, float, float]:
@@ -77,23 +77,41 @@ def _srgb_table(exposure_ev: float) -> NDArray[np.uint8]:
         return table
 
 
-def srgb8(image: NDArray[Any], exposure_ev: float = 0.0) -> NDArray[np.uint8]:
-    """A linear RGB(A) frame (float16 or float32) as (H, W, 3) 8-bit sRGB,
-    scaled by 2^`exposure_ev` first; alpha is dropped. One table lookup per
-    value (the frame taken as half floats), so a 512² frame takes about a
-    millisecond."""
+def _codes(image: NDArray[Any], exposure_ev: float) -> NDArray[np.uint8]:
+    """The 8-bit sRGB codes of every channel of a (H, W, 3|4) frame, alpha
+    included (looked up as the colours are, and dropped by the callers)."""
     ev = check_number(exposure_ev, "exposure_ev")
     if not abs(ev) <= 64:
         raise InputError(f"exposure_ev: expected a finite exposure within +-64, got {exposure_ev}")
     a = np.asarray(image)
     if a.ndim != 3 or a.shape[2] not in (3, 4):
         raise InputError(f"image: expected (H, W, 3) or (H, W, 4), got shape {a.shape}")
-    rgb = a[:, :, :3]
-    if rgb.dtype == np.uint8:  # an rgba8 target's native frame: value / 255
-        rgb = rgb.astype(np.float32) / np.float32(255.0)
-    if rgb.dtype != np.float16:
-        rgb = rgb.astype(np.float16)
-    return _srgb_table(float(ev))[np.ascontiguousarray(rgb).view(np.uint16)]
+    if a.dtype == np.uint8:  # an rgba8 target's native frame: value / 255
+        a = a.astype(np.float32) / np.float32(255.0)
+    halves = np.ascontiguousarray(a, dtype=np.float16).view(np.uint16)
+    return np.take(_srgb_table(float(ev)), halves)
+
+
+def srgb8(image: NDArray[Any], exposure_ev: float = 0.0) -> NDArray[np.uint8]:
+    """A linear RGB(A) frame (float16 or float32) as contiguous (H, W, 3)
+    8-bit sRGB, scaled by 2^`exposure_ev` first; alpha is dropped. One table
+    lookup per value (the frame taken as half floats): a 512² frame takes
+    a few milliseconds."""
+    import cv2
+
+    codes = _codes(image, exposure_ev)
+    if codes.shape[2] == 3:
+        return codes
+    return np.asarray(cv2.cvtColor(codes, cv2.COLOR_RGBA2RGB), dtype=np.uint8)
+
+
+def bgr8(image: NDArray[Any], exposure_ev: float = 0.0) -> NDArray[np.uint8]:
+    """:func:`srgb8` in OpenCV's channel order (B, G, R), for its encoders."""
+    import cv2
+
+    codes = _codes(image, exposure_ev)
+    code = cv2.COLOR_RGB2BGR if codes.shape[2] == 3 else cv2.COLOR_RGBA2BGR
+    return np.asarray(cv2.cvtColor(codes, code), dtype=np.uint8)
 
 
 class FaceFrames:

@@ -24,7 +24,7 @@ from ._checks import check_instance
 from .errors import InputError
 from .io.asset import RelightableFace
 from .lights import Light
-from .live import FaceFrames, light_direction, srgb8
+from .live import FaceFrames, bgr8, light_direction, srgb8
 
 __all__ = ["Frame", "widget", "FaceWidget", "preview_png", "PREVIEW_SIZE"]
 
@@ -35,10 +35,10 @@ WIDGET_SIZE = 384
 PREVIEW_LIGHT = Light(direction=light_direction(-35.0, 20.0), power=1.0)
 
 
-def _png(rgb: NDArray[np.uint8]) -> bytes:
+def _png(bgr: NDArray[np.uint8]) -> bytes:
     import cv2
 
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[:, :, ::-1]))
+    ok, buf = cv2.imencode(".png", bgr)
     if not ok:
         raise InputError("the frame could not be encoded as PNG")
     return bytes(buf)
@@ -55,7 +55,7 @@ class Frame:
         srgb8(self.image[:1, :1], exposure_ev)  # the shape and exposure checked now
 
     def _repr_png_(self) -> bytes:
-        return _png(srgb8(self.image, self.exposure_ev))
+        return _png(bgr8(self.image, self.exposure_ev))
 
 
 def _frames(face: RelightableFace, size: int) -> FaceFrames:
@@ -70,7 +70,7 @@ def preview_png(face: RelightableFace, size: int = PREVIEW_SIZE) -> bytes:
     """`face` relit under :data:`PREVIEW_LIGHT` and its room's ambient, as a
     `size`² PNG."""
     check_instance(face, "face", RelightableFace)
-    return _png(srgb8(_frames(face, size).render([PREVIEW_LIGHT])))
+    return _png(bgr8(_frames(face, size).render([PREVIEW_LIGHT])))
 
 
 class FaceWidget:
@@ -111,7 +111,7 @@ class FaceWidget:
         light = Light(direction=light_direction(c["azimuth"], c["elevation"]), power=c["power"])
         options = replace(self.frames.options, shadows=bool(c["shadows"]))
         frame = self.frames.render([light], options=options)
-        self.image.value = _png(srgb8(frame, c["exposure"]))
+        self.image.value = _png(bgr8(frame, c["exposure"]))
         plan = self.frames.last_plan or {}
         ran = [name for name, runs, _ in plan.get("passes", []) if runs]
         self.status.value = "passes: " + ", ".join(ran)

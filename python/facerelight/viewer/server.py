@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from ..errors import FaceRelightError, InputError
 from ..io.asset import RelightableFace
 from ..lights import MAX_LIGHTS
-from ..live import FaceFrames, srgb8
+from ..live import FaceFrames, bgr8
 from .state import ViewState, parse_state
 
 __all__ = ["Viewer", "ViewerThread", "serve", "JPEG_QUALITY"]
@@ -141,8 +141,8 @@ class Viewer:
     def jpeg(self, frame: Frame) -> bytes:
         import cv2
 
-        rgb = srgb8(frame.image, frame.state.exposure)
-        ok, buf = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        bgr = bgr8(frame.image, frame.state.exposure)
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
         if not ok:
             raise FaceRelightError("the frame could not be encoded as JPEG")
         return bytes(buf)
@@ -150,7 +150,7 @@ class Viewer:
     def png(self, frame: Frame) -> bytes:
         import cv2
 
-        ok, buf = cv2.imencode(".png", srgb8(frame.image, frame.state.exposure)[:, :, ::-1])
+        ok, buf = cv2.imencode(".png", bgr8(frame.image, frame.state.exposure))
         if not ok:
             raise FaceRelightError("the frame could not be encoded as PNG")
         return bytes(buf)
