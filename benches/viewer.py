@@ -30,6 +30,7 @@ Writes ``viewer.json`` and ``viewer.md`` under ``--out``.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import os
 import statistics
 import sys
@@ -161,6 +162,69 @@ def measure_view(
     }
 
 
+async def _socket_drag(url: str, seconds: float, draft: bool) -> dict[str, Any]:
+    """A drag without a browser: states sent every STEP_MS ms over the
+    socket for `seconds`, the light sweeping; frames counted and timed."""
+    import json
+
+    import aiohttp
+
+    from facerelight.viewer.state import ViewState
+
+    state = ViewState().to_dict()
+    state["draft"] = draft
+    latencies: list[float] = []
+    render_ms: list[float] = []
+    async with aiohttp.ClientSession() as session:
+        async with session.ws_connect(url + "ws") as ws:
+            t0 = time.perf_counter()
+
+            async def sender() -> None:
+                i = 0
+                while time.perf_counter() - t0 < seconds:
+                    state["lights"][0]["azimuth"] = 60.0 * np.sin(2 * np.pi * (i * STEP_MS / 1000))
+                    now = (time.perf_counter() - t0) * 1000.0
+                    await ws.send_str(
+                        json.dumps({"type": "state", "seq": i, "t": now, "state": state})
+                    )
+                    i += 1
+                    await asyncio.sleep(STEP_MS / 1000)
+
+            task = asyncio.create_task(sender())
+            meta: dict[str, Any] = {}
+            while not task.done() or meta.get("seq") is None:
+                msg = await asyncio.wait_for(ws.receive(), 30)
+                if msg.type == aiohttp.WSMsgType.TEXT:
+                    meta = json.loads(msg.data)
+                elif msg.type == aiohttp.WSMsgType.BINARY:
+                    now = (time.perf_counter() - t0) * 1000.0
+                    if now <= seconds * 1000.0:
+                        latencies.append(now - meta["t"])
+                        render_ms.append(meta["ms"])
+                if task.done():
+                    break
+            await task
+    return {
+        "fps": len(latencies) / seconds,
+        "latency_median_ms": statistics.median(latencies),
+        "render_median_ms": statistics.median(render_ms),
+    }
+
+
+def measure_socket(viewer: Viewer, seconds: float, rounds: int) -> dict[str, Any]:
+    """The server alone (no browser on the CPUs): draft and full drags
+    alternated, `rounds` of each."""
+    out: dict[str, list[float]] = {}
+    with ViewerThread(viewer) as server:
+        for _ in range(rounds):
+            for draft in (True, False):
+                r = asyncio.run(_socket_drag(server.url, seconds, draft))
+                for k, v in r.items():
+                    out.setdefault(f"socket_{k}_{'draft' if draft else 'full'}_runs", []).append(v)
+    medians = {k[: -len("_runs")]: statistics.median(v) for k, v in out.items()}
+    return {**out, **medians}
+
+
 def measure_animate(runs: int) -> dict[str, Any]:
     face = acquire_sample().face
     times = []
@@ -201,6 +265,17 @@ load (the drags took {min(spans):.1f} to {max(spans):.1f} s); frames are counted
 | control change to frame on screen: median / 90th percentile (medians over the drags) | {r["latency_drag_median_ms_draft"]:.1f} / {r["latency_drag_p90_ms_draft"]:.1f} ms | {r["latency_drag_median_ms_full"]:.1f} / {r["latency_drag_p90_ms_full"]:.1f} ms |
 | the server's render of a frame, median | {r["render_drag_median_ms_draft"]:.1f} ms | {r["render_drag_median_ms_full"]:.1f} ms |
 
+The server alone, its frames read by a client in Python instead of the
+browser (so the CPUs are the engine's, the encoder's and the socket's):
+states sent every {STEP_MS} ms for {r["drag_asked_s"]:g} s, {r["rounds"]} rounds of each kind alternated,
+medians.
+
+| the server alone | draft frames | full frames |
+|---|---|---|
+| frames received a second (each drag) | {r["socket_fps_draft"]:.1f} ({_runs(r["socket_fps_draft_runs"])}) | {r["socket_fps_full"]:.1f} ({_runs(r["socket_fps_full_runs"])}) |
+| state sent to frame received, median | {r["socket_latency_median_ms_draft"]:.1f} ms | {r["socket_latency_median_ms_full"]:.1f} ms |
+| the render of a frame, median | {r["socket_render_median_ms_draft"]:.1f} ms | {r["socket_render_median_ms_full"]:.1f} ms |
+
 | | measured |
 |---|---|
 | control change to frame on screen, single changes ({r["single_changes"]}): median / 90th percentile | {r["latency_single_median_ms"]:.1f} / {r["latency_single_p90_ms"]:.1f} ms |
@@ -222,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     result: dict[str, Any] = {"machine": machine(), "adapter": adapter_name()}
     result.update(measure_view(args.drag, args.changes, args.screenshot, args.rounds))
+    result.update(measure_socket(Viewer(acquire_sample().face, size=(SIZE, SIZE)), args.drag,
+                                 args.rounds))  # fmt: skip
     result.update(measure_animate(args.runs))
     # The machine is shared: the load at the end says whether it changed meanwhile.
     result["load_average_1min_end"] = os.getloadavg()[0]

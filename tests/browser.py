@@ -25,7 +25,10 @@ def chromium(downloads: Path | None = None, size: tuple[int, int] = (1100, 720))
         "--headless=new",
         "--no-sandbox",
         "--disable-dev-shm-usage",
+        # Software compositing without a software GL (SwiftShader) under it:
+        # less of the CPU the engine shares with the browser here.
         "--disable-gpu",
+        "--disable-gpu-compositing",
         f"--window-size={size[0]},{size[1]}",
     ):
         options.add_argument(arg)
