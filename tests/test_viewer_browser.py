@@ -125,6 +125,19 @@ def test_the_page_controls_work(page: Any) -> None:
     assert page.execute_script("return window.viewer.state.lights.length") == 2
 
 
+def test_a_slider_moved_draws_drafts_then_the_full_frame(page: Any) -> None:
+    slider = page.find_element(By.ID, "exposure")
+    before = _stats(page)["drafts"]
+    ActionChains(page, duration=20).click_and_hold(slider).move_by_offset(30, 0).move_by_offset(
+        10, 0
+    ).release().perform()
+    sent = page.execute_script("return window.viewer.seq")
+    wait_for(lambda: page.execute_script("return window.viewer.shown") >= sent, 5, "frame")
+    stats = _stats(page)
+    assert stats["drafts"] > before and stats["lastDraft"] is False
+    assert page.execute_script("return window.viewer.state.exposure") > 0
+
+
 def test_no_console_errors(page: Any) -> None:
     # Last, after everything above ran in this page.
     severe = [e for e in page.get_log("browser") if e["level"] == "SEVERE"]

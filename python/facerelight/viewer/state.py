@@ -9,10 +9,10 @@ The page sends its whole state as JSON each time a control changes::
      "shadows": true, "eyes": true, "lighting": "pixel" | "vertex",
      "specular": "phong" | "ggx", "draft": false}
 
-``draft`` is set by the page while a light is being dragged: the frame is
-then drawn with the ``fast`` preset's shadow settings (1024² maps, one
-bilinear tap), and the page sends the state again without it when the drag
-ends, so the frame left on screen is drawn as asked.
+``draft`` is set by the page while a light is being dragged or a slider
+moved: the frame is then drawn with the ``fast`` preset's shadow settings
+(1024² maps, one bilinear tap), and the page sends the state again without
+it when the drag ends, so the frame left on screen is drawn as asked.
 
 Angles are those of :mod:`facerelight.live` (azimuth about +y from the
 camera's side towards +x, elevation up). Every value is checked; a bad one

@@ -26,10 +26,12 @@ function unhex(h) {
   return [1, 3, 5].map((i) => parseInt(h.slice(i, i + 2), 16) / 255);
 }
 
-function send() {
+// `moving`: a slider is being moved (its "input" events); its "change"
+// event, at the end, sends the state again as a full frame.
+function send(moving = false) {
   if (!ws || ws.readyState !== WebSocket.OPEN) return;
   viewer.seq += 1;
-  viewer.state.draft = viewer.dragging && $("draft").checked;
+  viewer.state.draft = (viewer.dragging || moving) && $("draft").checked;
   ws.send(JSON.stringify({ type: "state", seq: viewer.seq, t: performance.now(), state: viewer.state }));
 }
 viewer.send = send;
@@ -148,8 +150,9 @@ function renderLights() {
     q(".power").addEventListener("input", (ev) => {
       light.power = parseFloat(ev.target.value);
       q(".power-out").textContent = light.power.toFixed(2);
-      send();
+      send(true);
     });
+    q(".power").addEventListener("change", () => send());
     q(".shadow").addEventListener("change", (ev) => { light.shadow = ev.target.checked; send(); });
     q(".remove").addEventListener("click", () => {
       viewer.state.lights.splice(i, 1);
@@ -177,13 +180,15 @@ function bindGlobals() {
   $("env-rotation").addEventListener("input", (ev) => {
     s.env_rotation = parseFloat(ev.target.value);
     $("env-rotation-out").textContent = `${s.env_rotation}°`;
-    send();
+    send(true);
   });
+  $("env-rotation").addEventListener("change", () => send());
   $("exposure").addEventListener("input", (ev) => {
     s.exposure = parseFloat(ev.target.value);
     $("exposure-out").textContent = `${s.exposure} EV`;
-    send();
+    send(true);
   });
+  $("exposure").addEventListener("change", () => send());
   $("preset").addEventListener("change", (ev) => { s.preset = ev.target.value || null; send(); });
   $("shadows").addEventListener("change", (ev) => { s.shadows = ev.target.checked; send(); });
   $("eyes").addEventListener("change", (ev) => { s.eyes = ev.target.checked; send(); });
