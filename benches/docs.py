@@ -50,6 +50,7 @@ PAGES = (
             "method.md",
             "environments.md",
             "batch.md",
+            "viewer.md",
         )
     ),
 )
@@ -302,6 +303,10 @@ def api(out: Path) -> None:
         "facerelight.rendering",
         "facerelight.io",
         "facerelight.batch",
+        "facerelight.live",
+        "facerelight.animate",
+        "facerelight.viewer",
+        "facerelight.notebook",
         "!facerelight.io._.*",
         output_directory=out,
     )
