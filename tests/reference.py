@@ -248,3 +248,22 @@ def uv_sphere(radius: float, centre: tuple[float, float, float], rings: int, seg
             d = (i + 1) * segments + (j + 1) % segments
             faces += [[a, c, b], [b, c, d]]
     return Mesh(pos, np.asarray(faces, dtype=np.uint32), normals=n)
+
+
+def grey_face(mesh: Mesh, camera: Camera, room_ambient: float = 0.0, detail_side: int = 4):
+    """A relightable face of `mesh` (with uvs) seen by `camera`: a plain
+    grey material (ambient and diffuse 0.5, no specular), a flat detail
+    texture, the flash at the camera, the room's ambient `room_ambient`."""
+    from facerelight.io.asset import RelightableFace
+
+    centre = np.asarray(camera.centre, np.float64)
+    return RelightableFace(
+        mesh=mesh,
+        detail=np.ones((detail_side, detail_side, 3), np.float32),
+        material=Material(ambient=(0.5,) * 3, diffuse=(0.5,) * 3, specular=(0, 0, 0)),
+        flash_position=centre,
+        flash_direction=centre / np.linalg.norm(centre),
+        flash_rgb=np.ones(3),
+        ambient_rgb=np.full(3, room_ambient),
+        camera=camera,
+    )

@@ -13,7 +13,7 @@ import pytest
 import facerelight as fr
 from facerelight.environment_lights import DENSE_LIGHTS, extract_env, yaw_matrix
 from facerelight.rendering.env_choice import AUTO_ENV_PSNR_DB, choose_env_lights
-from reference import uv_sphere
+from reference import grey_face, uv_sphere
 from test_env_lights import _directions, _disc, _power, _synthetic
 
 Y00 = 0.282094792
@@ -70,23 +70,12 @@ def test_the_dense_reference_splits_the_map_into_regions_and_keeps_its_energy(na
 
 
 def _ball_face(size: int = 64):
-    from facerelight.io.asset import RelightableFace
-
     sphere = uv_sphere(50.0, (0.0, 0.0, 0.0), rings=24, segments=48)
     n = sphere.positions / 50.0
     uv = np.stack([0.5 + np.arctan2(n[:, 0], n[:, 2]) / (2 * np.pi), np.arccos(n[:, 1]) / np.pi], 1)
     uv = uv.astype(np.float32)
     cam = fr.Camera.look_at(eye=(0, 0, 300), target=(0, 0, 0), fov_y_deg=22, size=(size, size))
-    return RelightableFace(
-        mesh=sphere.with_uvs(uv),
-        detail=np.ones((4, 4, 3), np.float32),
-        material=fr.Material(ambient=(0.5,) * 3, diffuse=(0.5,) * 3, specular=(0, 0, 0)),
-        flash_position=np.array([0.0, 0.0, 300.0]),
-        flash_direction=np.array([0.0, 0.0, 1.0]),
-        flash_rgb=np.ones(3),
-        ambient_rgb=np.zeros(3),
-        camera=cam,
-    )
+    return grey_face(sphere.with_uvs(uv), cam)
 
 
 def test_auto_keeps_the_fewest_lights_within_the_bound():

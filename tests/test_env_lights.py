@@ -13,7 +13,7 @@ from scipy.ndimage import binary_erosion
 
 import facerelight as fr
 from facerelight.environment_lights import extract_env, read_env, sh_basis
-from reference import raycast, uv_sphere
+from reference import grey_face, raycast, uv_sphere
 
 Y00 = 0.282094792
 
@@ -236,21 +236,11 @@ def test_bad_maps_are_refused_naming_the_input(tmp_path):
 
 
 def _quad_face():
-    from facerelight.io.asset import RelightableFace
-
     positions = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32)
     mesh = fr.Mesh(positions, np.array([[0, 1, 2], [0, 2, 3]], np.uint32))
     camera = fr.Camera.look_at((0, 0, 10), (0, 0, 0), size=(32, 32))
-    return RelightableFace(
-        mesh=mesh.with_uvs(np.array([[0, 1], [1, 1], [1, 0], [0, 0]], np.float32)),
-        detail=np.ones((4, 4, 3), np.float32),
-        material=fr.Material(ambient=(0.5,) * 3, diffuse=(0.5,) * 3, specular=(0, 0, 0)),
-        flash_position=np.array([0.0, 0.0, 10.0]),
-        flash_direction=np.array([0.0, 0.0, 1.0]),
-        flash_rgb=np.ones(3),
-        ambient_rgb=np.full(3, 0.25),
-        camera=camera,
-    )
+    uv = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], np.float32)
+    return grey_face(mesh.with_uvs(uv), camera, room_ambient=0.25)
 
 
 def test_relight_under_an_environment():

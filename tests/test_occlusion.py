@@ -10,6 +10,7 @@ import pytest
 import facerelight as fr
 from facerelight.environment_lights import SHAmbient
 from facerelight.io.asset import RelightableFace
+from reference import grey_face
 
 Y00 = 0.282094792
 
@@ -44,16 +45,7 @@ def _floor_and_wall(wall: bool, size: int = 64) -> RelightableFace:
         uv.astype(np.float32)
     )
     cam = fr.Camera.look_at((0, 0, 40), (0, 0, 0), fov_y_deg=3.2, size=(size, size))
-    return RelightableFace(
-        mesh=mesh,
-        detail=np.ones((8, 8, 3), np.float32),
-        material=fr.Material(ambient=(0.5,) * 3, diffuse=(0.5,) * 3, specular=(0, 0, 0)),
-        flash_position=np.array([0.0, 0.0, 40.0]),
-        flash_direction=np.array([0.0, 0.0, 1.0]),
-        flash_rgb=np.ones(3),
-        ambient_rgb=np.zeros(3),
-        camera=cam,
-    )
+    return grey_face(mesh, cam, detail_side=8)
 
 
 def test_a_wall_darkens_the_floor_beside_it_and_only_with_occlusion():
