@@ -83,6 +83,7 @@ def _score(img: Any, ref: Any, skin: Any) -> dict[str, float]:
 
 
 def run() -> dict[str, Any]:
+    measured_on = machine()  # before the figures below are written
     face = acquire_sample().face
     cam = face.camera
     skin = read_mask(sample_capture_dir() / "skin_mask.png")
@@ -183,7 +184,7 @@ def run() -> dict[str, Any]:
         images[name]["dense"] = relight(face, env=env, env_lights=DENSE_LIGHTS, renderer=renderer)
     costs = _costs(face, read_env(SHARED / "envs" / "overcast.exr"))
     _figures(rows, images)
-    return {"machine": machine(), "rows": rows, "extraction": extraction, "costs": costs}
+    return {"machine": measured_on, "rows": rows, "extraction": extraction, "costs": costs}
 
 
 def _point_lights(face: Any, k: float) -> list[Light]:
