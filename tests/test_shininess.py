@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
@@ -95,6 +95,9 @@ def test_decreasing_on_a_dense_grid() -> None:
 
 @settings(max_examples=200, deadline=None)
 @given(physical_zeta)
+# The physical end: s = 1 exactly, which rounding once took to 1 - 1e-16.
+@example(ZETA_PHYSICAL_LIMIT)
+@example(0.7071067811865475)
 def test_round_trip_through_the_inflection(z: float) -> None:
     s = shininess_from_zeta(z)
     alpha = alpha_max_from_shininess(s)

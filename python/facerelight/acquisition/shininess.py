@@ -115,7 +115,10 @@ def shininess_from_zeta(zeta: float, *, physical: bool = True) -> float:
     u = z * z
     d = max(_sqrt_argument(u), 0.0)
     numerator = 1.0 + 2.0 * u - 4.0 * u * u + math.sqrt(d)
-    return numerator / (8.0 * u * (1.0 - z) * (1.0 + z))
+    s = numerator / (8.0 * u * (1.0 - z) * (1.0 + z))
+    # At zeta = 1/sqrt(2) the relation gives s = 1 exactly; rounding must not
+    # take the physical end of the range below its own domain.
+    return max(s, MIN_PHYSICAL_SHININESS) if physical else s
 
 
 def inflection_residual(alpha: float, shininess: float) -> float:
