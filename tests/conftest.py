@@ -20,6 +20,7 @@ if not os.environ.get("XDG_RUNTIME_DIR"):
     os.environ["XDG_RUNTIME_DIR"] = str(_runtime)
 
 import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
 
 import facerelight as fr  # noqa: E402
 from facerelight.data import sample_capture_dir, sample_face_obj  # noqa: E402
@@ -27,6 +28,14 @@ from facerelight.data import sample_capture_dir, sample_face_obj  # noqa: E402
 
 def _no_skips() -> bool:
     return any(os.environ.get(v, "") not in ("", "0") for v in ("FACERELIGHT_NO_SKIPS", "CI"))
+
+
+# Under scripts/test.sh and in CI the property tests draw the same examples
+# every run (a commit that passed once passes again); a plain pytest run
+# draws new ones, to find faults.
+settings.register_profile("ci", derandomize=True)
+if _no_skips():
+    settings.load_profile("ci")
 
 
 def _unrun(config: pytest.Config) -> tuple[int, int]:
