@@ -129,7 +129,8 @@ def relight(
     and scaled by 2^`exposure_ev`. Beyond 8 (up to 64, the map alone) the
     whole map is cut into that many shadowed lights
     (``extract_env(dense=True)``), drawn in passes of 8 and summed: an
-    offline frame, more accurate and about that many eighths slower.
+    offline frame, more accurate and much slower (every pass draws its
+    lights' shadow maps anew).
 
     A spherical-harmonic ambient is weighted by the face's ambient occlusion
     along its bent normals (:meth:`RelightableFace.occlusion`, baked on
