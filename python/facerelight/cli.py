@@ -323,37 +323,20 @@ def cmd_render(args: argparse.Namespace) -> int:
     if env is not None:
         # The environment's lights after the file's; its harmonics replace
         # the file's ambient (the room's light is the map's).
-        rotate, ev = args.env_rotate or 0.0, args.exposure or 0.0
-        room = MAX_LIGHTS - len(lights)
-        if args.env_lights in (None, "auto"):
-            from .rendering.env_choice import choose_env_lights
+        from .rendering.env_choice import env_lighting
 
-            choice = choose_env_lights(
-                face, env, rotate, ev, max_lights=room, options=options, camera=cam
-            )
-            lighting = choice.lighting
-            choice_note = choice.explain()
-        else:
-            from .environment_lights import extract_env
-
-            n = int(args.env_lights)
-            if n > MAX_LIGHTS and lights:
-                raise InputError(
-                    f"--env-lights: {n} lights are drawn in passes of the map alone; "
-                    f"drop --lights or ask for at most {room}"
-                )
-            if MAX_LIGHTS >= n > room:
-                raise InputError(
-                    f"--env-lights: {n} with {len(lights)} from --lights is more than "
-                    f"{MAX_LIGHTS} a frame; at most {room}"
-                )
-            dense = n > MAX_LIGHTS
-            lighting = extract_env(env, n, rotate, ev, dense=dense)
-            choice_note = f"env lights: {len(lighting.lights)} (asked for {n})" + (
-                f", the whole map in {-(-len(lighting.lights) // MAX_LIGHTS)} passes"
-                if dense
-                else ""
-            )
+        count = args.env_lights or "auto"
+        lighting, choice_note = env_lighting(
+            face,
+            env,
+            count if count == "auto" else int(count),
+            args.env_rotate or 0.0,
+            args.exposure or 0.0,
+            given=len(lights),
+            options=options,
+            camera=cam,
+            arg="--env-lights",
+        )
         lights = list(lights) + lighting.lights
         ambient = lighting.ambient
     r = Renderer(size=cam.size, **settings)

@@ -53,6 +53,7 @@ from ..lights import MAX_LIGHTS
 from .options import FrameOptions
 
 __all__ = [
+    "env_lighting",
     "AUTO_ENV_PSNR_DB",
     "AUTO_ENV_SLACK_DB",
     "PREDICTION_PIXELS",
@@ -179,10 +180,11 @@ def choose_env_lights(
     )
     mask = reference[..., 3] > 0.5
 
-    available = len(extract_env(env, max_lights, rotate_deg, exposure_ev).lights)
+    most = extract_env(env, max_lights, rotate_deg, exposure_ev)
+    available = len(most.lights)
     tried: list[tuple[int, float, EnvLighting]] = []
     for n in range(available + 1):
-        lighting = extract_env(env, n, rotate_deg, exposure_ev)
+        lighting = most if n == available else extract_env(env, n, rotate_deg, exposure_ev)
         db = _face_psnr(frame(lighting.lights, lighting.ambient), reference, mask)
         tried.append((n, db, lighting))
     best_db = max(db for _, db, _ in tried)
@@ -199,3 +201,42 @@ def choose_env_lights(
         size=small.size,
         seconds=time.perf_counter() - t0,
     )
+
+
+def env_lighting(
+    face: Any,
+    env: Any,
+    count: int | str,
+    rotate_deg: float = 0.0,
+    exposure_ev: float = 0.0,
+    *,
+    given: int = 0,
+    options: FrameOptions | None = None,
+    camera: Any = None,
+    arg: str = "env_lights",
+) -> tuple[EnvLighting, str]:
+    """The lighting of a frame of `face` under `env` beside `given` other
+    lights, and a line saying what was drawn: `count` lights ("auto": as
+    :func:`choose_env_lights` picks, for `options` and `camera`), or beyond
+    8 and without other lights the whole map as that many shadowed lights
+    (``extract_env(dense=True)``, drawn in passes of 8). Errors name `arg`."""
+    room = MAX_LIGHTS - given
+    if count == "auto":
+        choice = choose_env_lights(
+            face, env, rotate_deg, exposure_ev, max_lights=room, options=options, camera=camera
+        )
+        return choice.lighting, choice.explain()
+    if isinstance(count, bool) or not isinstance(count, int):
+        raise InputError(f'{arg}: expected an integer or "auto", got {count!r}')
+    dense = MAX_LIGHTS < count <= DENSE_LIGHTS and not given
+    if not (dense or 0 <= count <= room):
+        raise InputError(
+            f"{arg}: expected 0..{room} ({MAX_LIGHTS} lights a frame, {given} given), or "
+            f"{MAX_LIGHTS + 1}..{DENSE_LIGHTS} without other lights (drawn in passes of "
+            f"{MAX_LIGHTS}), got {count}"
+        )
+    lighting = extract_env(env, count, rotate_deg, exposure_ev, dense=dense)
+    note = f"env lights: {len(lighting.lights)} (asked for {count})"
+    if dense:
+        note += f", the whole map in {-(-len(lighting.lights) // MAX_LIGHTS)} passes"
+    return lighting, note

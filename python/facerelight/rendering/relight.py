@@ -141,41 +141,21 @@ def relight(
     if env is not None:
         if ambient is not ...:
             raise InputError("ambient: an environment gives the ambient; pass env or ambient")
+        from .env_choice import env_lighting
+
         given = [] if lights is None else check_lights(lights)
-        room = MAX_LIGHTS - len(given)
-        if env_lights == "auto":
-            from .env_choice import choose_env_lights
-
-            env_cam = camera or face.camera
-            chosen = choose_env_lights(
-                face,
-                env,
-                env_rotate_deg,
-                exposure_ev,
-                max_lights=room,
-                options=with_overrides(options, overrides),
-                camera=env_cam if size is None else env_cam.resized(*size),
-            ).lighting
-            env_light_list, ambient = chosen.lights, chosen.ambient
-        else:
-            from ..environment_lights import DENSE_LIGHTS, extract_env
-
-            if isinstance(env_lights, bool) or not isinstance(env_lights, int):
-                raise InputError(f'env_lights: expected an integer or "auto", got {env_lights!r}')
-            if env_lights > MAX_LIGHTS and not given and env_lights <= DENSE_LIGHTS:
-                # Offline quality: the whole map in regions, drawn in passes.
-                dense = extract_env(env, env_lights, env_rotate_deg, exposure_ev, dense=True)
-                env_light_list, ambient = dense.lights, dense.ambient
-            elif not 0 <= env_lights <= room:
-                raise InputError(
-                    f"env_lights: expected 0..{room} ({MAX_LIGHTS} lights a frame, "
-                    f"{len(given)} given), or {MAX_LIGHTS + 1}..{DENSE_LIGHTS} without other "
-                    f"lights (drawn in passes of {MAX_LIGHTS}), got {env_lights}"
-                )
-            else:
-                lit = extract_env(env, env_lights, env_rotate_deg, exposure_ev)
-                env_light_list, ambient = lit.lights, lit.ambient
-        lights = given + env_light_list
+        env_cam = camera or face.camera
+        lit, _ = env_lighting(
+            face,
+            env,
+            env_lights,
+            env_rotate_deg,
+            exposure_ev,
+            given=len(given),
+            options=with_overrides(options, overrides),
+            camera=env_cam if size is None else env_cam.resized(*size),
+        )
+        lights, ambient = given + lit.lights, lit.ambient
     lights = check_lights(lights)
     check_optional(renderer, "renderer", Renderer, "a facerelight.Renderer or None")
     check_optional(preset, "preset", str, '"fast", "balanced", "accurate" or None')
