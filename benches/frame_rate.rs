@@ -26,6 +26,12 @@
 //! the GGX microfacet lobe (alpha 0.2, skin's f0) in the same run, for
 //! the cost of the lobe; the doubling passes are the scene's two in both.
 //!
+//! All rows above draw every frame whole (`reuse_lights: false`), as they
+//! were always timed. The rows "8L+OE+shadows+eyes, one moving" and the
+//! same ", kept" move one light of the eight each frame: drawn whole, then
+//! with the seven others kept as their summed light (frame coherence), and
+//! with the doubling passes left to the planner (none).
+//!
 //! `cargo bench --bench frame_rate -- scanner` runs one mesh's rows;
 //! `-- 'scanner.*lobe'` the two lobe rows.
 
@@ -342,10 +348,13 @@ fn bench(c: &mut Criterion) {
         ));
         group.throughput(Throughput::Elements(1));
         for case in &SCENES {
+            // Each frame drawn anew, as these rows always timed it (the
+            // rows "kept" below time frame coherence).
             let options = FrameOptions {
                 doubling_passes: Some(case.doubling),
                 shadows: case.shadows_and_eyes,
                 eyes: case.shadows_and_eyes,
+                reuse_lights: false,
                 ..Default::default()
             };
             for (readback, stream) in Readback::ALL
@@ -408,7 +417,10 @@ fn bench(c: &mut Criterion) {
                         },
                         camera,
                         &scene,
-                        &FrameOptions::default(),
+                        &FrameOptions {
+                            reuse_lights: false,
+                            ..Default::default()
+                        },
                     )
                     .expect("render");
                 renderer.finish().expect("finish");
@@ -426,6 +438,7 @@ fn bench(c: &mut Criterion) {
             };
             let options = FrameOptions {
                 doubling_passes: Some(case.doubling),
+                reuse_lights: false,
                 ..Default::default()
             };
             let mut frame = 0u64;
@@ -433,6 +446,36 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| {
                     frame += 1;
                     let scene = case.scene(mesh, frame, material);
+                    renderer
+                        .render(&face, camera, &scene, &options)
+                        .expect("render");
+                    renderer.finish().expect("finish");
+                })
+            });
+        }
+        // Frame coherence: one light of eight shadowed lights moving each
+        // frame, the others kept as their summed light (`reuse_lights`),
+        // against the same frames drawn whole; and the doubling passes left
+        // to the planner (none: light x detail clamps once, at the write).
+        let case = &SCENES[2];
+        for reuse in [false, true] {
+            let options = FrameOptions {
+                shadows: true,
+                eyes: true,
+                reuse_lights: reuse,
+                ..Default::default()
+            };
+            let mut frame = 0u64;
+            let id = format!(
+                "8L+OE+shadows+eyes, one moving{}",
+                if reuse { ", kept" } else { "" }
+            );
+            group.bench_function(id, |b| {
+                b.iter(|| {
+                    frame += 1;
+                    let mut scene = case.scene(mesh, frame, material);
+                    let moved = ring_of_lights(mesh, case.lights, true, frame, true);
+                    scene.lights[0] = moved[0];
                     renderer
                         .render(&face, camera, &scene, &options)
                         .expect("render");

@@ -41,7 +41,7 @@ def test_plan_drops_what_the_scene_does_not_need(face, renderer):
         fr.Light(position=SIDE, power=0.0),
         fr.Light(position=SIDE, casts_shadow=False),
     ]
-    plan = renderer.plan(face, lights, SKIN, shadows=True, pcf_radius=0)
+    plan = renderer.plan(face, lights, SKIN, shadows=True, pcf_radius=0, paper_doubling=True)
     runs = {name: (run, why) for name, run, why in plan["passes"]}
     assert plan["lights"] == [0, 2]
     assert "zero power" in runs["light 1"][1]
@@ -71,6 +71,7 @@ def test_doubling_passes_cover_the_brightest_light(face, renderer):
             [fr.Light(position=FLASH, power=power)],
             fr.Material.skin((0.8,) * 3, 0.2, 8.0),
             shadows=False,
+            paper_doubling=True,
         )
         # Bound: power * (0.8 + 0.2) <= 2^n.
         assert plan["doubling_passes"] == want, (power, plan["explain"])
@@ -572,8 +573,11 @@ def test_plan_with_the_frame_camera_is_the_plan_render_runs(face, photo_camera, 
     one = [fr.Light(position=FLASH)]
     options = fr.FrameOptions(shadows=False, readback="none")
     for camera in (cam, far):
+        # Planned before: the plan also says what the frame takes from the
+        # frames before it (see test_frame_coherence.py).
+        planned = renderer.plan(face, one, SKIN, options, camera=camera)
         renderer.render(face, camera, one, SKIN, options)
-        assert renderer.plan(face, one, SKIN, options, camera=camera) == renderer.last_plan
+        assert planned == renderer.last_plan
     assert renderer.last_plan["deferred"]
     assert not renderer.plan(face, one, SKIN, options)["deferred"]
 

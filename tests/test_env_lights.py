@@ -204,7 +204,7 @@ def test_the_planner_bounds_the_sh_ambient():
     bright = np.zeros((9, 3), np.float32)
     bright[0] = 6.0 / Y00  # E = 6 everywhere: 3 doubling passes on an 8-bit target
     r = fr.Renderer(size=cam.size, target="rgba8")
-    plan = r.plan(sphere, [], mat, camera=cam, ambient=fr.SHAmbient(bright))
+    plan = r.plan(sphere, [], mat, camera=cam, ambient=fr.SHAmbient(bright), paper_doubling=True)
     assert plan["doubling_passes"] == 3
 
 

@@ -19,6 +19,7 @@ from facerelight.rendering.renderer import CORNEA_RADIUS_MM
 def test_one_table_of_defaults() -> None:
     assert dataclasses.asdict(fr.FrameOptions()) == {
         "doubling_passes": None,
+        "paper_doubling": False,
         "lighting": "pixel",
         "shading": "auto",
         "shadows": True,
@@ -26,6 +27,7 @@ def test_one_table_of_defaults() -> None:
         "eyes": True,
         "force_all_passes": False,
         "cull_back_faces": False,
+        "reuse_lights": True,
         "readback": "float32",
     }
 
@@ -49,6 +51,8 @@ def test_constants_come_from_the_core_as_written() -> None:
         ({"shading": None}, "shading", TypeError),
         ({"readback": "now"}, "readback", ValueError),
         ({"cull_back_faces": "yes"}, "cull_back_faces", TypeError),
+        ({"reuse_lights": "on"}, "reuse_lights", TypeError),
+        ({"paper_doubling": "no"}, "paper_doubling", TypeError),
     ],
 )
 def test_each_field_is_checked_where_the_options_are_made(fields, arg, kind) -> None:

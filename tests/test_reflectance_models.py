@@ -106,7 +106,15 @@ def test_eight_bit_target_with_doubling_matches_the_reference(sphere_rays, model
     pass costs the 8-bit target a bit.)"""
     material = _material(models[0], models[1], max(models[2], 0.6), specular=(0.6,) * 3)
     byte = fr.Renderer(size=SPHERE_CAMERA.size, target="rgba8")
-    img = byte.render(SPHERE, SPHERE_CAMERA, SPHERE_LIGHTS, material, ambient=AMBIENT, **NO_SHADOWS)
+    img = byte.render(
+        SPHERE,
+        SPHERE_CAMERA,
+        SPHERE_LIGHTS,
+        material,
+        ambient=AMBIENT,
+        paper_doubling=True,
+        **NO_SHADOWS,
+    )
     n = byte.last_plan["doubling_passes"]
     assert n >= 1
     expected = _expected(sphere_rays, material)
@@ -323,11 +331,12 @@ def test_doubling_on_a_grazing_ggx_peak_loses_nothing_but_steps():
     half = fr.Renderer(size=cam.size, target="rgba16f")
     exact = half.render(plane, cam, lights, m, ambient=(0.0,) * 3, **NO_SHADOWS)[..., :3]
     byte = fr.Renderer(size=cam.size, target="rgba8")
-    img = byte.render(plane, cam, lights, m, ambient=(0.0,) * 3, **NO_SHADOWS)[..., :3]
+    paper = dict(ambient=(0.0,) * 3, paper_doubling=True, **NO_SHADOWS)
+    img = byte.render(plane, cam, lights, m, **paper)[..., :3]
     n = byte.last_plan["doubling_passes"]
     assert exact.max() > 2.0
     assert n < 6
-    blind = byte.plan(plane, lights, m, ambient=(0.0,) * 3, **NO_SHADOWS)
+    blind = byte.plan(plane, lights, m, **paper)
     assert blind["doubling_passes"] == 6  # no camera: the analytic bound
     step = 2.0**n / 255.0
     assert np.abs(img - np.minimum(exact, 1.0)).max() <= step / 2 + 2e-3

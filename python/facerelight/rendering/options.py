@@ -52,8 +52,13 @@ class FrameOptions:
 
     - ``doubling_passes``: n, the lighting pass scaled by 2^-n and followed
       by n doubling passes (section 5), so intensities and detail
-      multipliers up to 2^n are not clamped on 8-bit targets; ``None`` lets
-      the frame planner pick the fewest that suffice (none on float targets).
+      multipliers up to 2^n are not clamped on 8-bit targets; ``None``: none,
+      since the lighting shader multiplies light and detail in float and
+      the target clamps once, at the write (what the passes rebuilt on the
+      paper's hardware), unless ``paper_doubling``.
+    - ``paper_doubling``: with ``doubling_passes=None``, count the passes as
+      the paper's engine did: the fewest that cover the brightest pixel, on
+      8-bit targets (each costs a full-screen blend and a bit of precision).
     - ``lighting``: ``"pixel"`` or ``"vertex"`` (:data:`LIGHTING`).
     - ``shading``: per-pixel lighting ``"forward"``, ``"deferred"`` or
       ``"auto"``, the planner's pick (:data:`SHADING`).
@@ -67,11 +72,16 @@ class FrameOptions:
     - ``cull_back_faces``: cull back faces of meshes whose winding agrees
       with their normals (a few per cent faster; folds of a scan can lose
       silhouette pixels).
+    - ``reuse_lights``: keep the summed light of the lights that did not
+      change between frames in a float texture (16 bytes a pixel) and draw
+      only the lights that changed; the planner draws the whole frame where
+      nothing stays (see ``docs/performance.md``).
     - ``readback``: ``"float32"``, ``"native"``, ``"queue"`` or ``"none"``
       (:data:`READBACK`).
     """
 
     doubling_passes: int | None = None
+    paper_doubling: bool = False
     lighting: str = "pixel"
     shading: str = "auto"
     shadows: bool = True
@@ -79,6 +89,7 @@ class FrameOptions:
     eyes: bool = True
     force_all_passes: bool = False
     cull_back_faces: bool = False
+    reuse_lights: bool = True
     readback: str = "float32"
 
     def __post_init__(self) -> None:
@@ -98,7 +109,14 @@ class FrameOptions:
                 f"pcf_radius: expected an integer in [0, {MAX_PCF_RADIUS}], got {self.pcf_radius!r}"
             )
         object.__setattr__(self, "pcf_radius", pcf)
-        for name in ("shadows", "eyes", "force_all_passes", "cull_back_faces"):
+        for name in (
+            "shadows",
+            "eyes",
+            "force_all_passes",
+            "cull_back_faces",
+            "paper_doubling",
+            "reuse_lights",
+        ):
             object.__setattr__(self, name, check_flag(getattr(self, name), name))
         check_choice(self.readback, "readback", READBACK)
 

@@ -282,6 +282,20 @@ class Renderer:
             return int(self._inner.shadow_map_size)
 
     @property
+    def static_shade_bytes(self) -> int:
+        """Bytes this renderer keeps for frame coherence: the summed light of
+        the lights that stayed put (``reuse_lights``), an RGBA32F texture of
+        the frame's size (16 bytes a pixel) once a frame kept lights, else 0."""
+        with self._lock:
+            return int(self._inner.static_shade_bytes)
+
+    def release_static_shade(self) -> None:
+        """Frees the texture of :attr:`static_shade_bytes`; frames draw every
+        light until lights stay put again."""
+        with self._lock:
+            self._inner.release_static_shade()
+
+    @property
     def detail_format(self) -> str:
         """How this renderer stores detail textures (:data:`DETAIL_FORMATS`)."""
         with self._lock:

@@ -98,6 +98,15 @@ struct Frame {
 // Deferred lighting only: what fs_surface stored, and the depth buffer.
 @group(1) @binding(0) var surface: texture_2d<u32>;
 @group(1) @binding(1) var surface_depth: texture_depth_2d;
+// The *_kept entry points only: the static shade, the summed light of the
+// lights kept from earlier frames at each pixel (facerelight-core's
+// plan::reuse), drawn by these same pipelines with no ambient, no detail and
+// only those lights into an RGBA32F target.
+@group(1) @binding(2) var static_shade: texture_2d<f32>;
+
+fn kept_shade(clip: vec4<f32>) -> vec3<f32> {
+    return textureLoad(static_shade, vec2<i32>(clip.xy), 0).rgb;
+}
 
 // What lighting reads of the frame. The deferred pass hands the eye and
 // every light to the fragment stage as flat inputs, the forward pass the eye
@@ -374,12 +383,20 @@ fn vs_main(v: VertexIn) -> VertexOut {
 // The eye and the first light arrive as flat inputs (see Eye), the other
 // lights as uniforms: each flat input costs a software rasterizer a copy
 // per triangle, which only the first light repays on every mesh.
-@fragment
-fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
+fn forward_shade(in: VertexOut) -> vec3<f32> {
     var lights = uniform_lights();
     lights[0] = LightData(in.light0_position, in.light0_diffuse, in.light0_specular);
-    let shade = phong(in.position_in_world, in.normal_in_world, in.uv, Eye(in.eye_centre, in.eye_ambient), lights);
-    return modulate(shade, in.uv);
+    return phong(in.position_in_world, in.normal_in_world, in.uv, Eye(in.eye_centre, in.eye_ambient), lights);
+}
+
+@fragment
+fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
+    return modulate(forward_shade(in), in.uv);
+}
+
+@fragment
+fn fs_main_kept(in: VertexOut) -> @location(0) vec4<f32> {
+    return modulate(forward_shade(in) + kept_shade(in.clip), in.uv);
 }
 
 // Per-vertex lighting (Gouraud), as fixed-function GL_LIGHTING.
@@ -401,6 +418,11 @@ fn vs_vertex(v: VertexIn) -> ShadedOut {
 @fragment
 fn fs_vertex(in: ShadedOut) -> @location(0) vec4<f32> {
     return modulate(in.shade, in.uv);
+}
+
+@fragment
+fn fs_vertex_kept(in: ShadedOut) -> @location(0) vec4<f32> {
+    return modulate(in.shade + kept_shade(in.clip), in.uv);
 }
 
 // Deferred lighting, first pass: the interpolated normal's bits and the uv
@@ -499,8 +521,13 @@ fn vs_screen(@builtin(vertex_index) index: u32) -> ScreenOut {
     return out;
 }
 
-@fragment
-fn fs_screen(in: ScreenOut) -> @location(0) vec4<f32> {
+struct Lit {
+    shade: vec3<f32>,
+    uv: vec2<f32>,
+}
+
+// The point, normal and uv of a pixel from the surface pass, lit.
+fn screen_shade(in: ScreenOut) -> Lit {
     let texel = vec2<i32>(in.clip.xy);
     let stored = textureLoad(surface, texel, 0);
     let q = in.ray + textureLoad(surface_depth, texel, 0) * in.depth_axis;
@@ -516,5 +543,17 @@ fn fs_screen(in: ScreenOut) -> @location(0) vec4<f32> {
     );
     let uv = unpack2x16unorm(stored.w);
     let shade = phong(q.xyz / q.w, bitcast<vec3<f32>>(stored.xyz), uv, Eye(in.eye_centre, in.eye_ambient), lights);
-    return modulate(shade, uv);
+    return Lit(shade, uv);
+}
+
+@fragment
+fn fs_screen(in: ScreenOut) -> @location(0) vec4<f32> {
+    let lit = screen_shade(in);
+    return modulate(lit.shade, lit.uv);
+}
+
+@fragment
+fn fs_screen_kept(in: ScreenOut) -> @location(0) vec4<f32> {
+    let lit = screen_shade(in);
+    return modulate(lit.shade + kept_shade(in.clip), lit.uv);
 }

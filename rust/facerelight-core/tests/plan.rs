@@ -2,8 +2,8 @@
 
 use facerelight_core::mesh::Bounds;
 use facerelight_core::render::plan::{
-    plan_frame, sampled_peaks, DetailFacts, FramePlan, MeshFacts, PlanInputs, ShadowCache,
-    SHADOW_DEPTH_SLICES,
+    plan_frame, plan_frame_reusing, sampled_peaks, DetailFacts, FramePlan, MeshFacts, PlanInputs,
+    ShadeCache, ShadowCache, ViewKey, SHADOW_DEPTH_SLICES,
 };
 use facerelight_core::render::{
     DetailFormat, FrameOptions, Lighting, Shading, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS,
@@ -225,14 +225,31 @@ fn a_valid_cached_map_is_not_drawn_again() {
 }
 
 #[test]
-fn doubling_passes_cover_the_brightest_pixel_on_8_bit_targets_only() {
+fn no_doubling_passes_unless_the_papers_count_is_asked_for() {
+    // Light x detail is computed in float and clamps once, at the write.
     let s = scene(vec![frontal(3.0)]);
     let options = FrameOptions::default();
+    let p = plan(&inputs(&s, &options));
+    assert_eq!(p.doubling_passes, 0);
+    let (runs, why) = pass(&p, "doubling");
+    assert!(!runs && why.starts_with("none needed"), "{why}");
+}
+
+#[test]
+fn doubling_passes_cover_the_brightest_pixel_on_8_bit_targets_only() {
+    let s = scene(vec![frontal(3.0)]);
+    let options = FrameOptions {
+        paper_doubling: true,
+        ..Default::default()
+    };
     let p = plan(&inputs(&s, &options));
     assert_eq!(p.doubling_passes, 2);
     assert_eq!(
         pass(&p, "doubling"),
-        (true, "2 pass(es): brightest texel x light = 3.000 <= 2^2")
+        (
+            true,
+            "2 pass(es) as the paper's engine: brightest texel x light = 3.000 <= 2^2"
+        )
     );
     // A detail texture of multipliers up to 2 doubles the brightest pixel.
     let detail = DetailFacts {
@@ -408,8 +425,12 @@ fn eye_highlights_need_eyes_and_a_specular_light() {
     assert_eq!(pass(&p, "eyes"), (false, "not asked for"));
     // The highlights count towards the brightest pixel: 0.75 of specular.
     let bright = scene(vec![Light::directional([0.0, 0.0, 1.0], [0.75; 3])]);
-    assert_eq!(plan(&inputs(&bright, &asked)).doubling_passes, 0);
-    assert_eq!(plan(&with_eyes(&bright, &asked)).doubling_passes, 1);
+    let counted = FrameOptions {
+        paper_doubling: true,
+        ..asked
+    };
+    assert_eq!(plan(&inputs(&bright, &counted)).doubling_passes, 0);
+    assert_eq!(plan(&with_eyes(&bright, &counted)).doubling_passes, 1);
     // Forced: drawn without a specular light, but never without eyes.
     let forced = FrameOptions {
         force_all_passes: true,
@@ -430,7 +451,15 @@ fn the_plan_explains_every_pass_in_order() {
     let names: Vec<&str> = p.passes.iter().map(|p| p.pass.as_str()).collect();
     assert_eq!(
         names,
-        ["light 0", "shadow 1", "surface", "lighting", "eyes", "doubling"]
+        [
+            "light 0",
+            "shadow 1",
+            "static shade",
+            "surface",
+            "lighting",
+            "eyes",
+            "doubling"
+        ]
     );
     assert!(p
         .explain()
@@ -453,7 +482,10 @@ fn microfacet_doubling_counts_the_peak_the_frame_sees() {
         roughness: alpha,
         ..s.material
     };
-    let options = FrameOptions::default();
+    let options = FrameOptions {
+        paper_doubling: true,
+        ..Default::default()
+    };
     // Without a camera the analytic bound 1 / (2 alpha^3) = 73 holds.
     let blind = plan(&inputs(&s, &options));
     assert_eq!(blind.doubling_passes, 7, "{}", blind.explain());
@@ -492,4 +524,69 @@ fn microfacet_doubling_counts_the_peak_the_frame_sees() {
         ..inputs(&phong, &options)
     });
     assert_eq!(p.doubling_passes, 2);
+}
+
+/// Plans a frame of `scene` seen by `cam` reusing `shade`, then records it
+/// as the renderer does once the frame is drawn.
+fn drawn_frame(shade: &mut ShadeCache, scene: &Scene, cam: &Camera) -> FramePlan {
+    let options = FrameOptions::default();
+    let inputs = PlanInputs {
+        camera: Some(cam),
+        ..inputs(scene, &options)
+    };
+    let p = plan_frame_reusing(&inputs, &ShadowCache::new(), shade).expect("plan");
+    let view = ViewKey::new(&inputs, p.exposure(1.0));
+    shade.record(view, &scene.lights, &p.lights, p.reuse.as_ref());
+    p
+}
+
+#[test]
+fn lights_unchanged_over_two_frames_are_kept_and_read_until_one_changes() {
+    let cam = camera(10.0);
+    let mut shade = ShadeCache::new();
+    let mut s = scene(vec![frontal(0.5), frontal(0.25), frontal(0.125)]);
+    assert!(drawn_frame(&mut shade, &s, &cam).reuse.is_none());
+    // Unchanged for one frame: not yet.
+    assert!(drawn_frame(&mut shade, &s, &cam).reuse.is_none());
+    let p = drawn_frame(&mut shade, &s, &cam);
+    let r = p.reuse.clone().expect("kept");
+    assert!(r.rebuild && r.kept == [0, 1, 2], "{}", p.explain());
+    assert!(pass(&p, "static shade").0);
+    let p = drawn_frame(&mut shade, &s, &cam);
+    let r = p.reuse.clone().expect("kept");
+    assert!(!r.rebuild && p.drawn_lights().is_empty());
+    assert!(!pass(&p, "static shade").0);
+    // Light 1 changes: the other two, unchanged before too, are kept anew.
+    s.lights[1] = frontal(0.3);
+    let p = drawn_frame(&mut shade, &s, &cam);
+    let r = p.reuse.clone().expect("kept");
+    assert!(r.rebuild && r.kept == [0, 2]);
+    assert_eq!(p.drawn_lights(), [1]);
+    s.lights[1] = frontal(0.35);
+    let p = drawn_frame(&mut shade, &s, &cam);
+    assert_eq!(
+        p.reuse.map(|r| (r.rebuild, r.kept)),
+        Some((false, vec![0, 2]))
+    );
+    // Another view: nothing kept.
+    let moved = camera(11.0);
+    let p = drawn_frame(&mut shade, &s, &moved);
+    assert!(p.reuse.is_none());
+    assert!(
+        pass(&p, "static shade").1.contains("camera"),
+        "{}",
+        p.explain()
+    );
+}
+
+#[test]
+fn a_different_light_changing_every_frame_keeps_nothing() {
+    let cam = camera(10.0);
+    let mut shade = ShadeCache::new();
+    let mut s = scene(vec![frontal(0.5), frontal(0.25), frontal(0.125)]);
+    for k in 0..9 {
+        s.lights[k % 3] = frontal(0.1 + 0.05 * k as f32);
+        let p = drawn_frame(&mut shade, &s, &cam);
+        assert!(p.reuse.is_none(), "{}", p.explain());
+    }
 }

@@ -236,6 +236,8 @@ macro_rules! frame_options {
 
 frame_options! {
     doubling_passes: Option<u32>,
+    paper_doubling: bool,
+    reuse_lights: bool,
     shadows: bool,
     pcf_radius: u32,
     eyes: bool,
@@ -383,6 +385,12 @@ pub fn plan_dict<'py>(
             .collect::<Vec<_>>(),
     )?;
     d.set_item("eyes", plan.eyes)?;
+    // The lights read from the static shade, and whether it was drawn anew.
+    d.set_item("kept_lights", plan.reuse.as_ref().map(|r| r.kept.clone()))?;
+    d.set_item(
+        "static_shade_drawn",
+        plan.reuse.as_ref().is_some_and(|r| r.rebuild),
+    )?;
     let passes: Vec<(String, bool, String)> = plan
         .passes
         .iter()

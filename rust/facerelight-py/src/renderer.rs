@@ -129,6 +129,18 @@ impl Renderer {
         self.inner.shadow_map_size()
     }
 
+    /// Bytes of the static shade (the kept lights' summed light): 16 a
+    /// pixel once a frame kept lights, else 0.
+    #[getter]
+    fn static_shade_bytes(&self) -> u64 {
+        self.inner.static_shade_bytes()
+    }
+
+    /// Frees the static shade (drawn again when lights stay put).
+    fn release_static_shade(&mut self) {
+        self.inner.release_static_shade();
+    }
+
     /// The shadow casters' bound, in shadow-map texels.
     #[getter]
     fn shadow_caster_error_texels(&self) -> f32 {

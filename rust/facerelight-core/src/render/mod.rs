@@ -31,11 +31,12 @@ use crate::mesh::Mesh;
 use crate::scene::Scene;
 use passes::doubling::DoublingPass;
 use passes::eye_highlight::EyeHighlightPass;
-use passes::phong::{PhongPass, PipelineKey, Stage};
+use passes::phong::{PhongPass, PipelineKey, Shade, Stage};
 use passes::shadow::ShadowPass;
+use passes::static_shade::StaticShade;
 use passes::surface::SurfacePass;
-use passes::texture_2d;
-use plan::{plan_frame, FramePlan, PlanInputs, ShadowCache};
+use passes::{texture_2d, uniform_buffer};
+use plan::{plan_frame_reusing, FramePlan, PlanInputs, ShadeCache, ShadowCache, ViewKey};
 use target::Target;
 use uniforms::FrameUniforms;
 
@@ -46,7 +47,7 @@ pub use options::{
     DetailFormat, FrameOptions, Lighting, Shading, ShadowOptions, TargetFormat,
     DEFAULT_SHADOW_MAP_SIZE, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS,
 };
-pub use plan::NORMAL_OFFSET_TEXELS;
+pub use plan::{NORMAL_OFFSET_TEXELS, STATIC_SHADE_BYTES_PER_PIXEL};
 pub use resources::{DetailTexture, GpuMesh};
 pub use target::{Image, NativeImage, Take, MAX_QUEUED_READBACKS};
 
@@ -82,6 +83,12 @@ pub struct Renderer {
     shadow: ShadowPass,
     /// What each shadow-map layer holds.
     shadow_cache: ShadowCache,
+    /// What the static shade holds and what the last frame drew.
+    shade_cache: ShadeCache,
+    static_shade: StaticShade,
+    /// The uniforms (and group 0) of the pass that draws the static shade.
+    kept_uniform_buf: wgpu::Buffer,
+    kept_bind_group: wgpu::BindGroup,
     gbuffer: Option<GBufferRenderer>,
     /// The submissions of the last two frames, newest last.
     submissions: [Option<wgpu::SubmissionIndex>; 2],
@@ -188,6 +195,9 @@ impl Renderer {
             occlusion: false,
         };
         let eye_highlight = EyeHighlightPass::new(device, bind);
+        let kept_uniform_buf =
+            uniform_buffer::<gpu_data::PhongFrame>(device, "PhongPass::kept_uniform_buf");
+        let kept_bind_group = bind(&kept_uniform_buf);
         let target = Target::new(&ctx, width, height, format);
         Renderer {
             no_detail,
@@ -200,6 +210,10 @@ impl Renderer {
             gbuffer: None,
             shadow,
             shadow_cache: ShadowCache::new(),
+            shade_cache: ShadeCache::new(),
+            static_shade: StaticShade::default(),
+            kept_uniform_buf,
+            kept_bind_group,
             submissions: [None, None],
             caster_error_texels: shadows.caster_error_texels,
             sampler,
@@ -222,9 +236,22 @@ impl Renderer {
     pub fn shadow_caster_error_texels(&self) -> f32 {
         self.caster_error_texels
     }
-    /// What each shadow-map layer holds (what [`plan_frame`] is given).
+    /// What each shadow-map layer holds (what [`plan::plan_frame`] is given).
     pub fn shadow_cache(&self) -> &ShadowCache {
         &self.shadow_cache
+    }
+
+    /// Bytes of the static shade (see [`plan::ShadeCache`]): one RGBA32F
+    /// texture of the frame's size once a frame kept lights, else 0.
+    pub fn static_shade_bytes(&self) -> u64 {
+        self.static_shade.bytes(self.size())
+    }
+
+    /// Frees the static shade; the next frames draw every light until it
+    /// is drawn again.
+    pub fn release_static_shade(&mut self) {
+        self.static_shade.release();
+        self.shade_cache.forget_texture();
     }
 
     fn check_camera(&self, camera: &Camera) -> Result<(), InputError> {
@@ -274,9 +301,10 @@ impl Renderer {
         scene: &Scene,
         options: &FrameOptions,
     ) -> Result<FramePlan, Error> {
-        plan_frame(
+        plan_frame_reusing(
             &self.plan_inputs(face, camera, scene, options),
             &self.shadow_cache,
+            &self.shade_cache,
         )
     }
 
@@ -313,21 +341,30 @@ impl Renderer {
             pcf_radius: options.pcf_radius,
             shadow_map_size: self.shadow.size,
         };
-        let frame = uniforms.face(mesh.bounds, face.detail.map_or(1.0, |d| d.scale));
+        let detail_scale = face.detail.map_or(1.0, |d| d.scale);
+        let frame = uniforms.face(mesh.bounds, detail_scale);
         queue.write_buffer(&self.phong.uniform_buf, 0, bytemuck::bytes_of(&frame));
         if let Some(eyes) = eyes {
             let eye_frame = uniforms.eyes(eyes.mesh.bounds, &frame);
             self.eye_highlight.write(queue, &eye_frame);
         }
         self.shadow.write(queue, &plan.shadows);
+        let drawn = plan.drawn_lights();
+        let shadowed = |lights: &[usize]| {
+            plan.shadows
+                .iter()
+                .any(|s| s.used && lights.contains(&s.light))
+        };
+        let stage = |deferred: bool| match (options.lighting, deferred) {
+            (Lighting::PerVertex, _) => Stage::PerVertex,
+            (Lighting::PerPixel, false) => Stage::Forward,
+            (Lighting::PerPixel, true) => Stage::Screen,
+        };
+        let reused = plan.reuse.is_some();
         let key = PipelineKey {
-            stage: match (options.lighting, plan.deferred) {
-                (Lighting::PerVertex, _) => Stage::PerVertex,
-                (Lighting::PerPixel, false) => Stage::Forward,
-                (Lighting::PerPixel, true) => Stage::Screen,
-            },
-            lights: plan.lights.len() as u32,
-            shadowed: plan.shadows.iter().any(|s| s.used),
+            stage: stage(plan.deferred),
+            lights: drawn.len() as u32,
+            shadowed: shadowed(&drawn),
             pcf_radius: options.pcf_radius,
             detail: face.detail.map(|d| d.format),
             additive: false,
@@ -336,16 +373,59 @@ impl Renderer {
             diffuse: scene.material.diffuse_model,
             sh_ambient: scene.sh_ambient.is_some(),
             sh_occlusion: scene.sh_ambient.is_some() && face.detail.is_some_and(|d| d.occlusion),
+            shade: if reused { Shade::Kept } else { Shade::Frame },
         };
-        let eye_key = eyes.map(|_| EyeHighlightPass::key(key));
+        // The highlights are lit by every light of the frame.
+        let eye_key = eyes.map(|_| {
+            EyeHighlightPass::key(PipelineKey {
+                lights: plan.lights.len() as u32,
+                shadowed: shadowed(&plan.lights),
+                ..key
+            })
+        });
+        // The static shade drawn anew: the kept lights alone, no ambient,
+        // no detail, into the float texture.
+        let rebuild = plan.reuse.as_ref().filter(|r| r.rebuild);
+        let keep_pipelines = rebuild.map(|r| {
+            let kept_frame = uniforms.kept(mesh.bounds, detail_scale, &r.kept);
+            queue.write_buffer(&self.kept_uniform_buf, 0, bytemuck::bytes_of(&kept_frame));
+            let keep_key = PipelineKey {
+                stage: stage(r.deferred),
+                lights: r.kept.len() as u32,
+                shadowed: shadowed(&r.kept),
+                detail: None,
+                sh_ambient: false,
+                sh_occlusion: false,
+                shade: Shade::Keep,
+                ..key
+            };
+            self.phong
+                .frame_pipelines(device, keep_key, r.deferred, None)
+        });
         let pipelines = self
             .phong
             .frame_pipelines(device, key, plan.deferred, eye_key);
-        if plan.deferred {
+        let size = (self.target.width, self.target.height);
+        let any_deferred = plan.deferred || rebuild.is_some_and(|r| r.deferred);
+        if any_deferred {
             let layout = &self.phong.surface_bind_group_layout;
-            let size = (self.target.width, self.target.height);
             self.surface
                 .ensure(device, layout, size, &self.target.depth_view);
+        }
+        if reused {
+            let layout = &self.phong.kept_bind_group_layout;
+            self.static_shade.ensure(device, layout, size);
+            if plan.deferred {
+                if let Some(surface) = self.surface.view() {
+                    let layout = &self.phong.surface_kept_bind_group_layout;
+                    self.static_shade.ensure_screen(
+                        device,
+                        layout,
+                        surface,
+                        &self.target.depth_view,
+                    );
+                }
+            }
         }
         let bind_group = &face.detail.unwrap_or(&self.no_detail).bind_group;
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -353,20 +433,47 @@ impl Renderer {
         });
         self.shadow
             .record(&mut encoder, &plan.shadows, &mesh.caster);
+        let depth = &self.target.depth_view;
+        if let (Some(r), Some(keep), Some(view)) =
+            (rebuild, &keep_pipelines, self.static_shade.view())
+        {
+            if let Some(surface_pipeline) = &keep.surface {
+                let group = &self.kept_bind_group;
+                self.surface
+                    .record(&mut encoder, surface_pipeline, group, mesh, depth);
+            }
+            let group1 = self.surface.bind_group().filter(|_| r.deferred);
+            // Dropped at once: the pass ends before the frame's lighting.
+            let _ = self.phong.record_lighting(
+                &mut encoder,
+                view,
+                depth,
+                &keep.face,
+                &self.kept_bind_group,
+                mesh,
+                r.deferred,
+                group1,
+            );
+        }
         if let Some(surface_pipeline) = &pipelines.surface {
-            let depth = &self.target.depth_view;
             self.surface
                 .record(&mut encoder, surface_pipeline, bind_group, mesh, depth);
         }
         {
+            let group1 = match (reused, plan.deferred) {
+                (true, deferred) => self.static_shade.bind_group(deferred),
+                (false, true) => self.surface.bind_group(),
+                (false, false) => None,
+            };
             let mut pass = self.phong.record_lighting(
                 &mut encoder,
                 &self.target.color_view,
-                &self.target.depth_view,
+                depth,
                 &pipelines.face,
                 bind_group,
                 mesh,
-                self.surface.bind_group().filter(|_| plan.deferred),
+                plan.deferred,
+                group1,
             );
             if let (Some(eye_pipeline), Some(eyes)) = (&pipelines.eyes, eyes) {
                 self.eye_highlight.record(&mut pass, eye_pipeline, eyes);
@@ -382,6 +489,10 @@ impl Renderer {
         }
         self.submissions = [self.submissions[1].take(), Some(submission)];
         self.shadow_cache.record(mesh.id(), scene, &plan);
+        let inputs = self.plan_inputs(face, Some(camera), scene, options);
+        let view = ViewKey::new(&inputs, plan.exposure(detail_scale));
+        self.shade_cache
+            .record(view, &scene.lights, &plan.lights, plan.reuse.as_ref());
         Ok(plan)
     }
 

@@ -131,13 +131,20 @@ pub enum Shading {
 }
 
 /// Per-frame settings that are not the scene.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameOptions {
     /// n: the lighting pass is scaled by 2^-n and followed by n doubling
-    /// passes. `None`: the fewest that cover the brightest texel times the
-    /// brightest light on 8-bit targets, none on float targets. At most
-    /// [`MAX_DOUBLING_PASSES`].
+    /// passes. `None`: none, unless [`FrameOptions::paper_doubling`] (the
+    /// lighting shader multiplies light and detail in float and the target
+    /// clamps once, at the write: what the doubling passes rebuilt on the
+    /// paper's hardware, whose lit colours clamped before the texture
+    /// multiplied them). At most [`MAX_DOUBLING_PASSES`].
     pub doubling_passes: Option<u32>,
+    /// With `doubling_passes` `None`: count the passes as the paper's engine
+    /// (section 5), the fewest that cover the brightest texel times the
+    /// brightest light, on 8-bit targets (none on float ones). Each pass
+    /// costs a full-screen blend and a bit of precision.
+    pub paper_doubling: bool,
     pub lighting: Lighting,
     /// Forward or deferred per-pixel lighting (per-vertex is always forward).
     pub shading: Shading,
@@ -161,6 +168,29 @@ pub struct FrameOptions {
     /// (measured 3-7 % faster on the sample face; silhouettes of scans with
     /// folds can lose a few pixels, so it is off by default).
     pub cull_back_faces: bool,
+    /// Keep the sum of the lights that did not change between frames in a
+    /// float texture and draw only the lights that changed (see
+    /// [`super::plan::ShadeCache`]); the planner falls back to the whole
+    /// frame where nothing stays.
+    pub reuse_lights: bool,
+}
+
+impl Default for FrameOptions {
+    fn default() -> Self {
+        Self {
+            doubling_passes: None,
+            paper_doubling: false,
+            lighting: Lighting::default(),
+            shading: Shading::default(),
+            shadows: false,
+            pcf_radius: 0,
+            eyes: false,
+            force_all_passes: false,
+            read_back: false,
+            cull_back_faces: false,
+            reuse_lights: true,
+        }
+    }
 }
 
 impl FrameOptions {

@@ -27,6 +27,9 @@ impl FrameUniforms<'_> {
     /// passes, times `gain` (the detail texture's scale), is folded into
     /// the ambient and the lights' colours (scaling by a power of two is
     /// exact). `sh`: the spherical-harmonic ambient, times A_m too.
+    /// `slots`: the lights drawn (scene indices); `ambient_of`: the lights
+    /// whose ambient is added to `ambient`.
+    #[allow(clippy::too_many_arguments)]
     pub fn phong(
         &self,
         bounds: Bounds,
@@ -34,11 +37,13 @@ impl FrameUniforms<'_> {
         ambient: [f32; 3],
         sh: Option<&[[f32; 3]; 9]>,
         gain: f32,
+        slots: &[usize],
+        ambient_of: &[usize],
     ) -> PhongFrame {
         let (camera, scene, plan) = (self.camera, self.scene, self.plan);
         let depth = camera.depth_range_for(bounds.centre(), bounds.radius());
         let m = material;
-        let exposure = (-(plan.doubling_passes as f32)).exp2() * gain;
+        let exposure = plan.exposure(gain);
         let exposed = |a: [f32; 3], b: [f32; 3]| {
             [
                 a[0] * b[0] * exposure,
@@ -47,7 +52,7 @@ impl FrameUniforms<'_> {
             ]
         };
         let mut lights = [LightUniform::zeroed(); MAX_LIGHTS];
-        for (slot, &i) in lights.iter_mut().zip(&plan.lights) {
+        for (slot, &i) in lights.iter_mut().zip(slots) {
             let light = &scene.lights[i];
             let position = match light.kind {
                 LightKind::Point { position } => pad3(position, 1.0),
@@ -79,7 +84,7 @@ impl FrameUniforms<'_> {
         }
         // A_m (scene ambient + the lights' ambient): constant over the mesh.
         let mut total_ambient = ambient;
-        for &i in &plan.lights {
+        for &i in ambient_of {
             for (t, a) in total_ambient.iter_mut().zip(scene.lights[i].ambient) {
                 *t += a;
             }
@@ -111,7 +116,8 @@ impl FrameUniforms<'_> {
         }
     }
 
-    /// The face's lighting uniforms: the scene's material and ambient.
+    /// The face's lighting uniforms: the scene's material and ambient, the
+    /// lights the lighting pass draws (all but those kept in the static shade).
     pub fn face(&self, bounds: Bounds, detail_scale: f32) -> PhongFrame {
         let scene = self.scene;
         self.phong(
@@ -120,13 +126,24 @@ impl FrameUniforms<'_> {
             scene.ambient,
             scene.sh_ambient.as_ref(),
             detail_scale,
+            &self.plan.drawn_lights(),
+            &self.plan.lights,
         )
+    }
+
+    /// The uniforms that draw the static shade: the kept lights alone, no
+    /// ambient (see `plan::reuse`).
+    pub fn kept(&self, bounds: Bounds, detail_scale: f32, kept: &[usize]) -> PhongFrame {
+        let material = &self.scene.material;
+        self.phong(bounds, material, [0.0; 3], None, detail_scale, kept, &[])
     }
 
     /// The eye highlights' uniforms: their own material, no ambient, and
     /// the face's clip transform (`face`), since both share one depth buffer.
     pub fn eyes(&self, bounds: Bounds, face: &PhongFrame) -> PhongFrame {
-        let eyes = self.phong(bounds, &super::eyes::EYE_MATERIAL, [0.0; 3], None, 1.0);
+        let lights = &self.plan.lights;
+        let eye_material = &super::eyes::EYE_MATERIAL;
+        let eyes = self.phong(bounds, eye_material, [0.0; 3], None, 1.0, lights, lights);
         PhongFrame {
             clip_from_world: face.clip_from_world,
             ..eyes

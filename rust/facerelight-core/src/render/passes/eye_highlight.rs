@@ -28,8 +28,9 @@ impl EyeHighlightPass {
         }
     }
 
-    /// The pipeline of the highlights of a face lit with `face`: forward,
-    /// added on top, no detail texture, no culling.
+    /// The pipeline of the highlights of a face lit with `face` (its key
+    /// for every light of the frame): forward, added on top, no detail
+    /// texture, no culling.
     pub fn key(face: PipelineKey) -> PipelineKey {
         PipelineKey {
             additive: true,
@@ -42,6 +43,7 @@ impl EyeHighlightPass {
             // The highlights have no ambient.
             sh_ambient: false,
             sh_occlusion: false,
+            shade: super::phong::Shade::Frame,
             ..face
         }
     }

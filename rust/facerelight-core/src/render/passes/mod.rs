@@ -4,6 +4,7 @@ pub mod doubling;
 pub mod eye_highlight;
 pub mod phong;
 pub mod shadow;
+pub mod static_shade;
 pub mod surface;
 
 /// The WGSL source of every pass, for validation without a GPU.

@@ -34,6 +34,23 @@ pub const SURFACE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
 /// `phong.wgsl`): the ray, the depth axis, the eye and 3 per light.
 pub const SCREEN_INTER_STAGE_VARIABLES: u32 = 4 + 3 * crate::scene::MAX_LIGHTS as u32;
 
+/// What a lighting pipeline does with the static shade (the summed light
+/// of the lights kept between frames, see `plan::reuse`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Shade {
+    /// The frame's colour, every light drawn.
+    #[default]
+    Frame,
+    /// Draws the kept lights' shade (no ambient, no detail) into the
+    /// static-shade texture ([`STATIC_SHADE_FORMAT`]).
+    Keep,
+    /// The frame's colour with the static shade added before the detail.
+    Kept,
+}
+
+/// The static shade's format: sums of lights kept in f32.
+pub const STATIC_SHADE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
+
 /// What a lighting pipeline is specialised to (WGSL override constants).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct PipelineKey {
@@ -55,6 +72,8 @@ pub struct PipelineKey {
     pub sh_ambient: bool,
     /// ... weighted by the face's occlusion texture (SH_OCCLUSION).
     pub sh_occlusion: bool,
+    /// Written to or read from the static shade, or neither.
+    pub shade: Shade,
 }
 
 pub struct PhongPass {
@@ -63,6 +82,12 @@ pub struct PhongPass {
     /// Group 0 and the deferred surface (group 1).
     screen_layout: wgpu::PipelineLayout,
     pub surface_bind_group_layout: wgpu::BindGroupLayout,
+    /// Group 0 and the static shade (group 1, binding 2).
+    kept_layout: wgpu::PipelineLayout,
+    pub kept_bind_group_layout: wgpu::BindGroupLayout,
+    /// Group 0 and the deferred surface with the static shade (group 1).
+    screen_kept_layout: wgpu::PipelineLayout,
+    pub surface_kept_bind_group_layout: wgpu::BindGroupLayout,
     target: wgpu::TextureFormat,
     pipelines: HashMap<PipelineKey, wgpu::RenderPipeline>,
     pub bind_group_layout: wgpu::BindGroupLayout,
@@ -135,35 +160,67 @@ impl PhongPass {
             bind_group_layouts: &[Some(&bind_group_layout)],
             immediate_size: 0,
         });
-        let surface_bind_group_layout =
+        let surface_entries = [
+            texture_entry(
+                0,
+                wgpu::ShaderStages::FRAGMENT,
+                wgpu::TextureSampleType::Uint,
+                wgpu::TextureViewDimension::D2,
+            ),
+            texture_entry(
+                1,
+                wgpu::ShaderStages::FRAGMENT,
+                wgpu::TextureSampleType::Depth,
+                wgpu::TextureViewDimension::D2,
+            ),
+        ];
+        let kept_entry = texture_entry(
+            2,
+            wgpu::ShaderStages::FRAGMENT,
+            wgpu::TextureSampleType::Float { filterable: false },
+            wgpu::TextureViewDimension::D2,
+        );
+        let group_layout = |label: &'static str, entries: &[wgpu::BindGroupLayoutEntry]| {
             device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("PhongPass::surface_bind_group_layout"),
-                entries: &[
-                    texture_entry(
-                        0,
-                        wgpu::ShaderStages::FRAGMENT,
-                        wgpu::TextureSampleType::Uint,
-                        wgpu::TextureViewDimension::D2,
-                    ),
-                    texture_entry(
-                        1,
-                        wgpu::ShaderStages::FRAGMENT,
-                        wgpu::TextureSampleType::Depth,
-                        wgpu::TextureViewDimension::D2,
-                    ),
-                ],
-            });
-        let screen_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("PhongPass::screen_pipeline_layout"),
-            bind_group_layouts: &[Some(&bind_group_layout), Some(&surface_bind_group_layout)],
-            immediate_size: 0,
-        });
+                label: Some(label),
+                entries,
+            })
+        };
+        let surface_bind_group_layout =
+            group_layout("PhongPass::surface_bind_group_layout", &surface_entries);
+        let kept_bind_group_layout =
+            group_layout("PhongPass::kept_bind_group_layout", &[kept_entry]);
+        let surface_kept_bind_group_layout = group_layout(
+            "PhongPass::surface_kept_bind_group_layout",
+            &[surface_entries[0], surface_entries[1], kept_entry],
+        );
+        let pipeline_layout = |label: &'static str, group1: &wgpu::BindGroupLayout| {
+            device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(label),
+                bind_group_layouts: &[Some(&bind_group_layout), Some(group1)],
+                immediate_size: 0,
+            })
+        };
+        let screen_layout = pipeline_layout(
+            "PhongPass::screen_pipeline_layout",
+            &surface_bind_group_layout,
+        );
+        let kept_layout =
+            pipeline_layout("PhongPass::kept_pipeline_layout", &kept_bind_group_layout);
+        let screen_kept_layout = pipeline_layout(
+            "PhongPass::screen_kept_pipeline_layout",
+            &surface_kept_bind_group_layout,
+        );
         let uniform_buf = uniform_buffer::<PhongFrame>(device, "PhongPass::uniform_buf");
         PhongPass {
             module,
             layout,
             screen_layout,
             surface_bind_group_layout,
+            kept_layout,
+            kept_bind_group_layout,
+            screen_kept_layout,
+            surface_kept_bind_group_layout,
             target,
             pipelines: HashMap::new(),
             bind_group_layout,
@@ -212,11 +269,15 @@ impl PhongPass {
             constants: &constants,
             zero_initialize_workgroup_memory: false,
         };
-        let (vs, fs) = match key.stage {
-            Stage::Forward => ("vs_main", "fs_main"),
-            Stage::PerVertex => ("vs_vertex", "fs_vertex"),
-            Stage::Surface => ("vs_surface", "fs_surface"),
-            Stage::Screen => ("vs_screen", "fs_screen"),
+        let kept = key.shade == Shade::Kept;
+        let (vs, fs) = match (key.stage, kept) {
+            (Stage::Forward, false) => ("vs_main", "fs_main"),
+            (Stage::Forward, true) => ("vs_main", "fs_main_kept"),
+            (Stage::PerVertex, false) => ("vs_vertex", "fs_vertex"),
+            (Stage::PerVertex, true) => ("vs_vertex", "fs_vertex_kept"),
+            (Stage::Surface, _) => ("vs_surface", "fs_surface"),
+            (Stage::Screen, false) => ("vs_screen", "fs_screen"),
+            (Stage::Screen, true) => ("vs_screen", "fs_screen_kept"),
         };
         let vertex_buffers = [Some(wgpu::VertexBufferLayout {
             array_stride: size_of::<Vertex>() as u64,
@@ -229,10 +290,17 @@ impl PhongPass {
             _ if key.additive => (false, wgpu::CompareFunction::LessEqual),
             _ => (true, wgpu::CompareFunction::Less),
         };
-        let (format, layout) = match key.stage {
-            Stage::Surface => (SURFACE_FORMAT, &self.layout),
-            Stage::Screen => (self.target, &self.screen_layout),
-            _ => (self.target, &self.layout),
+        let format = match (key.stage, key.shade) {
+            (Stage::Surface, _) => SURFACE_FORMAT,
+            (_, Shade::Keep) => STATIC_SHADE_FORMAT,
+            _ => self.target,
+        };
+        let layout = match (key.stage, kept) {
+            (Stage::Surface, _) => &self.layout,
+            (Stage::Screen, false) => &self.screen_layout,
+            (Stage::Screen, true) => &self.screen_kept_layout,
+            (_, true) => &self.kept_layout,
+            (_, false) => &self.layout,
         };
         let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("PhongPass::pipeline"),
@@ -352,6 +420,7 @@ impl PhongPass {
                     diffuse: DiffuseModel::Lambert,
                     sh_ambient: false,
                     sh_occlusion: false,
+                    shade: Shade::Frame,
                     ..key
                 },
             )
@@ -364,9 +433,10 @@ impl PhongPass {
     }
 
     /// Begins the lighting pass onto `color` and records the face's
-    /// lighting: `mesh` drawn forward, or with `deferred` (the surface
-    /// pass's bind group) one triangle over the surface pass's pixels. The
-    /// eye and doubling passes are recorded into the pass it returns.
+    /// lighting: `mesh` drawn forward, or with `deferred` one triangle over
+    /// the surface pass's pixels. `group1`: the surface pass's bind group
+    /// (deferred) or the static shade's (forward, [`Shade::Kept`]). The eye
+    /// and doubling passes are recorded into the pass it returns.
     #[allow(clippy::too_many_arguments)]
     pub fn record_lighting<'e>(
         &self,
@@ -376,7 +446,8 @@ impl PhongPass {
         pipeline: &wgpu::RenderPipeline,
         bind_group: &wgpu::BindGroup,
         mesh: &GpuMesh,
-        deferred: Option<&wgpu::BindGroup>,
+        deferred: bool,
+        group1: Option<&wgpu::BindGroup>,
     ) -> wgpu::RenderPass<'e> {
         let mut pass = begin_cleared_pass(
             encoder,
@@ -385,19 +456,20 @@ impl PhongPass {
             depth,
             // Deferred: the surface pass's depth, read only (tested
             // against and sampled at once).
-            deferred.is_none().then_some(wgpu::Operations {
+            (!deferred).then_some(wgpu::Operations {
                 load: wgpu::LoadOp::Clear(1.0),
                 store: wgpu::StoreOp::Discard,
             }),
         );
         pass.set_pipeline(pipeline);
         pass.set_bind_group(0, bind_group, &[]);
-        match deferred {
-            Some(surface_group) => {
-                pass.set_bind_group(1, surface_group, &[]);
-                pass.draw(0..3, 0..1);
-            }
-            None => draw_mesh(&mut pass, mesh),
+        if let Some(group) = group1 {
+            pass.set_bind_group(1, group, &[]);
+        }
+        if deferred {
+            pass.draw(0..3, 0..1);
+        } else {
+            draw_mesh(&mut pass, mesh);
         }
         pass
     }

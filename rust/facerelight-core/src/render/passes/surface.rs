@@ -38,6 +38,11 @@ impl SurfacePass {
         }
     }
 
+    /// The surface target (after [`SurfacePass::ensure`]).
+    pub fn view(&self) -> Option<&wgpu::TextureView> {
+        self.target.as_ref().map(|(view, _)| view)
+    }
+
     /// The lighting pass's group 1: the surface target and the depth buffer.
     pub fn bind_group(&self) -> Option<&wgpu::BindGroup> {
         self.target.as_ref().map(|(_, group)| group)

@@ -11,8 +11,10 @@
 //! `Renderer::plan` and `Renderer::render` both call it, so a plan made
 //! with the camera is what the frame runs.
 
+mod reuse;
 mod rules;
 
+pub use reuse::{ReusePlan, ShadeCache, ViewKey, STATIC_SHADE_BYTES_PER_PIXEL};
 pub use rules::*;
 
 use glam::Mat4;
@@ -65,6 +67,8 @@ pub struct FramePlan {
     pub lights: Vec<usize>,
     pub shadows: Vec<ShadowPlan>,
     pub eyes: bool,
+    /// Lights taken from the sum kept since an earlier frame (see [`reuse`]).
+    pub reuse: Option<ReusePlan>,
     pub passes: Vec<PlannedPass>,
 }
 
@@ -87,6 +91,40 @@ impl FramePlan {
 
     fn push(&mut self, pass: String, runs: bool, reason: String) {
         self.passes.push(PlannedPass { pass, runs, reason });
+    }
+
+    /// The lights the frame's lighting pass draws: all of [`FramePlan::lights`]
+    /// but those read from the static shade.
+    pub fn drawn_lights(&self) -> Vec<usize> {
+        match &self.reuse {
+            Some(r) => self
+                .lights
+                .iter()
+                .copied()
+                .filter(|i| !r.kept.contains(i))
+                .collect(),
+            None => self.lights.clone(),
+        }
+    }
+
+    /// The light gain of the frame's uniforms: 2^-n times the detail
+    /// texture's scale (see `uniforms.rs`).
+    pub fn exposure(&self, detail_scale: f32) -> f32 {
+        (-(self.doubling_passes as f32)).exp2() * detail_scale
+    }
+}
+
+/// Where a pass's entry sits in [`FramePlan::passes`]: the order the frame
+/// runs them.
+fn pass_rank(name: &str) -> u32 {
+    match name.split(' ').next().unwrap_or("") {
+        "light" => 0,
+        "shadow" => 1,
+        "static" => 2,
+        "surface" => 3,
+        "lighting" => 4,
+        "eyes" => 5,
+        _ => 6,
     }
 }
 
@@ -202,7 +240,18 @@ fn caster_summary(mesh: &MeshFacts<'_>) -> String {
 }
 
 /// Which passes a frame runs, and why. Checks the scene and the options.
+/// Nothing is taken from an earlier frame's lights (see [`plan_frame_reusing`]).
 pub fn plan_frame(inputs: &PlanInputs<'_>, cache: &ShadowCache) -> Result<FramePlan, Error> {
+    plan_frame_reusing(inputs, cache, &ShadeCache::new())
+}
+
+/// [`plan_frame`] given what the renderer kept of earlier frames: the
+/// shadow maps and the static shade (see [`reuse`]).
+pub fn plan_frame_reusing(
+    inputs: &PlanInputs<'_>,
+    cache: &ShadowCache,
+    shade: &ShadeCache,
+) -> Result<FramePlan, Error> {
     let (scene, options) = (inputs.scene, inputs.options);
     scene.validate()?;
     options.validate()?;
@@ -213,6 +262,7 @@ pub fn plan_frame(inputs: &PlanInputs<'_>, cache: &ShadowCache) -> Result<FrameP
         lights: Vec::new(),
         shadows: Vec::new(),
         eyes: false,
+        reuse: None,
         passes: Vec::new(),
     };
     for (i, light) in scene.lights.iter().enumerate() {
@@ -222,12 +272,21 @@ pub fn plan_frame(inputs: &PlanInputs<'_>, cache: &ShadowCache) -> Result<FrameP
             plan.lights.push(i);
         }
     }
+    plan_eyes(inputs, &mut plan);
+    plan_doubling(inputs, &mut plan);
+    let exposure = plan.exposure(inputs.detail.map_or(1.0, |d| d.scale));
+    let decision = reuse::plan_reuse(inputs, shade, &plan.lights, exposure, |kept| {
+        let shadowed = options.shadows && kept.iter().any(|&i| scene.lights[i].casts_shadow);
+        lit_deferred(inputs, kept.len(), shadowed)
+    });
+    plan.reuse = decision.reuse;
+    let runs = plan.reuse.as_ref().is_some_and(|r| r.rebuild);
+    plan.push("static shade".into(), runs, decision.reason);
     if options.shadows {
         plan_shadows(inputs, cache, &mut plan);
     }
     plan_shading(inputs, &mut plan);
-    plan_eyes(inputs, &mut plan);
-    plan_doubling(inputs, &mut plan);
+    plan.passes.sort_by_key(|p| pass_rank(&p.pass));
     Ok(plan)
 }
 
@@ -239,6 +298,11 @@ fn plan_shadows(inputs: &PlanInputs<'_>, cache: &ShadowCache, plan: &mut FramePl
     let map_size = inputs.shadow_map_size;
     let (centre, radius) = (mesh.bounds.centre(), mesh.bounds.radius());
     let mut layer = 0u32;
+    // Lights read from the static shade: their maps are not read this frame.
+    let kept: Vec<usize> = match &plan.reuse {
+        Some(r) if !r.rebuild => r.kept.clone(),
+        _ => Vec::new(),
+    };
     for i in plan.lights.clone() {
         let light = &inputs.scene.lights[i];
         let name = format!("shadow {i}");
@@ -256,6 +320,17 @@ fn plan_shadows(inputs: &PlanInputs<'_>, cache: &ShadowCache, plan: &mut FramePl
             plan.push(name, false, "the light is inside the mesh's bounds".into());
             continue;
         };
+        if kept.contains(&i) {
+            // The layer stays the light's, so its map is still there when
+            // the light moves again.
+            plan.push(
+                name,
+                false,
+                format!("layer {layer} not read: the light's shade is kept"),
+            );
+            layer += 1;
+            continue;
+        }
         let redraw = force || !cache.holds(layer, mesh.id, light);
         let drawn = cache.slices[layer as usize];
         let slice = if redraw {
@@ -287,28 +362,45 @@ fn plan_shadows(inputs: &PlanInputs<'_>, cache: &ShadowCache, plan: &mut FramePl
     }
 }
 
-/// Forward or deferred lighting: the surface pass, then the lighting pass.
-fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
-    let (options, mesh) = (inputs.options, &inputs.mesh);
-    let lights = plan.lights.len();
-    let shadowed = plan.shadows.iter().any(|s| s.used);
+/// The planner's estimate of the pixels each triangle of the mesh covers.
+fn frame_pixels_per_triangle(inputs: &PlanInputs<'_>) -> f32 {
+    let mesh = &inputs.mesh;
     let (width, height) = inputs.image_size;
-    let pixels_per_triangle = pixels_per_triangle(
+    pixels_per_triangle(
         mesh.triangle_count,
         mesh.bounds.centre(),
         mesh.bounds.radius(),
         inputs.camera,
         (width * height) as f32,
-    );
-    let varyings = inputs.inter_stage_variables;
-    let deferrable = varyings >= SCREEN_INTER_STAGE_VARIABLES;
-    let deferred = options.lighting == Lighting::PerPixel
-        && deferrable
+    )
+}
+
+/// Whether per-pixel lighting of `lights` lights (`shadowed`: some with
+/// shadow maps) is deferred: as asked, or where [`deferred_pays`].
+fn lit_deferred(inputs: &PlanInputs<'_>, lights: usize, shadowed: bool) -> bool {
+    let options = inputs.options;
+    options.lighting == Lighting::PerPixel
+        && inputs.inter_stage_variables >= SCREEN_INTER_STAGE_VARIABLES
         && match options.shading {
             Shading::Forward => false,
             Shading::Deferred => true,
-            Shading::Auto => deferred_pays(lights, shadowed, pixels_per_triangle),
-        };
+            Shading::Auto => deferred_pays(lights, shadowed, frame_pixels_per_triangle(inputs)),
+        }
+}
+
+/// Forward or deferred lighting: the surface pass, then the lighting pass.
+fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
+    let options = inputs.options;
+    let drawn = plan.drawn_lights();
+    let lights = drawn.len();
+    let shadowed = plan
+        .shadows
+        .iter()
+        .any(|s| s.used && drawn.contains(&s.light));
+    let pixels_per_triangle = frame_pixels_per_triangle(inputs);
+    let varyings = inputs.inter_stage_variables;
+    let deferrable = varyings >= SCREEN_INTER_STAGE_VARIABLES;
+    let deferred = lit_deferred(inputs, lights, shadowed);
     plan.deferred = deferred;
     let surface = match (deferred, options.lighting, options.shading) {
         (false, Lighting::PerPixel, Shading::Deferred | Shading::Auto) if !deferrable => {
@@ -334,8 +426,9 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
         ),
     };
     plan.push("surface".into(), deferred, surface);
+    let kept = plan.reuse.as_ref().map_or(0, |r| r.kept.len());
     let lighting = format!(
-        "{}{} {}, {lights} light(s){}{}{}",
+        "{}{} {}, {lights} light(s){}{}{}{}",
         if deferred { "deferred " } else { "" },
         match options.lighting {
             Lighting::PerPixel => "per-pixel",
@@ -367,6 +460,11 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
             (true, _) => ", SH ambient (9 coefficients)",
             (false, _) => "",
         },
+        if kept > 0 {
+            format!(" + the static shade of {kept} light(s)")
+        } else {
+            String::new()
+        },
     );
     plan.push("lighting".into(), true, lighting);
 }
@@ -395,20 +493,43 @@ fn plan_eyes(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
 /// The fewest doubling passes that cover the brightest pixel the frame can
 /// draw (none on float targets), or as many as asked.
 fn plan_doubling(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
+    let options = inputs.options;
+    let float_target = inputs.target == TargetFormat::Rgba16Float;
+    if let Some(n) = options.doubling_passes {
+        plan.doubling_passes = n;
+        plan.push("doubling".into(), n > 0, format!("{n} pass(es) as asked"));
+        return;
+    }
+    if float_target {
+        plan.push(
+            "doubling".into(),
+            false,
+            "float target: nothing clamps before the end".into(),
+        );
+        return;
+    }
+    if !options.paper_doubling {
+        plan.push(
+            "doubling".into(),
+            false,
+            "none needed: light x detail is computed in float and clamps once, at the \
+             8-bit write (the paper's passes rebuilt what its hardware clamped before the \
+             texture)"
+                .into(),
+        );
+        return;
+    }
     let scene = inputs.scene;
     let detail_max = inputs.detail.map_or(1.0, |d| d.max_value);
-    let float_target = inputs.target == TargetFormat::Rgba16Float;
-    let counted = inputs.options.doubling_passes.is_none() && !float_target;
     let bound = match inputs.camera {
-        // Only where the count is the planner's: the samples cost a few
-        // thousand evaluations of the models a light.
-        Some(camera) if counted => sampled_scene_bound(
+        // The samples cost a few thousand evaluations of the models a light.
+        Some(camera) => sampled_scene_bound(
             scene,
             &plan.lights,
             inputs.mesh.samples,
             camera.centre().as_vec3(),
         ),
-        _ => scene_bound(scene, &plan.lights),
+        None => scene_bound(scene, &plan.lights),
     };
     let mut brightest = detail_max * bound;
     if plan.eyes {
@@ -424,16 +545,13 @@ fn plan_doubling(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
             })
             .sum::<f32>();
     }
-    let n = match inputs.options.doubling_passes {
-        Some(n) => n,
-        None if float_target => 0,
-        None => doubling_passes_for(brightest, MAX_DOUBLING_PASSES),
-    };
+    let n = doubling_passes_for(brightest, MAX_DOUBLING_PASSES);
     plan.doubling_passes = n;
-    let reason = match inputs.options.doubling_passes {
-        Some(n) => format!("{n} pass(es) as asked"),
-        None if float_target => "float target: nothing clamps before the end".into(),
-        None => format!("{n} pass(es): brightest texel x light = {brightest:.3} <= 2^{n}"),
-    };
-    plan.push("doubling".into(), n > 0, reason);
+    plan.push(
+        "doubling".into(),
+        n > 0,
+        format!(
+            "{n} pass(es) as the paper's engine: brightest texel x light = {brightest:.3} <= 2^{n}"
+        ),
+    );
 }
