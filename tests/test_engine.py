@@ -562,6 +562,113 @@ def test_bench_prints_rates_adapter_triangles_and_plan(capsys):
         assert len(drawn) == moving, out["plan"]
 
 
+def test_bench_orbit_keeps_shadow_maps_and_a_turning_environment_redraws_all(capsys, tmp_path):
+    """--orbit DEG moves only the camera: every shadow map is kept; an
+    environment turning by --env-rotate-per-frame moves every light, so
+    every shadow map is redrawn every frame; a still environment keeps
+    them. The JSON says what moved."""
+    import json
+
+    from facerelight.cli import main
+    from test_env_lights import _write_hdr
+
+    base = ["bench", "--shadows", "--frames", "3", "--size", "64x64", "--json"]
+
+    def run(*flags: str) -> dict:
+        assert main([*base, *flags]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    def shadows_drawn(out: dict) -> int:
+        return sum(1 for name, runs, _ in out["plan"] if name.startswith("shadow") and runs)
+
+    orbit = run("--lights", "3", "--orbit", "5")
+    assert orbit["motion"]["kind"] == "camera orbit"
+    assert orbit["motion"]["orbit_deg_per_frame"] == 5.0
+    assert shadows_drawn(orbit) == 0 and orbit["shadow_maps_redrawn_per_frame"] == 0
+    assert "lighting" in {name for name, runs, _ in orbit["plan"] if runs}
+    assert run("--lights", "3")["motion"]["kind"] == "static"
+    both = run("--lights", "3", "--orbit", "5", "--moving-lights", "1")
+    assert both["motion"]["kind"] == "moving lights + camera orbit"
+    assert both["shadow_maps_redrawn_per_frame"] == 1
+
+    # A sky with a sun: the map's eight clustered lights, shadowed.
+    sky = np.full((32, 64, 3), 0.3, np.float32)
+    sky[16:] = 0.05
+    sky[6:9, 20:24] = 400.0
+    sky[10:12, 50:53] = 80.0
+    _write_hdr(tmp_path / "sky.hdr", sky)
+    env = ["--env", str(tmp_path / "sky.hdr")]
+    turning = run(*env, "--env-rotate-per-frame", "3")
+    assert turning["motion"]["kind"] == "environment rotation"
+    assert turning["motion"]["env_rotate_deg_per_frame"] == 3.0
+    n = turning["lights"]
+    assert n >= 2
+    assert shadows_drawn(turning) == n and turning["shadow_maps_redrawn_per_frame"] == n
+    still = run(*env, "--env-lights", "2")
+    assert still["lights"] == 2 and still["motion"]["kind"] == "static"
+    assert shadows_drawn(still) == 0
+
+    # Bad values and flags that do not go together are refused, named.
+    for flags, named in (
+        (["--orbit", "nan"], "--orbit"),
+        (["--orbit", "400"], "--orbit"),
+        (["--env-rotate-per-frame", "inf", *env], "--env-rotate-per-frame"),
+    ):
+        assert main([*base, *flags]) == 2
+        assert f"argument {named}: expected" in capsys.readouterr().err
+    for flags, named in (
+        (["--env-rotate-per-frame", "3"], "--env-rotate-per-frame: only with --env"),
+        (["--env-lights", "2"], "--env-lights: only with --env"),
+        ([*env, "--lights", "2"], "--lights: not with --env"),
+        ([*env, "--moving-lights"], "--moving-lights: not with --env"),
+    ):
+        assert main([*base, *flags]) != 0
+        assert named in capsys.readouterr().err
+    assert main([*base, "--env", str(tmp_path / "missing.hdr")]) != 0
+    assert "missing.hdr" in capsys.readouterr().err
+
+
+def test_bench_refuses_bad_motion_arguments_by_name(face, photo_camera):
+    from facerelight.environment_lights import extract_env
+    from facerelight.rendering.bench import bench
+
+    lights = [fr.Light(position=FLASH)]
+    common = dict(frames=1, warmup=0, size=(32, 32))
+    for kw, named in (
+        ({"orbit_deg": float("nan")}, "orbit_deg"),
+        ({"orbit_deg": 361.0}, "orbit_deg"),
+        ({"env_rotate_per_frame_deg": 2.0}, "env_rotate_per_frame_deg: only with"),
+        ({"moving_lights": -1}, "moving_lights"),
+        ({"env": "sky.hdr"}, "env"),
+    ):
+        with pytest.raises(fr.InputError, match=named):
+            bench(face, photo_camera, lights, SKIN, **common, **kw)
+    env = extract_env(np.full((8, 16, 3), 0.5, np.float32), 1)
+    with pytest.raises(fr.InputError, match="lights: an environment"):
+        bench(face, photo_camera, lights, SKIN, env=env, **common)
+    with pytest.raises(fr.InputError, match="moving_lights: an environment"):
+        bench(face, photo_camera, [], SKIN, env=env, moving_lights=True, **common)
+    with pytest.raises(fr.InputError, match="env_rotate_per_frame_deg"):
+        bench(face, photo_camera, [], SKIN, env=env, env_rotate_per_frame_deg=1e9, **common)
+
+
+def test_orbited_camera_turns_about_the_centre_and_keeps_it_in_view(photo_camera):
+    from facerelight.rendering.bench import orbited
+
+    centre = np.array([10.0, 20.0, 30.0])
+    turned = orbited(photo_camera, centre, 90.0)
+    # The centre is seen where it was; the camera's distance to it is kept,
+    # its height too (a turn about +y), and its offset turned by 90 degrees.
+    np.testing.assert_allclose(
+        turned.project(centre[None]), photo_camera.project(centre[None]), atol=1e-6
+    )
+    before, after = photo_camera.centre - centre, turned.centre - centre
+    np.testing.assert_allclose(np.linalg.norm(after), np.linalg.norm(before), rtol=1e-9)
+    assert after[1] == pytest.approx(before[1])
+    assert np.dot(after[[0, 2]], before[[0, 2]]) == pytest.approx(0.0, abs=1e-6)
+    np.testing.assert_allclose(orbited(turned, centre, -90.0).R, photo_camera.R, atol=1e-12)
+
+
 def test_plan_with_the_frame_camera_is_the_plan_render_runs(face, photo_camera, renderer):
     """plan(camera=...) is the plan render() runs: seen from far away the
     dense face is a few pixels a triangle and defers its one light, which a

@@ -449,10 +449,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
     lo, hi = mesh.bounds
     centre = (lo + hi) / 2
     distance = float(np.linalg.norm(cam.centre - centre))
-    # Over-exposure n: the lights together reach 2^n, so n doubling passes run.
-    power = 2.0**args.overexposure / max(args.lights, 1)
     options = _frame_options(args, BENCH_OPTIONS)
-    lights = ring_of_lights(args.lights, centre, distance, power, options.shadows)
+    env_lighting = _bench_env(args)
+    if env_lighting is None:
+        # Over-exposure n: the lights together reach 2^n, so n doubling passes run.
+        count = 1 if args.lights is None else args.lights
+        power = 2.0**args.overexposure / max(count, 1)
+        lights = ring_of_lights(count, centre, distance, power, options.shadows)
+    else:
+        lights = []
     if not args.bench_eyes:
         eyes = None
     elif eyes is None:
@@ -471,13 +476,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
         moving_lights=args.moving_lights,
         shadow_caster_error=args.caster_error,
         detail_format=args.detail_format,
+        orbit_deg=args.orbit or 0.0,
+        env=env_lighting,
+        env_rotate_per_frame_deg=args.env_rotate_per_frame or 0.0,
     )
     if args.json:
         print(json.dumps(result, indent=1))
     else:
         print(
-            f"{result['adapter']}: {result['triangles']} triangles, {args.lights} light(s), "
-            f"{size[0]}x{size[1]} {args.target}"
+            f"{result['adapter']}: {result['triangles']} triangles, {result['lights']} light(s), "
+            f"{size[0]}x{size[1]} {args.target}; moving: {result['motion']['kind']}"
         )
         print(
             f"  {result['hz']:.1f} Hz ({result['ms_median']:.2f} ms), with readback "
@@ -487,10 +495,47 @@ def cmd_bench(args: argparse.Namespace) -> int:
             f"{result['hz_stream_readback_native']:.1f} Hz (as is)"
         )
         if options.shadows:
-            print(f"  shadow caster: {result['caster_triangles']} triangles")
+            print(
+                f"  shadow caster: {result['caster_triangles']} triangles; shadow maps "
+                f"redrawn a frame: {result['shadow_maps_redrawn_per_frame']:g} (median)"
+            )
         for name, runs, why in result["plan"]:
             print(f"  {'run ' if runs else 'skip'} {name:<12} {why}")
     return 0
+
+
+def _bench_env(args: argparse.Namespace) -> Any:
+    """The environment lighting of bench --env (None without one): --env-lights
+    shadowed lights and the harmonics of the rest; refuses the flags that
+    make no sense with or without a map, naming them."""
+    if args.env is None:
+        for flag, value in (
+            ("--env-lights", args.env_lights),
+            ("--env-rotate-per-frame", args.env_rotate_per_frame),
+        ):
+            if value is not None:
+                raise InputError(f"{flag}: only with --env MAP")
+        return None
+    for flag, given in (
+        ("--lights", args.lights is not None),
+        ("--overexposure", args.overexposure),
+        ("--moving-lights", args.moving_lights),
+    ):
+        if given:
+            raise InputError(
+                f"{flag}: not with --env (the map gives the lights; "
+                "--env-rotate-per-frame DEG moves them all)"
+            )
+    from .environment_lights import read_env
+    from .rendering.env_choice import env_lighting
+
+    lighting, _ = env_lighting(
+        None,
+        read_env(args.env),
+        MAX_LIGHTS if args.env_lights is None else args.env_lights,
+        arg="--env-lights",
+    )
+    return lighting
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -654,7 +699,10 @@ EXAMPLES = {
       --intrinsics known.json -o camera.json""",
     "bench": """\
   facerelight bench --lights 8 --overexposure 2 --shadows --frames 100
-  facerelight bench me.face --lights 1 --json""",
+  facerelight bench me.face --lights 1 --json
+  facerelight bench me.face --lights 8 --shadows --moving-lights 1 --eyes
+  facerelight bench me.face --lights 8 --shadows --orbit 1
+  facerelight bench me.face --env room.exr --shadows --env-rotate-per-frame 2""",
     "demo": """\
   facerelight demo --out out --overwrite""",
     "batch": f"""\
@@ -870,8 +918,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--lights",
         type=_int_in(0, MAX_LIGHTS),
-        default=1,
-        help=f"number of point lights, 0 to {MAX_LIGHTS}",
+        help=f"number of point lights, 0 to {MAX_LIGHTS} (default 1)",
     )
     b.add_argument(
         "--overexposure",
@@ -888,6 +935,29 @@ def build_parser() -> argparse.ArgumentParser:
         type=_int_in(0),
         metavar="N",
         help="N of the lights move each frame (no N: all of them)",
+    )
+    b.add_argument(
+        "--orbit",
+        type=_float_in(-360, 360),
+        metavar="DEG",
+        help="the camera orbits the mesh's centre by DEG a frame about +y (lights stay put)",
+    )
+    b.add_argument(
+        "--env",
+        metavar="FILE",
+        help="lights from an HDR environment map (.exr, .hdr) instead of --lights",
+    )
+    b.add_argument(
+        "--env-lights",
+        type=_int_in(0, MAX_LIGHTS),
+        help=f"lights taken from --env, 0 to {MAX_LIGHTS} (default {MAX_LIGHTS}), "
+        "with the harmonics of the rest",
+    )
+    b.add_argument(
+        "--env-rotate-per-frame",
+        type=_float_in(-360, 360),
+        metavar="DEG",
+        help="--env turns by DEG a frame about +y: every light moves every frame",
     )
     b.add_argument(
         "--eyes", action="store_true", help="eye highlights (asset with eyes)", dest="bench_eyes"

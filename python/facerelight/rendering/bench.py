@@ -5,6 +5,21 @@ frames, timing each frame (submission to completion), without and with a
 readback to numpy, and streamed (:meth:`Renderer.stream`: each frame read
 back while the next draws; the time between images); reports medians, the
 adapter, the triangle count and the pass plan.
+
+What moves from frame to frame (the ``motion`` of the result) says what a
+frame could keep from the last one:
+
+- ``static``: nothing; every shadow map is kept.
+- ``moving lights``: N of the lights move a little each frame: their shadow
+  maps are redrawn, the others' kept.
+- ``camera orbit``: the camera turns by a fixed angle a frame about the
+  vertical (+y) axis through the mesh's centre, the lights staying put in
+  the world: only the shadow maps are reusable.
+- ``environment rotation``: an environment's lights (and its harmonics) turn
+  by a fixed angle a frame about +y: every light moves every frame.
+
+Every frame's inputs are made before the timing starts, so only the
+engine's work is timed.
 """
 
 from __future__ import annotations
@@ -19,13 +34,16 @@ from typing import Any
 import numpy as np
 
 from .. import _core
+from .._checks import check_instance, check_number
 from ..camera import Camera
+from ..environment_lights import EnvLighting, yaw_matrix
+from ..errors import InputError
 from ..lights import Light, Material
 from ..mesh import Mesh
 from .options import FrameOptions
 from .renderer import Renderer
 
-__all__ = ["bench", "BENCH_OPTIONS", "ring_of_lights", "frontal_camera"]
+__all__ = ["bench", "BENCH_OPTIONS", "ring_of_lights", "frontal_camera", "orbited", "motion_of"]
 
 
 def ring_of_lights(
@@ -54,6 +72,81 @@ def frontal_camera(mesh: Mesh, size: tuple[int, int]) -> Camera:
     distance = 6.0 * radius
     fov = math.degrees(2 * math.atan(1.1 * radius / distance))
     return Camera.look_at(centre + np.array([0.0, 0.0, distance]), centre, (0, 1, 0), fov, size)
+
+
+def orbited(camera: Camera, centre: np.ndarray, deg: float) -> Camera:
+    """`camera` turned by `deg` degrees about the vertical (+y) axis through
+    `centre`: its centre and its orientation turn together, so `centre` is
+    seen where it was in the image."""
+    turn = yaw_matrix(deg)
+    c = np.asarray(centre, dtype=np.float64)
+    eye = c + turn @ (camera.centre - c)
+    R = camera.R @ turn.T
+    return replace(camera, R=R, t=-R @ eye)
+
+
+def motion_of(
+    moving_lights: bool | int = False,
+    orbit_deg: float = 0.0,
+    env: EnvLighting | None = None,
+    env_rotate_per_frame_deg: float = 0.0,
+) -> dict[str, Any]:
+    """What moves each frame, as the bench's result states it (`kind`:
+    static, moving lights, camera orbit, environment rotation, or those
+    joined by " + ")."""
+    kinds = []
+    if moving_lights:
+        kinds.append("moving lights")
+    if orbit_deg:
+        kinds.append("camera orbit")
+    if env is not None and env_rotate_per_frame_deg:
+        kinds.append("environment rotation")
+    return {
+        "kind": " + ".join(kinds) or "static",
+        "moving_lights": moving_lights if isinstance(moving_lights, bool) else int(moving_lights),
+        "orbit_deg_per_frame": float(orbit_deg),
+        "environment": env is not None,
+        "env_rotate_deg_per_frame": float(env_rotate_per_frame_deg),
+    }
+
+
+def _check_motion(
+    lights: list[Light],
+    moving_lights: bool | int,
+    orbit_deg: float,
+    env: EnvLighting | None,
+    env_rotate_per_frame_deg: float,
+) -> tuple[float, float]:
+    orbit = check_number(orbit_deg, "orbit_deg")
+    if not (math.isfinite(orbit) and abs(orbit) <= 360):
+        raise InputError(f"orbit_deg: expected degrees a frame in [-360, 360], got {orbit_deg!r}")
+    turn = check_number(env_rotate_per_frame_deg, "env_rotate_per_frame_deg")
+    if not (math.isfinite(turn) and abs(turn) <= 360):
+        raise InputError(
+            f"env_rotate_per_frame_deg: expected degrees a frame in [-360, 360], "
+            f"got {env_rotate_per_frame_deg!r}"
+        )
+    if isinstance(moving_lights, bool):
+        pass
+    elif not isinstance(moving_lights, int) or moving_lights < 0:
+        raise InputError(
+            f"moving_lights: expected True, False or a count >= 0, got {moving_lights!r}"
+        )
+    if env is None:
+        if turn:
+            raise InputError("env_rotate_per_frame_deg: only with an environment (env)")
+        return orbit, turn
+    check_instance(env, "env", EnvLighting)
+    if lights:
+        raise InputError(
+            f"lights: an environment's frame draws its own lights, got {len(lights)} more"
+        )
+    if moving_lights:
+        raise InputError(
+            "moving_lights: an environment's lights move with env_rotate_per_frame_deg, "
+            "not one by one"
+        )
+    return orbit, turn
 
 
 def _median_hz(times: list[float]) -> dict[str, float]:
@@ -90,7 +183,16 @@ def bench(
     warmup: int = 5,
     shadow_caster_error: float = 1.0,
     detail_format: str = "rgba16f",
+    orbit_deg: float = 0.0,
+    env: EnvLighting | None = None,
+    env_rotate_per_frame_deg: float = 0.0,
 ) -> dict[str, Any]:
+    """Times `frames` frames (after `warmup` untimed ones) of `mesh` seen by
+    `camera` under `lights` (or, with `env`, under an environment's lights
+    and harmonics, `lights` then being empty); see the module's notes for
+    what `moving_lights`, `orbit_deg` and `env_rotate_per_frame_deg` move.
+    Bad values raise :class:`~facerelight.InputError` naming the argument."""
+    orbit, turn = _check_motion(lights, moving_lights, orbit_deg, env, env_rotate_per_frame_deg)
     r = Renderer(
         size=size,
         target=target,
@@ -105,6 +207,8 @@ def bench(
 
     # How many of the lights move: all (True), the first N (an int), none.
     moving = len(lights) if moving_lights is True else int(moving_lights)
+    lo, hi = mesh.bounds
+    centre = (lo + hi) / 2
 
     def frame_lights(i: int) -> list[Light]:
         if not moving:
@@ -118,7 +222,19 @@ def bench(
             for k, light in enumerate(lights)
         ]
 
+    def frame_inputs(i: int) -> dict[str, Any]:
+        """Frame i's camera, lights and ambient."""
+        frame_cam = orbited(cam, centre, i * orbit) if orbit else cam
+        if env is None:
+            return {"camera": frame_cam, "lights": frame_lights(i)}
+        turned = env.rotated(i * turn) if turn else env
+        return {"camera": frame_cam, "lights": turned.lights, "ambient": turned.ambient}
+
+    sequence = [frame_inputs(i) for i in range(warmup + frames)]
     out: dict[str, Any] = {}
+    # Shadow maps redrawn in each timed frame of the first run (read from the
+    # frame's plan after its time is taken).
+    redrawn: list[int] = []
     # (suffix of the keys, readback): none, float32, the target's own.
     for suffix, readback in (
         ("", "none"),
@@ -127,11 +243,13 @@ def bench(
     ):
         times = []
         frame_options = replace(options, readback=readback)
-        for i in range(warmup + frames):
+        for i, inputs in enumerate(sequence):
             t0 = time.perf_counter()
-            r.render(mesh, cam, frame_lights(i), material, frame_options, **kw)
+            r.render(mesh, material=material, options=frame_options, **inputs, **kw)
             if i >= warmup:
                 times.append(time.perf_counter() - t0)
+                if not suffix and r.last_plan:
+                    redrawn.append(sum(1 for *_, again in r.last_plan["shadow_layers"] if again))
         out.update({f"{k}{suffix}": v for k, v in _median_hz(times).items()})
     # Streamed: each frame read back while the next one draws.
     for suffix, readback in (
@@ -139,11 +257,10 @@ def bench(
         ("_stream_readback_native", "native"),
     ):
         times = []
-        sequence = ({"lights": frame_lights(i)} for i in range(warmup + frames))
         stream_options = replace(options, readback=readback)
         t0 = time.perf_counter()
         for i, _ in enumerate(
-            r.stream(sequence, stream_options, mesh=mesh, camera=cam, material=material, **kw)
+            r.stream(sequence, stream_options, mesh=mesh, material=material, **kw)
         ):
             t1 = time.perf_counter()
             if i >= warmup:
@@ -158,10 +275,13 @@ def bench(
             "size": list(size),
             "target": target,
             "detail_format": detail_format,
-            "lights": len(lights),
+            "lights": len(sequence[0]["lights"]),
             "moving_lights": min(moving, len(lights)),
+            "motion": motion_of(moving_lights, orbit, env, turn),
+            "shadow_maps_redrawn_per_frame": statistics.median(redrawn) if redrawn else 0,
             "frames": frames,
             "plan": r.last_plan["passes"] if r.last_plan else [],
+            "explain": r.last_plan["explain"] if r.last_plan else "",
             "readback_cost": 1.0 - out["hz_readback"] / out["hz"],
             "readback_native_cost": 1.0 - out["hz_readback_native"] / out["hz"],
             "stream_readback_cost": 1.0 - out["hz_stream_readback"] / out["hz"],
