@@ -43,7 +43,15 @@ from ..mesh import Mesh
 from .options import FrameOptions
 from .renderer import Renderer
 
-__all__ = ["bench", "BENCH_OPTIONS", "ring_of_lights", "frontal_camera", "orbited", "motion_of"]
+__all__ = [
+    "bench",
+    "BENCH_OPTIONS",
+    "ring_of_lights",
+    "frontal_camera",
+    "orbited",
+    "motion_of",
+    "motion_frames",
+]
 
 
 def ring_of_lights(
@@ -149,6 +157,46 @@ def _check_motion(
     return orbit, turn
 
 
+def motion_frames(
+    mesh: Mesh,
+    camera: Camera,
+    lights: list[Light],
+    count: int,
+    moving_lights: bool | int = False,
+    orbit_deg: float = 0.0,
+    env: EnvLighting | None = None,
+    env_rotate_per_frame_deg: float = 0.0,
+) -> list[dict[str, Any]]:
+    """The `camera`, `lights` and `ambient` (with `env`) of `count` frames,
+    as :meth:`Renderer.render` keywords, under the motion the arguments
+    describe (see the module's notes; :func:`bench` checks them)."""
+    # How many of the lights move: all (True), the first N (an int), none.
+    moving = len(lights) if moving_lights is True else int(moving_lights)
+    lo, hi = mesh.bounds
+    centre = (lo + hi) / 2
+
+    def frame_lights(i: int) -> list[Light]:
+        if not moving:
+            return lights
+        # A moving light moves a little every frame: its shadow map cannot be kept.
+        d = np.array([math.sin(i * 0.1), math.cos(i * 0.1), 0.0]) * 5.0
+        return [
+            replace(light, position=tuple(np.asarray(light.position) + d))
+            if light.position and k < moving
+            else light
+            for k, light in enumerate(lights)
+        ]
+
+    def frame_inputs(i: int) -> dict[str, Any]:
+        frame_cam = orbited(camera, centre, i * orbit_deg) if orbit_deg else camera
+        if env is None:
+            return {"camera": frame_cam, "lights": frame_lights(i)}
+        turned = env.rotated(i * env_rotate_per_frame_deg) if env_rotate_per_frame_deg else env
+        return {"camera": frame_cam, "lights": turned.lights, "ambient": turned.ambient}
+
+    return [frame_inputs(i) for i in range(count)]
+
+
 def _median_hz(times: list[float]) -> dict[str, float]:
     med = statistics.median(times)
     return {
@@ -205,32 +253,8 @@ def bench(
     face_eyes = r.upload_eyes(*eyes) if eyes is not None else None
     kw: dict[str, Any] = dict(detail=handle, eyes=face_eyes)
 
-    # How many of the lights move: all (True), the first N (an int), none.
     moving = len(lights) if moving_lights is True else int(moving_lights)
-    lo, hi = mesh.bounds
-    centre = (lo + hi) / 2
-
-    def frame_lights(i: int) -> list[Light]:
-        if not moving:
-            return lights
-        # A moving light moves a little every frame: its shadow map cannot be kept.
-        d = np.array([math.sin(i * 0.1), math.cos(i * 0.1), 0.0]) * 5.0
-        return [
-            replace(light, position=tuple(np.asarray(light.position) + d))
-            if light.position and k < moving
-            else light
-            for k, light in enumerate(lights)
-        ]
-
-    def frame_inputs(i: int) -> dict[str, Any]:
-        """Frame i's camera, lights and ambient."""
-        frame_cam = orbited(cam, centre, i * orbit) if orbit else cam
-        if env is None:
-            return {"camera": frame_cam, "lights": frame_lights(i)}
-        turned = env.rotated(i * turn) if turn else env
-        return {"camera": frame_cam, "lights": turned.lights, "ambient": turned.ambient}
-
-    sequence = [frame_inputs(i) for i in range(warmup + frames)]
+    sequence = motion_frames(mesh, cam, lights, warmup + frames, moving_lights, orbit, env, turn)
     out: dict[str, Any] = {}
     # Shadow maps redrawn in each timed frame of the first run (read from the
     # frame's plan after its time is taken).
