@@ -67,7 +67,7 @@ sys.path.insert(0, str(HERE))
 from _results import adapter_name, machine, write  # noqa: E402
 
 # The longer side of the frames (the capture is 512x512).
-SIZES = (64, 128, 256, 512)
+SIZES = (32, 64, 128, 256, 512)
 # The meshes: the scan (None) and simplified to about these many triangles.
 MESHES: tuple[int | None, ...] = (None, 3000, 1150)
 # Light directions: degrees about +y from the camera's direction.
@@ -316,15 +316,18 @@ def gain_rules(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for material in sorted({r["material"] for r in rows}):
         mine = [r for r in rows if r["material"] == material]
         x = _largest_x(mine, lambda r: r["per_pixel_gain_db"] <= GAIN_BOUND_DB)
-        within = [
-            r["per_pixel_gain_db"] for r in mine if x is not None and r["pixels_per_triangle"] <= x
-        ]
+        within = [r for r in mine if x is not None and r["pixels_per_triangle"] <= x]
         out.append(
             {
                 "material": material,
                 "bound_db": GAIN_BOUND_DB,
                 "max_pixels_per_triangle": x,
-                "largest_gain_within_db": max(within, default=None),
+                "largest_gain_within_db": max(
+                    (r["per_pixel_gain_db"] for r in within), default=None
+                ),
+                "worst_vertex_vs_pixel_within_db": min(
+                    (r["skin_psnr_db"] for r in within), default=None
+                ),
             }
         )
     return out
@@ -374,15 +377,38 @@ def markdown(data: dict[str, Any]) -> str:
         "",
         f"## Per-pixel's gain against the reference (≤ {GAIN_BOUND_DB:g} dB: nothing measurable)",
         "",
-        "| material | per-vertex when pixels a triangle ≤ | largest gain there |",
-        "|---|---|---|",
+        "| material | per-vertex when pixels a triangle ≤ | largest gain there | "
+        "worst vertex vs pixel there |",
+        "|---|---|---|---|",
     ]
     for rule in data["gain_rules"]:
         x, gain = rule["max_pixels_per_triangle"], rule["largest_gain_within_db"]
+        direct = rule["worst_vertex_vs_pixel_within_db"]
         lines.append(
             f"| {rule['material']} | {'none measured' if x is None else f'{x:.2f}'} | "
-            f"{'–' if gain is None else f'{gain:.2f} dB'} |"
+            f"{'–' if gain is None else f'{gain:.2f} dB'} | "
+            f"{'–' if direct is None else f'{direct:.2f} dB'} |"
         )
+    sizes = sorted({r["size"][0] for r in data["rows"]})
+    lines += [
+        "",
+        "## Worst vertex vs pixel over the light sets, by mesh and frame size",
+        "",
+        "| material | triangles | " + " | ".join(f"{w}² (px/tri)" for w in sizes) + " |",
+        "|---|---|" + "---|" * len(sizes),
+    ]
+    for material in sorted({r["material"] for r in data["rows"]}):
+        for tris in sorted({r["triangles"] for r in data["rows"]}, reverse=True):
+            cells = []
+            for w in sizes:
+                mine = [
+                    r
+                    for r in data["rows"]
+                    if r["material"] == material and r["triangles"] == tris and r["size"][0] == w
+                ]
+                worst = min(r["skin_psnr_db"] for r in mine)
+                cells.append(f"{worst:.1f} dB ({mine[0]['pixels_per_triangle']:.2f})")
+            lines.append(f"| {material} | {tris} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "## Every case",
@@ -411,7 +437,7 @@ def main(argv: list[str] | None = None) -> int:
         "--sizes",
         type=lambda s: tuple(int(v) for v in s.split(",")),
         default=SIZES,
-        help="longer sides of the frames, comma-separated (default 64,128,256,512)",
+        help="longer sides of the frames, comma-separated (default 32,64,128,256,512)",
     )
     p.add_argument(
         "--supersample",
