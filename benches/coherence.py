@@ -13,8 +13,9 @@ at 512x512 on an rgba8 target with its rgba8 detail texture, no readback
    the shadow maps are reusable;
 5. an environment's 8 shadowed lights and harmonics + eyes, the map turning
    each frame (``--env-rotate-per-frame``): every light moves;
-6. the headline frame: 8 lights summing to 2^2 (over-exposure 2), no
-   shadows, drawn anew (nothing moves but nothing is kept either: without
+6. the headline frame: 8 lights summing to 2^2 (over-exposure 2) and two
+   doubling passes (the paper's frame; rows 1 to 5 take the planner's
+   count, as ``facerelight bench`` does), no shadows, drawn anew (without
    shadow maps a frame keeps nothing);
 7. the same with per-vertex lighting.
 
@@ -82,6 +83,9 @@ DEFAULT_WARMUP = 5
 # Row 4 turns the camera this much a frame; row 5 the environment.
 ORBIT_DEG = 1.0
 ENV_TURN_DEG = 2.0
+# Rows 6 and 7 draw the paper's frame: the lights sum to 2^2, two doubling
+# passes (unless --option doubling_passes=N says otherwise).
+HEADLINE_DOUBLING_PASSES = 2
 # The issue's target for row 2 against row 3.
 TARGET_RATIO = 2.4
 # The analytic sky: equirectangular, +y up (row 0), the map's centre +z.
@@ -177,6 +181,10 @@ def rows_for(face: Face, env: EnvLighting, base: FrameOptions) -> list[Row]:
     """The seven rows of the module's notes over the frame options `base`."""
     shadowed = replace(base, shadows=True)
     plain = replace(base, shadows=False)
+    if plain.doubling_passes is None:
+        # The paper's frame: two doubling passes, whatever the texture's
+        # brightest texel would have the planner choose.
+        plain = replace(plain, doubling_passes=HEADLINE_DOUBLING_PASSES)
     lit = face.ring(8, 0, True)
     return [
         Row("1. 8 shadowed lights + eyes, static", shadowed, lit),
@@ -373,6 +381,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "environment_lights": len(env.lights),
         "options": extra,
         "compare": None if compare is None else {"field": compare[0], "values": compare[1]},
+        "headline_doubling_passes": rows[-1].options.doubling_passes,
         "rows": out_rows,
         "ratio_one_moving_to_all_moving": ratios,
         "target_ratio": TARGET_RATIO,
@@ -393,7 +402,8 @@ def markdown(data: dict[str, Any]) -> str:
         f"rows interleaved in blocks of {data['block']}, medians. Camera orbit: "
         f"{data['orbit_deg_per_frame']:g}° a frame; environment: {data['environment']}, "
         f"{data['environment_lights']} lights + SH, turning {data['env_turn_deg_per_frame']:g}° "
-        "a frame.",
+        f"a frame. Rows 6 and 7 draw {data['headline_doubling_passes']} doubling passes (the "
+        "paper's frame), the others the planner's count (see each plan).",
         "",
     ]
     if data["options"]:
