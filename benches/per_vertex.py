@@ -58,6 +58,7 @@ from facerelight.evaluate import compare
 from facerelight.io.asset import RelightableFace
 from facerelight.io.images import read_mask
 from facerelight.lights import Light, Material
+from facerelight.mesh import Mesh
 from facerelight.rendering.options import FrameOptions
 from facerelight.rendering.relight import relight
 from facerelight.rendering.renderer import Renderer
@@ -114,11 +115,11 @@ def light_set(face: RelightableFace, name: str, count: int) -> list[Light]:
     return out
 
 
-def planner_pixels_per_triangle(face: RelightableFace, camera: Camera) -> float:
+def planner_pixels_per_triangle(mesh: Mesh, camera: Camera) -> float:
     """rules.rs ``pixels_per_triangle`` computed here, unrounded: the mesh's
     bounding sphere (the box's centre, half its diagonal) as seen by the
     camera, at most the image, over half the triangles."""
-    lo, hi = face.mesh.bounds
+    lo, hi = mesh.bounds
     centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2
     image = float(camera.width * camera.height)
     z = float(camera.to_camera_frame(centre[None])[0, 2])
@@ -128,16 +129,16 @@ def planner_pixels_per_triangle(face: RelightableFace, camera: Camera) -> float:
         focal = max(camera.K[0, 0], camera.K[1, 1])
         r_px = focal * radius / math.sqrt(z * z - radius * radius)
         covered = math.pi * r_px * r_px
-    return min(covered, image) / max(face.mesh.triangle_count / 2.0, 1.0)
+    return min(covered, image) / max(mesh.triangle_count / 2.0, 1.0)
 
 
-def planner_figure(r: Renderer, face: RelightableFace, camera: Camera) -> int:
+def planner_figure(r: Renderer, mesh: Mesh, camera: Camera) -> int:
     """The planner's printed figure: the surface reason of the plan of an
     unshadowed per-pixel frame (the reason that states it)."""
     plan = r.plan(
-        face.mesh,
+        mesh,
         [Light(position=tuple(camera.centre))],
-        face.material,
+        None,
         FrameOptions(shadows=False, shading="auto"),
         camera=camera,
     )
@@ -207,8 +208,8 @@ def run(sizes: tuple[int, ...], supersample: int, say: Any) -> dict[str, Any]:
             rr = Renderer(size=big, shadow_map_size=r.shadow_map_size)
             big_camera = acquired.camera.resized(*big)
             mask = resized_mask(skin, size)
-            figure = planner_figure(r, base, camera)
-            exact = planner_pixels_per_triangle(base, camera)
+            figure = planner_figure(r, mesh, camera)
+            exact = planner_pixels_per_triangle(mesh, camera)
             for material_name, material in materials.items():
                 face = replace(base, material=material)
                 for direction in DIRECTIONS:
