@@ -13,10 +13,10 @@ at 512x512 on an rgba8 target with its rgba8 detail texture, no readback
    the shadow maps are reusable;
 5. an environment's 8 shadowed lights and harmonics + eyes, the map turning
    each frame (``--env-rotate-per-frame``): every light moves;
-6. the headline frame: 8 lights summing to 2^2 (over-exposure 2) and two
-   doubling passes (the paper's frame; rows 1 to 5 take the planner's
-   count, as ``facerelight bench`` does), no shadows, drawn anew (without
-   shadow maps a frame keeps nothing);
+6. the headline frame: 8 lights summing to 2^2 (over-exposure 2), no
+   shadows, drawn anew (``reuse_lights`` off: nothing kept from the frame
+   before), per-pixel, the planner's doubling passes (none: light x detail
+   clamps once, at the 8-bit write);
 7. the same with per-vertex lighting.
 
 The environment of row 5 is analytic unless ``--env FILE`` gives one (the
@@ -83,9 +83,6 @@ DEFAULT_WARMUP = 5
 # Row 4 turns the camera this much a frame; row 5 the environment.
 ORBIT_DEG = 1.0
 ENV_TURN_DEG = 2.0
-# Rows 6 and 7 draw the paper's frame: the lights sum to 2^2, two doubling
-# passes (unless --option doubling_passes=N says otherwise).
-HEADLINE_DOUBLING_PASSES = 2
 # The issue's target for row 2 against row 3.
 TARGET_RATIO = 2.4
 # The analytic sky: equirectangular, +y up (row 0), the map's centre +z.
@@ -180,11 +177,8 @@ class Face:
 def rows_for(face: Face, env: EnvLighting, base: FrameOptions) -> list[Row]:
     """The seven rows of the module's notes over the frame options `base`."""
     shadowed = replace(base, shadows=True)
-    plain = replace(base, shadows=False)
-    if plain.doubling_passes is None:
-        # The paper's frame: two doubling passes, whatever the texture's
-        # brightest texel would have the planner choose.
-        plain = replace(plain, doubling_passes=HEADLINE_DOUBLING_PASSES)
+    # The headline frame is drawn anew every frame, lit per pixel.
+    plain = replace(base, shadows=False, reuse_lights=False, lighting="pixel")
     lit = face.ring(8, 0, True)
     return [
         Row("1. 8 shadowed lights + eyes, static", shadowed, lit),
@@ -381,7 +375,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "environment_lights": len(env.lights),
         "options": extra,
         "compare": None if compare is None else {"field": compare[0], "values": compare[1]},
-        "headline_doubling_passes": rows[-1].options.doubling_passes,
         "rows": out_rows,
         "ratio_one_moving_to_all_moving": ratios,
         "target_ratio": TARGET_RATIO,
@@ -402,8 +395,8 @@ def markdown(data: dict[str, Any]) -> str:
         f"rows interleaved in blocks of {data['block']}, medians. Camera orbit: "
         f"{data['orbit_deg_per_frame']:g}° a frame; environment: {data['environment']}, "
         f"{data['environment_lights']} lights + SH, turning {data['env_turn_deg_per_frame']:g}° "
-        f"a frame. Rows 6 and 7 draw {data['headline_doubling_passes']} doubling passes (the "
-        "paper's frame), the others the planner's count (see each plan).",
+        "a frame. Rows 6 and 7 are drawn anew (`reuse_lights` off); every row takes the "
+        "planner's doubling passes (see each plan).",
         "",
     ]
     if data["options"]:

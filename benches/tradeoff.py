@@ -107,6 +107,9 @@ class RenderKnobs:
     pcf_radius: int = 1
     shadow_caster_error: float = 1.0
     detail_format: str = "rgba16f"
+    # 8-bit targets only: the paper's doubling passes (the fewest that cover
+    # the brightest pixel), instead of none (light x detail clamps once).
+    paper_doubling: bool = False
 
 
 BASE_R = RenderKnobs()
@@ -121,6 +124,7 @@ RENDER_POINTS: list[RenderKnobs] = [
     replace(BASE_R, mesh="mid"),
     replace(BASE_R, mesh="large"),
     replace(BASE_R, target="rgba8"),
+    replace(BASE_R, target="rgba8", paper_doubling=True),
     replace(BASE_R, lighting="vertex"),
     replace(BASE_R, shadow_map_size=256),
     replace(BASE_R, shadow_map_size=512),
@@ -154,6 +158,7 @@ RENDER_POINTS: list[RenderKnobs] = [
     # the paper's hardware: 8-bit frame buffer and texture, Gouraud shading
     replace(BASE_R, target="rgba8", lighting="vertex"),
     replace(BASE_R, target="rgba8", lighting="vertex", detail_format="rgba8"),
+    replace(BASE_R, target="rgba8", lighting="vertex", detail_format="rgba8", paper_doubling=True),
     # shadow map size against filtering
     replace(BASE_R, shadow_map_size=512, pcf_radius=2),
     replace(BASE_R, shadow_map_size=1024, pcf_radius=0),
@@ -197,6 +202,7 @@ _SHORT = {
     "pcf_radius": lambda v: f"pcf {v}",
     "shadow_caster_error": lambda v: f"caster {v:g}",
     "detail_format": lambda v: "8-bit detail" if v == "rgba8" else "half detail",
+    "paper_doubling": lambda v: "paper's doubling" if v else "no doubling",
     "map_res_deg": lambda v: f"map {v:g}°",
     "detail_reference": lambda v: f"detail/{v}",
     "fit_max_iter": lambda v: f"iter {v}",
@@ -289,6 +295,7 @@ def score(
             pcf_radius=knobs.pcf_radius,
             eyes=True,
             lighting=knobs.lighting,
+            paper_doubling=knobs.paper_doubling,
         )
         s = evaluate_images(img[..., :3], cap.refs[name], cap.skin, img[..., 3] > 0.5)["skin"]
         out[f"psnr_{name}"] = float(s["psnr"])
@@ -375,6 +382,7 @@ def time_render_points(
                         shadows=p.shadows,
                         pcf_radius=p.pcf_radius,
                         eyes=eyes,
+                        paper_doubling=p.paper_doubling,
                     )
                     if i >= WARMUP_FRAMES:
                         times[(p, moving)].append(time.perf_counter() - t0)

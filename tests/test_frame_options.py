@@ -20,7 +20,7 @@ def test_one_table_of_defaults() -> None:
     assert dataclasses.asdict(fr.FrameOptions()) == {
         "doubling_passes": None,
         "paper_doubling": False,
-        "lighting": "pixel",
+        "lighting": "auto",
         "shading": "auto",
         "shadows": True,
         "pcf_radius": 1,

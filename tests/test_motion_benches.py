@@ -81,8 +81,9 @@ def test_the_rows_move_what_they_say(face, photo_camera):
     assert all(r.options.shadows for r in rows[:5])
     assert not any(r.options.shadows for r in rows[5:])
     assert [r.options.lighting for r in rows[5:]] == ["pixel", "vertex"]
-    assert all(r.options.doubling_passes == 2 for r in rows[5:])
-    assert all(r.options.doubling_passes is None for r in rows[:5])
+    assert not any(r.options.reuse_lights for r in rows[5:])
+    assert all(r.options.reuse_lights for r in rows[:5])
+    assert all(r.options.doubling_passes is None for r in rows)
     assert sum(light.power for light in rows[5].lights) == pytest.approx(4.0)
 
 

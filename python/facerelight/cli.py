@@ -200,6 +200,8 @@ _OPTION_FLAGS = {
     "lighting": "lighting",
     "shading": "shading",
     "cull_back_faces": "cull_back_faces",
+    "reuse_lights": "reuse_lights",
+    "paper_doubling": "paper_doubling",
 }
 # What a --preset of render fixes: these flags are not read with one.
 _PRESET_FIELDS = ("lighting", "shadows", "pcf_radius")
@@ -219,10 +221,13 @@ def _frame_options(args: argparse.Namespace, base: Any = None) -> Any:
     return with_overrides(base, given)
 
 
-def _add_option_flags(parser: argparse.ArgumentParser, base: Any, eyes_flag: bool) -> None:
+def _add_option_flags(
+    parser: argparse.ArgumentParser, base: Any, eyes_flag: bool, sequence: bool = False
+) -> None:
     """The frame-option flags (see _frame_options) of a command whose frames
     default to `base`: a flag turns an option that `base` has on off, and
-    one it has off on. `eyes_flag`: whether --no-eyes is offered."""
+    one it has off on. `eyes_flag`: whether --no-eyes is offered;
+    `sequence`: the command draws many frames (--no-reuse is offered)."""
     if base.shadows:
         parser.add_argument(
             "--no-shadows",
@@ -266,6 +271,23 @@ def _add_option_flags(parser: argparse.ArgumentParser, base: Any, eyes_flag: boo
         const=True,
         help="cull back faces of meshes whose winding agrees with their normals "
         "(a few per cent faster; folds of a scan can lose silhouette pixels)",
+    )
+    if sequence:
+        parser.add_argument(
+            "--no-reuse",
+            dest="reuse_lights",
+            action="store_const",
+            const=False,
+            help="draw every frame whole: do not keep the summed light of the lights "
+            "that stayed put between frames",
+        )
+    parser.add_argument(
+        "--paper-doubling",
+        dest="paper_doubling",
+        action="store_const",
+        const=True,
+        help="8-bit targets: the paper's doubling passes (the fewest that cover the "
+        "brightest pixel) instead of none",
     )
 
 
@@ -926,7 +948,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help=f"n: lights sum to 2^n, 0 to {MAX_DOUBLING_PASSES}",
     )
-    _add_option_flags(b, BENCH_OPTIONS, eyes_flag=False)
+    _add_option_flags(b, BENCH_OPTIONS, eyes_flag=False, sequence=True)
     b.add_argument(
         "--moving-lights",
         nargs="?",

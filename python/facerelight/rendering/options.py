@@ -32,8 +32,11 @@ __all__ = [
     "with_overrides",
 ]
 
-# Where lighting is evaluated: per pixel, or per vertex as the paper's GL.
-LIGHTING = ("pixel", "vertex")
+# Where lighting is evaluated: per pixel, per vertex as the paper's GL, or as
+# the planner picks (per vertex only where the mesh has five or more
+# front-facing triangles a pixel: its vertices sample the shading more
+# finely than the pixels; benches/results/per_vertex.md).
+LIGHTING = ("auto", "pixel", "vertex")
 # Per-pixel lighting forward (as the mesh is drawn), deferred (normal and uv
 # per pixel, then each covered pixel lit once) or as the planner picks.
 SHADING = ("auto", "forward", "deferred")
@@ -59,7 +62,10 @@ class FrameOptions:
     - ``paper_doubling``: with ``doubling_passes=None``, count the passes as
       the paper's engine did: the fewest that cover the brightest pixel, on
       8-bit targets (each costs a full-screen blend and a bit of precision).
-    - ``lighting``: ``"pixel"`` or ``"vertex"`` (:data:`LIGHTING`).
+    - ``lighting``: ``"pixel"``, ``"vertex"`` or ``"auto"`` (:data:`LIGHTING`):
+      per vertex where the mesh is so dense on screen (at most 0.2 pixels a
+      triangle) that per-pixel lighting buys nothing measurable, else per
+      pixel.
     - ``shading``: per-pixel lighting ``"forward"``, ``"deferred"`` or
       ``"auto"``, the planner's pick (:data:`SHADING`).
     - ``shadows``: shadow maps for the lights that cast shadows.
@@ -82,7 +88,7 @@ class FrameOptions:
 
     doubling_passes: int | None = None
     paper_doubling: bool = False
-    lighting: str = "pixel"
+    lighting: str = "auto"
     shading: str = "auto"
     shadows: bool = True
     pcf_radius: int = 1

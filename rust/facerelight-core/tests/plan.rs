@@ -590,3 +590,44 @@ fn a_different_light_changing_every_frame_keeps_nothing() {
         assert!(p.reuse.is_none(), "{}", p.explain());
     }
 }
+
+#[test]
+fn auto_lighting_is_per_vertex_only_where_triangles_are_under_a_fifth_of_a_pixel() {
+    let s = scene(vec![frontal(0.5)]);
+    let options = FrameOptions {
+        lighting: Lighting::Auto,
+        ..Default::default()
+    };
+    // The 2 x 2 mesh of 1000 triangles (focal 2048 px): from 10 units its
+    // pixels give hundreds a triangle; from 600 units about 0.15 (the
+    // planner counts half the triangles as facing the camera).
+    for (distance, per_vertex) in [(10.0, false), (600.0, true)] {
+        let cam = camera(distance);
+        let p = plan(&PlanInputs {
+            camera: Some(&cam),
+            ..inputs(&s, &options)
+        });
+        assert_eq!(p.per_vertex, per_vertex, "{}", p.explain());
+        let lighting = pass(&p, "lighting").1;
+        let want = if per_vertex {
+            "per-vertex (auto"
+        } else {
+            "per-pixel (auto"
+        };
+        assert!(lighting.contains(want), "{lighting}");
+        if per_vertex {
+            assert!(!p.deferred);
+        }
+    }
+    // Asked for: as asked, however dense.
+    let asked = FrameOptions {
+        lighting: Lighting::PerPixel,
+        ..Default::default()
+    };
+    let cam = camera(600.0);
+    let p = plan(&PlanInputs {
+        camera: Some(&cam),
+        ..inputs(&s, &asked)
+    });
+    assert!(!p.per_vertex);
+}

@@ -182,9 +182,10 @@ fn lighting(name: &str) -> PyResult<Lighting> {
     match name {
         "pixel" => Ok(Lighting::PerPixel),
         "vertex" => Ok(Lighting::PerVertex),
+        "auto" => Ok(Lighting::Auto),
         other => Err(input(
             "lighting",
-            format!("expected \"pixel\" or \"vertex\", got {other:?}"),
+            format!("expected \"pixel\", \"vertex\" or \"auto\", got {other:?}"),
         )),
     }
 }
@@ -376,6 +377,7 @@ pub fn plan_dict<'py>(
     let d = PyDict::new(py);
     d.set_item("doubling_passes", plan.doubling_passes)?;
     d.set_item("deferred", plan.deferred)?;
+    d.set_item("per_vertex", plan.per_vertex)?;
     d.set_item("lights", plan.lights.clone())?;
     d.set_item(
         "shadow_layers",

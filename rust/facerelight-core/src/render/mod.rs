@@ -355,10 +355,10 @@ impl Renderer {
                 .iter()
                 .any(|s| s.used && lights.contains(&s.light))
         };
-        let stage = |deferred: bool| match (options.lighting, deferred) {
-            (Lighting::PerVertex, _) => Stage::PerVertex,
-            (Lighting::PerPixel, false) => Stage::Forward,
-            (Lighting::PerPixel, true) => Stage::Screen,
+        let stage = |deferred: bool| match (plan.per_vertex, deferred) {
+            (true, _) => Stage::PerVertex,
+            (false, false) => Stage::Forward,
+            (false, true) => Stage::Screen,
         };
         let reused = plan.reuse.is_some();
         let key = PipelineKey {

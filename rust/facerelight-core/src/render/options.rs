@@ -115,6 +115,10 @@ pub enum Lighting {
     PerPixel,
     /// Per vertex, as the fixed-function GL_LIGHTING the paper used.
     PerVertex,
+    /// The planner picks: per vertex where the mesh is so dense on screen
+    /// that its vertices sample the surface more finely than the pixels
+    /// (see [`super::plan::PER_VERTEX_PIXELS_PER_TRIANGLE`]), else per pixel.
+    Auto,
 }
 
 /// How per-pixel lighting is scheduled.

@@ -63,6 +63,8 @@ pub struct FramePlan {
     pub doubling_passes: u32,
     /// Per-pixel lighting deferred: a surface pass, then each covered pixel lit once.
     pub deferred: bool,
+    /// Lit per vertex (asked, or picked by [`Lighting::Auto`]).
+    pub per_vertex: bool,
     /// Indices of the lights drawn (the others add nothing).
     pub lights: Vec<usize>,
     pub shadows: Vec<ShadowPlan>,
@@ -111,6 +113,30 @@ impl FramePlan {
     /// texture's scale (see `uniforms.rs`).
     pub fn exposure(&self, detail_scale: f32) -> f32 {
         (-(self.doubling_passes as f32)).exp2() * detail_scale
+    }
+}
+
+/// [`Lighting::Auto`] lights per vertex at or below this many pixels a
+/// triangle (the planner's [`pixels_per_triangle`]): every covered pixel
+/// then holds five or more front-facing triangles, about two and a half
+/// vertices, so the vertices sample the shading more finely than the
+/// pixels do and interpolating between them loses nothing the pixel grid
+/// keeps, whatever the lobe. Measured on the sample
+/// (`benches/results/per_vertex.md`): per-pixel lighting comes no closer to
+/// a 4x4-supersampled frame than per-vertex there (0.13 dB at most, the
+/// sharpest lobe included), while above one pixel a triangle it gains
+/// 0.5 to 1 dB.
+pub const PER_VERTEX_PIXELS_PER_TRIANGLE: f32 = 0.2;
+
+/// Where the frame is lit: as asked, or for [`Lighting::Auto`] per vertex
+/// at or below [`PER_VERTEX_PIXELS_PER_TRIANGLE`].
+pub fn frame_lighting(inputs: &PlanInputs<'_>) -> Lighting {
+    match inputs.options.lighting {
+        Lighting::Auto if frame_pixels_per_triangle(inputs) <= PER_VERTEX_PIXELS_PER_TRIANGLE => {
+            Lighting::PerVertex
+        }
+        Lighting::Auto => Lighting::PerPixel,
+        asked => asked,
     }
 }
 
@@ -259,6 +285,7 @@ pub fn plan_frame_reusing(
     let mut plan = FramePlan {
         doubling_passes: 0,
         deferred: false,
+        per_vertex: frame_lighting(inputs) == Lighting::PerVertex,
         lights: Vec::new(),
         shadows: Vec::new(),
         eyes: false,
@@ -379,7 +406,7 @@ fn frame_pixels_per_triangle(inputs: &PlanInputs<'_>) -> f32 {
 /// shadow maps) is deferred: as asked, or where [`deferred_pays`].
 fn lit_deferred(inputs: &PlanInputs<'_>, lights: usize, shadowed: bool) -> bool {
     let options = inputs.options;
-    options.lighting == Lighting::PerPixel
+    frame_lighting(inputs) == Lighting::PerPixel
         && inputs.inter_stage_variables >= SCREEN_INTER_STAGE_VARIABLES
         && match options.shading {
             Shading::Forward => false,
@@ -402,7 +429,8 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
     let deferrable = varyings >= SCREEN_INTER_STAGE_VARIABLES;
     let deferred = lit_deferred(inputs, lights, shadowed);
     plan.deferred = deferred;
-    let surface = match (deferred, options.lighting, options.shading) {
+    let lighting = frame_lighting(inputs);
+    let surface = match (deferred, lighting, options.shading) {
         (false, Lighting::PerPixel, Shading::Deferred | Shading::Auto) if !deferrable => {
             format!(
                 "forward lighting: the adapter passes {varyings} values between \
@@ -419,6 +447,7 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
              pixels a triangle cost more lit forward"
         ),
         (false, Lighting::PerVertex, _) => "per-vertex lighting is forward".into(),
+        (_, Lighting::Auto, _) => unreachable!("frame_lighting resolves auto"),
         (false, _, Shading::Forward) => "forward lighting as asked".into(),
         (false, _, _) => format!(
             "{lights} unshadowed light(s) on about {pixels_per_triangle:.0} pixels a \
@@ -430,9 +459,17 @@ fn plan_shading(inputs: &PlanInputs<'_>, plan: &mut FramePlan) {
     let lighting = format!(
         "{}{} {}, {lights} light(s){}{}{}{}",
         if deferred { "deferred " } else { "" },
-        match options.lighting {
-            Lighting::PerPixel => "per-pixel",
-            Lighting::PerVertex => "per-vertex",
+        match (lighting, options.lighting) {
+            (Lighting::PerVertex, Lighting::Auto) => format!(
+                "per-vertex (auto: about {pixels_per_triangle:.2} pixels a triangle <= \
+                 {PER_VERTEX_PIXELS_PER_TRIANGLE}, the vertices finer than the pixels)"
+            ),
+            (Lighting::PerPixel, Lighting::Auto) => format!(
+                "per-pixel (auto: about {pixels_per_triangle:.2} pixels a triangle > \
+                 {PER_VERTEX_PIXELS_PER_TRIANGLE})"
+            ),
+            (Lighting::PerVertex, _) => "per-vertex".into(),
+            _ => "per-pixel".into(),
         },
         match (
             inputs.scene.material.specular_model,

@@ -58,7 +58,7 @@ impl ViewKey {
             exposure,
             image_size: inputs.image_size,
             shadow_map_size: inputs.shadow_map_size,
-            lighting: options.lighting,
+            lighting: super::frame_lighting(inputs),
             shadows: options.shadows,
             pcf_radius: options.pcf_radius,
             cull_back_faces: options.cull_back_faces,
