@@ -1,12 +1,22 @@
 """The peer renderer of the frame-rate table: the same scenes drawn the plain OpenGL way.
 
-A user without facerelight would write this: a headless moderngl context on
-EGL (Mesa llvmpipe where there is no GPU), one GLSL 330 program that
-evaluates the Phong equation of section 4 per pixel and multiplies by the
-detail texture (GL_MODULATE of section 5), then the doubling passes of
-section 5 drawn with ``glBlendFunc(GL_DST_COLOR, GL_ONE)``; optionally one
-depth-only shadow map per light read through ``sampler2DShadow`` (hardware
-PCF) and the additive eye highlights of section 5.
+What a competent engineer without facerelight would write with moderngl: a
+headless context on EGL (Mesa llvmpipe where there is no GPU) and
+
+- one GLSL 330 program per (light count, shadows) variant, the light count a
+  compile-time constant and the light loop unrolled in the source, that
+  evaluates the Phong equation of section 4 per pixel for point lights (with
+  the engine's fall-off, ``(d0 / d)^2`` for an attenuation distance d0) and
+  directional lights, and multiplies by the detail texture (GL_MODULATE of
+  section 5) stored in 8 bits (RGBA8);
+- uniform arrays written only when their values change, packed by numpy,
+  the material and the exposure folded into the lights' colours on the CPU;
+- the doubling passes of section 5 as one full-screen triangle each, blended
+  with ``glBlendFunc(GL_DST_COLOR, GL_ONE)`` into the same framebuffer;
+- optionally one 1024² depth-only shadow map per light, read through
+  ``sampler2DShadow`` (hardware 2x2 PCF) and kept while its light and the
+  mesh stay put (only the maps whose light moved are redrawn), and the
+  additive eye highlights of section 5.
 
 Each row of the frame-rate table divides facerelight's frame rate by this
 renderer's on the same machine, a ratio that holds when the machine is
@@ -27,6 +37,7 @@ shininess), so that both renderers draw the same scene.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import statistics
@@ -51,6 +62,7 @@ __all__ = [
     "area_weighted_normals",
     "load_camera",
     "load_eye_centres",
+    "detail_scale",
     "main",
     "MAX_LIGHTS",
     "MAX_DOUBLING_PASSES",
@@ -72,6 +84,9 @@ EYE_SPECULAR = (1.0, 1.0, 1.0)
 # Depth range margins around the bounding sphere of what is drawn.
 DEPTH_MARGIN = 1.01
 MIN_NEAR_FRACTION = 1e-4
+# A directional light's shadow map looks at the mesh from this many
+# bounding radii away (an orthographic view: the distance only has to clear it).
+DIRECTIONAL_EYE_RADII = 2.0
 GLSL_VERSION = 330
 
 _REPO = Path(__file__).resolve().parents[1]
@@ -80,77 +95,102 @@ SAMPLE_CAMERA = _REPO / "python" / "facerelight" / "data" / "james_flash" / "cam
 
 _VERTEX_SHADER = """
 #version 330
+#define LIGHT_COUNT {light_count}
+#define SHADOWS {shadows}
 uniform mat4 clip_from_world;
+#if SHADOWS
+// Each light's clip space with the [-1, 1] -> [0, 1] bias folded in.
+uniform mat4 shadow_from_world[LIGHT_COUNT];
+out vec4 shadow_coord[LIGHT_COUNT];
+#endif
 in vec3 in_position;
 in vec3 in_normal;
 in vec2 in_uv;
 out vec3 position_in_world;
 out vec3 normal_in_world;
 out vec2 uv;
-void main() {
-    gl_Position = clip_from_world * vec4(in_position, 1.0);
+void main() {{
+    vec4 p = vec4(in_position, 1.0);
+    gl_Position = clip_from_world * p;
     position_in_world = in_position;
     normal_in_world = in_normal;
     uv = in_uv;
-}
+#if SHADOWS
+{shadow_coords}
+#endif
+}}
 """
 
 # The Phong equation of section 4 per pixel:
-#   I = A_l A_m + sum_lights [D_l D_m max(n.l, 0) + S_l S_m max(r.v, 0)^s],
-# the specular term only where n.l > 0, times the detail texture and the
-# exposure 2^-n that the n doubling passes undo.
+#   I = A_l A_m + sum_lights f(d) [D_l D_m max(n.l, 0) + S_l S_m max(r.v, 0)^s],
+# a light counting only where n.l > 0 (the engine's grazing cosine), times
+# the detail texture. The exposure 2^-n that the n doubling passes undo and
+# the detail texture's scale 2^k are folded into the lights' colours, the
+# materials too (D_l D_m, S_l S_m): the shader multiplies no constant the
+# CPU could have. The eye variant is the specular term alone, undetailed.
 _FRAGMENT_SHADER = """
 #version 330
+#define LIGHT_COUNT {light_count}
 #define SHADOWS {shadows}
-const int MAX_LIGHTS = {max_lights};
+#define EYE {eye}
 // Below this r.v counts as 0: pow(0, s) is undefined in GLSL.
 const float MIN_COSINE = 1e-30;
+const float GRAZING_COSINE = 1e-4;
 uniform vec3 camera_centre;
-uniform vec3 scene_ambient;
-uniform vec3 material_ambient;
-uniform vec3 material_diffuse;
-uniform vec3 material_specular;
 uniform float shininess;
-uniform float exposure;
-uniform int light_count;
-uniform vec3 light_position[MAX_LIGHTS];
-uniform vec3 light_intensity[MAX_LIGHTS];
+#if LIGHT_COUNT > 0
+// xyz: the position (w = 1) or the direction towards the light (w = 0).
+uniform vec4 light_position[LIGHT_COUNT];
+// rgb: D_l D_m, w: x; specular rgb: S_l S_m, w: y; the fall-off is
+// x / d^2 + y (x = d0^2, y = 0 for a point light that falls off; x = 0,
+// y = 1 otherwise).
+uniform vec4 light_diffuse[LIGHT_COUNT];
+uniform vec4 light_specular[LIGHT_COUNT];
+#endif
+#if !EYE
+uniform vec3 base;
+// The square roots of the multipliers over their scale, in 8 bits.
 uniform sampler2D detail;
+in vec2 uv;
+#endif
 #if SHADOWS
-uniform mat4 shadow_from_world[MAX_LIGHTS];
-uniform sampler2DShadow shadow_map[MAX_LIGHTS];
-// GLSL 3.30 indexes sampler arrays only with constants.
-float visibility(int i, vec3 p) {{
-    vec4 q = shadow_from_world[i] * vec4(p, 1.0);
-    vec3 c = q.xyz / q.w * 0.5 + 0.5;
-    switch (i) {{
-{shadow_cases}
-    }}
-    return 1.0;
-}}
+uniform sampler2DShadow shadow_map[LIGHT_COUNT];
+in vec4 shadow_coord[LIGHT_COUNT];
 #endif
 in vec3 position_in_world;
 in vec3 normal_in_world;
-in vec2 uv;
 out vec4 colour;
-void main() {{
-    vec3 n = normalize(normal_in_world);
-    vec3 v = normalize(camera_centre - position_in_world);
-    vec3 shade = scene_ambient * material_ambient;
-    for (int i = 0; i < light_count; ++i) {{
-        vec3 l = normalize(light_position[i] - position_in_world);
-        float n_dot_l = dot(n, l);
-        if (n_dot_l > 0.0) {{
-            vec3 r = 2.0 * n_dot_l * n - l;
-            vec3 lit = light_intensity[i] * (material_diffuse * n_dot_l
-                + material_specular * pow(max(dot(r, v), MIN_COSINE), shininess));
-#if SHADOWS
-            lit *= visibility(i, position_in_world);
-#endif
-            shade += lit;
-        }}
+vec3 light_term(vec4 position, vec4 diffuse, vec4 specular, vec3 p, vec3 n, vec3 v) {{
+    vec3 to_light = position.xyz - p * position.w;
+    float inv_d = inversesqrt(max(dot(to_light, to_light), MIN_COSINE));
+    vec3 l = to_light * inv_d;
+    float n_dot_l = dot(n, l);
+    if (n_dot_l <= GRAZING_COSINE) {{
+        return vec3(0.0);
     }}
-    colour = vec4(shade * texture(detail, uv).rgb * exposure, 1.0);
+    float r_dot_v = 2.0 * n_dot_l * dot(n, v) - dot(l, v);
+    vec3 lit = specular.rgb * pow(max(r_dot_v, MIN_COSINE), shininess);
+#if !EYE
+    lit += diffuse.rgb * n_dot_l;
+#endif
+    return lit * (diffuse.w * (inv_d * inv_d) + specular.w);
+}}
+void main() {{
+    vec3 p = position_in_world;
+    vec3 n = normalize(normal_in_world);
+    vec3 v = normalize(camera_centre - p);
+#if EYE
+    vec3 shade = vec3(0.0);
+#else
+    vec3 shade = base;
+#endif
+{light_terms}
+#if EYE
+    colour = vec4(shade, 1.0);
+#else
+    vec3 d = texture(detail, uv).rgb;
+    colour = vec4(shade * (d * d), 1.0);
+#endif
 }}
 """
 
@@ -186,12 +226,43 @@ void main() {
 }
 """
 
+# [-1, 1] clip coordinates to [0, 1] texture coordinates and depths.
+_BIAS = np.array(
+    [[0.5, 0.0, 0.0, 0.5], [0.0, 0.5, 0.0, 0.5], [0.0, 0.0, 0.5, 0.5], [0.0, 0.0, 0.0, 1.0]]
+)
 
-def _fragment_shader(shadows: bool) -> str:
-    cases = "\n".join(
-        f"        case {i}: return texture(shadow_map[{i}], c);" for i in range(MAX_LIGHTS)
+
+def _shaders(light_count: int, shadows: bool, eye: bool) -> tuple[str, str]:
+    """The vertex and fragment shaders of one variant, the light loop written out."""
+    shadowed = shadows and light_count > 0
+    coords = "\n".join(
+        f"    shadow_coord[{i}] = shadow_from_world[{i}] * p;" for i in range(light_count)
     )
-    return _FRAGMENT_SHADER.format(shadows=int(shadows), max_lights=MAX_LIGHTS, shadow_cases=cases)
+    terms = []
+    for i in range(light_count):
+        term = f"light_term(light_position[{i}], light_diffuse[{i}], light_specular[{i}], p, n, v)"
+        if shadowed:
+            term += f" * textureProj(shadow_map[{i}], shadow_coord[{i}])"
+        terms.append(f"    shade += {term};")
+    vertex = _VERTEX_SHADER.format(
+        light_count=light_count, shadows=int(shadowed), shadow_coords=coords
+    )
+    fragment = _FRAGMENT_SHADER.format(
+        light_count=light_count,
+        shadows=int(shadowed),
+        eye=int(eye),
+        light_terms="\n".join(terms),
+    )
+    return vertex, fragment
+
+
+def detail_scale(max_value: float) -> float:
+    """The power of two the 8-bit detail texture's multipliers are divided by:
+    the smallest at or above `max_value`, at least 1 (the engine's rgba8 rule)."""
+    scale = 2.0 ** max(0, math.ceil(math.log2(max(max_value, 1e-30))))
+    while scale < max_value:
+        scale *= 2.0
+    return scale
 
 
 def _matrix(value: ArrayLike, shape: tuple[int, ...], what: str) -> NDArray[np.float64]:
@@ -242,22 +313,41 @@ def _camera_from_world(R: NDArray[np.float64], t: NDArray[np.float64]) -> NDArra
     return m
 
 
-def _light_clip_from_world(
-    light: NDArray[np.float64], centre: NDArray[np.float64], radius: float
-) -> NDArray[np.float64]:
-    """Perspective from a point light towards `centre`, framing the sphere of `radius`."""
-    forward = centre - light
-    distance = float(np.linalg.norm(forward))
-    forward = forward / distance
+def _look(eye: NDArray[np.float64], forward: NDArray[np.float64]) -> NDArray[np.float64]:
+    """GL eye space (looking down -z) at `eye` looking along unit `forward`."""
     helper = np.array([0.0, 1.0, 0.0]) if abs(forward[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
     right = np.cross(forward, helper)
     right /= np.linalg.norm(right)
     up = np.cross(right, forward)
-    # GL eye space looks down -z.
     view = np.eye(4)
     view[:3, :3] = np.stack([right, up, -forward])
-    view[:3, 3] = -view[:3, :3] @ light
+    view[:3, 3] = -view[:3, :3] @ eye
+    return view
+
+
+def _light_clip_from_world(
+    light: NDArray[np.float64], centre: NDArray[np.float64], radius: float
+) -> NDArray[np.float64]:
+    """The shadow map's clip space of `light` (xyz, w = 1: a point, w = 0: a
+    direction towards the light), framing the sphere of `radius` at `centre`:
+    a perspective from a point light, an orthographic view along a direction."""
     r = radius * DEPTH_MARGIN
+    if light[3] == 0.0:
+        towards = light[:3] / np.linalg.norm(light[:3])
+        distance = DIRECTIONAL_EYE_RADII * r
+        near, far = distance - r, distance + r
+        proj = np.array(
+            [
+                [1.0 / r, 0.0, 0.0, 0.0],
+                [0.0, 1.0 / r, 0.0, 0.0],
+                [0.0, 0.0, -2.0 / (far - near), -(far + near) / (far - near)],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+        return proj @ _look(centre + towards * distance, -towards)
+    position = light[:3]
+    forward = centre - position
+    distance = float(np.linalg.norm(forward))
     if distance > r:
         tan_half = r / math.sqrt(distance * distance - r * r)
         near = distance - r
@@ -274,7 +364,8 @@ def _light_clip_from_world(
             [0.0, 0.0, -1.0, 0.0],
         ]
     )
-    return proj @ view
+    forward = forward / distance if distance > 0 else np.array([0.0, 0.0, -1.0])
+    return proj @ _look(position, forward)
 
 
 def _column_major(matrices: Sequence[NDArray[np.float64]]) -> bytes:
@@ -313,66 +404,121 @@ def _hemisphere(
     return rows.astype(np.float32), np.asarray(tris, dtype=np.uint32)
 
 
+_LIGHT_FIELDS = {"position", "direction", "color", "power", "attenuation_distance"}
+
+
 def _light_arrays(
     lights: Sequence[dict[str, Any]],
-) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """Positions and intensities (color * power) of `lights`, padded to MAX_LIGHTS rows."""
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(N, 4) positions (w = 1) or directions towards the light (w = 0),
+    (N, 3) intensities (color * power) and (N, 2) fall-offs (x, y) of
+    ``x / d^2 + y`` of `lights`."""
     if len(lights) > MAX_LIGHTS:
         raise ValueError(f"lights: at most {MAX_LIGHTS} lights, got {len(lights)}")
-    positions = np.zeros((MAX_LIGHTS, 3), dtype=np.float32)
-    intensities = np.zeros((MAX_LIGHTS, 3), dtype=np.float32)
+    n = len(lights)
+    positions = np.zeros((n, 4))
+    intensities = np.zeros((n, 3))
+    falloffs = np.zeros((n, 2))
     for i, light in enumerate(lights):
         if not isinstance(light, dict):
             raise ValueError(f"lights[{i}]: expected a dict, got {type(light).__name__}")
-        unknown = set(light) - {"position", "color", "power"}
+        unknown = set(light) - _LIGHT_FIELDS
         if unknown:
             raise ValueError(f"lights[{i}]: unknown field(s) {sorted(unknown)}")
-        if "position" not in light:
-            raise ValueError(f"lights[{i}]: expected a position (a point light)")
+        if "position" in light:
+            positions[i, :3] = _matrix(light["position"], (3,), f"lights[{i}].position")
+            positions[i, 3] = 1.0
+        elif "direction" in light:
+            d = _matrix(light["direction"], (3,), f"lights[{i}].direction")
+            if not np.any(d):
+                raise ValueError(f"lights[{i}].direction: must be non-zero")
+            positions[i, :3] = d / np.linalg.norm(d)
+        else:
+            raise ValueError(f"lights[{i}]: expected a position (point) or a direction")
         power = float(light.get("power", 1.0))
         if not math.isfinite(power) or power < 0:
             raise ValueError(f"lights[{i}].power: expected a finite value >= 0, got {power}")
-        positions[i] = _matrix(light["position"], (3,), f"lights[{i}].position")
         intensities[i] = _rgb(light.get("color", (1.0, 1.0, 1.0)), f"lights[{i}].color") * power
-    return positions, intensities
+        d0 = float(light.get("attenuation_distance", 0.0))
+        if not math.isfinite(d0) or d0 < 0:
+            raise ValueError(
+                f"lights[{i}].attenuation_distance: expected a finite value >= 0, got {d0}"
+            )
+        # The engine's rule: a point light with d0 > 0 falls off as (d0 / d)^2.
+        falloffs[i] = (d0 * d0, 0.0) if d0 > 0 and positions[i, 3] == 1.0 else (0.0, 1.0)
+    return positions, intensities, falloffs
 
 
-def _material_uniforms(material: dict[str, Any]) -> dict[str, Any]:
-    """The material's uniforms: RGB ambient, diffuse, specular and the shininess."""
+def _material_arrays(material: dict[str, Any]) -> tuple[NDArray[np.float64], ...]:
+    """The material's RGB ambient, diffuse, specular and its shininess (a 1-vector)."""
     unknown = set(material) - {"ambient", "diffuse", "specular", "shininess"}
     if unknown:
         raise ValueError(f"material: unknown field(s) {sorted(unknown)}")
-    out: dict[str, Any] = {
-        f"material_{name}": _rgb(material.get(name, (0.0, 0.0, 0.0)), f"material.{name}")
-        .astype(np.float32)
-        .tobytes()
+    rgb = [
+        _rgb(material.get(name, (0.0, 0.0, 0.0)), f"material.{name}")
         for name in ("ambient", "diffuse", "specular")
-    }
+    ]
     shininess = float(material.get("shininess", 1.0))
     if not math.isfinite(shininess) or shininess < 0:
         raise ValueError(f"material.shininess: expected a finite value >= 0, got {shininess}")
-    out["shininess"] = shininess
-    return out
+    return (*rgb, np.array([shininess]))
 
 
-def _uniform(program: moderngl.Program, name: str) -> moderngl.Uniform:
-    """The uniform `name` of `program` (a KeyError names it when the
-    compiler optimised it away)."""
-    member = program[name]
-    if not isinstance(member, moderngl.Uniform):
-        raise TypeError(f"{name}: expected a uniform, found a {type(member).__name__}")
-    return member
+def _same(a: Any, b: Any) -> bool:
+    """Whether two inputs compare equal (False where they cannot be compared,
+    as dicts holding numpy arrays)."""
+    try:
+        return bool(a == b)
+    except ValueError:
+        return False
 
 
-def _write_material(
-    program: moderngl.Program, scene_ambient: bytes, material: dict[str, Any]
-) -> None:
-    _uniform(program, "scene_ambient").write(scene_ambient)
-    for name, value in material.items():
-        if isinstance(value, bytes):
-            _uniform(program, name).write(value)
-        else:
-            _uniform(program, name).value = value
+def _f4(a: ArrayLike) -> bytes:
+    return np.ascontiguousarray(a, dtype=np.float32).tobytes()
+
+
+class _Uniforms:
+    """A program's uniforms by name, each written only when its bytes change
+    (a uniform the compiler optimised away is skipped)."""
+
+    def __init__(self, program: moderngl.Program) -> None:
+        self._members: dict[str, moderngl.Uniform] = {}
+        for name in program:
+            member = program[name]
+            if isinstance(member, moderngl.Uniform):
+                self._members[name] = member
+        self._last: dict[str, bytes] = {}
+
+    def write(self, name: str, data: bytes) -> None:
+        if self._last.get(name) == data:
+            return
+        member = self._members.get(name)
+        if member is not None:
+            member.write(data)
+        self._last[name] = data
+
+
+class _Variant:
+    """One compiled program: its uniforms and, per mesh, its vertex array."""
+
+    def __init__(self, ctx: moderngl.Context, light_count: int, shadows: bool, eye: bool) -> None:
+        vertex, fragment = _shaders(light_count, shadows, eye)
+        self.program = ctx.program(vertex_shader=vertex, fragment_shader=fragment)
+        self.uniforms = _Uniforms(self.program)
+        samplers = np.arange(1 + light_count, dtype=np.int32)
+        if not eye:
+            self.uniforms.write("detail", samplers[:1].tobytes())
+        if shadows and light_count:
+            # Units 1..n: no sampler type shares a unit with another.
+            self.uniforms.write("shadow_map", samplers[1:].tobytes())
+        self.eye = eye
+        # The face mesh's (or, on an eye variant, the eyes') vertex array.
+        self.vao: Any = None
+
+    def release_vao(self) -> None:
+        if self.vao is not None:
+            self.vao.release()
+            self.vao = None
 
 
 class PeerRenderer:
@@ -395,39 +541,52 @@ class PeerRenderer:
         self._colour = ctx.renderbuffer(self.size, 4, dtype="f1")
         self._depth = ctx.depth_renderbuffer(self.size)
         self.fbo = ctx.framebuffer(color_attachments=[self._colour], depth_attachment=self._depth)
-        self._face_programs = {
-            shadows: ctx.program(
-                vertex_shader=_VERTEX_SHADER, fragment_shader=_fragment_shader(shadows)
-            )
-            for shadows in (False, True)
-        }
-        for i, program in enumerate(self._face_programs.values()):
-            _uniform(program, "detail").value = 0
-            if i == 1:
-                # Units 1..MAX_LIGHTS: no sampler type shares a unit with another.
-                _uniform(program, "shadow_map").value = list(range(1, MAX_LIGHTS + 1))
+        self._readback = bytearray(w * h * 4)
+        self._variants: dict[tuple[int, bool, bool], _Variant] = {}
         self._shadow_program = ctx.program(
             vertex_shader=_SHADOW_VERTEX_SHADER, fragment_shader=_SHADOW_FRAGMENT_SHADER
         )
+        self._shadow_uniforms = _Uniforms(self._shadow_program)
         self._doubling_program = ctx.program(
             vertex_shader=_DOUBLING_VERTEX_SHADER, fragment_shader=_DOUBLING_FRAGMENT_SHADER
         )
         self._doubling_vao = ctx.vertex_array(self._doubling_program, [])
-        self._white = self._texture(np.ones((1, 1, 3), dtype=np.float32))
+        self._white = self._texture(np.full((1, 1, 3), 1.0, dtype=np.float32), 1.0)
         self._detail = self._white
+        self._detail_scale = 1.0
         self._shadow_maps: list[Any] = []
         self._shadow_fbos: list[Any] = []
-        self._shadow_matrices = _column_major([np.eye(4)] * MAX_LIGHTS)
-        self._face_vaos: dict[bool, Any] = {}
+        # What each map was drawn for (light and mesh), None: not drawn.
+        self._shadow_keys: list[tuple[int, bytes] | None] = []
+        self._shadow_clip: list[NDArray[np.float64]] = []
+        # Maps drawn since construction: a kept map is not counted again.
+        self.shadow_map_draws = 0
+        self._vbo: Any = None
+        self._ibo: Any = None
         self._shadow_vao: Any = None
+        self._mesh_generation = 0
         self._triangles = 0
         self._centre = np.zeros(3)
         self._radius = 0.0
         self._eye_key: tuple[float, ...] | None = None
-        self._eye_vao: Any = None
-        self._eye_material = _material_uniforms(
-            {"specular": EYE_SPECULAR, "shininess": EYE_SHININESS}
-        )
+        self._eye_vbo: Any = None
+        self._eye_ibo: Any = None
+        # The last inputs seen and what was derived from them, reused while
+        # they compare equal.
+        self._camera_key: bytes | None = None
+        self._camera: tuple[bytes, NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._lights_src: Any = None
+        self._lights: tuple[NDArray[np.float64], ...] = _light_arrays([])
+        self._lights_version = 0
+        self._material_src: Any = None
+        self._material: tuple[NDArray[np.float64], ...] = _material_arrays({})
+        self._material_version = 0
+        self._ambient_src: Any = None
+        self._ambient = np.zeros(3)
+        self._face_key: tuple[Any, ...] | None = None
+        self._face_bytes: tuple[bytes, bytes, bytes, bytes] = (b"", b"", b"", b"")
+        self._eye_light_key: tuple[Any, ...] | None = None
+        self._eye_bytes: tuple[bytes, bytes] = (b"", b"")
 
     @property
     def gl_renderer(self) -> str:
@@ -444,10 +603,22 @@ class PeerRenderer:
     def release(self) -> None:
         self.ctx.release()
 
-    def _texture(self, rgb: NDArray[np.float32]) -> Any:
+    def _variant(self, light_count: int, shadows: bool, eye: bool = False) -> _Variant:
+        key = (light_count, bool(shadows) and light_count > 0 and not eye, eye)
+        v = self._variants.get(key)
+        if v is None:
+            v = self._variants[key] = _Variant(self.ctx, *key)
+        return v
+
+    def _texture(self, rgb: NDArray[np.float32], scale: float) -> Any:
+        """An RGBA8 texture of sqrt(rgb / scale) (the shader squares it back)."""
         h, w = rgb.shape[:2]
+        rgba = np.empty((h, w, 4), dtype=np.uint8)
+        root = np.sqrt(np.asarray(rgb, dtype=np.float32) / np.float32(scale))
+        rgba[..., :3] = np.minimum(np.rint(root * 255.0), 255.0).astype(np.uint8)
+        rgba[..., 3] = 255
         # Row 0 of the image goes to t = 0, where uv v = 0 (the top) samples.
-        tex = self.ctx.texture((w, h), 3, np.ascontiguousarray(rgb).tobytes(), dtype="f4")
+        tex = self.ctx.texture((w, h), 4, rgba.tobytes(), dtype="f1")
         tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
         tex.repeat_x = False
         tex.repeat_y = False
@@ -476,32 +647,44 @@ class PeerRenderer:
             raise ValueError(
                 f"indices: expected values in [0, {len(p) - 1}], found [{idx.min()}, {idx.max()}]"
             )
-        for vao in [*self._face_vaos.values(), self._shadow_vao]:
-            if vao is not None:
-                vao.release()
+        for v in self._variants.values():
+            if not v.eye:  # eye variants draw the eyes' own arrays
+                v.release_vao()
+        for obj in (self._shadow_vao, self._vbo, self._ibo):
+            if obj is not None:
+                obj.release()
         rows = np.concatenate([p, n, uv], axis=1).astype(np.float32)
-        vbo = self.ctx.buffer(rows.tobytes())
-        ibo = self.ctx.buffer(np.ascontiguousarray(idx, dtype=np.uint32).tobytes())
-        layout = (vbo, "3f 3f 2f", "in_position", "in_normal", "in_uv")
-        self._face_vaos = {
-            shadows: self.ctx.vertex_array(
-                program, [layout], index_buffer=ibo, index_element_size=4
-            )
-            for shadows, program in self._face_programs.items()
-        }
+        self._vbo = self.ctx.buffer(rows.tobytes())
+        self._ibo = self.ctx.buffer(np.ascontiguousarray(idx, dtype=np.uint32).tobytes())
         self._shadow_vao = self.ctx.vertex_array(
             self._shadow_program,
-            [(vbo, "3f 20x", "in_position")],
-            index_buffer=ibo,
+            [(self._vbo, "3f 20x", "in_position")],
+            index_buffer=self._ibo,
             index_element_size=4,
         )
+        self._mesh_generation += 1  # every shadow map is stale
         self._triangles = int(len(idx))
         lo, hi = p.min(axis=0), p.max(axis=0)
         self._centre = 0.5 * (lo + hi)
         self._radius = float(np.linalg.norm(p - self._centre, axis=1).max())
+        self._camera_key = None  # the depth range follows the mesh
+
+    def _face_vao(self, v: _Variant) -> Any:
+        if v.vao is None:
+            v.vao = self.ctx.vertex_array(
+                v.program,
+                [(self._vbo, "3f 3f 2f", "in_position", "in_normal", "in_uv")],
+                index_buffer=self._ibo,
+                index_element_size=4,
+                # Without lights the compiler drops the normals.
+                skip_errors=True,
+            )
+        return v.vao
 
     def set_detail(self, texture: ArrayLike) -> None:
-        """The detail texture: (H, W, 3) linear RGB multipliers, sampled bilinearly."""
+        """The detail texture: (H, W, 3) linear RGB multipliers, sampled
+        bilinearly, stored in 8 bits as the square roots of the multipliers
+        over :func:`detail_scale` (as the engine's ``detail_format="rgba8"``)."""
         a = np.asarray(texture, dtype=np.float32)
         if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] == 0 or a.shape[1] == 0:
             raise ValueError(f"detail: expected shape (H, W, 3), got {a.shape}")
@@ -509,30 +692,115 @@ class PeerRenderer:
             raise ValueError("detail: multipliers must be finite and >= 0")
         if self._detail is not self._white:
             self._detail.release()
-        self._detail = self._texture(a)
+        self._detail_scale = detail_scale(float(a.max()))
+        self._detail = self._texture(a, self._detail_scale)
 
     def _eyes(self, centres: NDArray[np.float64], camera_centre: NDArray[np.float64]) -> None:
         """(Re)builds the eye hemispheres, each facing the camera."""
         key = tuple(np.concatenate([centres.ravel(), camera_centre]).tolist())
         if key == self._eye_key:
             return
-        if self._eye_vao is not None:
-            self._eye_vao.release()
+        for v in self._variants.values():
+            if v.eye:
+                v.release_vao()
+        for obj in (self._eye_vbo, self._eye_ibo):
+            if obj is not None:
+                obj.release()
         rows, tris = [], []
         for i, c in enumerate(centres):
             to_camera = camera_centre - c
             r, t = _hemisphere(c, to_camera / np.linalg.norm(to_camera), CORNEA_RADIUS_MM)
             rows.append(r)
             tris.append(t + i * EYE_VERTICES)
-        vbo = self.ctx.buffer(np.concatenate(rows).tobytes())
-        ibo = self.ctx.buffer(np.concatenate(tris).tobytes())
-        self._eye_vao = self.ctx.vertex_array(
-            self._face_programs[False],
-            [(vbo, "3f 3f 2f", "in_position", "in_normal", "in_uv")],
-            index_buffer=ibo,
-            index_element_size=4,
-        )
+        self._eye_vbo = self.ctx.buffer(np.concatenate(rows).tobytes())
+        self._eye_ibo = self.ctx.buffer(np.concatenate(tris).tobytes())
         self._eye_key = key
+
+    def _eye_vao(self, v: _Variant) -> Any:
+        if v.vao is None:
+            v.vao = self.ctx.vertex_array(
+                v.program,
+                [(self._eye_vbo, "3f 3f 8x", "in_position", "in_normal")],
+                index_buffer=self._eye_ibo,
+                index_element_size=4,
+                skip_errors=True,
+            )
+        return v.vao
+
+    def _frame_camera(
+        self, K: ArrayLike, R: ArrayLike, t: ArrayLike, eye_centres: NDArray[np.float64]
+    ) -> tuple[bytes, NDArray[np.float64]]:
+        """clip_from_world (as bytes) and the camera centre, derived again only
+        when the camera, the mesh or the eyes changed."""
+        key = b"".join(np.asarray(a, dtype=np.float64).tobytes() for a in (K, R, t, eye_centres))
+        if key != self._camera_key or self._camera is None:
+            k = _matrix(K, (3, 3), "K")
+            r = _matrix(R, (3, 3), "R")
+            tt = _matrix(t, (3,), "t")
+            camera_centre = -r.T @ tt
+            # Depth range: the mesh's bounding sphere and the eyes, in front of the camera.
+            zs = [(r @ self._centre + tt)[2] + s * self._radius for s in (-1.0, 1.0)]
+            for c in eye_centres:
+                zc = (r @ c + tt)[2]
+                zs += [zc - CORNEA_RADIUS_MM, zc + CORNEA_RADIUS_MM]
+            far = max(zs) * DEPTH_MARGIN
+            near = max(min(zs) / DEPTH_MARGIN, far * MIN_NEAR_FRACTION)
+            w, h = self.size
+            clip = clip_from_camera(k, w, h, near, far) @ _camera_from_world(r, tt)
+            self._camera = (_column_major([clip]), _f4(camera_centre), camera_centre)
+            self._camera_key = key
+        return self._camera[0], self._camera[2]
+
+    def _frame_inputs(self, lights: Any, material: Any, ambient: Any) -> None:
+        """Validates and packs lights, material and ambient, again only when
+        they differ from the last frame's."""
+        if not _same(lights, self._lights_src):
+            self._lights = _light_arrays(lights)
+            self._lights_src = copy.deepcopy(list(lights))
+            self._lights_version += 1
+        if not _same(material, self._material_src):
+            self._material = _material_arrays(material)
+            self._material_src = copy.deepcopy(material)
+            self._material_version += 1
+        if ambient is not self._ambient_src and not np.array_equal(
+            np.asarray(ambient), np.asarray(self._ambient_src)
+        ):
+            self._ambient = _rgb(ambient, "ambient")
+            self._ambient_src = copy.deepcopy(ambient)
+            self._material_version += 1
+
+    def _face_uniforms(self, exposure: float) -> tuple[bytes, bytes, bytes, bytes]:
+        """light_position, light_diffuse, light_specular and base of the face,
+        the exposure, the detail scale and the material folded in."""
+        key = (self._lights_version, self._material_version, exposure, self._detail_scale)
+        if key != self._face_key:
+            positions, intensities, falloffs = self._lights
+            ambient_m, diffuse_m, specular_m, _ = self._material
+            gain = exposure * self._detail_scale
+            diffuse = np.concatenate([intensities * diffuse_m * gain, falloffs[:, :1]], axis=1)
+            specular = np.concatenate([intensities * specular_m * gain, falloffs[:, 1:]], axis=1)
+            self._face_bytes = (
+                _f4(positions),
+                _f4(diffuse),
+                _f4(specular),
+                _f4(self._ambient * ambient_m * gain),
+            )
+            self._face_key = key
+        return self._face_bytes
+
+    def _eye_uniforms(self, exposure: float) -> tuple[bytes, bytes]:
+        """light_diffuse (only its fall-off used) and light_specular of the eyes."""
+        key = (self._lights_version, exposure)
+        if key != self._eye_light_key:
+            _, intensities, falloffs = self._lights
+            zero = np.zeros_like(intensities)
+            specular = intensities * np.asarray(EYE_SPECULAR) * exposure
+            self._eye_bytes = (
+                _f4(np.concatenate([zero, falloffs[:, :1]], axis=1)),
+                _f4(np.concatenate([specular, falloffs[:, 1:]], axis=1)),
+            )
+            self._eye_light_key = key
+        return self._eye_bytes
 
     def render(
         self,
@@ -549,80 +817,69 @@ class PeerRenderer:
     ) -> NDArray[np.float32] | None:
         """Draws one frame; with `readback` returns (H, W, 4) float32 RGBA in [0, 1].
 
-        `lights`: point lights ``{"position": xyz, "color": rgb, "power": p}``
-        of intensity ``color * power`` for both diffuse and specular.
+        `lights`: point lights ``{"position": xyz, "color": rgb, "power": p,
+        "attenuation_distance": d0}`` (of intensity ``color * power``, for
+        diffuse and specular, falling off as ``(d0 / d)^2`` where d0 > 0) or
+        directional ones, ``{"direction": xyz towards the light, ...}``.
         `material`: ``{"ambient", "diffuse", "specular": rgb, "shininess": s}``.
         The lighting pass is scaled by 2^-n and n = `doubling_passes` doubling
         passes follow, so values up to 2^n survive until the passes combine.
-        `eyes`: centres of the eye hemispheres (section 5), or None.
+        `shadows`: one shadow map per light, redrawn only when its light or
+        the mesh changed. `eyes`: centres of the eye hemispheres (section 5), or None.
         """
-        if not self._face_vaos:
+        if self._vbo is None:
             raise ValueError("render: no mesh; call set_mesh first")
         gl, ctx = moderngl, self.ctx
-        k = _matrix(K, (3, 3), "K")
-        r = _matrix(R, (3, 3), "R")
-        tt = _matrix(t, (3,), "t")
-        light_pos, light_int = _light_arrays(lights)
         n_double = int(doubling_passes)
         if n_double != doubling_passes or not 0 <= n_double <= MAX_DOUBLING_PASSES:
             raise ValueError(
                 f"doubling_passes: expected an integer in [0, {MAX_DOUBLING_PASSES}], "
                 f"got {doubling_passes!r}"
             )
-        eye_centres = np.array(
-            [_matrix(e, (3,), f"eyes[{i}]") for i, e in enumerate(eyes or [])]
-        ).reshape(-1, 3)
-        face_material = _material_uniforms(material)
-        scene_ambient = _rgb(ambient, "ambient").astype(np.float32).tobytes()
+        eye_centres = (
+            np.array([_matrix(e, (3,), f"eyes[{i}]") for i, e in enumerate(eyes)]).reshape(-1, 3)
+            if eyes
+            else np.zeros((0, 3))
+        )
+        self._frame_inputs(lights, material, ambient)
+        clip_from_world, camera_centre = self._frame_camera(K, R, t, eye_centres)
+        centre_bytes = _f4(camera_centre)
+        n_lights = len(self._lights[0])
+        exposure = 2.0**-n_double
+        shadowed = bool(shadows) and n_lights > 0
 
-        camera_centre = -r.T @ tt
-        # Depth range: the mesh's bounding sphere and the eyes, in front of the camera.
-        zs = [(r @ self._centre + tt)[2] + s * self._radius for s in (-1.0, 1.0)]
-        for c in eye_centres:
-            zc = (r @ c + tt)[2]
-            zs += [zc - CORNEA_RADIUS_MM, zc + CORNEA_RADIUS_MM]
-        far = max(zs) * DEPTH_MARGIN
-        near = max(min(zs) / DEPTH_MARGIN, far * MIN_NEAR_FRACTION)
-        w, h = self.size
-        clip_from_world = clip_from_camera(k, w, h, near, far) @ _camera_from_world(r, tt)
+        if shadowed:
+            self._draw_shadow_maps()
 
-        if shadows:
-            self._draw_shadow_maps(light_pos[: len(lights)].astype(np.float64))
-
-        # What the face and the eyes share; the eyes use the unshadowed program.
-        program = self._face_programs[bool(shadows)]
-        frame_programs = {program}
-        if len(eye_centres):
-            frame_programs.add(self._face_programs[False])
-        frame = {
-            "clip_from_world": _column_major([clip_from_world]),
-            "camera_centre": camera_centre.astype(np.float32).tobytes(),
-            "light_position": light_pos.tobytes(),
-            "light_intensity": light_int.tobytes(),
-        }
-        for p in frame_programs:
-            for name, data in frame.items():
-                _uniform(p, name).write(data)
-            _uniform(p, "exposure").value = 2.0**-n_double
-            _uniform(p, "light_count").value = len(lights)
+        face = self._variant(n_lights, shadowed)
+        u = face.uniforms
+        positions, diffuse, specular, base = self._face_uniforms(exposure)
+        u.write("clip_from_world", clip_from_world)
+        u.write("camera_centre", centre_bytes)
+        u.write("light_position", positions)
+        u.write("light_diffuse", diffuse)
+        u.write("light_specular", specular)
+        u.write("base", base)
+        u.write("shininess", _f4(self._material[3]))
+        if shadowed:
+            u.write("shadow_from_world", _column_major(self._shadow_clip[:n_lights]))
 
         self.fbo.use()
+        w, h = self.size
         ctx.viewport = (0, 0, w, h)
         ctx.disable(gl.BLEND)
         ctx.enable(gl.DEPTH_TEST)
         ctx.depth_func = "<"
         self.fbo.depth_mask = True
         self.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-        _write_material(program, scene_ambient, face_material)
         self._detail.use(location=0)
-        if shadows:
-            _uniform(program, "shadow_from_world").write(self._shadow_matrices)
-            for i, tex in enumerate(self._shadow_maps[: len(lights)]):
-                tex.use(location=1 + i)
-        self._face_vaos[bool(shadows)].render(gl.TRIANGLES)
+        if shadowed:
+            for i in range(n_lights):
+                self._shadow_maps[i].use(location=1 + i)
+        self._face_vao(face).render(gl.TRIANGLES)
 
         if len(eye_centres):
-            self._draw_eyes(eye_centres, camera_centre)
+            self._draw_eyes(eye_centres, camera_centre, clip_from_world, exposure)
 
         if n_double:
             ctx.disable(gl.DEPTH_TEST)
@@ -634,14 +891,16 @@ class PeerRenderer:
 
         if not readback:
             return None
-        raw = self.fbo.read(components=4, dtype="f1")
-        img = np.frombuffer(raw, dtype=np.uint8).reshape(h, w, 4)[::-1]
-        return img.astype(np.float32) / np.float32(255.0)
+        self.fbo.read_into(self._readback, components=4, dtype="f1")
+        img = np.frombuffer(self._readback, dtype=np.uint8).reshape(h, w, 4)[::-1]
+        return img * np.float32(1.0 / 255.0)
 
-    def _draw_shadow_maps(self, light_positions: NDArray[np.float64]) -> None:
-        """One depth-only pass per light from its position towards the mesh centre."""
+    def _draw_shadow_maps(self) -> None:
+        """One depth-only pass per light whose map is stale (its light moved,
+        or the mesh changed), from the light towards the mesh centre."""
         gl, ctx = moderngl, self.ctx
-        while len(self._shadow_maps) < len(light_positions):
+        positions = self._lights[0]
+        while len(self._shadow_maps) < len(positions):
             tex = ctx.depth_texture((SHADOW_MAP_SIZE, SHADOW_MAP_SIZE))
             tex.compare_func = "<="
             # Linear filtering on a comparison sampler: hardware 2x2 PCF.
@@ -650,37 +909,57 @@ class PeerRenderer:
             tex.repeat_y = False
             self._shadow_maps.append(tex)
             self._shadow_fbos.append(ctx.framebuffer(depth_attachment=tex))
-        matrices = [np.eye(4)] * MAX_LIGHTS
+            self._shadow_keys.append(None)
+            self._shadow_clip.append(np.eye(4))
+        stale = []
+        for i, light in enumerate(positions):
+            key = (self._mesh_generation, light.tobytes())
+            if self._shadow_keys[i] != key:
+                stale.append(i)
+                self._shadow_keys[i] = key
+        if not stale:
+            return
         ctx.disable(gl.BLEND)
         ctx.enable(gl.DEPTH_TEST)
         ctx.depth_func = "<"
         ctx.polygon_offset = SHADOW_POLYGON_OFFSET
-        for i, pos in enumerate(light_positions):
-            m = _light_clip_from_world(pos, self._centre, self._radius)
-            matrices[i] = m
+        ctx.viewport = (0, 0, SHADOW_MAP_SIZE, SHADOW_MAP_SIZE)
+        for i in stale:
+            m = _light_clip_from_world(positions[i], self._centre, self._radius)
+            # The lookup reads texture coordinates and depths in [0, 1].
+            self._shadow_clip[i] = _BIAS @ m
             fbo = self._shadow_fbos[i]
             fbo.use()
-            ctx.viewport = (0, 0, SHADOW_MAP_SIZE, SHADOW_MAP_SIZE)
             fbo.clear(depth=1.0)
-            _uniform(self._shadow_program, "clip_from_world").write(_column_major([m]))
+            self._shadow_uniforms.write("clip_from_world", _column_major([m]))
             self._shadow_vao.render(gl.TRIANGLES)
+            self.shadow_map_draws += 1
         ctx.polygon_offset = (0.0, 0.0)
-        # GL maps NDC to the [0, 1] window depth and texture coordinates with
-        # x * 0.5 + 0.5; the lighting shader applies that after the divide.
-        self._shadow_matrices = _column_major(matrices)
 
-    def _draw_eyes(self, centres: NDArray[np.float64], camera_centre: NDArray[np.float64]) -> None:
+    def _draw_eyes(
+        self,
+        centres: NDArray[np.float64],
+        camera_centre: NDArray[np.float64],
+        clip_from_world: bytes,
+        exposure: float,
+    ) -> None:
         """Section 5: purely specular hemispheres added over the face, depth-tested
         against it but not written, without detail texture or shadows."""
         gl, ctx = moderngl, self.ctx
         self._eyes(centres, camera_centre)
-        zero = np.zeros(3, dtype=np.float32).tobytes()
-        _write_material(self._face_programs[False], zero, self._eye_material)
-        self._white.use(location=0)
+        v = self._variant(len(self._lights[0]), False, eye=True)
+        u = v.uniforms
+        diffuse, specular = self._eye_uniforms(exposure)
+        u.write("clip_from_world", clip_from_world)
+        u.write("camera_centre", _f4(camera_centre))
+        u.write("light_position", self._face_bytes[0])
+        u.write("light_diffuse", diffuse)
+        u.write("light_specular", specular)
+        u.write("shininess", _f4([EYE_SHININESS]))
         self.fbo.depth_mask = False
         ctx.enable(gl.BLEND)
         ctx.blend_func = (gl.ONE, gl.ONE)
-        self._eye_vao.render(gl.TRIANGLES)
+        self._eye_vao(v).render(gl.TRIANGLES)
         ctx.disable(gl.BLEND)
         self.fbo.depth_mask = True
 

@@ -259,3 +259,101 @@ def test_eye_highlight_falls_off_with_the_engines_shininess(renderer: Any) -> No
         want = 0.5 * r_dot_v**EYE_SHININESS
         got = float(added[CENTRE, CENTRE + offset])
         assert abs(got - want) <= TOLERANCE, (offset, got, want)
+
+
+def test_point_lights_fall_off_as_the_engines(renderer: Any) -> None:
+    """A light with attenuation distance d0 at distance d gives (d0 / d)^2 of
+    the light without one (the engine's Light fall-off)."""
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM)))
+    renderer.set_detail(np.ones((1, 1, 3), dtype=np.float32))
+    distance = 400.0
+    near = {"position": [0.0, 0.0, distance], "color": [0.8, 0.6, 0.4], "power": 1.0}
+    no_ambient = [0.0, 0.0, 0.0]
+    plain = renderer.render(K, R, T, [near], MATERIAL, no_ambient, readback=True)
+    d0 = 250.0
+    fading = dict(near, attenuation_distance=d0)
+    faded = renderer.render(K, R, T, [fading], MATERIAL, no_ambient, readback=True)
+    p = world_point(CENTRE, CENTRE)
+    d = float(np.linalg.norm(np.asarray(near["position"]) - p))
+    want = phong(p, near, MATERIAL, no_ambient) * (d0 / d) ** 2
+    np.testing.assert_allclose(faded[CENTRE, CENTRE, :3], want, atol=TOLERANCE)
+    # (250 / 400)^2 = 0.39: far from the unattenuated value.
+    assert float(plain[CENTRE, CENTRE, 0] - faded[CENTRE, CENTRE, 0]) > 0.3
+
+
+def test_directional_light_is_the_limit_of_a_far_point_light(renderer: Any) -> None:
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM)))
+    renderer.set_detail(np.ones((1, 1, 3), dtype=np.float32))
+    towards = np.array([0.3, -0.2, 1.0])
+    sun = {"direction": towards.tolist(), "color": [0.8, 0.6, 0.4], "power": 1.0}
+    far = dict(sun)
+    del far["direction"]
+    far["position"] = (towards / np.linalg.norm(towards) * FAR_MM).tolist()
+    a = renderer.render(K, R, T, [sun], MATERIAL, AMBIENT, readback=True)
+    b = renderer.render(K, R, T, [far], MATERIAL, AMBIENT, readback=True)
+    assert np.abs(a - b).max() <= TOLERANCE
+    # Off the normal: n.l = 0.95 of the frontal light's diffuse term shows.
+    frontal = renderer.render(K, R, T, [FRONT_LIGHT], MATERIAL, AMBIENT, readback=True)
+    assert float(np.abs(frontal - a)[CENTRE, CENTRE, :3].max()) > 3.0 / 255.0
+
+
+def test_directional_shadow_darkens_what_an_occluder_hides(renderer: Any) -> None:
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM), (50.0, 0.0, 50.0, 20.0)))
+    renderer.set_detail(np.ones((1, 1, 3), dtype=np.float32))
+    sun = {"direction": [1.0, 0.0, 1.0], "color": [0.8, 0.6, 0.4], "power": 1.0}
+    img = renderer.render(K, R, T, [sun], MATERIAL, AMBIENT, shadows=True, readback=True)
+    ambient_only = np.asarray(AMBIENT) * np.asarray(MATERIAL["ambient"])
+    np.testing.assert_allclose(img[CENTRE, CENTRE, :3], ambient_only, atol=TOLERANCE)
+    assert float(img[CENTRE, 10, 0]) > ambient_only[0] + 0.2  # lit left of the shadow
+
+
+def test_shadow_maps_are_kept_until_their_light_or_the_mesh_moves(renderer: Any) -> None:
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM), (50.0, 0.0, 50.0, 20.0)))
+    renderer.set_detail(np.ones((1, 1, 3), dtype=np.float32))
+    a = {"position": [FAR_MM, 0.0, FAR_MM], "color": [0.5, 0.5, 0.5], "power": 1.0}
+    b = {"position": [-FAR_MM, 0.0, FAR_MM], "color": [0.3, 0.3, 0.3], "power": 1.0}
+
+    def draws(lights: list[dict[str, Any]]) -> tuple[int, np.ndarray]:
+        before = renderer.shadow_map_draws
+        img = renderer.render(K, R, T, lights, MATERIAL, AMBIENT, shadows=True, readback=True)
+        return renderer.shadow_map_draws - before, img
+
+    assert draws([a, b])[0] == 2
+    kept, img_kept = draws([a, b])
+    assert kept == 0
+    moved = dict(b, position=[-FAR_MM, 1.0, FAR_MM])
+    assert draws([a, moved])[0] == 1
+    # Kept maps still shadow: the frame equals one drawn with fresh maps.
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM), (50.0, 0.0, 50.0, 20.0)))
+    fresh, img_fresh = draws([a, b])
+    assert fresh == 2
+    np.testing.assert_array_equal(img_kept, img_fresh)
+
+
+def test_detail_over_one_is_stored_in_8_bits_over_a_power_of_two(renderer: Any) -> None:
+    assert [peer.detail_scale(v) for v in (0.0, 0.5, 1.0, 1.01, 3.0, 4.0, 15.36)] == [
+        1.0,
+        1.0,
+        1.0,
+        2.0,
+        4.0,
+        4.0,
+        16.0,
+    ]
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM)))
+    # 3.2 and 0.05: both within an 8-bit step after the square root's rounding.
+    detail = np.full((1, 1, 3), 3.2, dtype=np.float32)
+    detail[..., 2] = 0.05
+    renderer.set_detail(detail)
+    material = {"ambient": [0.0] * 3, "diffuse": [0.25] * 3, "specular": [0.0] * 3}
+    light = {"position": [0.0, 0.0, FAR_MM], "color": [1.0, 1.0, 1.0], "power": 1.0}
+    img = renderer.render(K, R, T, [light], material, doubling_passes=0, readback=True)
+    np.testing.assert_allclose(img[CENTRE, CENTRE, :3], [0.8, 0.8, 0.0125], atol=TOLERANCE)
+
+
+def test_no_lights_draws_the_ambient_term(renderer: Any) -> None:
+    renderer.set_mesh(*quads((0.0, 0.0, 0.0, QUAD_HALF_MM)))
+    renderer.set_detail(np.ones((1, 1, 3), dtype=np.float32))
+    img = renderer.render(K, R, T, [], MATERIAL, AMBIENT, shadows=True, readback=True)
+    ambient_only = np.asarray(AMBIENT) * np.asarray(MATERIAL["ambient"])
+    np.testing.assert_allclose(img[CENTRE, CENTRE, :3], ambient_only, atol=TOLERANCE)
