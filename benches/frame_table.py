@@ -8,23 +8,27 @@ the same scenes, and reports each row's ratio:
 
 - meshes: ``simple`` (the sample face simplified to ~1,150 triangles),
   ``scanner`` (the sample face, 12,228 triangles) and ``large`` (the
-  template head, 106,111 triangles, no UVs, its own units and pose);
+  template head, 106,111 triangles, no UVs, its own units and pose); the
+  faces are the bundled sample capture acquired at the start of the run,
+  with the asset's own detail texture and eyes;
 - scenes: 1 light; 8 lights + over-exposure (2 doubling passes); the same
   with a 1024² shadow map per light and the eye highlights of section 5,
   lights static; the same with every light moving every frame;
-- 512×512 RGBA8, each without and with a readback to numpy.
+- 512×512 RGBA8, the detail texture in 8 bits on both (the engine's
+  ``detail_format="rgba8"``), each without and with a readback to numpy.
 
 A machine shared with other jobs changes speed from second to second, so
 engine and peer frames are taken in alternating blocks (engine first in even
 blocks, peer first in odd ones) and each column is the median over its
 frames: a slow spell hits both renderers alike and the ratio holds.
 
-    python benches/frame_table.py --frames 60 --out benches/frame_table.md --json table.json
+    python benches/frame_table.py --frames 60   # writes benches/results/frame_table.md
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -32,6 +36,7 @@ import platform
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -42,13 +47,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from facerelight import Camera, Mesh
-from facerelight.data import sample_capture_dir, sample_face_dir, sample_face_obj
-from facerelight.io.images import read_linear
-from facerelight.io.landmarks import Landmarks
+from facerelight.data import sample_capture_dir
+from facerelight.io.asset import RelightableFace
 from facerelight.lights import Light, Material
 from facerelight.rendering.bench import frontal_camera, ring_of_lights
-from facerelight.rendering.relight import EYE_APEX_OFFSET_MM
-from facerelight.rendering.renderer import CORNEA_RADIUS_MM, Renderer
+from facerelight.rendering.relight import eye_centres
+from facerelight.rendering.renderer import Renderer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from peer_gl import PeerRenderer  # noqa: E402
@@ -69,7 +73,7 @@ TEMPLATE = Path(
         Path(__file__).resolve().parents[2] / "shared" / "data" / "template" / "template.ply",
     )
 )
-DEFAULT_OUT = Path(__file__).resolve().parent / "frame_table.md"
+DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "frame_table.md"
 # The skin-like material of benches/frame_rate.rs and peer_gl.sample_scene.
 MATERIAL = Material.skin((0.55, 0.4, 0.32), 0.15, 6.0)
 AMBIENT = (0.02, 0.02, 0.02)
@@ -83,9 +87,6 @@ POWER_EIGHT_LIGHTS = 0.45
 # fraction of its distance, so no shadow map can be kept from the last frame.
 MOVE_FRACTION = 0.01
 MOVE_STEP_RAD = 0.1
-# The hemisphere centres go this far behind the eye landmarks, towards the
-# back of the head (as facerelight.rendering.relight.eye_centres places them).
-EYE_CENTRE_DEPTH_MM = CORNEA_RADIUS_MM - EYE_APEX_OFFSET_MM
 
 
 @dataclass(frozen=True)
@@ -134,35 +135,30 @@ SCENES = (
 MESHES = ("simple", "scanner", "large")
 
 
-def sample_eyes(mesh: Mesh, camera: Camera) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Eye hemisphere centres behind the sample face's eye landmarks, facing the camera."""
-    marks = Landmarks.load(sample_face_dir() / "james.ljson").eye_centres()
-    if not marks:
-        raise ValueError(f"eyes: no eye landmarks in {sample_face_dir() / 'james.ljson'}")
-    landmarks = np.asarray(marks, dtype=np.float64).reshape(-1, 3)
-    forward = camera.centre - landmarks.mean(axis=0)
-    forward /= np.linalg.norm(forward)
-    return landmarks - forward * EYE_CENTRE_DEPTH_MM, forward
+@functools.lru_cache(maxsize=1)
+def sample_face() -> RelightableFace:
+    """The bundled sample capture acquired once per run, as a user gets it:
+    saved as an asset in a temporary folder and loaded back from there."""
+    from facerelight.acquisition.pipeline import acquire_sample
 
-
-def sample_detail() -> NDArray[np.float32]:
-    """A detail texture of realistic size: the sample face's texture in linear RGB.
-
-    The engine skips the texture fetch without a detail texture while the
-    peer always multiplies by one (GL_MODULATE, section 5), so both get this
-    one; its values do not change the cost.
-    """
-    return read_linear(sample_face_dir() / "james.jpg", "detail texture")
+    print(f"acquiring the sample capture ({sample_capture_dir()}) ...", file=sys.stderr, flush=True)
+    face = acquire_sample().face
+    with tempfile.TemporaryDirectory(prefix="frame_table_") as folder:
+        path = Path(folder) / "sample.face"
+        face.save(path)
+        return RelightableFace.load(path)
 
 
 def load_mesh_case(name: str) -> MeshCase:
     if name in ("simple", "scanner"):
-        face = Mesh.load(sample_face_obj())
-        mesh = face.simplified(SIMPLE_TRIANGLES) if name == "simple" else face
-        camera = Camera.load(sample_capture_dir() / "camera.json")
+        face = sample_face()
+        mesh = face.mesh.simplified(SIMPLE_TRIANGLES) if name == "simple" else face.mesh
+        camera = face.camera
         if camera.size != SIZE:
             camera = camera.resized(*SIZE)
-        return MeshCase(name, mesh, camera, sample_detail(), sample_eyes(face, camera))
+        # The asset's own detail texture (in its uv space) and eyes.
+        eyes = eye_centres(face) if face.eyes else None
+        return MeshCase(name, mesh, camera, np.asarray(face.detail, dtype=np.float32), eyes)
     if name == "large":
         if not TEMPLATE.is_file():
             raise FileNotFoundError(f"large: no template mesh at {TEMPLATE}")
@@ -170,12 +166,12 @@ def load_mesh_case(name: str) -> MeshCase:
         if mesh.uvs is None:  # the template has none: every pixel samples one texel
             mesh = mesh.with_uvs(np.zeros((mesh.vertex_count, 2), dtype=np.float32))
         # With every uv at (0, 0) any texture is one texel: a texture of ones
-        # of the same size keeps the fetch's cost and the face visible.
+        # of the sample's size keeps the fetch's cost and the face visible.
         return MeshCase(
             name,
             mesh,
             frontal_camera(mesh, SIZE),
-            np.ones_like(sample_detail()),
+            np.ones_like(np.asarray(sample_face().detail, dtype=np.float32)),
             None,
             note="no eyes (the template has no landmarks): the eyes rows draw none",
         )
@@ -204,13 +200,20 @@ def frame_lights(lights: list[Light], frame: int, moving: bool, amplitude: float
 
 
 def peer_lights(lights: list[Light]) -> list[dict[str, Any]]:
+    """The peer's form of `lights`: point lights (with the engine's fall-off
+    distance) and directional ones."""
     out = []
     for light in lights:
-        if light.position is None:
-            raise ValueError("lights: the peer draws point lights only")
-        out.append(
-            {"position": list(light.position), "color": list(light.color), "power": light.power}
-        )
+        if any(light.ambient):
+            raise ValueError("lights: the peer has no per-light ambient (light.ambient)")
+        d: dict[str, Any] = {"color": list(light.color), "power": light.power}
+        if light.position is not None:
+            d["position"] = list(light.position)
+            d["attenuation_distance"] = light.attenuation_distance
+        else:
+            assert light.direction is not None  # Light requires one of the two
+            d["direction"] = list(light.direction)
+        out.append(d)
     return out
 
 
@@ -242,6 +245,7 @@ class Pair:
         self.peer_eyes = None if case.eyes is None else [c.tolist() for c in case.eyes[0]]
         cam = case.camera
         self.K, self.R, self.t = cam.K, cam.R, cam.t
+        self.peer_material = peer_material(MATERIAL)
 
     def engine_frame(self, scene: SceneCase, lights: list[Light], readback: bool) -> Any:
         return self.engine.render(
@@ -258,13 +262,14 @@ class Pair:
             eyes=self.eyes if scene.eyes else None,
         )
 
-    def peer_frame(self, scene: SceneCase, lights: list[Light], readback: bool) -> Any:
+    def peer_frame(self, scene: SceneCase, lights: list[dict[str, Any]], readback: bool) -> Any:
+        """One peer frame of `lights` in the peer's form (:func:`peer_lights`)."""
         out = self.peer.render(
             self.K,
             self.R,
             self.t,
-            peer_lights(lights),
-            peer_material(MATERIAL),
+            lights,
+            self.peer_material,
             AMBIENT,
             doubling_passes=scene.doubling_passes,
             shadows=scene.shadows,
@@ -316,7 +321,7 @@ def _image_difference(pair: Pair, scene: SceneCase, lights: list[Light]) -> dict
     """How far the two renderers' images of the row are apart (a check that
     both draw the same scene), in 8-bit levels."""
     rgba_a = np.asarray(pair.engine_frame(scene, lights, readback=True))
-    rgba_b = np.asarray(pair.peer_frame(scene, lights, readback=True))
+    rgba_b = np.asarray(pair.peer_frame(scene, peer_lights(lights), readback=True))
     a, b = rgba_a[..., :3], rgba_b[..., :3]
     d = np.abs(a - b) * 255.0
     # Both clear to alpha 0 and draw alpha 1.
@@ -340,9 +345,16 @@ def _drawers(
     def at(i: int) -> list[Light]:
         return frame_lights(lights, i, scene.moving_lights, amplitude)
 
+    # Static lights are converted to the peer's form once, as a program
+    # would keep them; moving ones each frame, as the engine's are made.
+    still = peer_lights(lights)
+
+    def peer_at(i: int) -> list[dict[str, Any]]:
+        return peer_lights(at(i)) if scene.moving_lights else still
+
     return {
         "engine": lambda i: pair.engine_frame(scene, at(i), readback),
-        "peer": lambda i: pair.peer_frame(scene, at(i), readback),
+        "peer": lambda i: pair.peer_frame(scene, peer_at(i), readback),
     }
 
 
@@ -366,6 +378,7 @@ def measure_row(
     if scene.eyes and case.eyes is None:
         row["note"] = case.note
     row["check"] = _image_difference(pair, scene, lights)
+    draws_before = pair.peer.shadow_map_draws
     for readback in (False, True):
         stats = _interleaved(
             _drawers(pair, scene, lights, amplitude, readback), frames, block, warmup
@@ -373,6 +386,8 @@ def measure_row(
         suffix = "_readback" if readback else ""
         row[f"engine{suffix}"] = stats["engine"]
         row[f"peer{suffix}"] = stats["peer"]
+    row["peer_shadow_map_draws"] = pair.peer.shadow_map_draws - draws_before
+    row["frames_drawn"] = 2 * (warmup + frames)
     plan = pair.engine.last_plan or {}
     row["engine_plan"] = [list(p) for p in plan.get("passes", [])]
     e, p = row["engine"]["hz"], row["peer"]["hz"]
@@ -389,7 +404,8 @@ def markdown(result: dict[str, Any]) -> str:
     lines = [
         "# Frame-rate table (paper section 6, redone)",
         "",
-        f"{result['size'][0]}×{result['size'][1]} RGBA8, medians over {result['frames']} "
+        f"{result['size'][0]}×{result['size'][1]} RGBA8 target, {result['engine_detail_format']} "
+        f"detail texture, medians over {result['frames']} "
         f"frames per cell, engine and peer interleaved in blocks of {result['block']} "
         "frames. Ratio = engine Hz / peer Hz. Readback cost = 1 − Hz with readback / Hz "
         "without (engine; peer in brackets).",
@@ -437,12 +453,21 @@ def markdown(result: dict[str, Any]) -> str:
     ]
     for n in notes:
         lines.append(f"¹ large: {n}.")
+    d = result["detail_size"]
     lines += [
-        "Shadow maps are 1024² per light on both; the peer redraws them every frame, the "
-        "engine only when a light or the mesh changed (static vs moving rows). The eye "
-        "highlights are two 256-vertex hemispheres. Both multiply by the same detail "
-        "texture (the sample face's 2400×1600 texture as a stand-in; on the large mesh, whose "
-        "uvs are all zero, a texture of ones of that size).",
+        "Shadow maps are 1024² per light on both, and both redraw a map only when its "
+        "light or the mesh changed (static vs moving rows): "
+        + "; ".join(
+            f"{r['mesh']}, {r['scene']}: the peer drew {r['peer_shadow_map_draws']:,} maps "
+            f"in {r['frames_drawn']:,} frames"
+            for r in result["rows"]
+            if r["shadows"]
+        )
+        + ". The eye highlights are two 256-vertex hemispheres. Both multiply by the "
+        f"sample asset's own {d[1]}×{d[0]} detail texture (acquired from the bundled capture "
+        "at the start of the run), stored in 8 bits (the engine's `rgba8`: square roots of "
+        "the multipliers over a power of two; the peer's RGBA8 the same); on the large mesh, "
+        "whose uvs are all zero, a texture of ones of that size.",
         "",
     ]
     return "\n".join(lines)
@@ -519,6 +544,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         target="rgba8",
         shadow_map_size=SHADOW_MAP_SIZE,
         shadow_caster_error=args.caster_error,
+        detail_format="rgba8",
     )
     # The extension this process loaded, taken now: a rebuild during the run
     # replaces the file but not the loaded library.
@@ -540,6 +566,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "frames": args.frames,
         "block": args.block,
         "warmup": args.warmup,
+        "detail_size": list(sample_face().detail.shape[:2]),
+        "engine_detail_format": engine.detail_format,
         "engine_adapter": engine.adapter["name"],
         "engine_caster_error": args.caster_error,
         "engine_adapter_info": engine.adapter,
