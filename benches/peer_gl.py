@@ -3,14 +3,16 @@
 What a competent engineer without facerelight would write with moderngl: a
 headless context on EGL (Mesa llvmpipe where there is no GPU) and
 
-- one GLSL 330 program per (light count, shadows) variant, the light count a
-  compile-time constant and the light loop unrolled in the source, that
-  evaluates the Phong equation of section 4 per pixel for point lights (with
-  the engine's fall-off, ``(d0 / d)^2`` for an attenuation distance d0) and
-  directional lights, and multiplies by the detail texture (GL_MODULATE of
-  section 5) stored in 8 bits (RGBA8);
-- uniform arrays written only when their values change, packed by numpy,
-  the material and the exposure folded into the lights' colours on the CPU;
+- one GLSL 330 program per (lights, shadows) variant, the light count and
+  each light's kind compile-time constants and the light loop written out in
+  the source, that evaluates the Phong equation of section 4 per pixel for
+  point lights (with the engine's fall-off, ``(d0 / d)^2`` for an
+  attenuation distance d0, where a light has one) and directional lights,
+  and multiplies by the detail texture (GL_MODULATE of section 5) stored in
+  8 bits (RGBA8);
+- uniform arrays (six floats a light) written only when their values
+  change, packed by numpy, the exposure folded into the lights' intensities
+  on the CPU;
 - the doubling passes of section 5 as one full-screen triangle each, blended
   with ``glBlendFunc(GL_DST_COLOR, GL_ONE)`` into the same framebuffer;
 - optionally one 1024² depth-only shadow map per light, read through
@@ -122,12 +124,13 @@ void main() {{
 """
 
 # The Phong equation of section 4 per pixel:
-#   I = A_l A_m + sum_lights f(d) [D_l D_m max(n.l, 0) + S_l S_m max(r.v, 0)^s],
+#   I = A_l A_m + sum_lights f(d) I_l [D_m max(n.l, 0) + S_m max(r.v, 0)^s],
 # a light counting only where n.l > 0 (the engine's grazing cosine), times
 # the detail texture. The exposure 2^-n that the n doubling passes undo and
-# the detail texture's scale 2^k are folded into the lights' colours, the
-# materials too (D_l D_m, S_l S_m): the shader multiplies no constant the
-# CPU could have. The eye variant is the specular term alone, undetailed.
+# the detail texture's scale 2^k are folded into the lights' intensities
+# and the ambient on the CPU. Each light's kind is compiled in (see
+# _LIGHT_KINDS): six uniform floats a light, the fall-off only where the
+# light has one. The eye variant is the specular term alone, undetailed.
 _FRAGMENT_SHADER = """
 #version 330
 #define LIGHT_COUNT {light_count}
@@ -137,15 +140,14 @@ _FRAGMENT_SHADER = """
 const float MIN_COSINE = 1e-30;
 const float GRAZING_COSINE = 1e-4;
 uniform vec3 camera_centre;
+uniform vec3 material_diffuse;
+uniform vec3 material_specular;
 uniform float shininess;
 #if LIGHT_COUNT > 0
-// xyz: the position (w = 1) or the direction towards the light (w = 0).
+// xyz: the position, or the unit direction towards a directional light;
+// w: d0^2 of a point light that falls off as (d0 / d)^2.
 uniform vec4 light_position[LIGHT_COUNT];
-// rgb: D_l D_m, w: x; specular rgb: S_l S_m, w: y; the fall-off is
-// x / d^2 + y (x = d0^2, y = 0 for a point light that falls off; x = 0,
-// y = 1 otherwise).
-uniform vec4 light_diffuse[LIGHT_COUNT];
-uniform vec4 light_specular[LIGHT_COUNT];
+uniform vec3 light_intensity[LIGHT_COUNT];
 #endif
 #if !EYE
 uniform vec3 base;
@@ -160,25 +162,35 @@ in vec4 shadow_coord[LIGHT_COUNT];
 in vec3 position_in_world;
 in vec3 normal_in_world;
 out vec4 colour;
-vec3 light_term(vec4 position, vec4 diffuse, vec4 specular, vec3 p, vec3 n, vec3 v) {{
-    vec3 to_light = position.xyz - p * position.w;
-    float inv_d = inversesqrt(max(dot(to_light, to_light), MIN_COSINE));
-    vec3 l = to_light * inv_d;
+// One light from the unit direction l towards it.
+vec3 lit(vec3 intensity, vec3 l, vec3 n, vec3 v, float n_dot_v) {{
     float n_dot_l = dot(n, l);
     if (n_dot_l <= GRAZING_COSINE) {{
         return vec3(0.0);
     }}
-    float r_dot_v = 2.0 * n_dot_l * dot(n, v) - dot(l, v);
-    vec3 lit = specular.rgb * pow(max(r_dot_v, MIN_COSINE), shininess);
+    float r_dot_v = 2.0 * n_dot_l * n_dot_v - dot(l, v);
+    vec3 reflected = material_specular * pow(max(r_dot_v, MIN_COSINE), shininess);
 #if !EYE
-    lit += diffuse.rgb * n_dot_l;
+    reflected += material_diffuse * n_dot_l;
 #endif
-    return lit * (diffuse.w * (inv_d * inv_d) + specular.w);
+    return intensity * reflected;
+}}
+vec3 point(vec4 position, vec3 intensity, vec3 p, vec3 n, vec3 v, float n_dot_v) {{
+    return lit(intensity, normalize(position.xyz - p), n, v, n_dot_v);
+}}
+vec3 faded(vec4 position, vec3 intensity, vec3 p, vec3 n, vec3 v, float n_dot_v) {{
+    vec3 to_light = position.xyz - p;
+    float d2 = max(dot(to_light, to_light), MIN_COSINE);
+    return lit(intensity, to_light * inversesqrt(d2), n, v, n_dot_v) * (position.w / d2);
+}}
+vec3 directional(vec4 position, vec3 intensity, vec3 p, vec3 n, vec3 v, float n_dot_v) {{
+    return lit(intensity, position.xyz, n, v, n_dot_v);
 }}
 void main() {{
     vec3 p = position_in_world;
     vec3 n = normalize(normal_in_world);
     vec3 v = normalize(camera_centre - p);
+    float n_dot_v = dot(n, v);
 #if EYE
     vec3 shade = vec3(0.0);
 #else
@@ -232,15 +244,22 @@ _BIAS = np.array(
 )
 
 
-def _shaders(light_count: int, shadows: bool, eye: bool) -> tuple[str, str]:
-    """The vertex and fragment shaders of one variant, the light loop written out."""
+# The kinds of light a program is compiled for, one letter a light: a point
+# light without fall-off, one with the engine's (d0 / d)^2, a directional one.
+_LIGHT_KINDS = {"p": "point", "f": "faded", "d": "directional"}
+
+
+def _shaders(kinds: str, shadows: bool, eye: bool) -> tuple[str, str]:
+    """The vertex and fragment shaders of one variant: one light of each kind
+    in `kinds` (letters of _LIGHT_KINDS), the light loop written out."""
+    light_count = len(kinds)
     shadowed = shadows and light_count > 0
     coords = "\n".join(
         f"    shadow_coord[{i}] = shadow_from_world[{i}] * p;" for i in range(light_count)
     )
     terms = []
-    for i in range(light_count):
-        term = f"light_term(light_position[{i}], light_diffuse[{i}], light_specular[{i}], p, n, v)"
+    for i, kind in enumerate(kinds):
+        term = f"{_LIGHT_KINDS[kind]}(light_position[{i}], light_intensity[{i}], p, n, v, n_dot_v)"
         if shadowed:
             term += f" * textureProj(shadow_map[{i}], shadow_coord[{i}])"
         terms.append(f"    shade += {term};")
@@ -326,13 +345,13 @@ def _look(eye: NDArray[np.float64], forward: NDArray[np.float64]) -> NDArray[np.
 
 
 def _light_clip_from_world(
-    light: NDArray[np.float64], centre: NDArray[np.float64], radius: float
+    light: NDArray[np.float64], directional: bool, centre: NDArray[np.float64], radius: float
 ) -> NDArray[np.float64]:
-    """The shadow map's clip space of `light` (xyz, w = 1: a point, w = 0: a
-    direction towards the light), framing the sphere of `radius` at `centre`:
-    a perspective from a point light, an orthographic view along a direction."""
+    """The shadow map's clip space of a light at `light` (or, `directional`,
+    towards it), framing the sphere of `radius` at `centre`: a perspective
+    from a point light, an orthographic view along a direction."""
     r = radius * DEPTH_MARGIN
-    if light[3] == 0.0:
+    if directional:
         towards = light[:3] / np.linalg.norm(light[:3])
         distance = DIRECTIONAL_EYE_RADII * r
         near, far = distance - r, distance + r
@@ -409,16 +428,16 @@ _LIGHT_FIELDS = {"position", "direction", "color", "power", "attenuation_distanc
 
 def _light_arrays(
     lights: Sequence[dict[str, Any]],
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """(N, 4) positions (w = 1) or directions towards the light (w = 0),
-    (N, 3) intensities (color * power) and (N, 2) fall-offs (x, y) of
-    ``x / d^2 + y`` of `lights`."""
+) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
+    """(N, 4) positions or unit directions towards the light, w the d0^2 of
+    the lights that fall off; (N, 3) intensities (color * power); the
+    lights' kinds (letters of _LIGHT_KINDS)."""
     if len(lights) > MAX_LIGHTS:
         raise ValueError(f"lights: at most {MAX_LIGHTS} lights, got {len(lights)}")
     n = len(lights)
     positions = np.zeros((n, 4))
     intensities = np.zeros((n, 3))
-    falloffs = np.zeros((n, 2))
+    kinds = ""
     for i, light in enumerate(lights):
         if not isinstance(light, dict):
             raise ValueError(f"lights[{i}]: expected a dict, got {type(light).__name__}")
@@ -427,7 +446,6 @@ def _light_arrays(
             raise ValueError(f"lights[{i}]: unknown field(s) {sorted(unknown)}")
         if "position" in light:
             positions[i, :3] = _matrix(light["position"], (3,), f"lights[{i}].position")
-            positions[i, 3] = 1.0
         elif "direction" in light:
             d = _matrix(light["direction"], (3,), f"lights[{i}].direction")
             if not np.any(d):
@@ -445,8 +463,14 @@ def _light_arrays(
                 f"lights[{i}].attenuation_distance: expected a finite value >= 0, got {d0}"
             )
         # The engine's rule: a point light with d0 > 0 falls off as (d0 / d)^2.
-        falloffs[i] = (d0 * d0, 0.0) if d0 > 0 and positions[i, 3] == 1.0 else (0.0, 1.0)
-    return positions, intensities, falloffs
+        if "position" not in light:
+            kinds += "d"
+        elif d0 > 0:
+            kinds += "f"
+            positions[i, 3] = d0 * d0
+        else:
+            kinds += "p"
+    return positions, intensities, kinds
 
 
 def _material_arrays(material: dict[str, Any]) -> tuple[NDArray[np.float64], ...]:
@@ -501,8 +525,9 @@ class _Uniforms:
 class _Variant:
     """One compiled program: its uniforms and, per mesh, its vertex array."""
 
-    def __init__(self, ctx: moderngl.Context, light_count: int, shadows: bool, eye: bool) -> None:
-        vertex, fragment = _shaders(light_count, shadows, eye)
+    def __init__(self, ctx: moderngl.Context, kinds: str, shadows: bool, eye: bool) -> None:
+        light_count = len(kinds)
+        vertex, fragment = _shaders(kinds, shadows, eye)
         self.program = ctx.program(vertex_shader=vertex, fragment_shader=fragment)
         self.uniforms = _Uniforms(self.program)
         samplers = np.arange(1 + light_count, dtype=np.int32)
@@ -542,7 +567,7 @@ class PeerRenderer:
         self._depth = ctx.depth_renderbuffer(self.size)
         self.fbo = ctx.framebuffer(color_attachments=[self._colour], depth_attachment=self._depth)
         self._readback = bytearray(w * h * 4)
-        self._variants: dict[tuple[int, bool, bool], _Variant] = {}
+        self._variants: dict[tuple[str, bool, bool], _Variant] = {}
         self._shadow_program = ctx.program(
             vertex_shader=_SHADOW_VERTEX_SHADER, fragment_shader=_SHADOW_FRAGMENT_SHADER
         )
@@ -584,9 +609,9 @@ class PeerRenderer:
         self._ambient_src: Any = None
         self._ambient = np.zeros(3)
         self._face_key: tuple[Any, ...] | None = None
-        self._face_bytes: tuple[bytes, bytes, bytes, bytes] = (b"", b"", b"", b"")
+        self._face_bytes: dict[str, bytes] = {}
         self._eye_light_key: tuple[Any, ...] | None = None
-        self._eye_bytes: tuple[bytes, bytes] = (b"", b"")
+        self._eye_bytes: dict[str, bytes] = {}
 
     @property
     def gl_renderer(self) -> str:
@@ -603,8 +628,9 @@ class PeerRenderer:
     def release(self) -> None:
         self.ctx.release()
 
-    def _variant(self, light_count: int, shadows: bool, eye: bool = False) -> _Variant:
-        key = (light_count, bool(shadows) and light_count > 0 and not eye, eye)
+    def _variant(self, kinds: str, shadows: bool, eye: bool = False) -> _Variant:
+        """The program for lights of `kinds`, compiled on first use."""
+        key = (kinds, bool(shadows) and len(kinds) > 0 and not eye, eye)
         v = self._variants.get(key)
         if v is None:
             v = self._variants[key] = _Variant(self.ctx, *key)
@@ -769,36 +795,36 @@ class PeerRenderer:
             self._ambient_src = copy.deepcopy(ambient)
             self._material_version += 1
 
-    def _face_uniforms(self, exposure: float) -> tuple[bytes, bytes, bytes, bytes]:
-        """light_position, light_diffuse, light_specular and base of the face,
-        the exposure, the detail scale and the material folded in."""
+    def _face_uniforms(self, exposure: float) -> dict[str, bytes]:
+        """The face program's lights, material and ambient, the exposure and
+        the detail texture's scale folded into the intensities and the ambient."""
         key = (self._lights_version, self._material_version, exposure, self._detail_scale)
         if key != self._face_key:
-            positions, intensities, falloffs = self._lights
-            ambient_m, diffuse_m, specular_m, _ = self._material
+            positions, intensities, _ = self._lights
+            ambient_m, diffuse_m, specular_m, shininess = self._material
             gain = exposure * self._detail_scale
-            diffuse = np.concatenate([intensities * diffuse_m * gain, falloffs[:, :1]], axis=1)
-            specular = np.concatenate([intensities * specular_m * gain, falloffs[:, 1:]], axis=1)
-            self._face_bytes = (
-                _f4(positions),
-                _f4(diffuse),
-                _f4(specular),
-                _f4(self._ambient * ambient_m * gain),
-            )
+            self._face_bytes = {
+                "light_position": _f4(positions),
+                "light_intensity": _f4(intensities * gain),
+                "base": _f4(self._ambient * ambient_m * gain),
+                "material_diffuse": _f4(diffuse_m),
+                "material_specular": _f4(specular_m),
+                "shininess": _f4(shininess),
+            }
             self._face_key = key
         return self._face_bytes
 
-    def _eye_uniforms(self, exposure: float) -> tuple[bytes, bytes]:
-        """light_diffuse (only its fall-off used) and light_specular of the eyes."""
+    def _eye_uniforms(self, exposure: float) -> dict[str, bytes]:
+        """The eye program's lights (the face's, at the exposure) and material."""
         key = (self._lights_version, exposure)
         if key != self._eye_light_key:
-            _, intensities, falloffs = self._lights
-            zero = np.zeros_like(intensities)
-            specular = intensities * np.asarray(EYE_SPECULAR) * exposure
-            self._eye_bytes = (
-                _f4(np.concatenate([zero, falloffs[:, :1]], axis=1)),
-                _f4(np.concatenate([specular, falloffs[:, 1:]], axis=1)),
-            )
+            positions, intensities, _ = self._lights
+            self._eye_bytes = {
+                "light_position": _f4(positions),
+                "light_intensity": _f4(intensities * exposure),
+                "material_specular": _f4(EYE_SPECULAR),
+                "shininess": _f4([EYE_SHININESS]),
+            }
             self._eye_light_key = key
         return self._eye_bytes
 
@@ -851,16 +877,12 @@ class PeerRenderer:
         if shadowed:
             self._draw_shadow_maps()
 
-        face = self._variant(n_lights, shadowed)
+        face = self._variant(self._lights[2], shadowed)
         u = face.uniforms
-        positions, diffuse, specular, base = self._face_uniforms(exposure)
         u.write("clip_from_world", clip_from_world)
         u.write("camera_centre", centre_bytes)
-        u.write("light_position", positions)
-        u.write("light_diffuse", diffuse)
-        u.write("light_specular", specular)
-        u.write("base", base)
-        u.write("shininess", _f4(self._material[3]))
+        for name, data in self._face_uniforms(exposure).items():
+            u.write(name, data)
         if shadowed:
             u.write("shadow_from_world", _column_major(self._shadow_clip[:n_lights]))
 
@@ -899,7 +921,7 @@ class PeerRenderer:
         """One depth-only pass per light whose map is stale (its light moved,
         or the mesh changed), from the light towards the mesh centre."""
         gl, ctx = moderngl, self.ctx
-        positions = self._lights[0]
+        positions, _, kinds = self._lights
         while len(self._shadow_maps) < len(positions):
             tex = ctx.depth_texture((SHADOW_MAP_SIZE, SHADOW_MAP_SIZE))
             tex.compare_func = "<="
@@ -913,7 +935,7 @@ class PeerRenderer:
             self._shadow_clip.append(np.eye(4))
         stale = []
         for i, light in enumerate(positions):
-            key = (self._mesh_generation, light.tobytes())
+            key = (self._mesh_generation, light[:3].tobytes() + kinds[i].encode())
             if self._shadow_keys[i] != key:
                 stale.append(i)
                 self._shadow_keys[i] = key
@@ -925,7 +947,7 @@ class PeerRenderer:
         ctx.polygon_offset = SHADOW_POLYGON_OFFSET
         ctx.viewport = (0, 0, SHADOW_MAP_SIZE, SHADOW_MAP_SIZE)
         for i in stale:
-            m = _light_clip_from_world(positions[i], self._centre, self._radius)
+            m = _light_clip_from_world(positions[i], kinds[i] == "d", self._centre, self._radius)
             # The lookup reads texture coordinates and depths in [0, 1].
             self._shadow_clip[i] = _BIAS @ m
             fbo = self._shadow_fbos[i]
@@ -947,15 +969,12 @@ class PeerRenderer:
         against it but not written, without detail texture or shadows."""
         gl, ctx = moderngl, self.ctx
         self._eyes(centres, camera_centre)
-        v = self._variant(len(self._lights[0]), False, eye=True)
+        v = self._variant(self._lights[2], False, eye=True)
         u = v.uniforms
-        diffuse, specular = self._eye_uniforms(exposure)
         u.write("clip_from_world", clip_from_world)
         u.write("camera_centre", _f4(camera_centre))
-        u.write("light_position", self._face_bytes[0])
-        u.write("light_diffuse", diffuse)
-        u.write("light_specular", specular)
-        u.write("shininess", _f4([EYE_SHININESS]))
+        for name, data in self._eye_uniforms(exposure).items():
+            u.write(name, data)
         self.fbo.depth_mask = False
         ctx.enable(gl.BLEND)
         ctx.blend_func = (gl.ONE, gl.ONE)
