@@ -5,7 +5,8 @@ the other way round on even rounds), so a slow spell of a shared machine
 falls on both; the table gives each row's time per round and the ratio of
 the medians (old / new time: above 1 the new build is faster). Rows only
 the new binary has (e.g. "lobe GGX" beside "lobe Phong") are timed in it
-alone, alternated with each other.
+alone, alternated with each other: the frame-coherence rows, one light of
+eight moving drawn whole and with the seven others kept.
 
 Build each binary with
 ``cargo bench -p facerelight-bench --bench frame_rate --no-run`` in its
@@ -32,8 +33,13 @@ ROWS = (
     "scanner_12228tris/8L+OE",
     "scanner_12228tris/8L+OE+shadows+eyes static",
     "scanner_12228tris/8L+OE+shadows+eyes moving",
+    "scanner_12228tris/8L+OE, lobe Phong",
+    "scanner_12228tris/8L+OE, lobe GGX",
 )
-NEW_ONLY = ("scanner_12228tris/8L+OE, lobe Phong", "scanner_12228tris/8L+OE, lobe GGX")
+NEW_ONLY = (
+    "scanner_12228tris/8L+OE+shadows+eyes, one moving",
+    "scanner_12228tris/8L+OE+shadows+eyes, one moving, kept",
+)
 _UNITS = {"ns": 1e-6, "µs": 1e-3, "us": 1e-3, "ms": 1.0, "s": 1e3}
 _TIME = re.compile(r"time:\s+\[[\d.]+ \S+ ([\d.]+) (\S+) [\d.]+ \S+\]")
 
@@ -99,16 +105,17 @@ def main() -> None:
             f"| {row} | {' / '.join(f'{x:.2f}' for x in o)} | {' / '.join(f'{x:.2f}' for x in n)}"
             f" | {statistics.median(o) / statistics.median(n):.2f} |"
         )
-    ph, gg = times[(NEW_ONLY[0], "new")], times[(NEW_ONLY[1], "new")]
+    whole, kept = times[(NEW_ONLY[0], "new")], times[(NEW_ONLY[1], "new")]
     lines += [
         "",
-        "The new build alone, the skin's two specular models on the same frame:",
+        "The new build alone: one light of the eight moving each frame, drawn whole and with "
+        "the seven others kept as their summed light (frame coherence):",
         "",
-        "| row | ms, by run | GGX / Phong (median of the paired runs) |",
+        "| row | ms, by run | whole / kept (median of the paired runs) |",
         "|---|---|---|",
-        f"| {NEW_ONLY[0]} | {' / '.join(f'{x:.2f}' for x in ph)} | |",
-        f"| {NEW_ONLY[1]} | {' / '.join(f'{x:.2f}' for x in gg)} | "
-        f"{statistics.median(g / q for g, q in zip(gg, ph)):.2f} |",
+        f"| {NEW_ONLY[0]} | {' / '.join(f'{x:.2f}' for x in whole)} | |",
+        f"| {NEW_ONLY[1]} | {' / '.join(f'{x:.2f}' for x in kept)} | "
+        f"{statistics.median(w / k for w, k in zip(whole, kept)):.2f} |",
         "",
     ]
     text = "\n".join(lines)

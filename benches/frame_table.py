@@ -11,9 +11,14 @@ the same scenes, and reports each row's ratio:
   template head, 106,111 triangles, no UVs, its own units and pose); the
   faces are the bundled sample capture acquired at the start of the run,
   with the asset's own detail texture and eyes;
-- scenes: 1 light; 8 lights + over-exposure (2 doubling passes); the same
-  with a 1024² shadow map per light and the eye highlights of section 5,
-  lights static; the same with every light moving every frame;
+- scenes: 1 light; 8 lights + over-exposure (the lights sum to 2^2: the
+  peer draws the paper's 2 doubling passes, the engine the planner's none,
+  since it multiplies light and detail in float and clamps once at the
+  write); the same with a 1024² shadow map per light and the eye highlights
+  of section 5, lights static; the same with every light moving every
+  frame. Both draw every frame whole, keeping only the shadow maps of
+  lights that did not move (the engine's frame coherence is timed by
+  ``benches/coherence.py``);
 - 512×512 RGBA8, the detail texture in 8 bits on both (the engine's
   ``detail_format="rgba8"``), each without and with a readback to numpy.
 
@@ -255,7 +260,13 @@ class Pair:
             MATERIAL,
             ambient=AMBIENT,
             detail=self.detail,
-            doubling_passes=scene.doubling_passes,
+            # The planner's doubling passes (none: light x detail clamps once,
+            # at the 8-bit write); the peer draws the paper's passes.
+            doubling_passes=None,
+            # Every frame drawn whole, as the peer draws it: only the shadow
+            # maps are kept on both (frame coherence: benches/coherence.py).
+            reuse_lights=False,
+            lighting="pixel",
             readback="float32" if readback else "none",
             shadows=scene.shadows,
             pcf_radius=0,  # one filtered tap: the peer's hardware 2x2 PCF
