@@ -101,9 +101,16 @@ class Viewer:
             self.envs[Path(env).name] = read_env(env)
         self.last: Frame | None = None
         self._lock = threading.Lock()
-        # The first frames compile the pipelines: drawn now, not on the first drag.
-        self.draw(ViewState(draft=True))
-        self.draw(ViewState())
+        # The first frames compile the pipelines: drawn now, not on the first
+        # drag. The lights still over three frames, then the first one moved:
+        # the passes that keep the still lights' sum and read it compile too.
+        for draft in (True, False):
+            still = ViewState(draft=draft)
+            first = still.lights[0]
+            nudged = replace(first, azimuth=first.azimuth + 1.0)
+            moved = replace(still, lights=(nudged, *still.lights[1:]))
+            for state in (still, still, still, moved, still):
+                self.draw(state)
 
     def frames_for(self, preset: str | None) -> FaceFrames:
         with self._lock:
