@@ -15,6 +15,7 @@ import pytest
 import facerelight as fr
 from facerelight.data import sample_face_dir
 from facerelight.io.landmarks import Landmarks
+from facerelight.rendering.bench import orbited
 from facerelight.rendering.relight import EYE_APEX_OFFSET_MM
 from facerelight.rendering.renderer import CORNEA_RADIUS_MM
 from reference import uv_sphere
@@ -48,15 +49,6 @@ def _nudged(light: fr.Light, rng: np.random.Generator) -> fr.Light:
     return dataclasses.replace(
         light, position=tuple(np.asarray(light.position) + rng.normal(0.0, 60.0, 3))
     )
-
-
-def _orbit(camera: fr.Camera, centre: np.ndarray, degrees: float) -> fr.Camera:
-    """`camera` turned about the vertical axis through `centre`."""
-    a = np.radians(degrees)
-    turn = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    R = camera.R @ turn.T
-    t = camera.R @ centre + camera.t - R @ centre
-    return dataclasses.replace(camera, R=R, t=t)
 
 
 def _close(got: np.ndarray, want: np.ndarray, target: str) -> float:
@@ -99,7 +91,7 @@ def test_random_edits_give_the_frame_drawn_whole(face, photo_camera, target):
             k = int(rng.integers(8))
             lights[k] = dataclasses.replace(lights[k], color=tuple(rng.uniform(0.1, 1.0, 3)))
         elif edit == "camera":
-            cam = _orbit(cam, centre, float(rng.uniform(-8, 8)))
+            cam = orbited(cam, centre, float(rng.uniform(-8, 8)))
         elif edit == "mesh":
             mesh = meshes[1] if mesh is meshes[0] else meshes[0]
         elif edit == "model":
@@ -175,7 +167,7 @@ def test_the_planner_keeps_lights_that_stay_and_says_why(face, photo_camera):
     assert [layer[0] for layer in p["shadow_layers"]] == [2]
     # The camera moves: nothing is reusable but the shadow maps.
     lo, hi = face.bounds
-    p = frame(moved, camera=_orbit(cam, (np.asarray(lo, np.float64) + hi) / 2, 3.0))
+    p = frame(moved, camera=orbited(cam, (np.asarray(lo, np.float64) + hi) / 2, 3.0))
     assert p["kept_lights"] is None and "camera" in _why(p)
     # Asked off, or every pass forced: drawn whole.
     assert frame(moved, reuse_lights=False)["kept_lights"] is None

@@ -102,14 +102,15 @@ class Viewer:
         self.last: Frame | None = None
         self._lock = threading.Lock()
         # The first frames compile the pipelines: drawn now, not on the first
-        # drag. The lights still over three frames, then the first one moved:
+        # drag. The lights still over three frames (the third keeps all of
+        # them), then the first one moved (the others kept, it drawn alone):
         # the passes that keep the still lights' sum and read it compile too.
         for draft in (True, False):
             still = ViewState(draft=draft)
             first = still.lights[0]
             nudged = replace(first, azimuth=first.azimuth + 1.0)
             moved = replace(still, lights=(nudged, *still.lights[1:]))
-            for state in (still, still, still, moved, still):
+            for state in (still, still, still, moved):
                 self.draw(state)
 
     def frames_for(self, preset: str | None) -> FaceFrames:

@@ -3,7 +3,7 @@
 use facerelight_core::mesh::Bounds;
 use facerelight_core::render::plan::{
     plan_frame, plan_frame_reusing, sampled_peaks, DetailFacts, FramePlan, MeshFacts, PlanInputs,
-    ShadeCache, ShadowCache, ViewKey, SHADOW_DEPTH_SLICES,
+    ShadeCache, ShadowCache, SHADOW_DEPTH_SLICES,
 };
 use facerelight_core::render::{
     DetailFormat, FrameOptions, Lighting, Shading, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS,
@@ -535,8 +535,7 @@ fn drawn_frame(shade: &mut ShadeCache, scene: &Scene, cam: &Camera) -> FramePlan
         ..inputs(scene, &options)
     };
     let p = plan_frame_reusing(&inputs, &ShadowCache::new(), shade).expect("plan");
-    let view = ViewKey::new(&inputs, p.exposure(1.0));
-    shade.record(view, &scene.lights, &p.lights, p.reuse.as_ref());
+    shade.record(&inputs, &p);
     p
 }
 

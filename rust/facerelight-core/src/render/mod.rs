@@ -36,7 +36,7 @@ use passes::shadow::ShadowPass;
 use passes::static_shade::StaticShade;
 use passes::surface::SurfacePass;
 use passes::{texture_2d, uniform_buffer};
-use plan::{plan_frame_reusing, FramePlan, PlanInputs, ShadeCache, ShadowCache, ViewKey};
+use plan::{plan_frame_reusing, FramePlan, PlanInputs, ShadeCache, ShadowCache};
 use target::Target;
 use uniforms::FrameUniforms;
 
@@ -490,9 +490,7 @@ impl Renderer {
         self.submissions = [self.submissions[1].take(), Some(submission)];
         self.shadow_cache.record(mesh.id(), scene, &plan);
         let inputs = self.plan_inputs(face, Some(camera), scene, options);
-        let view = ViewKey::new(&inputs, plan.exposure(detail_scale));
-        self.shade_cache
-            .record(view, &scene.lights, &plan.lights, plan.reuse.as_ref());
+        self.shade_cache.record(&inputs, &plan);
         Ok(plan)
     }
 

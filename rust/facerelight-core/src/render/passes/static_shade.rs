@@ -68,18 +68,13 @@ impl StaticShade {
             return;
         };
         if target.screen.is_none() {
+            let [surface_entry, depth_entry] = super::surface::entries(surface, depth);
             target.screen = Some(device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("PhongPass::surface_kept_bind_group"),
                 layout,
                 entries: &[
-                    wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: wgpu::BindingResource::TextureView(surface),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: wgpu::BindingResource::TextureView(depth),
-                    },
+                    surface_entry,
+                    depth_entry,
                     wgpu::BindGroupEntry {
                         binding: 2,
                         resource: wgpu::BindingResource::TextureView(&target.view),
@@ -109,14 +104,11 @@ impl StaticShade {
         self.target = None;
     }
 
-    /// Bytes the texture holds (0 when not made).
-    pub fn bytes(&self, (width, height): (u32, u32)) -> u64 {
-        if self.target.is_some() {
-            u64::from(width)
-                * u64::from(height)
-                * u64::from(crate::render::plan::STATIC_SHADE_BYTES_PER_PIXEL)
-        } else {
-            0
+    /// Bytes the texture of a `size` frame holds (0 when not made).
+    pub fn bytes(&self, size: (u32, u32)) -> u64 {
+        match self.target {
+            Some(_) => crate::render::plan::static_shade_bytes(size),
+            None => 0,
         }
     }
 }

@@ -77,6 +77,25 @@ impl SurfacePass {
     }
 }
 
+/// Group 1's entries of deferred lighting: the surface target (binding 0)
+/// and the depth buffer (binding 1); the static shade's group adds its
+/// texture to them (see [`super::static_shade`]).
+pub(crate) fn entries<'a>(
+    surface: &'a wgpu::TextureView,
+    depth: &'a wgpu::TextureView,
+) -> [wgpu::BindGroupEntry<'a>; 2] {
+    [
+        wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::TextureView(surface),
+        },
+        wgpu::BindGroupEntry {
+            binding: 1,
+            resource: wgpu::BindingResource::TextureView(depth),
+        },
+    ]
+}
+
 fn bind_group(
     device: &wgpu::Device,
     layout: &wgpu::BindGroupLayout,
@@ -86,15 +105,6 @@ fn bind_group(
     device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("PhongPass::surface_bind_group"),
         layout,
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: 0,
-                resource: wgpu::BindingResource::TextureView(surface),
-            },
-            wgpu::BindGroupEntry {
-                binding: 1,
-                resource: wgpu::BindingResource::TextureView(depth),
-            },
-        ],
+        entries: &entries(surface, depth),
     })
 }

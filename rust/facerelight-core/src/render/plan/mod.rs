@@ -14,7 +14,7 @@
 mod reuse;
 mod rules;
 
-pub use reuse::{ReusePlan, ShadeCache, ViewKey, STATIC_SHADE_BYTES_PER_PIXEL};
+pub use reuse::{static_shade_bytes, ReusePlan, ShadeCache, ViewKey, STATIC_SHADE_BYTES_PER_PIXEL};
 pub use rules::*;
 
 use glam::Mat4;
@@ -301,8 +301,7 @@ pub fn plan_frame_reusing(
     }
     plan_eyes(inputs, &mut plan);
     plan_doubling(inputs, &mut plan);
-    let exposure = plan.exposure(inputs.detail.map_or(1.0, |d| d.scale));
-    let decision = reuse::plan_reuse(inputs, shade, &plan.lights, exposure, |kept| {
+    let decision = reuse::plan_reuse(inputs, shade, &plan, |kept| {
         let shadowed = options.shadows && kept.iter().any(|&i| scene.lights[i].casts_shadow);
         lit_deferred(inputs, kept.len(), shadowed)
     });

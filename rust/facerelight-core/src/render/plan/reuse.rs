@@ -23,11 +23,16 @@ use crate::camera::Camera;
 use crate::scene::{Light, Material};
 
 use super::super::options::{FrameOptions, Lighting};
-use super::PlanInputs;
+use super::{FramePlan, PlanInputs};
 
 /// Bytes per pixel of the static-shade texture (RGBA 32-bit float: the
 /// kept sum loses nothing against a sum drawn in one pass).
 pub const STATIC_SHADE_BYTES_PER_PIXEL: u32 = 16;
+
+/// Bytes of the static-shade texture of a `width` x `height` frame.
+pub fn static_shade_bytes((width, height): (u32, u32)) -> u64 {
+    u64::from(width) * u64::from(height) * u64::from(STATIC_SHADE_BYTES_PER_PIXEL)
+}
 
 /// Everything but the lights that the static shade depends on: two frames
 /// with equal keys light every pixel alike for equal lights.
@@ -47,10 +52,12 @@ pub struct ViewKey {
 }
 
 impl ViewKey {
-    /// The key of a frame planned with `inputs` and light gain `exposure`;
-    /// `None` without a camera (such a frame is only planned, not drawn).
-    pub fn new(inputs: &PlanInputs<'_>, exposure: f32) -> Option<Self> {
+    /// The key of a frame planned with `inputs` as `plan` (whose doubling
+    /// passes, with the detail texture's scale, give the light gain); `None`
+    /// without a camera (such a frame is only planned, not drawn).
+    pub fn new(inputs: &PlanInputs<'_>, plan: &FramePlan) -> Option<Self> {
         let options: &FrameOptions = inputs.options;
+        let exposure = plan.exposure(inputs.detail.map_or(1.0, |d| d.scale));
         Some(ViewKey {
             mesh: inputs.mesh.id,
             camera: inputs.camera?.clone(),
@@ -108,22 +115,16 @@ impl ShadeCache {
         Self::default()
     }
 
-    /// Records a frame drawn with `view` (its key) and `lights` (the scene
-    /// indices drawn) of `scene_lights`, and what its plan did with the
-    /// texture, once the frame is submitted.
-    pub fn record(
-        &mut self,
-        view: Option<ViewKey>,
-        scene_lights: &[Light],
-        lights: &[usize],
-        reuse: Option<&ReusePlan>,
-    ) {
-        let Some(view) = view else {
+    /// Records a frame drawn as `plan` from `inputs` (what it drew and what
+    /// it did with the texture), once the frame is submitted.
+    pub fn record(&mut self, inputs: &PlanInputs<'_>, plan: &FramePlan) {
+        let Some(view) = ViewKey::new(inputs, plan) else {
             self.last = None;
             return;
         };
+        let (scene_lights, lights) = (&inputs.scene.lights, &plan.lights);
         let unchanged = self.unchanged(&view, scene_lights, lights);
-        if let Some(r) = reuse.filter(|r| r.rebuild) {
+        if let Some(r) = plan.reuse.as_ref().filter(|r| r.rebuild) {
             let held = r.kept.iter().map(|&i| (i, scene_lights[i])).collect();
             self.held = Some((view.clone(), held));
         }
@@ -177,16 +178,16 @@ fn list(lights: &[usize]) -> String {
         .join(", ")
 }
 
-/// Which lights of `lights` (scene indices) the frame takes from the static
-/// shade, and why (see the module's rule). `deferred_for(n)`: whether a
-/// rebuild of n lights is lit deferred.
+/// Which lights of `plan`'s (its doubling passes decided) the frame takes
+/// from the static shade, and why (see the module's rule).
+/// `deferred_for(lights)`: whether a rebuild of those lights is lit deferred.
 pub(crate) fn plan_reuse(
     inputs: &PlanInputs<'_>,
     cache: &ShadeCache,
-    lights: &[usize],
-    exposure: f32,
+    plan: &FramePlan,
     deferred_for: impl Fn(&[usize]) -> bool,
 ) -> ReuseDecision {
+    let lights = &plan.lights;
     let options = inputs.options;
     let none = |reason: String| ReuseDecision {
         reuse: None,
@@ -198,7 +199,7 @@ pub(crate) fn plan_reuse(
     if options.force_all_passes {
         return none("every pass forced: every light drawn".into());
     }
-    let Some(view) = ViewKey::new(inputs, exposure) else {
+    let Some(view) = ViewKey::new(inputs, plan) else {
         return none("no camera: a frame drawn whole".into());
     };
     if lights.is_empty() {
@@ -211,9 +212,8 @@ pub(crate) fn plan_reuse(
         Some(last) if !unchanged.is_empty() => unchanged.iter().all(|i| last.unchanged.contains(i)),
         _ => false,
     };
-    let width = inputs.image_size.0;
-    let height = inputs.image_size.1;
-    let bytes = u64::from(width) * u64::from(height) * u64::from(STATIC_SHADE_BYTES_PER_PIXEL);
+    let (width, height) = inputs.image_size;
+    let bytes = static_shade_bytes(inputs.image_size);
     let texture = format!(
         "a float texture of {width}x{height} ({STATIC_SHADE_BYTES_PER_PIXEL} B a pixel, {:.1} MiB)",
         bytes as f64 / f64::from(1u32 << 20)
