@@ -216,8 +216,8 @@ def _unfilled(a, reference):
 
 def test_both_detail_references_are_photo_over_their_reference(acquisition):
     """The detail texture is the photo over the reference each option names:
-    the reflectance-map render ("map", the paper's) or the fitted Phong
-    render ("phong", phong_flash with the fitted parameters)."""
+    the reflectance-map render ("map", the paper's) or the fitted model's
+    render ("phong", its specular term first taken from the photo)."""
 
     a = _acquire(options=AcquireOptions(detail_reference="map", map_res_deg=2.0))
     assert a.face.map_res_deg == 2.0 and a.report["detail_reference"] == "map"
@@ -229,24 +229,38 @@ def test_both_detail_references_are_photo_over_their_reference(acquisition):
 
     b = acquisition
     m, g = b.face.material, fr.Renderer(size=b.face.camera.size).gbuffer(b.face.mesh, b.face.camera)
-    # The fitted model's render under the flash: the model acquisition chose.
-    phong = np.zeros_like(b.photo)
-    phong[g.coverage] = shade(
-        b.face.shading,
-        g.normal[g.coverage],
-        g.position[g.coverage],
-        b.face.camera.centre,
-        [(b.face.flash_position, None, b.face.flash_rgb, b.face.attenuation_distance)],
-        b.face.ambient_rgb,
-        np.asarray(m.diffuse),
-        m.specular[0],
-    )
-    ok = _unfilled(b, phong) & g.coverage
+
+    # The fitted model's render under the flash (the model acquisition
+    # chose), without and with its specular term: the detail tints only the
+    # former, so it is (photo - specular) / diffuse.
+    def flash_model(specular_intensity: float) -> np.ndarray:
+        out = np.zeros_like(b.photo)
+        out[g.coverage] = shade(
+            b.face.shading,
+            g.normal[g.coverage],
+            g.position[g.coverage],
+            b.face.camera.centre,
+            [(b.face.flash_position, None, b.face.flash_rgb, b.face.attenuation_distance)],
+            b.face.ambient_rgb,
+            np.asarray(m.diffuse),
+            specular_intensity,
+        )
+        return out
+
+    assert m.untinted_specular and 0.0 < m.untinted_knee < 1.0
+    phong, diffuse = flash_model(m.specular[0]), flash_model(0.0)
+    ok = _unfilled(b, diffuse) & g.coverage
     assert b.report["detail_reference"] == "phong"
     assert ok.sum() > 0.9 * (b.skin_mask & (b.photo.max(axis=2) < SATURATION_LEVEL)).sum()
-    np.testing.assert_allclose(
-        b.face.detail[ok], (b.photo / np.maximum(phong, 1e-4))[ok], rtol=1e-4
-    )
+    # d D + S (w + (1 - w) d), w = min(d / knee, 1), gives the photo back.
+    d = b.face.detail.astype(np.float64)
+    w = np.minimum(d / m.untinted_knee, 1.0)
+    back = d * diffuse + (phong - diffuse) * (w + (1.0 - w) * d)
+    np.testing.assert_allclose(back[ok], b.photo[ok], rtol=1e-4, atol=1e-6)
+    # Above the knee it is (photo - specular) / diffuse.
+    above = ok & (d > m.untinted_knee).all(axis=2)
+    expected = (b.photo - (phong - diffuse))[above] / diffuse[above]
+    np.testing.assert_allclose(d[above], expected, rtol=1e-4, atol=1e-6)
     # The two references are different images.
     both = ok & _unfilled(a, a.shaded) & b.skin_mask
     assert np.median(np.abs(a.shaded[both] - phong[both]) / phong[both]) > 0.01

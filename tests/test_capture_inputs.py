@@ -88,9 +88,11 @@ def test_a_ply_scan_acquires_as_the_obj_does(baseline, tmp_path):
 
 def test_a_jpeg_photo_is_decoded_as_srgb_and_acquires_close_to_the_png(baseline, tmp_path):
     """The flash photo as a quality-95 JPEG: decoded to linear as the PNG is
-    (to JPEG's error), material within 3 %, scores within 1.6 dB of the PNG's
+    (to JPEG's error), material within 3 %, scores within 2 dB of the PNG's
     (JPEG's blocks in the detail texture; measured 0.41–0.95 dB lower with
-    the paper's Phong, 1.44 dB on below20 with the microfacet model)."""
+    the paper's Phong, 1.44 dB on below20 with the microfacet model, 0.79 /
+    1.75 / 1.11 dB with its highlights untinted, whose PNG scores rose more:
+    the blocks are a larger share of what is left)."""
     jpg = tmp_path / "flash.jpg"
     png = cv2.imread(str(CAP / "flash.png"), cv2.IMREAD_COLOR)
     assert cv2.imwrite(str(jpg), png, [cv2.IMWRITE_JPEG_QUALITY, 95])
@@ -107,7 +109,7 @@ def test_a_jpeg_photo_is_decoded_as_srgb_and_acquires_close_to_the_png(baseline,
     # of the loss): measured 5.4 % apart.
     np.testing.assert_allclose(material.specular, base_material.specular, rtol=0.08)
     for name in LIGHTS:
-        assert base_psnr[name] - 1.6 < psnr[name] < base_psnr[name] + 0.3, name
+        assert base_psnr[name] - 2.0 < psnr[name] < base_psnr[name] + 0.3, name
 
 
 def _feature_hulls(marks: Landmarks, cam: fr.Camera, shape) -> dict[str, np.ndarray]:

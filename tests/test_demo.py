@@ -26,11 +26,11 @@ LIGHTS = ("side30", "below20", "two_lights")
 # README, "Headline numbers" (and docs/accuracy.md, from benches/results/acquisition.md):
 # skin PSNR under the flash (all skin, unclipped skin) and relit.
 README_PSNR = {
-    "flash": 53.9,
+    "flash": 53.8,
     "flash_unclipped": 69.0,
-    "side30": 33.0,
-    "below20": 35.8,
-    "two_lights": 31.0,
+    "side30": 33.4,
+    "below20": 36.7,
+    "two_lights": 33.5,
 }
 FIGURES = ("detail_texture", "probe_classification", "reflectance_map", "shaded_face")
 

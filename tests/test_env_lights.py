@@ -297,3 +297,39 @@ def test_radiance_hdr_maps_are_read_and_checked(tmp_path):
     (tmp_path / "env.png").write_bytes(b"x")
     with pytest.raises(fr.InputError, match="env.png.*.exr or .hdr"):
         read_env(tmp_path / "env.png")
+
+
+@pytest.mark.parametrize("radius_deg", [2.0, 8.0, 14.0])
+def test_a_disc_light_is_as_broad_as_the_disc(radius_deg):
+    """The light's size_deg (for shadow softness) is the disc's angular
+    radius, to the median cut's regions."""
+    env, _, _ = _disc(512, (0.3, 0.4, 0.8), radius_deg, (5.0, 5.0, 5.0))
+    out = extract_env(env, 8)
+    assert len(out.lights) == 1
+    assert out.lights[0].size_deg == pytest.approx(radius_deg, rel=0.3, abs=0.7)
+
+
+def test_a_sun_in_a_glow_casts_the_sharp_shadow_of_the_sun():
+    """A small, bright disc that holds most of a cluster's power, inside a
+    dimmer glow 20 degrees across: the light is as sharp as the sun, though
+    the glow widens the cluster's mean spread; the glow alone is broad."""
+    centre = (0.6, 0.2, 0.77)
+    glow, _, glow_power = _disc(512, centre, 20.0, (0.4, 0.3, 0.2))
+    sun, _, sun_power = _disc(512, centre, 1.5, (400.0, 300.0, 200.0))
+    assert sun_power.sum() > 2 * glow_power.sum()
+    both = np.maximum(glow, sun)
+    lights = extract_env(both, 8).lights
+    assert len(lights) == 1 and lights[0].size_deg < 3.0
+    assert extract_env(glow, 8).lights[0].size_deg > 12.0
+
+
+def test_a_light_size_is_checked_and_kept_in_lights_files():
+    from facerelight.errors import InputError
+
+    for bad in (-1.0, 90.0, float("nan")):
+        with pytest.raises(InputError, match="light.size_deg"):
+            fr.Light(direction=(0.0, 0.0, 1.0), size_deg=bad)
+    light = fr.Light.from_dict({"direction": [0.0, 1.0, 0.0], "size_deg": 12.5})
+    assert light.size_deg == 12.5
+    assert fr.Light.from_dict(light.to_dict()) == light
+    assert "size_deg" not in fr.Light(direction=(0.0, 1.0, 0.0)).to_dict()

@@ -24,6 +24,7 @@ def test_one_table_of_defaults() -> None:
         "shading": "auto",
         "shadows": True,
         "pcf_radius": 1,
+        "soft_shadows": False,
         "eyes": True,
         "force_all_passes": False,
         "cull_back_faces": False,

@@ -245,7 +245,8 @@ def test_a_version_1_asset_with_a_shading_block_is_refused(tmp_path) -> None:
 def test_acquisition_with_the_rule_records_the_choice_and_a_consistent_detail(tmp_path) -> None:
     """On the sample, "auto" keeps the microfacet model (its roughness inside the
     range, Phong not better on held-out blocks) and says why in the asset; the
-    detail texture times the model under the flash gives the photo back."""
+    detail texture times the model's diffuse under the flash, plus its
+    specular, gives the photo back."""
     from facerelight.acquisition.pipeline import AcquireOptions, _model_flash, acquire_sample
 
     a = acquire_sample(AcquireOptions(specular_model="auto"))
@@ -255,24 +256,31 @@ def test_acquisition_with_the_rule_records_the_choice_and_a_consistent_detail(tm
     assert choice["chosen"] == "ggx" and choice["roughness_inside"]
     assert set(choice["heldout_mse_luv"]) == {"phong", "ggx"}
     assert 0.8 <= a.report["fit"]["ambient_scale"] <= 1.25
-    # Detail x model(flash) = photo on the skin the photo did not clip.
+    # Detail x diffuse(flash) + specular(flash), the latter weighted below the
+    # knee, = photo on the skin the photo did not clip.
     from facerelight.rendering.renderer import Renderer
 
     g = Renderer(size=face.camera.size).gbuffer(face.mesh, face.camera)
     keep = a.skin_mask & g.coverage & (a.photo.max(axis=2) < 0.9)
-    shaded = _model_flash(
-        face.shading,
-        g.normal[keep],
-        g.position[keep],
-        face.camera.centre,
-        face.flash_position,
-        face.flash_rgb,
-        face.ambient_rgb,
-        np.asarray(face.material.diffuse),
-        face.material.specular[0],
-        face.attenuation_distance,
-    )
-    back = face.detail[keep] * shaded
+
+    def flash_model(specular_intensity: float) -> np.ndarray:
+        return _model_flash(
+            face.shading,
+            g.normal[keep],
+            g.position[keep],
+            face.camera.centre,
+            face.flash_position,
+            face.flash_rgb,
+            face.ambient_rgb,
+            np.asarray(face.material.diffuse),
+            specular_intensity,
+            face.attenuation_distance,
+        )
+
+    diffuse = flash_model(0.0)
+    d = face.detail[keep].astype(np.float64)
+    w = np.minimum(d / face.material.untinted_knee, 1.0)
+    back = d * diffuse + (flash_model(face.material.specular[0]) - diffuse) * (w + (1 - w) * d)
     assert np.median(np.abs(back / a.photo[keep] - 1.0)) < 1e-3
     face.save(tmp_path / "asset")
     assert RelightableFace.load(tmp_path / "asset").shading == face.shading

@@ -122,3 +122,71 @@ def test_a_larger_map_gives_a_sharper_edge_nearer_the_exact_one(edges):
     assert widths[-1] < widths[0] / 7
     assert all(b <= a + 0.02 for a, b in zip(offsets, offsets[1:])), offsets
     assert offsets[-1] < 0.3 and offsets[0] > 4 * offsets[-1], offsets
+
+
+def _spread_texels(size_deg: float, size: int, pcf_radius: int) -> float:
+    """The planner's rule (plan::rules::shadow_spread): the taps spread over
+    tan(theta) times a tenth of the mesh's bounding radius."""
+    half_width = np.tan(np.radians(size_deg)) * 0.1 * BOUNDING_RADIUS
+    return max(1.0, half_width / (2.0 * BOUNDING_RADIUS / size) / pcf_radius)
+
+
+def test_a_broad_source_softens_the_edge_to_its_penumbra():
+    """A source size_deg across widens the edge: n = 2 r + 1 taps spread
+    s texels apart make a staircase of n steps, whose width by _edge's
+    measure is 6 s sum_k (k / n)(1 - k / n) (k = 1 .. n - 1) plus what one
+    tap's bilinear ramp adds (the plain PCF width, 2 r + 1, at s = 1); a
+    point's edge is the plain PCF one. The normal offset grows with the
+    spread (1.5 s texels), which moves the edge towards the caster by as
+    much."""
+    size, radius = 1024, 1
+    texel = _texel_on_floor(size)
+    r = fr.Renderer(size=CAMERA.size, target="rgba16f", shadow_map_size=size)
+    g = r.gbuffer(MESH, CAMERA)
+    widths, centres = [], []
+    for deg in (0.0, 4.0, 8.0):
+        light = [fr.Light(direction=tuple(TOWARDS_LIGHT), size_deg=deg)]
+        lit = r.render(MESH, CAMERA, light, MATTE_WHITE, shadows=False)[..., 0]
+        img = r.render(
+            MESH, CAMERA, light, MATTE_WHITE, shadows=True, pcf_radius=radius, soft_shadows=True
+        )
+        position, width = _edge(img[..., 0] / lit, g.position[..., 0])
+        s = _spread_texels(deg, size, radius)
+        widths.append(width / texel)
+        centres.append(position)
+        n = 2 * radius + 1
+        steps = 6.0 * sum((k / n) * (1 - k / n) for k in range(1, n))
+        assert width / texel == pytest.approx(steps * s + (n - steps), rel=0.1), (deg, s)
+    assert widths[0] < widths[1] < widths[2], widths
+    # Not asked for: the size changes nothing.
+    light = [fr.Light(direction=tuple(TOWARDS_LIGHT), size_deg=8.0)]
+    hard = r.render(MESH, CAMERA, light, MATTE_WHITE, shadows=True, pcf_radius=radius)
+    point = [fr.Light(direction=tuple(TOWARDS_LIGHT))]
+    assert np.array_equal(
+        hard, r.render(MESH, CAMERA, point, MATTE_WHITE, shadows=True, pcf_radius=radius)
+    )
+    # The offset along the floor's normal shifts the edge by about that much.
+    shift = centres[0] - centres[2]
+    offset = 1.5 * (_spread_texels(8.0, size, radius) - 1.0) * 2.0 * BOUNDING_RADIUS / size
+    assert shift == pytest.approx(offset, rel=0.35, abs=texel)
+
+
+def test_a_broad_source_does_not_shadow_a_sloped_receiver_by_itself():
+    """A sphere under a broad source: where the light meets it squarely
+    (n.l > 0.4) nothing but the sphere itself could shadow it, and the wide
+    filter must not: lit to within 2 % of the unshadowed render."""
+    from reference import uv_sphere
+
+    sphere = uv_sphere(40.0, (0.0, 0.0, 0.0), rings=64, segments=128)
+    cam = fr.Camera.look_at(eye=(0, 60, 300), target=(0, 0, 0), fov_y_deg=20, size=(128, 128))
+    towards = np.array([0.5, 0.6, 0.62])
+    towards /= np.linalg.norm(towards)
+    r = fr.Renderer(size=cam.size, target="rgba16f")
+    g = r.gbuffer(sphere, cam)
+    for deg in (10.0, 30.0):
+        light = [fr.Light(direction=tuple(towards), size_deg=deg)]
+        lit = r.render(sphere, cam, light, MATTE_WHITE, shadows=False)[..., 0]
+        img = r.render(sphere, cam, light, MATTE_WHITE, shadows=True, soft_shadows=True)[..., 0]
+        facing = g.coverage & (g.normal @ towards > 0.4)
+        assert facing.sum() > 2000
+        assert (img[facing] / lit[facing]).min() > 0.98, deg

@@ -202,6 +202,7 @@ _OPTION_FLAGS = {
     "cull_back_faces": "cull_back_faces",
     "reuse_lights": "reuse_lights",
     "paper_doubling": "paper_doubling",
+    "soft_shadows": "soft_shadows",
 }
 # What a --preset of render fixes: these flags are not read with one.
 _PRESET_FIELDS = ("lighting", "shadows", "pcf_radius")
@@ -288,6 +289,14 @@ def _add_option_flags(
         const=True,
         help="8-bit targets: the paper's doubling passes (the fewest that cover the "
         "brightest pixel) instead of none",
+    )
+    parser.add_argument(
+        "--soft-shadows",
+        dest="soft_shadows",
+        action="store_const",
+        const=True,
+        help="broad lights (an environment's, or size_deg in a lights file) cast soft "
+        "shadows: the shadow filter spreads over their penumbra",
     )
 
 

@@ -29,6 +29,7 @@ the frame becomes ``A_m * max(E_SH(n), 0)``.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -152,9 +153,11 @@ class SHAmbient:
 @dataclass(frozen=True, eq=False)
 class EnvLighting:
     """An environment as lights: the directional `lights`, each one's
-    `solid_angles` (steradians: the uniform cap of the same spread as its
-    region, 0 for a point; for shadow softness) and the `ambient` of what
-    the lights do not carry."""
+    `solid_angles` (steradians: the uniform cap that casts shadows as soft
+    as its cluster's, 0 for a point; its angular radius is the light's
+    ``size_deg``, which soft shadows read, save in a dense extraction,
+    whose regions stay points) and the `ambient` of what the lights do not
+    carry."""
 
     lights: list[Light]
     solid_angles: list[float]
@@ -241,10 +244,21 @@ def extract_env(
                 color=(c[0], c[1], c[2]),
                 power=float(power),
                 casts_shadow=True,
+                # A dense region is one of many points that together
+                # spread the shadow of its part of the sky: it stays a point.
+                size_deg=0.0 if dense else cap_radius_deg(float(solid_angle)),
             )
         )
         solid.append(float(solid_angle))
     return EnvLighting(lights, solid, SHAmbient(np.asarray(sh)))
+
+
+def cap_radius_deg(solid_angle: float) -> float:
+    """The angular radius (degrees) of the spherical cap of `solid_angle`
+    steradians, 2 pi (1 - cos r): a region's spread as a light's
+    ``size_deg``, held below a hemisphere."""
+    cos_r = 1.0 - max(float(solid_angle), 0.0) / (2.0 * math.pi)
+    return min(math.degrees(math.acos(max(-1.0, min(1.0, cos_r)))), 89.0)
 
 
 def lights_from_env(

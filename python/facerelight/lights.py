@@ -36,6 +36,8 @@ MAX_LIGHTS = int(_core.MAX_LIGHTS)
 SPECULAR_MODELS = ("phong", "ggx")
 DIFFUSE_MODELS = ("lambert", "burley")
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
+# A source's angular radius is below this (a hemisphere is 90 degrees).
+MAX_SIZE_DEG = 90.0
 
 
 def _vec3(value: Any, what: str, nonneg: bool = False) -> tuple[float, float, float]:
@@ -52,7 +54,14 @@ def _vec3(value: Any, what: str, nonneg: bool = False) -> tuple[float, float, fl
 
 @dataclass(frozen=True)
 class Light:
-    """A point or directional light of RGB intensity ``color * power``."""
+    """A point or directional light of RGB intensity ``color * power``.
+
+    ``size_deg``: the angular radius of the source as the face sees it
+    (0: a point, the default). A broad source (a softbox, a bright patch of
+    sky) casts soft shadows: the shadow map's filter widens to the penumbra
+    such a source casts across a face's relief (see docs/environments.md);
+    the shading is still that of a point in its direction.
+    """
 
     position: tuple[float, float, float] | None = None
     direction: tuple[float, float, float] | None = None
@@ -63,9 +72,10 @@ class Light:
     # Point lights: intensities hold at this distance and fall off as
     # (d0 / d)^2; 0 means no fall-off (GL's default constant attenuation).
     attenuation_distance: float = 0.0
+    size_deg: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("power", "attenuation_distance"):
+        for name in ("power", "attenuation_distance", "size_deg"):
             check_number(getattr(self, name), f"light.{name}")
         check_flag(self.casts_shadow, "light.casts_shadow")
         if self.position is None and self.direction is None:
@@ -86,6 +96,12 @@ class Light:
             )
         if not np.isfinite(self.power) or self.power < 0:
             raise InputError(f"light.power: expected a finite value >= 0, got {self.power}")
+        object.__setattr__(self, "size_deg", float(self.size_deg))
+        if not 0.0 <= self.size_deg < MAX_SIZE_DEG:
+            raise InputError(
+                f"light.size_deg: expected an angle in [0, {MAX_SIZE_DEG:g}) degrees, "
+                f"got {self.size_deg}"
+            )
         # The core takes float32: a value past its range would be inf there.
         for name, values in (
             ("light.position", self.position or ()),
@@ -128,6 +144,7 @@ class Light:
                 power=s.power,
                 ambient=tuple(s.ambient),
                 casts_shadow=s.casts_shadow,
+                size_deg=s.size_deg,
             )
         except InputError as e:
             raise InputError(f"{what}: {e}") from e
@@ -140,6 +157,8 @@ class Light:
             d["direction"] = list(self.direction)
         if any(self.ambient):
             d["ambient"] = list(self.ambient)
+        if self.size_deg:
+            d["size_deg"] = self.size_deg
         return d
 
 
@@ -156,6 +175,16 @@ class Material:
     retro-reflection factor, with F_D90 = 0.5 + 2 sqrt(alpha) (v.h)^2. The
     equations are those of :mod:`facerelight.acquisition.shading` and
     ``docs/specular_model.md``.
+
+    ``untinted_specular``: the detail texture tints the ambient and diffuse
+    terms only, not the specular reflection (which leaves the skin's surface
+    before its pigment can colour it); the detail is then the photo less the
+    model's specular over the model's diffuse, as acquisition makes it. False:
+    the detail multiplies the whole colour (the paper's GL_MODULATE).
+    ``untinted_knee``: below this detail multiplier a texel is darker than
+    the face's skin (hair, brows) and its highlight fades linearly to the
+    tinted one at 0 (weight ``d / knee`` on the untinted one); 0: untinted
+    everywhere.
     """
 
     ambient: tuple[float, float, float] = (0.8, 0.8, 0.8)
@@ -166,9 +195,18 @@ class Material:
     diffuse_model: str = "lambert"
     roughness: float = 0.5
     f0: float = 0.028
+    untinted_specular: bool = False
+    untinted_knee: float = 0.0
 
     def __post_init__(self) -> None:
         check_number(self.shininess, "material.shininess")
+        check_flag(self.untinted_specular, "material.untinted_specular")
+        check_number(self.untinted_knee, "material.untinted_knee")
+        object.__setattr__(self, "untinted_knee", float(self.untinted_knee))
+        if not 0.0 <= self.untinted_knee <= 1.0:
+            raise InputError(
+                f"material.untinted_knee: expected a value in [0, 1], got {self.untinted_knee}"
+            )
         check_choice(self.specular_model, "material.specular_model", SPECULAR_MODELS)
         check_choice(self.diffuse_model, "material.diffuse_model", DIFFUSE_MODELS)
         check_number(self.roughness, "material.roughness")

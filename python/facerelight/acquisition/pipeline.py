@@ -22,7 +22,7 @@ import os
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import cv2
@@ -102,6 +102,15 @@ class AcquireOptions:
     # The ambient is the probe's times k, k fitted within these bounds
     # (model_choice.AMBIENT_BOUNDS: the probe's own uncertainty).
     ambient_bounds: tuple[float, float] = AMBIENT_BOUNDS
+    # The detail texture tints the diffuse terms only: it is the photo less
+    # the model's specular, over the model's diffuse, and the renderer adds
+    # the specular untinted (Material.untinted_specular). The highlight is
+    # reflected at the skin's surface, before its pigment can colour it, so
+    # this holds for any face; under lights far from the flash the detail
+    # otherwise scales the highlights by the pigment's variation. False: the
+    # paper's ratio photo / model, which also scales the highlights. The
+    # reflectance-map reference ("map") holds the whole shading: always False.
+    untinted_specular: bool = True
 
     def __post_init__(self) -> None:
         if self.specular_model not in SPECULAR_MODEL_CHOICES:
@@ -428,6 +437,8 @@ def acquire(
             pixels=rough.pixels,
         )
     ambient = fit.ambient_scale * ambient_probe
+    untinted = opts.untinted_specular and opts.detail_reference != "map"
+    model = replace(model, untinted_specular=untinted)
     rgb = (float(fit.skin_rgb[0]), float(fit.skin_rgb[1]), float(fit.skin_rgb[2]))
     # The skin model of section 4.2 (ambient = diffuse = skin colour) with the
     # chosen model's terms, so that the renderer draws what was fitted.
@@ -439,23 +450,40 @@ def acquire(
         f"ambient x{fit.ambient_scale:.2f}, loss {fit.loss:.2f}{lobe}",
     )
 
+    # The photo less what the detail does not tint, over what it does.
+    untinted_part = np.zeros_like(img)
     if opts.detail_reference == "map":
         reference = shaded
     else:
         reference = np.zeros_like(img)
-        reference[coverage] = _model_flash(
-            model,
-            g.normal[coverage],
-            g.position[coverage],
-            cam.centre,
-            flash_pos,
-            flash_rgb,
-            ambient,
-            fit.skin_rgb,
-            fit.specular_intensity,
-            distance if opts.inverse_square else 0.0,
-        )
-    detail = (img / np.maximum(reference, _SHADED_EPSILON)).astype(np.float32)
+
+        def flash_model(specular_intensity: float) -> NDArray[np.float64]:
+            return _model_flash(
+                model,
+                g.normal[coverage],
+                g.position[coverage],
+                cam.centre,
+                flash_pos,
+                flash_rgb,
+                ambient,
+                fit.skin_rgb,
+                specular_intensity,
+                distance if opts.inverse_square else 0.0,
+            )
+
+        whole = flash_model(fit.specular_intensity)
+        if untinted:
+            diffuse_part = flash_model(0.0)
+            reference[coverage] = diffuse_part
+            untinted_part[coverage] = whole - diffuse_part
+        else:
+            reference[coverage] = whole
+    if untinted:
+        detail, knee = untinted_detail(img, reference, untinted_part, skin & coverage & ~saturated)
+        model = replace(model, untinted_knee=knee)
+        material = model.material(rgb, rgb, fit.specular_intensity)
+    else:
+        detail = (img / np.maximum(reference, _SHADED_EPSILON)).astype(np.float32)
     holes = coverage & saturated
     if opts.inpaint_saturated:
         # A clipped pixel carries no detail: its ratio would be a blotch.
@@ -572,6 +600,50 @@ def _choose_model(
         k_bounds=opts.ambient_bounds,
     )
     return choice.model, choice.evidence, choice.roughness_fit
+
+
+# The untinted highlight fades to the tinted one on texels darker than all
+# but this percentile of the skin's own (see untinted_detail).
+UNTINTED_KNEE_PERCENTILE = 5.0
+
+
+def untinted_detail(
+    photo: NDArray[np.floating],
+    diffuse: NDArray[np.floating],
+    specular: NDArray[np.floating],
+    skin: NDArray[np.bool_],
+) -> tuple[NDArray[np.float32], float]:
+    """The detail d and knee c of a face whose highlights the detail leaves
+    untinted, from the photo and the model's diffuse D and specular S under
+    the flash (H, W, 3 each; ``skin`` the texels of skin that did not clip).
+
+    The renderer draws ``d D + S (w + (1 - w) d)`` with ``w = min(d / c, 1)``
+    (Material.untinted_knee): the highlight untinted where the texel is as
+    bright as the face's skin, fading to the paper's tinted ``d S`` on
+    texels darker than it (hair, brows, lashes), where the skin model's
+    highlight does not hold. c is the darkest skin's ratio, the
+    ``UNTINTED_KNEE_PERCENTILE`` of ``(photo - S) / D`` on the skin, so it
+    follows each face's own skin, whatever its tone or texture. d solves the
+    render equal to the photo: ``(photo - S) / D`` at and above c, the
+    smaller root of ``(S / c) d^2 - (D + S + S / c) d + photo = 0`` below
+    (the two meet at d = c; the root lies in [0, c])."""
+    p = np.asarray(photo, dtype=np.float64)
+    dd = np.maximum(np.asarray(diffuse, dtype=np.float64), _SHADED_EPSILON)
+    s = np.maximum(np.asarray(specular, dtype=np.float64), 0.0)
+    full = (p - s) / dd
+    on_skin = full[skin].mean(axis=-1) if skin.any() else np.zeros(0)
+    knee = (
+        float(np.clip(np.percentile(on_skin, UNTINTED_KNEE_PERCENTILE), 0.0, 1.0))
+        if len(on_skin)
+        else 0.0
+    )
+    if knee <= 0.0:
+        return np.maximum(full, 0.0).astype(np.float32), 0.0
+    a = s / knee
+    b = dd + s + a
+    root = 2.0 * np.maximum(p, 0.0) / (b + np.sqrt(np.maximum(b * b - 4.0 * a * p, 0.0)))
+    detail = np.where(p >= knee * dd + s, full, root)
+    return np.maximum(detail, 0.0).astype(np.float32), knee
 
 
 def _model_flash(

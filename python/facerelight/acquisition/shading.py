@@ -63,13 +63,17 @@ _MIN_LENGTH = 1e-12
 @dataclass(frozen=True)
 class ShadingModel:
     """Which model and its non-linear parameters: the Phong exponent, or the
-    GGX roughness alpha (= perceptual roughness squared) and Schlick's F0."""
+    GGX roughness alpha (= perceptual roughness squared) and Schlick's F0;
+    and whether the detail texture leaves the specular term untinted
+    (:class:`facerelight.Material`'s ``untinted_specular``)."""
 
     specular: str = "phong"
     diffuse: str = "lambert"
     shininess: float = 1.0
     roughness: float = 0.3
     f0: float = SKIN_F0
+    untinted_specular: bool = False
+    untinted_knee: float = 0.0
 
     def __post_init__(self) -> None:
         if self.specular not in SPECULAR_MODELS:
@@ -86,6 +90,7 @@ class ShadingModel:
             ("shininess", 0.0, math.inf),
             ("roughness", 1e-3, 1.0),
             ("f0", 0.0, 1.0),
+            ("untinted_knee", 0.0, 1.0),
         ):
             value = float(getattr(self, name))
             if not math.isfinite(value) or not lo <= value <= hi:
@@ -102,7 +107,14 @@ class ShadingModel:
         shaders evaluate the same equations as :func:`light_factors`)."""
         s = float(specular_intensity)
         if self.specular == "phong":
-            return Material(ambient, diffuse, (s, s, s), shininess=self.shininess)
+            return Material(
+                ambient,
+                diffuse,
+                (s, s, s),
+                shininess=self.shininess,
+                untinted_specular=self.untinted_specular,
+                untinted_knee=self.untinted_knee,
+            )
         return Material(
             ambient,
             diffuse,
@@ -112,6 +124,8 @@ class ShadingModel:
             diffuse_model=self.diffuse,
             roughness=self.roughness,
             f0=self.f0,
+            untinted_specular=self.untinted_specular,
+            untinted_knee=self.untinted_knee,
         )
 
 

@@ -387,6 +387,8 @@ class LightSchema(_Schema):
     power: NonNegative = 1.0
     ambient: Colour = [0.0, 0.0, 0.0]
     casts_shadow: bool = True
+    # The source's angular radius seen from the face (facerelight.Light).
+    size_deg: NonNegative = 0.0
 
     @model_validator(mode="after")
     def _placed(self) -> "LightSchema":
@@ -508,6 +510,10 @@ class ShadingSchema(_Schema):
     diffuse_model: Literal["lambert", "burley"] = "lambert"
     roughness: Positive = 0.3
     f0: NonNegative = 0.028
+    # The detail tints the diffuse terms only (Material.untinted_specular);
+    # absent: it tints the whole colour, as the files written before it.
+    untinted_specular: bool = False
+    untinted_knee: NonNegative = 0.0
 
 
 class ReflectanceMapSchema(_Schema):

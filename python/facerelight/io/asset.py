@@ -37,11 +37,13 @@ from .outputs import ASSET, WRITTEN_BY, write_folder
 
 __all__ = ["FORMAT_VERSION", "RelightableFace", "write_atomically"]
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 """The newest format read and written. Version 2 adds ``shading`` (the skin
-model, :class:`facerelight.shading.ShadingModel`); a face with the paper's
-Phong model is still written as version 1, which every reader takes."""
-FORMAT_VERSIONS = (1, 2)
+model, :class:`facerelight.shading.ShadingModel`), version 3 its
+``untinted_specular`` (a detail that tints the diffuse terms only); a face is
+written with the oldest version that holds it (the paper's Phong model with
+a detail that tints everything: version 1, which every reader takes)."""
+FORMAT_VERSIONS = (1, 2, 3)
 PARAMS = "params.json"
 MESH = "mesh.obj"
 DETAIL = "detail.exr"
@@ -105,7 +107,7 @@ class RelightableFace:
         the ambient light, the eyes, the camera, the names of the asset's files
         and the acquisition's notes."""
         m = self.material
-        phong = self.shading.specular == "phong"
+        phong = self.shading.specular == "phong" and not self.shading.untinted_specular
         shading = (
             {}
             if phong
@@ -115,11 +117,22 @@ class RelightableFace:
                     "diffuse_model": self.shading.diffuse,
                     "roughness": self.shading.roughness,
                     "f0": self.shading.f0,
+                    # Only where set: version 2 files stay as they were.
+                    **(
+                        {
+                            "untinted_specular": True,
+                            "untinted_knee": self.shading.untinted_knee,
+                        }
+                        if self.shading.untinted_specular
+                        else {}
+                    ),
                 }
             }
         )
         return {
-            "format_version": 1 if phong else FORMAT_VERSION,
+            "format_version": (
+                1 if phong else FORMAT_VERSION if self.shading.untinted_specular else 2
+            ),
             "written_by": WRITTEN_BY,
             "material": {
                 "diffuse_rgb": list(m.diffuse),
@@ -208,6 +221,11 @@ class RelightableFace:
             )
         if version == 1 and "shading" in p:
             raise AssetError(f"asset: {pfile}: shading needs format_version 2, found 1")
+        shading_block = p.get("shading")
+        if version < 3 and isinstance(shading_block, dict) and "untinted_specular" in shading_block:
+            raise AssetError(
+                f"asset: {pfile}: shading.untinted_specular needs format_version 3, found {version}"
+            )
         s = validate(ParamsFile, p, f"asset: {pfile}", AssetError)
         for key in ("material", "flash", "ambient_rgb", "eyes", "camera"):
             # The renderer takes float32: such a value would be inf there.
@@ -231,6 +249,8 @@ class RelightableFace:
                     shininess=m.shininess,
                     roughness=sh.roughness,
                     f0=sh.f0,
+                    untinted_specular=sh.untinted_specular,
+                    untinted_knee=sh.untinted_knee,
                 )
             )
             material = shading.material(

@@ -71,6 +71,12 @@ class FrameOptions:
     - ``shadows``: shadow maps for the lights that cast shadows.
     - ``pcf_radius``: PCF kernel radius in shadow-map texels, 0 to
       :data:`MAX_PCF_RADIUS` (0: one bilinear comparison tap).
+    - ``soft_shadows``: lights with a ``size_deg`` spread their PCF taps
+      over the penumbra a source that broad casts across a face's relief:
+      a softbox's shadows soft, the sun's sharp, for the same taps (they lie
+      further apart, which costs a software rasterizer its texture cache;
+      see ``docs/environments.md``). Off: every shadow is as sharp as the
+      map and ``pcf_radius`` make it.
     - ``eyes``: draw the eye highlights of the frame's eyes, when it is
       given some (see :meth:`Renderer.upload_eyes`).
     - ``force_all_passes``: run every pass the options allow even where the
@@ -92,6 +98,7 @@ class FrameOptions:
     shading: str = "auto"
     shadows: bool = True
     pcf_radius: int = 1
+    soft_shadows: bool = False
     eyes: bool = True
     force_all_passes: bool = False
     cull_back_faces: bool = False
@@ -122,6 +129,7 @@ class FrameOptions:
             "cull_back_faces",
             "paper_doubling",
             "reuse_lights",
+            "soft_shadows",
         ):
             object.__setattr__(self, name, check_flag(getattr(self, name), name))
         check_choice(self.readback, "readback", READBACK)

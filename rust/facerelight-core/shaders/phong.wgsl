@@ -37,6 +37,12 @@ override SH_AMBIENT: bool = false;
 // detail's uv space: the bent normal times the occlusion A, and A): the
 // ambient becomes A E(bent normal) (see facerelight-core/src/occlusion.rs).
 override SH_OCCLUSION: bool = false;
+// The detail texture tints the diffuse terms only: the specular terms are
+// divided by it (see untint()) before modulate() multiplies the colour by
+// it, so the specular reflection, off the skin's surface, keeps the light's
+// colour. Read whether or not DETAIL modulates (the static shade is
+// modulated when it is added to a frame).
+override UNTINTED_SPECULAR: bool = false;
 // Below this r.v is treated as 0; keeps log2 finite for any shininess.
 const MIN_COSINE: f32 = 1e-30;
 // Below this n.l a light grazes the surface and adds nothing: a point
@@ -45,6 +51,9 @@ const MIN_COSINE: f32 = 1e-30;
 const GRAZING_COSINE: f32 = 1e-4;
 // The microfacet terms take n.v at least this (their 1 / (4 n.v)).
 const MIN_N_DOT_V: f32 = 1e-4;
+// UNTINTED_SPECULAR divides by the detail at least this: below it (black
+// hair) the highlight fades with the detail.
+const MIN_DETAIL: f32 = 1.0 / 64.0;
 
 struct Light {
     // xyz: world position (w = 1) or direction towards the light (w = 0).
@@ -58,7 +67,8 @@ struct Light {
     specular: vec4<f32>,
     // x: shadow-map layer, or -1 for an unshadowed light; y: normal offset
     // in world units; z: PCF radius in texels (0 = one filtered tap);
-    // w: one texel in shadow-map uv. The PCF radius used is the pipeline's.
+    // w: the PCF taps' spacing in shadow-map uv (a texel, or more for a broad
+    // source: plan::rules::shadow_spread). The PCF radius used is the pipeline's.
     shadow: vec4<f32>,
     shadow_from_world: mat4x4<f32>,
 }
@@ -87,6 +97,9 @@ struct Frame {
     // The GGX lobe's directional albedo f0 A + B against n.v: (A, B) at
     // n.v = i / 15, two a vec4 (facerelight-core's uniforms::dfg_table).
     dfg: array<vec4<f32>, 8>,
+    // UNTINTED_SPECULAR: x: the detail texture's scale, y: the knee below
+    // which the highlight fades to the tinted one (see untint()).
+    untint: vec4<f32>,
 }
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -223,8 +236,10 @@ fn grazing5(x: f32) -> f32 {
 //           (the height-correlated Smith visibility, G / (4 n.l n.v)),
 //           F = f0 + (1 - f0)(1 - v.h)^5. The pi of D cancels.
 // facerelight/acquisition/shading.py evaluates the same terms in numpy.
+// k scales the specular term (see untint()).
 fn reflectance(
-    light: LightData, n_dot_l: f32, n_dot_v: f32, l_dot_v: f32, s: Eye, m: vec4<f32>
+    light: LightData, n_dot_l: f32, n_dot_v: f32, l_dot_v: f32, s: Eye, m: vec4<f32>,
+    k: vec3<f32>
 ) -> vec3<f32> {
     let inv_h = inverseSqrt(max(2.0 + 2.0 * l_dot_v, MIN_COSINE));
     let nl = max(n_dot_l, 0.0);
@@ -246,7 +261,7 @@ fn reflectance(
     } else {
         specular = specular_power(2.0 * n_dot_l * n_dot_v - l_dot_v, s);
     }
-    return light.diffuse.rgb * diffuse + light.specular.rgb * specular;
+    return light.diffuse.rgb * diffuse + light.specular.rgb * (specular * k);
 }
 
 // Light i's diffuse and specular terms at p, for the unit normal n, the
@@ -256,7 +271,7 @@ fn reflectance(
 // the model are on pipeline constants: only one side is compiled.
 fn light_term(
     light: LightData, i: u32, p: vec3<f32>, n: vec3<f32>, v: vec3<f32>, n_dot_v: f32, s: Eye,
-    m: vec4<f32>
+    m: vec4<f32>, k: vec3<f32>
 ) -> vec3<f32> {
     // w = 1: a point light at xyz; w = 0: a direction towards the light.
     let to_light = light.position.xyz - p * light.position.w;
@@ -266,10 +281,10 @@ fn light_term(
     let n_dot_l = dot(n, l);
     var lit: vec3<f32>;
     if (SPECULAR_GGX || DIFFUSE_BURLEY) {
-        lit = reflectance(light, n_dot_l, n_dot_v, dot(l, v), s, m);
+        lit = reflectance(light, n_dot_l, n_dot_v, dot(l, v), s, m, k);
     } else {
         let r_dot_v = 2.0 * n_dot_l * n_dot_v - dot(l, v);
-        lit = light.diffuse.rgb * n_dot_l + light.specular.rgb * specular_power(r_dot_v, s);
+        lit = light.diffuse.rgb * n_dot_l + light.specular.rgb * (specular_power(r_dot_v, s) * k);
     }
     var seen = 1.0;
     if (SHADOWED) {
@@ -315,8 +330,34 @@ fn sh_specular(n: vec3<f32>, v: vec3<f32>, n_dot_v: f32, m: vec4<f32>) -> vec3<f
     return dfg * sh_ambient(frame.sh_specular, 2.0 * nv * n - v);
 }
 
+// The detail at uv as modulate() applies it, decoded and scaled.
+fn detail_at(uv: vec2<f32>) -> vec3<f32> {
+    let d = textureSampleLevel(detail_texture, detail_sampler, uv, 0.0).rgb;
+    if (DETAIL_SQUARED) {
+        return d * d;
+    }
+    return d;
+}
+
+// What the specular terms are multiplied by: 1, or with UNTINTED_SPECULAR
+// what makes modulate()'s multiply by the detail d (Frame.untint.x times the
+// stored texel: the lights carry the exposure, which holds the detail's
+// scale) leave them untinted: 1 / d at and above the knee c (Frame.untint.y);
+// below it, a texel darker than the face's skin, the highlight is weighted
+// w + (1 - w) d with w = d / c, down to the tinted d at 0: (1 + c - d) / c.
+fn untint(uv: vec2<f32>) -> vec3<f32> {
+    if (UNTINTED_SPECULAR) {
+        let d = detail_at(uv) * frame.untint.x;
+        let c = frame.untint.y;
+        let below = (1.0 + c - d) / max(c, MIN_DETAIL);
+        return select(1.0 / max(d, vec3<f32>(MIN_DETAIL)), below, d < vec3<f32>(c));
+    }
+    return vec3<f32>(1.0);
+}
+
 fn phong(p: vec3<f32>, normal: vec3<f32>, uv: vec2<f32>, s: Eye, lights: array<LightData, MAX_LIGHTS>) -> vec3<f32> {
     let n = normalize(normal);
+    let k = untint(uv);
     let v = normalize(s.centre.xyz - p);
     let n_dot_v = dot(n, v);
     var m = vec4<f32>(0.0);
@@ -337,29 +378,26 @@ fn phong(p: vec3<f32>, normal: vec3<f32>, uv: vec2<f32>, s: Eye, lights: array<L
         }
         colour += occlusion * sh_ambient(frame.sh, bent);
         if (SPECULAR_GGX) {
-            colour += occlusion * sh_specular(n, v, n_dot_v, m);
+            colour += occlusion * sh_specular(n, v, n_dot_v, m) * k;
         }
     }
     // Unrolled by hand with constant indices; LIGHT_COUNT removes the
     // lights the frame does not have.
-    if (LIGHT_COUNT > 0u) { colour += light_term(lights[0], 0u, p, n, v, n_dot_v, s, m); }
-    if (LIGHT_COUNT > 1u) { colour += light_term(lights[1], 1u, p, n, v, n_dot_v, s, m); }
-    if (LIGHT_COUNT > 2u) { colour += light_term(lights[2], 2u, p, n, v, n_dot_v, s, m); }
-    if (LIGHT_COUNT > 3u) { colour += light_term(lights[3], 3u, p, n, v, n_dot_v, s, m); }
-    if (LIGHT_COUNT > 4u) { colour += light_term(lights[4], 4u, p, n, v, n_dot_v, s, m); }
-    if (LIGHT_COUNT > 5u) { colour += light_term(lights[5], 5u, p, n, v, n_dot_v, s, m); }
-    if (LIGHT_COUNT > 6u) { colour += light_term(lights[6], 6u, p, n, v, n_dot_v, s, m); }
-    if (LIGHT_COUNT > 7u) { colour += light_term(lights[7], 7u, p, n, v, n_dot_v, s, m); }
+    if (LIGHT_COUNT > 0u) { colour += light_term(lights[0], 0u, p, n, v, n_dot_v, s, m, k); }
+    if (LIGHT_COUNT > 1u) { colour += light_term(lights[1], 1u, p, n, v, n_dot_v, s, m, k); }
+    if (LIGHT_COUNT > 2u) { colour += light_term(lights[2], 2u, p, n, v, n_dot_v, s, m, k); }
+    if (LIGHT_COUNT > 3u) { colour += light_term(lights[3], 3u, p, n, v, n_dot_v, s, m, k); }
+    if (LIGHT_COUNT > 4u) { colour += light_term(lights[4], 4u, p, n, v, n_dot_v, s, m, k); }
+    if (LIGHT_COUNT > 5u) { colour += light_term(lights[5], 5u, p, n, v, n_dot_v, s, m, k); }
+    if (LIGHT_COUNT > 6u) { colour += light_term(lights[6], 6u, p, n, v, n_dot_v, s, m, k); }
+    if (LIGHT_COUNT > 7u) { colour += light_term(lights[7], 7u, p, n, v, n_dot_v, s, m, k); }
     return colour;
 }
 
 fn modulate(shade: vec3<f32>, uv: vec2<f32>) -> vec4<f32> {
     var detail = vec3<f32>(1.0);
     if (DETAIL) {
-        detail = textureSampleLevel(detail_texture, detail_sampler, uv, 0.0).rgb;
-        if (DETAIL_SQUARED) {
-            detail = detail * detail;
-        }
+        detail = detail_at(uv);
     }
     return vec4<f32>(shade * detail, 1.0);
 }

@@ -257,9 +257,10 @@ pub fn read_env(path: &Path) -> Result<EnvMap, Error> {
 }
 
 /// One light of an environment: the direction towards it (unit), its
-/// colour (the irradiance it gives a surface facing it, flash units) and
-/// the solid angle of the uniform cap of the same spread as its region
-/// (4π (1 − |V| / P); 0 for a point), for shadow softness.
+/// colour (the irradiance it gives a surface facing it, flash units) and,
+/// for shadow softness, the solid angle of the uniform cap that casts
+/// shadows as soft as its cluster's (see [`shadow_cap_radius`]; 0 for a
+/// point).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EnvLight {
     pub direction: [f32; 3],
@@ -417,6 +418,43 @@ impl Cluster {
         }
         r
     }
+}
+
+/// The angular radius of the uniform cap whose shadows are as soft as a
+/// cluster's, from its regions' `(direction, luminance power, own mean
+/// resultant length)`, the most powerful first, about the cluster's unit
+/// `centre`. A shadow's edge is as sharp as the source's power is
+/// concentrated: a sun in a glow casts the sun's sharp edge when it holds
+/// most of the power, though the glow widens the cluster's mean spread.
+/// So the radius is that of a cap with the same power-weighted *median*
+/// distance from the centre (a uniform cap of radius r has its median at
+/// r / √2, for the small caps that shadows care about), and at least the
+/// most powerful region's own (a cap of its mean resultant length).
+fn shadow_cap_radius(centre: [f64; 3], regions: &[([f64; 3], f64, f64)]) -> f64 {
+    let total: f64 = regions.iter().map(|r| r.1).sum();
+    if total <= 0.0 {
+        return 0.0;
+    }
+    let mut by_angle: Vec<(f64, f64)> = regions
+        .iter()
+        .map(|(d, p, _)| {
+            let c = (d[0] * centre[0] + d[1] * centre[1] + d[2] * centre[2]).clamp(-1.0, 1.0);
+            (c.acos(), *p)
+        })
+        .collect();
+    by_angle.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut seen = 0.0;
+    let mut median = 0.0;
+    for (angle, p) in by_angle {
+        seen += p;
+        if seen >= 0.5 * total {
+            median = angle;
+            break;
+        }
+    }
+    // A cap of mean resultant length R: (1 + cos r) / 2 = R.
+    let own = (2.0 * regions[0].2 - 1.0).clamp(-1.0, 1.0).acos();
+    (std::f64::consts::SQRT_2 * median).max(own)
 }
 
 fn norm(v: [f64; 3]) -> f64 {
@@ -729,14 +767,17 @@ fn extract(
     // Gathered into clusters that fit the cone, most powerful first.
     let min_spread = (1.0 + CLUSTER_HALF_ANGLE_DEG.to_radians().cos()) / 2.0;
     let mut clusters: Vec<Cluster> = Vec::new();
+    // Each cluster's regions (indices into stats), the most powerful first.
+    let mut members: Vec<Vec<usize>> = Vec::new();
     let gathered: &[Cluster] = match grouping {
         Grouping::Clusters => &stats,
         Grouping::Regions => {
             clusters.clone_from(&stats);
+            members = (0..stats.len()).map(|i| vec![i]).collect();
             &[]
         }
     };
-    for s in gathered {
+    for (k, s) in gathered.iter().enumerate() {
         let best = clusters
             .iter()
             .enumerate()
@@ -747,15 +788,26 @@ fn extract(
                 _ => Some(x),
             });
         match best {
-            Some((i, _)) => clusters[i] = clusters[i].add(s),
-            None => clusters.push(*s),
+            Some((i, _)) => {
+                clusters[i] = clusters[i].add(s);
+                members[i].push(k);
+            }
+            None => {
+                clusters.push(*s);
+                members.push(vec![k]);
+            }
         }
     }
-    clusters.sort_by(|a, b| b.lum_power().total_cmp(&a.lum_power()));
+    let mut order: Vec<usize> = (0..clusters.len()).collect();
+    order.sort_by(|&a, &b| clusters[b].lum_power().total_cmp(&clusters[a].lum_power()));
+    let (clusters, members): (Vec<Cluster>, Vec<Vec<usize>>) = order
+        .into_iter()
+        .map(|i| (clusters[i], std::mem::take(&mut members[i])))
+        .unzip();
 
     let scale64 = f64::from(scale);
     let mut lights = Vec::new();
-    for cl in clusters.iter().take(max_lights) {
+    for (cl, member) in clusters.iter().zip(&members).take(max_lights) {
         let v = cl.lum_vector();
         let len = norm(v);
         if len <= 0.0 {
@@ -775,7 +827,17 @@ fn extract(
                 sh[i][ch] -= rgb[ch] * yi;
             }
         }
-        let solid_angle = 4.0 * pi * (1.0 - cl.spread()).max(0.0);
+        let regions: Vec<([f64; 3], f64, f64)> = member
+            .iter()
+            .map(|&i| {
+                let r = &stats[i];
+                let rv = r.lum_vector();
+                let n = norm(rv).max(f64::MIN_POSITIVE);
+                ([rv[0] / n, rv[1] / n, rv[2] / n], r.lum_power(), r.spread())
+            })
+            .collect();
+        let radius = shadow_cap_radius(d, &regions);
+        let solid_angle = 2.0 * pi * (1.0 - radius.cos());
         lights.push(EnvLight {
             direction: d.map(|x| x as f32),
             rgb: rgb.map(|x| (x * scale64) as f32),

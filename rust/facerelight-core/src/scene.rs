@@ -25,6 +25,10 @@ pub struct Light {
     /// Point lights only: the distance d0 at which the intensities hold;
     /// they fall off as (d0 / d)² (GL's quadratic attenuation). 0: none.
     pub attenuation_distance: f32,
+    /// The source's angular radius seen from the face, radians (0: a
+    /// point): the shadow filter widens to its penumbra (see
+    /// `plan::rules::shadow_spread`).
+    pub angular_radius: f32,
 }
 
 impl Light {
@@ -37,6 +41,7 @@ impl Light {
             specular: color,
             casts_shadow: true,
             attenuation_distance: 0.0,
+            angular_radius: 0.0,
         }
     }
     pub fn directional(direction: [f32; 3], color: [f32; 3]) -> Self {
@@ -47,6 +52,7 @@ impl Light {
             specular: color,
             casts_shadow: true,
             attenuation_distance: 0.0,
+            angular_radius: 0.0,
         }
     }
     /// True when the light adds nothing at all.
@@ -107,6 +113,17 @@ pub struct Material {
     pub roughness: f32,
     /// Fresnel reflectance at normal incidence, in [0, 1]: GGX only.
     pub f0: f32,
+    /// The detail texture modulates the ambient and diffuse terms only: the
+    /// specular reflection, off the skin's surface, takes no colour from the
+    /// pigment below it (a detail made by dividing the photo, less the
+    /// model's specular, by the model's diffuse). False: the detail
+    /// modulates the whole colour, as the paper's GL_MODULATE.
+    pub untinted_specular: bool,
+    /// With `untinted_specular`: below this detail multiplier the texel is
+    /// darker than the face's skin (hair, brows) and its highlight fades
+    /// linearly to the tinted one at 0; at and above it, untinted. 0:
+    /// untinted everywhere.
+    pub untinted_knee: f32,
 }
 
 impl Default for Material {
@@ -120,6 +137,8 @@ impl Default for Material {
             diffuse_model: DiffuseModel::Lambert,
             roughness: 0.5,
             f0: SKIN_F0,
+            untinted_specular: false,
+            untinted_knee: 0.0,
         }
     }
 }

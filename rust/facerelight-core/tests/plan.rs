@@ -2,8 +2,9 @@
 
 use facerelight_core::mesh::Bounds;
 use facerelight_core::render::plan::{
-    plan_frame, plan_frame_reusing, sampled_peaks, DetailFacts, FramePlan, MeshFacts, PlanInputs,
-    ShadeCache, ShadowCache, SHADOW_DEPTH_SLICES,
+    plan_frame, plan_frame_reusing, sampled_peaks, shadow_spread, shadow_texel_world, DetailFacts,
+    FramePlan, MeshFacts, PlanInputs, ShadeCache, ShadowCache, SHADOW_DEPTH_SHARE,
+    SHADOW_DEPTH_SLICES,
 };
 use facerelight_core::render::{
     DetailFormat, FrameOptions, Lighting, Shading, MAX_DOUBLING_PASSES, MAX_PCF_RADIUS,
@@ -257,6 +258,7 @@ fn doubling_passes_cover_the_brightest_pixel_on_8_bit_targets_only() {
         scale: 2.0,
         max_value: 2.0,
         occlusion: false,
+        id: 1,
     };
     let p = plan(&PlanInputs {
         detail: Some(detail),
@@ -629,4 +631,59 @@ fn auto_lighting_is_per_vertex_only_where_triangles_are_under_a_fifth_of_a_pixel
         ..inputs(&s, &asked)
     });
     assert!(!p.per_vertex);
+}
+
+#[test]
+fn a_broad_source_spreads_its_shadow_filter_over_its_penumbra() {
+    // A point, or one tap: nothing to spread.
+    assert_eq!(shadow_spread(0.0, 100.0, 2048, 1), 1.0);
+    assert_eq!(shadow_spread(0.4, 100.0, 2048, 0), 1.0);
+    // Half the penumbra, tan θ times a tenth of the radius, over the taps.
+    for (theta, pcf) in [(0.05_f32, 1_u32), (0.2, 1), (0.2, 2), (0.5, 3)] {
+        let want = (theta.tan() * SHADOW_DEPTH_SHARE * 100.0
+            / shadow_texel_world(100.0, 2048)
+            / pcf as f32)
+            .max(1.0);
+        let got = shadow_spread(theta, 100.0, 2048, pcf);
+        assert!(
+            (got - want).abs() < 1e-4 * want,
+            "{theta} {pcf}: {got} {want}"
+        );
+        // In texels, whatever the mesh's size.
+        assert!((shadow_spread(theta, 3.0, 2048, pcf) - got).abs() < 1e-3 * got);
+    }
+    assert!(shadow_spread(0.3, 100.0, 2048, 1) > shadow_spread(0.1, 100.0, 2048, 1));
+    // A hemisphere-wide source stays finite.
+    assert!(shadow_spread(std::f32::consts::FRAC_PI_2, 100.0, 2048, 1).is_finite());
+}
+
+#[test]
+fn a_broad_light_widens_its_lookup_and_its_normal_offset() {
+    let mut broad = frontal(0.5);
+    broad.angular_radius = 0.3;
+    let s = scene(vec![frontal(0.5), broad]);
+    let options = FrameOptions {
+        shadows: true,
+        pcf_radius: 1,
+        soft_shadows: true,
+        ..Default::default()
+    };
+    let p = plan(&inputs(&s, &options));
+    let (sharp, soft) = (&p.shadows[0], &p.shadows[1]);
+    assert_eq!(sharp.spread, 1.0);
+    assert!(soft.spread > 1.0);
+    assert!((soft.normal_offset / sharp.normal_offset - soft.spread).abs() < 1e-4);
+    assert!(
+        pass(&p, "shadow 1").1.contains("texels apart"),
+        "{}",
+        p.explain()
+    );
+    assert!(!pass(&p, "shadow 0").1.contains("texels apart"));
+    // Not asked for: every light's filter is the frame's.
+    let hard = FrameOptions {
+        soft_shadows: false,
+        ..options
+    };
+    let p = plan(&inputs(&s, &hard));
+    assert!(p.shadows.iter().all(|s| s.spread == 1.0));
 }

@@ -24,6 +24,7 @@ pub struct LightArg {
     ambient: [f64; 3],
     casts_shadow: bool,
     attenuation_distance: f64,
+    size_deg: f64,
 }
 
 fn f32x3(v: [f64; 3]) -> [f32; 3] {
@@ -53,6 +54,7 @@ impl LightArg {
             specular: intensity,
             casts_shadow: self.casts_shadow,
             attenuation_distance,
+            angular_radius: self.size_deg.to_radians() as f32,
         }
     }
 }
@@ -69,6 +71,8 @@ pub struct MaterialArg {
     diffuse_model: String,
     roughness: f64,
     f0: f64,
+    untinted_specular: bool,
+    untinted_knee: f64,
 }
 
 impl MaterialArg {
@@ -102,6 +106,8 @@ impl MaterialArg {
             diffuse_model,
             roughness: self.roughness as f32,
             f0: self.f0 as f32,
+            untinted_specular: self.untinted_specular,
+            untinted_knee: self.untinted_knee as f32,
         })
     }
 }
@@ -241,6 +247,7 @@ frame_options! {
     reuse_lights: bool,
     shadows: bool,
     pcf_radius: u32,
+    soft_shadows: bool,
     eyes: bool,
     force_all_passes: bool,
     cull_back_faces: bool,

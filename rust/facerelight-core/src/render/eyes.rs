@@ -29,6 +29,8 @@ pub const EYE_MATERIAL: Material = Material {
     diffuse_model: DiffuseModel::Lambert,
     roughness: 0.5,
     f0: SKIN_F0,
+    untinted_specular: false,
+    untinted_knee: 0.0,
 };
 
 /// A face's eye hemispheres on the GPU (see `Renderer::upload_eyes`).

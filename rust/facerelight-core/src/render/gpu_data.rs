@@ -38,6 +38,9 @@ pub struct PhongFrame {
     /// The GGX lobe's directional albedo f0 A + B against n.v, (A, B) at
     /// n.v = i / 15 for i = 0..16, two a vec4 (see [`super::uniforms::dfg_table`]).
     pub dfg: [[f32; 4]; 8],
+    /// UNTINTED_SPECULAR: the detail texture's scale, the material's
+    /// `untinted_knee`, 0, 0.
+    pub untint: [f32; 4],
 }
 
 #[repr(C)]

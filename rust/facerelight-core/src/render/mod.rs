@@ -88,7 +88,6 @@ pub struct Renderer {
     static_shade: StaticShade,
     /// The uniforms (and group 0) of the pass that draws the static shade.
     kept_uniform_buf: wgpu::Buffer,
-    kept_bind_group: wgpu::BindGroup,
     gbuffer: Option<GBufferRenderer>,
     /// The submissions of the last two frames, newest last.
     submissions: [Option<wgpu::SubmissionIndex>; 2],
@@ -185,19 +184,20 @@ impl Renderer {
                 &blank,
             )
         };
+        let kept_uniform_buf =
+            uniform_buffer::<gpu_data::PhongFrame>(device, "PhongPass::kept_uniform_buf");
         let no_detail = DetailTexture {
             bind_group: bind(&phong.uniform_buf),
+            kept_bind_group: bind(&kept_uniform_buf),
             width: 1,
             height: 1,
             max_value: 1.0,
             format: DetailFormat::Rgba16Float,
             scale: 1.0,
             occlusion: false,
+            id: 0,
         };
         let eye_highlight = EyeHighlightPass::new(device, bind);
-        let kept_uniform_buf =
-            uniform_buffer::<gpu_data::PhongFrame>(device, "PhongPass::kept_uniform_buf");
-        let kept_bind_group = bind(&kept_uniform_buf);
         let target = Target::new(&ctx, width, height, format);
         Renderer {
             no_detail,
@@ -213,7 +213,6 @@ impl Renderer {
             shade_cache: ShadeCache::new(),
             static_shade: StaticShade::default(),
             kept_uniform_buf,
-            kept_bind_group,
             submissions: [None, None],
             caster_error_texels: shadows.caster_error_texels,
             sampler,
@@ -374,6 +373,10 @@ impl Renderer {
             sh_ambient: scene.sh_ambient.is_some(),
             sh_occlusion: scene.sh_ambient.is_some() && face.detail.is_some_and(|d| d.occlusion),
             shade: if reused { Shade::Kept } else { Shade::Frame },
+            untinted: face
+                .detail
+                .filter(|_| scene.material.untinted_specular)
+                .map(|d| d.format),
         };
         // The highlights are lit by every light of the frame.
         let eye_key = eyes.map(|_| {
@@ -427,7 +430,8 @@ impl Renderer {
                 }
             }
         }
-        let bind_group = &face.detail.unwrap_or(&self.no_detail).bind_group;
+        let detail = face.detail.unwrap_or(&self.no_detail);
+        let bind_group = &detail.bind_group;
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("Renderer::frame"),
         });
@@ -438,7 +442,7 @@ impl Renderer {
             (rebuild, &keep_pipelines, self.static_shade.view())
         {
             if let Some(surface_pipeline) = &keep.surface {
-                let group = &self.kept_bind_group;
+                let group = &detail.kept_bind_group;
                 self.surface
                     .record(&mut encoder, surface_pipeline, group, mesh, depth);
             }
@@ -449,7 +453,7 @@ impl Renderer {
                 view,
                 depth,
                 &keep.face,
-                &self.kept_bind_group,
+                &detail.kept_bind_group,
                 mesh,
                 r.deferred,
                 group1,

@@ -157,6 +157,10 @@ pub struct FrameOptions {
     /// PCF radius in texels (0: one bilinear comparison tap), at most
     /// [`MAX_PCF_RADIUS`].
     pub pcf_radius: u32,
+    /// Broad lights (`Light::angular_radius`) spread their PCF taps over
+    /// their penumbra ([`super::plan::shadow_spread`]): soft shadows for the
+    /// same taps, at the cost of lookups further apart.
+    pub soft_shadows: bool,
     /// Draw the eye highlights when the face has eyes.
     pub eyes: bool,
     /// Run every pass the options allow even where the planner would skip
@@ -188,6 +192,7 @@ impl Default for FrameOptions {
             shading: Shading::default(),
             shadows: false,
             pcf_radius: 0,
+            soft_shadows: false,
             eyes: false,
             force_all_passes: false,
             read_back: false,

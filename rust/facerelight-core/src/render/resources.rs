@@ -190,9 +190,21 @@ pub(crate) fn upload_mesh(
     Ok(gpu)
 }
 
+/// Which uniforms a bind group of a detail texture reads.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Buffers {
+    /// The frame's.
+    Frame,
+    /// Those of the pass that draws the static shade.
+    Kept,
+}
+
 /// A detail texture on the GPU, bound for the lighting pass.
 pub struct DetailTexture {
     pub(crate) bind_group: wgpu::BindGroup,
+    /// The same textures with the static shade's uniforms: the pass that
+    /// draws it divides the specular terms by the detail (UNTINTED_SPECULAR).
+    pub(crate) kept_bind_group: wgpu::BindGroup,
     pub width: u32,
     pub height: u32,
     /// The largest multiplier in the texture (for the doubling planner).
@@ -205,6 +217,8 @@ pub struct DetailTexture {
     /// An occlusion texture is bound with it (see [`crate::occlusion`]):
     /// frames with a spherical-harmonic ambient weight it by occlusion.
     pub occlusion: bool,
+    /// Unique to this upload (see [`DetailFacts::id`]).
+    pub id: u64,
 }
 
 impl DetailTexture {
@@ -215,14 +229,16 @@ impl DetailTexture {
             scale: self.scale,
             max_value: self.max_value,
             occlusion: self.occlusion,
+            id: self.id,
         }
     }
 }
 
 /// Uploads `rgb` (`height` rows of `width` RGB multipliers, linear, any
 /// value >= 0) stored as `format`, and `occlusion` when given; `bind`
-/// makes the lighting pass's bind group of the texture's view and the
-/// occlusion's (None: the renderer's blank one).
+/// makes the lighting pass's bind groups (the frame's and the static
+/// shade's) of the texture's view and the occlusion's (None: the renderer's
+/// blank one).
 pub(crate) fn upload_detail(
     ctx: &GpuContext,
     width: u32,
@@ -230,7 +246,7 @@ pub(crate) fn upload_detail(
     rgb: &[f32],
     format: DetailFormat,
     occlusion: Option<&OcclusionMap>,
-    bind: impl FnOnce(&wgpu::TextureView, Option<&wgpu::TextureView>) -> wgpu::BindGroup,
+    bind: impl Fn(&wgpu::TextureView, Option<&wgpu::TextureView>, Buffers) -> wgpu::BindGroup,
 ) -> Result<DetailTexture, Error> {
     check_size(ctx, "detail", width, height)?;
     let occlusion_view = occlusion
@@ -278,13 +294,15 @@ pub(crate) fn upload_detail(
     );
     let view = texture.create_view(&Default::default());
     Ok(DetailTexture {
-        bind_group: bind(&view, occlusion_view.as_ref()),
+        bind_group: bind(&view, occlusion_view.as_ref(), Buffers::Frame),
+        kept_bind_group: bind(&view, occlusion_view.as_ref(), Buffers::Kept),
         width,
         height,
         max_value,
         format,
         scale,
         occlusion: occlusion_view.is_some(),
+        id: NEXT_MESH_ID.fetch_add(1, Ordering::Relaxed),
     })
 }
 
@@ -415,10 +433,13 @@ impl Renderer {
             rgb,
             format,
             occlusion,
-            |view, occlusion_view| {
+            |view, occlusion_view, buffers| {
                 self.phong.bind_group(
                     &self.ctx.device,
-                    &self.phong.uniform_buf,
+                    match buffers {
+                        Buffers::Frame => &self.phong.uniform_buf,
+                        Buffers::Kept => &self.kept_uniform_buf,
+                    },
                     view,
                     &self.sampler,
                     &self.shadow.array_view,

@@ -76,7 +76,8 @@ impl FrameUniforms<'_> {
                         s.layer as f32,
                         s.normal_offset,
                         self.pcf_radius as f32,
-                        1.0 / self.shadow_map_size as f32,
+                        // The taps' spacing in shadow-map uv.
+                        s.spread / self.shadow_map_size as f32,
                     ],
                     None => [-1.0, 0.0, 0.0, 0.0],
                 },
@@ -113,6 +114,7 @@ impl FrameUniforms<'_> {
                 (Some(_), SpecularModel::Ggx) => dfg_table(m.roughness),
                 _ => [[0.0; 4]; 8],
             },
+            untint: [gain, m.untinted_knee, 0.0, 0.0],
         }
     }
 

@@ -44,6 +44,7 @@ impl EyeHighlightPass {
             sh_ambient: false,
             sh_occlusion: false,
             shade: super::phong::Shade::Frame,
+            untinted: None,
             ..face
         }
     }

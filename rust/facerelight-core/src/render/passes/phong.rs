@@ -74,6 +74,12 @@ pub struct PipelineKey {
     pub sh_occlusion: bool,
     /// Written to or read from the static shade, or neither.
     pub shade: Shade,
+    /// The specular terms are divided by the detail texture (of this
+    /// format), which then multiplies the colour: the detail tints the
+    /// diffuse terms only (UNTINTED_SPECULAR; `Material::untinted_specular`).
+    /// Set without `detail` where the detail is applied later (the static
+    /// shade).
+    pub untinted: Option<DetailFormat>,
 }
 
 pub struct PhongPass {
@@ -240,7 +246,7 @@ impl PhongPass {
             ("DETAIL", if key.detail.is_some() { 1.0 } else { 0.0 }),
             (
                 "DETAIL_SQUARED",
-                if key.detail == Some(DetailFormat::Rgba8) {
+                if key.detail.or(key.untinted) == Some(DetailFormat::Rgba8) {
                     1.0
                 } else {
                     0.0
@@ -264,6 +270,10 @@ impl PhongPass {
             ),
             ("SH_AMBIENT", if key.sh_ambient { 1.0 } else { 0.0 }),
             ("SH_OCCLUSION", if key.sh_occlusion { 1.0 } else { 0.0 }),
+            (
+                "UNTINTED_SPECULAR",
+                if key.untinted.is_some() { 1.0 } else { 0.0 },
+            ),
         ];
         let options = wgpu::PipelineCompilationOptions {
             constants: &constants,
@@ -421,6 +431,7 @@ impl PhongPass {
                     sh_ambient: false,
                     sh_occlusion: false,
                     shade: Shade::Frame,
+                    untinted: None,
                     ..key
                 },
             )

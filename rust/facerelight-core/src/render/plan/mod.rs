@@ -50,8 +50,12 @@ pub struct ShadowPlan {
     /// The depth slice the map is (or was) drawn in; 0 clears the layer.
     pub slice: u32,
     pub shadow_from_world: Mat4,
-    /// Normal offset in world units ([`NORMAL_OFFSET_TEXELS`] at the mesh).
+    /// Normal offset in world units ([`NORMAL_OFFSET_TEXELS`] at the mesh,
+    /// times `spread`).
     pub normal_offset: f32,
+    /// The PCF taps' spacing in texels (1, or wider for a broad source:
+    /// [`rules::shadow_spread`]).
+    pub spread: f32,
     /// False for a map drawn only because every pass was forced on: the
     /// light does not read it.
     pub used: bool,
@@ -180,6 +184,9 @@ pub struct DetailFacts {
     pub max_value: f32,
     /// An occlusion texture came with it (see [`crate::occlusion`]).
     pub occlusion: bool,
+    /// Unique to the upload (0: none given): the static shade of a material
+    /// with `untinted_specular` holds the specular divided by this texture.
+    pub id: u64,
 }
 
 /// Everything a frame's plan depends on, apart from the shadow maps
@@ -364,15 +371,29 @@ fn plan_shadows(inputs: &PlanInputs<'_>, cache: &ShadowCache, plan: &mut FramePl
         } else {
             drawn
         };
+        let pcf_radius = inputs.options.pcf_radius;
+        let spread = if inputs.options.soft_shadows {
+            rules::shadow_spread(light.angular_radius, radius, map_size, pcf_radius)
+        } else {
+            1.0
+        };
+        let soft = if spread > 1.0 {
+            format!(
+                "; filter taps {spread:.1} texels apart for a source {:.1}° across",
+                2.0 * light.angular_radius.to_degrees()
+            )
+        } else {
+            String::new()
+        };
         let reason = if redraw {
             format!(
                 "depth from the light into layer {layer} ({map_size}² texels, depth slice \
-                 {slice} of {SHADOW_DEPTH_SLICES}{}) of {}",
+                 {slice} of {SHADOW_DEPTH_SLICES}{}) of {}{soft}",
                 if slice == 0 { ", cleared" } else { "" },
                 caster_summary(mesh)
             )
         } else {
-            format!("layer {layer} still valid: mesh and light unchanged")
+            format!("layer {layer} still valid: mesh and light unchanged{soft}")
         };
         plan.push(name, redraw, reason);
         plan.shadows.push(ShadowPlan {
@@ -381,7 +402,8 @@ fn plan_shadows(inputs: &PlanInputs<'_>, cache: &ShadowCache, plan: &mut FramePl
             redraw,
             slice,
             shadow_from_world: depth_slice(slice) * m,
-            normal_offset: NORMAL_OFFSET_TEXELS * shadow_texel_world(radius, map_size),
+            normal_offset: NORMAL_OFFSET_TEXELS * shadow_texel_world(radius, map_size) * spread,
+            spread,
             used,
         });
         layer += 1;

@@ -48,7 +48,11 @@ pub struct ViewKey {
     lighting: Lighting,
     shadows: bool,
     pcf_radius: u32,
+    soft_shadows: bool,
     cull_back_faces: bool,
+    /// The detail texture, where the static shade depends on it (the
+    /// material's untinted specular is divided by it).
+    detail: Option<u64>,
 }
 
 impl ViewKey {
@@ -68,7 +72,12 @@ impl ViewKey {
             lighting: super::frame_lighting(inputs),
             shadows: options.shadows,
             pcf_radius: options.pcf_radius,
+            soft_shadows: options.soft_shadows,
             cull_back_faces: options.cull_back_faces,
+            detail: inputs
+                .detail
+                .filter(|_| inputs.scene.material.untinted_specular)
+                .map(|d| d.id),
         })
     }
 }

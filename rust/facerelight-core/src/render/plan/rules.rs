@@ -300,6 +300,33 @@ pub fn depth_slice(slice: u32) -> Mat4 {
 /// adding acne: keep it above the caster's bound.
 pub const NORMAL_OFFSET_TEXELS: f32 = 1.5;
 
+/// How far a face's shadows fall behind their casters, as a share of the
+/// mesh's bounding radius: the relief that casts them (the nose on the
+/// cheek, the brow on the eye socket, the jaw on the neck) is of the order
+/// of a tenth of a head's size, whatever the face, since faces are alike in
+/// proportion. A source of angular radius θ draws a penumbra of half-width
+/// tan θ times that distance.
+pub const SHADOW_DEPTH_SHARE: f32 = 0.1;
+
+/// The spacing of a shadow lookup's PCF taps, in texels (at least 1: the
+/// filter the frame asks for), for a source of `angular_radius` radians: the
+/// taps spread over the penumbra a source that broad casts across a face's
+/// relief ([`SHADOW_DEPTH_SHARE`] of the bounding `radius`), so a softbox's
+/// shadows are soft and the sun's sharp. The tap count stays the
+/// pipeline's (`pcf_radius`); with one tap (`pcf_radius` 0) there is
+/// nothing to spread. The normal offset grows with the spacing (see
+/// [`NORMAL_OFFSET_TEXELS`]): a wider filter reads depths further along a
+/// sloped receiver.
+pub fn shadow_spread(angular_radius: f32, radius: f32, size: u32, pcf_radius: u32) -> f32 {
+    // NaN or at most 0: a point.
+    if pcf_radius == 0 || angular_radius.is_nan() || angular_radius <= 0.0 {
+        return 1.0;
+    }
+    let theta = angular_radius.min(std::f32::consts::FRAC_PI_2 * 0.99);
+    let half_width = theta.tan() * SHADOW_DEPTH_SHARE * radius;
+    (half_width / shadow_texel_world(radius, size) / pcf_radius as f32).max(1.0)
+}
+
 /// World size of one shadow-map texel at a mesh of bounding `radius`: every
 /// map spans the bounding sphere (see [`shadow_from_world`]).
 pub fn shadow_texel_world(radius: f32, size: u32) -> f32 {
