@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from facerelight.acquisition.pipeline import acquire_sample
+from facerelight.acquisition.pipeline import AcquireOptions, acquire_sample
 from facerelight.data import sample_capture_dir
 from facerelight.environment_lights import DENSE_LIGHTS, extract_env, read_env
 from facerelight.evaluate import evaluate_images
@@ -85,6 +85,9 @@ def _score(img: Any, ref: Any, skin: Any) -> dict[str, float]:
 def run() -> dict[str, Any]:
     measured_on = machine()  # before the figures below are written
     face = acquire_sample().face
+    # The paper's detail, which also tints the highlights: what leaving them
+    # untinted contributes.
+    tinted = acquire_sample(AcquireOptions(untinted_specular=False)).face
     cam = face.camera
     skin = read_mask(sample_capture_dir() / "skin_mask.png")
     renderer = Renderer(size=cam.size, target="rgba16f")
@@ -170,6 +173,23 @@ def run() -> dict[str, Any]:
         )
         rows[-1]["choice_ms"] = choice_ms
         rows[-1]["predicted_db"] = {str(k): v for k, v in choice.predicted_db.items()}
+        # Variants of a frame: soft shadows, and auto's lights on the face
+        # whose detail also tints the highlights.
+        for kind, asked, lit, on, extra in (
+            ("auto, soft shadows", choice.count, chosen, face, {"soft_shadows": True}),
+            ("8, soft shadows", 8, eight, face, {"soft_shadows": True}),
+            ("auto, tinted", choice.count, chosen, tinted, {}),
+        ):
+            add(
+                kind,
+                asked,
+                len(lit.lights),
+                True,
+                True,
+                lambda lit=lit, on=on, extra=extra: relight(
+                    on, lit.lights, ambient=lit.ambient, renderer=renderer, **extra
+                ),
+            )
         images[name]["auto"] = relight(
             face, chosen.lights, ambient=chosen.ambient, renderer=renderer
         )
@@ -202,13 +222,24 @@ def _point_lights(face: Any, k: float) -> list[Light]:
 def _costs(face: Any, env: Any) -> dict[str, float]:
     """The 8-light environment frame against 8 shadowed point lights, both
     still and both turning, interleaved so that load drifts hit both; one
-    renderer each, so that a still frame keeps its shadow maps."""
+    renderer each, so that a still frame keeps its shadow maps. The still
+    frames are drawn whole (the cost of the frame) and, as the library
+    draws them by default, with their lights kept from the frame before
+    (plan::reuse), where what is left is the ambient's own cost."""
     lit = extract_env(env, 8)
     still_points = _point_lights(face, 0.0)
-    r = {k: Renderer(size=face.camera.size, target="rgba16f") for k in range(4)}
+    r = {k: Renderer(size=face.camera.size, target="rgba16f") for k in range(7)}
+    whole = {"reuse_lights": False}
     frames = {
-        "env_still": lambda k: relight(face, lit.lights, ambient=lit.ambient, renderer=r[0]),
-        "points_still": lambda k: relight(face, still_points, ambient=None, renderer=r[1]),
+        "env_still": lambda k: relight(
+            face, lit.lights, ambient=lit.ambient, renderer=r[0], **whole
+        ),
+        "points_still": lambda k: relight(face, still_points, ambient=None, renderer=r[1], **whole),
+        "env_still_soft": lambda k: relight(
+            face, lit.lights, ambient=lit.ambient, renderer=r[6], soft_shadows=True, **whole
+        ),
+        "env_still_kept": lambda k: relight(face, lit.lights, ambient=lit.ambient, renderer=r[4]),
+        "points_still_kept": lambda k: relight(face, still_points, ambient=None, renderer=r[5]),
         # The turntable: one extraction turned a step a frame (shadow maps redrawn).
         "env_turning": lambda k: (
             lambda t: relight(face, t.lights, ambient=t.ambient, renderer=r[2])
@@ -227,6 +258,8 @@ def _costs(face: Any, env: Any) -> dict[str, float]:
             times[name].append((time.perf_counter() - t0) * 1e3)
     out = {f"{name}_ms": statistics.median(t) for name, t in times.items()}
     out["env_over_points_still"] = out["env_still_ms"] / out["points_still_ms"]
+    out["env_soft_over_points_still"] = out["env_still_soft_ms"] / out["points_still_ms"]
+    out["env_over_points_still_kept"] = out["env_still_kept_ms"] / out["points_still_kept_ms"]
     out["turntable_rate_over_moving_points"] = out["points_moving_ms"] / out["env_turning_ms"]
     return out
 
@@ -306,7 +339,10 @@ def markdown(data: dict[str, Any]) -> str:
         "alone. A map gives fewer lights than asked where its radiance above the mean "
         "gathers into fewer 30-degree clusters. `auto`: the count `choose_env_lights` "
         "picks (its own time is the choice column). `no occlusion`: 8 lights + SH, the "
-        "harmonics unoccluded. `dense`: the whole map as 64 shadowed lights in 8 passes.",
+        "harmonics unoccluded. `soft shadows`: the lights' shadows softened by their "
+        "clusters' size (`soft_shadows=True`). `auto, tinted`: auto's lights on the face "
+        "acquired with the paper's detail, which also tints the highlights. `dense`: the "
+        "whole map as 64 shadowed lights in 8 passes.",
         "",
         "| environment | frame | lights | SH | shadows | skin PSNR (dB) | ΔE2000 | ms/frame "
         "| choice (ms) |",
@@ -323,9 +359,10 @@ def markdown(data: dict[str, Any]) -> str:
         )
     lines += ["", "Headline (library defaults):", ""]
     lines += [
-        "| environment | Lambertian floor (dB) | auto: lights | auto (dB) | 8 lights (dB) "
+        "| environment | Lambertian floor (dB) | auto: lights | auto (dB) "
+        "| auto, soft shadows (dB) | auto, highlights tinted (dB) | 8 lights (dB) "
         "| dense, 64 lights (dB) |",
-        "|---|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name in ENVS:
 
@@ -339,9 +376,10 @@ def markdown(data: dict[str, Any]) -> str:
             )
 
         a, e, d = pick("auto"), pick("grid", 8), pick("dense")
+        t, soft = pick("auto, tinted"), pick("auto, soft shadows")
         lines.append(
             f"| {name} | {LAMBERT_FLOOR_DB[name]:.1f} | {a['lights']} | {a['psnr']:.2f} | "
-            f"{e['psnr']:.2f} | {d['psnr']:.2f} |"
+            f"{soft['psnr']:.2f} | {t['psnr']:.2f} | {e['psnr']:.2f} | {d['psnr']:.2f} |"
         )
     lines += [
         "",
@@ -360,13 +398,21 @@ def markdown(data: dict[str, Any]) -> str:
         "",
         "| frame | ms |",
         "|---|---:|",
-        f"| 8 environment lights + SH, still | {c['env_still_ms']:.1f} |",
-        f"| 8 shadowed point lights, still | {c['points_still_ms']:.1f} |",
+        f"| 8 environment lights + SH, still, drawn whole | {c['env_still_ms']:.1f} |",
+        f"| 8 shadowed point lights, still, drawn whole | {c['points_still_ms']:.1f} |",
+        f"| 8 environment lights + SH, still, soft shadows, drawn whole "
+        f"| {c['env_still_soft_ms']:.1f} |",
+        f"| 8 environment lights + SH, still, lights kept | {c['env_still_kept_ms']:.1f} |",
+        f"| 8 shadowed point lights, still, lights kept | {c['points_still_kept_ms']:.1f} |",
         f"| turntable: 8 environment lights + SH, turned each frame | {c['env_turning_ms']:.1f} |",
         f"| 8 shadowed point lights moving each frame | {c['points_moving_ms']:.1f} |",
         "",
         f"The environment frame costs {c['env_over_points_still']:.2f} times the point-light "
-        "frame (target <= 1.3); the turntable runs at "
+        "frame drawn whole (target <= 1.3), "
+        f"{c['env_soft_over_points_still']:.2f} times with soft shadows (their taps lie "
+        "further apart in the shadow maps, which costs lavapipe its texture cache), "
+        f"{c['env_over_points_still_kept']:.2f} times with the lights kept (the harmonics "
+        "and the occlusion are then most of what is drawn); the turntable runs at "
         f"{c['turntable_rate_over_moving_points']:.2f} times the frame rate of the moving "
         "point lights (target >= 0.9).",
     ]

@@ -23,12 +23,15 @@ of its RGB intensity (colour x power); the largest angle is in the JSON.
 The library's defaults choose the skin model per capture (``auto``: the
 microfacet model unless the flash photo supports Phong better), keep the
 ambient within ``AMBIENT_BOUNDS`` of the probe's, and size the shadow maps
-for the frame (``shadow_map_size_for``). For studies, ``--specular-model``,
-``--ambient-bounds LO HI`` and ``--shadow-map-size`` set them otherwise
+for the frame (``shadow_map_size_for``) and leave the highlights untinted by
+the detail texture. For studies, ``--specular-model``, ``--ambient-bounds
+LO HI``, ``--shadow-map-size`` and ``--tinted-specular`` set them otherwise
 (the committed results are the defaults'). ``--before JSON`` draws an
 earlier run's curve beside this one in the figure (the committed
 ``light_sweep_paper_model.json`` is the paper's model as the library had it
-before: Phong, the ambient fitted in [0, 4], 1024² shadow maps).
+before: Phong, the ambient fitted in [0, 4], 1024² shadow maps;
+``light_sweep_tinted.json`` the library's defaults while the detail still
+tinted the highlights).
 
 Writes ``light_sweep.json`` and ``light_sweep.md`` under ``--out`` and the
 figure ``--figure`` (skin PSNR and CIEDE2000 against the angle).
@@ -113,7 +116,9 @@ def _scores(s: dict[str, Any]) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    opts = AcquireOptions(specular_model=args.specular_model)
+    opts = AcquireOptions(
+        specular_model=args.specular_model, untinted_specular=not args.tinted_specular
+    )
     if args.ambient_bounds is not None:
         opts = replace(
             opts, ambient_bounds=(float(args.ambient_bounds[0]), float(args.ambient_bounds[1]))
@@ -188,6 +193,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "diffuse_model": a.report["shading"]["diffuse_model"],
         "roughness": a.report["shading"]["roughness"],
         "requested_model": args.specular_model,
+        "untinted_specular": face.material.untinted_specular,
         "model_choice": a.report["shading"]["choice"],
         "ambient_bounds": list(opts.ambient_bounds),
         "ambient_scale": a.report["fit"]["ambient_scale"],
@@ -216,9 +222,11 @@ def _setup(result: dict[str, Any]) -> str:
     if result["specular_model"] == "ggx":
         model = f"GGX + {result['diffuse_model'].title()} (alpha {result['roughness']:.3f})"
     lo, hi = result["ambient_bounds"]
+    # Runs from before the option tinted the highlights with the detail.
+    tint = "untinted" if result.get("untinted_specular", False) else "tinted by the detail"
     return (
         f"{model}, k = {result['ambient_scale']:.2f} fitted in [{lo:g}, {hi:g}], "
-        f"{result['shadow_map_size']}² shadow maps"
+        f"{result['shadow_map_size']}² shadow maps, highlights {tint}"
     )
 
 
@@ -396,6 +404,11 @@ def main() -> None:
     )
     p.add_argument(
         "--shadow-map-size", type=int, default=None, help="default: the library's, for the frame"
+    )
+    p.add_argument(
+        "--tinted-specular",
+        action="store_true",
+        help="the detail tints the highlights too (AcquireOptions(untinted_specular=False))",
     )
     p.add_argument(
         "--before",
