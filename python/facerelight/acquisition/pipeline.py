@@ -438,11 +438,7 @@ def acquire(
         )
     ambient = fit.ambient_scale * ambient_probe
     untinted = opts.untinted_specular and opts.detail_reference != "map"
-    model = replace(model, untinted_specular=untinted)
     rgb = (float(fit.skin_rgb[0]), float(fit.skin_rgb[1]), float(fit.skin_rgb[2]))
-    # The skin model of section 4.2 (ambient = diffuse = skin colour) with the
-    # chosen model's terms, so that the renderer draws what was fitted.
-    material = model.material(rgb, rgb, fit.specular_intensity)
     lobe = "" if model.specular == "phong" else f", ggx alpha {model.roughness:.3f}"
     done(
         "fit",
@@ -450,8 +446,8 @@ def acquire(
         f"ambient x{fit.ambient_scale:.2f}, loss {fit.loss:.2f}{lobe}",
     )
 
-    # The photo less what the detail does not tint, over what it does.
-    untinted_part = np.zeros_like(img)
+    # The photo over what the detail tints (less, untinted, the model's
+    # specular: see untinted_detail).
     if opts.detail_reference == "map":
         reference = shaded
     else:
@@ -472,18 +468,17 @@ def acquire(
             )
 
         whole = flash_model(fit.specular_intensity)
-        if untinted:
-            diffuse_part = flash_model(0.0)
-            reference[coverage] = diffuse_part
-            untinted_part[coverage] = whole - diffuse_part
-        else:
-            reference[coverage] = whole
+        reference[coverage] = flash_model(0.0) if untinted else whole
     if untinted:
-        detail, knee = untinted_detail(img, reference, untinted_part, skin & coverage & ~saturated)
-        model = replace(model, untinted_knee=knee)
-        material = model.material(rgb, rgb, fit.specular_intensity)
+        specular = np.zeros_like(img)
+        specular[coverage] = whole - reference[coverage]
+        detail, knee = untinted_detail(img, reference, specular, skin & coverage & ~saturated)
+        model = replace(model, untinted_specular=True, untinted_knee=knee)
     else:
         detail = (img / np.maximum(reference, _SHADED_EPSILON)).astype(np.float32)
+    # The skin model of section 4.2 (ambient = diffuse = skin colour) with the
+    # chosen model's terms, so that the renderer draws what was fitted.
+    material = model.material(rgb, rgb, fit.specular_intensity)
     holes = coverage & saturated
     if opts.inpaint_saturated:
         # A clipped pixel carries no detail: its ratio would be a blotch.

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -106,26 +107,25 @@ class ShadingModel:
         specular of ``specular_intensity``, and the model's terms (the
         shaders evaluate the same equations as :func:`light_factors`)."""
         s = float(specular_intensity)
-        if self.specular == "phong":
-            return Material(
-                ambient,
-                diffuse,
-                (s, s, s),
-                shininess=self.shininess,
-                untinted_specular=self.untinted_specular,
-                untinted_knee=self.untinted_knee,
-            )
+        # The paper's Phong keeps Material's defaults for the lobe's terms.
+        lobe: dict[str, Any] = (
+            {}
+            if self.specular == "phong"
+            else {
+                "specular_model": self.specular,
+                "diffuse_model": self.diffuse,
+                "roughness": self.roughness,
+                "f0": self.f0,
+            }
+        )
         return Material(
             ambient,
             diffuse,
             (s, s, s),
             shininess=self.shininess,
-            specular_model=self.specular,
-            diffuse_model=self.diffuse,
-            roughness=self.roughness,
-            f0=self.f0,
             untinted_specular=self.untinted_specular,
             untinted_knee=self.untinted_knee,
+            **lobe,
         )
 
 

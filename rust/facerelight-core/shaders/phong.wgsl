@@ -51,8 +51,8 @@ const MIN_COSINE: f32 = 1e-30;
 const GRAZING_COSINE: f32 = 1e-4;
 // The microfacet terms take n.v at least this (their 1 / (4 n.v)).
 const MIN_N_DOT_V: f32 = 1e-4;
-// UNTINTED_SPECULAR divides by the detail at least this: below it (black
-// hair) the highlight fades with the detail.
+// UNTINTED_SPECULAR's 1 / d takes d at least this (a knee of 0: no texel
+// is below it).
 const MIN_DETAIL: f32 = 1.0 / 64.0;
 
 struct Light {
@@ -113,8 +113,9 @@ struct Frame {
 @group(1) @binding(1) var surface_depth: texture_depth_2d;
 // The *_kept entry points only: the static shade, the summed light of the
 // lights kept from earlier frames at each pixel (facerelight-core's
-// plan::reuse), drawn by these same pipelines with no ambient, no detail and
-// only those lights into an RGBA32F target.
+// plan::reuse), drawn by these same pipelines with no ambient, only those
+// lights and no multiply by the detail (an untinted specular is still
+// divided by it: modulate() multiplies the sum) into an RGBA32F target.
 @group(1) @binding(2) var static_shade: texture_2d<f32>;
 
 fn kept_shade(clip: vec4<f32>) -> vec3<f32> {
@@ -330,8 +331,13 @@ fn sh_specular(n: vec3<f32>, v: vec3<f32>, n_dot_v: f32, m: vec4<f32>) -> vec3<f
     return dfg * sh_ambient(frame.sh_specular, 2.0 * nv * n - v);
 }
 
-// The detail at uv as modulate() applies it, decoded and scaled.
+// The stored detail at uv, decoded (the lights carry its scale), for
+// modulate() and untint(): sampled once a pixel (or vertex), and only where
+// either reads it.
 fn detail_at(uv: vec2<f32>) -> vec3<f32> {
+    if (!(DETAIL || UNTINTED_SPECULAR)) {
+        return vec3<f32>(1.0);
+    }
     let d = textureSampleLevel(detail_texture, detail_sampler, uv, 0.0).rgb;
     if (DETAIL_SQUARED) {
         return d * d;
@@ -341,13 +347,13 @@ fn detail_at(uv: vec2<f32>) -> vec3<f32> {
 
 // What the specular terms are multiplied by: 1, or with UNTINTED_SPECULAR
 // what makes modulate()'s multiply by the detail d (Frame.untint.x times the
-// stored texel: the lights carry the exposure, which holds the detail's
+// `stored` texel: the lights carry the exposure, which holds the detail's
 // scale) leave them untinted: 1 / d at and above the knee c (Frame.untint.y);
 // below it, a texel darker than the face's skin, the highlight is weighted
 // w + (1 - w) d with w = d / c, down to the tinted d at 0: (1 + c - d) / c.
-fn untint(uv: vec2<f32>) -> vec3<f32> {
+fn untint(stored: vec3<f32>) -> vec3<f32> {
     if (UNTINTED_SPECULAR) {
-        let d = detail_at(uv) * frame.untint.x;
+        let d = stored * frame.untint.x;
         let c = frame.untint.y;
         let below = (1.0 + c - d) / max(c, MIN_DETAIL);
         return select(1.0 / max(d, vec3<f32>(MIN_DETAIL)), below, d < vec3<f32>(c));
@@ -355,9 +361,10 @@ fn untint(uv: vec2<f32>) -> vec3<f32> {
     return vec3<f32>(1.0);
 }
 
-fn phong(p: vec3<f32>, normal: vec3<f32>, uv: vec2<f32>, s: Eye, lights: array<LightData, MAX_LIGHTS>) -> vec3<f32> {
+// `detail`: detail_at(uv), for untint().
+fn phong(p: vec3<f32>, normal: vec3<f32>, uv: vec2<f32>, detail: vec3<f32>, s: Eye, lights: array<LightData, MAX_LIGHTS>) -> vec3<f32> {
     let n = normalize(normal);
-    let k = untint(uv);
+    let k = untint(detail);
     let v = normalize(s.centre.xyz - p);
     let n_dot_v = dot(n, v);
     var m = vec4<f32>(0.0);
@@ -394,12 +401,12 @@ fn phong(p: vec3<f32>, normal: vec3<f32>, uv: vec2<f32>, s: Eye, lights: array<L
     return colour;
 }
 
-fn modulate(shade: vec3<f32>, uv: vec2<f32>) -> vec4<f32> {
-    var detail = vec3<f32>(1.0);
+// `detail`: detail_at(uv).
+fn modulate(shade: vec3<f32>, detail: vec3<f32>) -> vec4<f32> {
     if (DETAIL) {
-        detail = detail_at(uv);
+        return vec4<f32>(shade * detail, 1.0);
     }
-    return vec4<f32>(shade * detail, 1.0);
+    return vec4<f32>(shade, 1.0);
 }
 
 // Per-pixel lighting, forward.
@@ -421,20 +428,22 @@ fn vs_main(v: VertexIn) -> VertexOut {
 // The eye and the first light arrive as flat inputs (see Eye), the other
 // lights as uniforms: each flat input costs a software rasterizer a copy
 // per triangle, which only the first light repays on every mesh.
-fn forward_shade(in: VertexOut) -> vec3<f32> {
+fn forward_shade(in: VertexOut, detail: vec3<f32>) -> vec3<f32> {
     var lights = uniform_lights();
     lights[0] = LightData(in.light0_position, in.light0_diffuse, in.light0_specular);
-    return phong(in.position_in_world, in.normal_in_world, in.uv, Eye(in.eye_centre, in.eye_ambient), lights);
+    return phong(in.position_in_world, in.normal_in_world, in.uv, detail, Eye(in.eye_centre, in.eye_ambient), lights);
 }
 
 @fragment
 fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
-    return modulate(forward_shade(in), in.uv);
+    let detail = detail_at(in.uv);
+    return modulate(forward_shade(in, detail), detail);
 }
 
 @fragment
 fn fs_main_kept(in: VertexOut) -> @location(0) vec4<f32> {
-    return modulate(forward_shade(in) + kept_shade(in.clip), in.uv);
+    let detail = detail_at(in.uv);
+    return modulate(forward_shade(in, detail) + kept_shade(in.clip), detail);
 }
 
 // Per-vertex lighting (Gouraud), as fixed-function GL_LIGHTING.
@@ -449,18 +458,18 @@ fn vs_vertex(v: VertexIn) -> ShadedOut {
     var out: ShadedOut;
     out.clip = to_clip(v.position);
     out.uv = v.uv;
-    out.shade = phong(v.position, v.normal, v.uv, uniform_eye(), uniform_lights());
+    out.shade = phong(v.position, v.normal, v.uv, detail_at(v.uv), uniform_eye(), uniform_lights());
     return out;
 }
 
 @fragment
 fn fs_vertex(in: ShadedOut) -> @location(0) vec4<f32> {
-    return modulate(in.shade, in.uv);
+    return modulate(in.shade, detail_at(in.uv));
 }
 
 @fragment
 fn fs_vertex_kept(in: ShadedOut) -> @location(0) vec4<f32> {
-    return modulate(in.shade + kept_shade(in.clip), in.uv);
+    return modulate(in.shade + kept_shade(in.clip), detail_at(in.uv));
 }
 
 // Deferred lighting, first pass: the interpolated normal's bits and the uv
@@ -561,7 +570,7 @@ fn vs_screen(@builtin(vertex_index) index: u32) -> ScreenOut {
 
 struct Lit {
     shade: vec3<f32>,
-    uv: vec2<f32>,
+    detail: vec3<f32>,
 }
 
 // The point, normal and uv of a pixel from the surface pass, lit.
@@ -580,18 +589,19 @@ fn screen_shade(in: ScreenOut) -> Lit {
         LightData(in.light7_position, in.light7_diffuse, in.light7_specular)
     );
     let uv = unpack2x16unorm(stored.w);
-    let shade = phong(q.xyz / q.w, bitcast<vec3<f32>>(stored.xyz), uv, Eye(in.eye_centre, in.eye_ambient), lights);
-    return Lit(shade, uv);
+    let detail = detail_at(uv);
+    let shade = phong(q.xyz / q.w, bitcast<vec3<f32>>(stored.xyz), uv, detail, Eye(in.eye_centre, in.eye_ambient), lights);
+    return Lit(shade, detail);
 }
 
 @fragment
 fn fs_screen(in: ScreenOut) -> @location(0) vec4<f32> {
     let lit = screen_shade(in);
-    return modulate(lit.shade, lit.uv);
+    return modulate(lit.shade, lit.detail);
 }
 
 @fragment
 fn fs_screen_kept(in: ScreenOut) -> @location(0) vec4<f32> {
     let lit = screen_shade(in);
-    return modulate(lit.shade + kept_shade(in.clip), lit.uv);
+    return modulate(lit.shade + kept_shade(in.clip), lit.detail);
 }

@@ -387,7 +387,8 @@ impl Renderer {
             })
         });
         // The static shade drawn anew: the kept lights alone, no ambient,
-        // no detail, into the float texture.
+        // not multiplied by the detail (an untinted specular still divided
+        // by it), into the float texture.
         let rebuild = plan.reuse.as_ref().filter(|r| r.rebuild);
         let keep_pipelines = rebuild.map(|r| {
             let kept_frame = uniforms.kept(mesh.bounds, detail_scale, &r.kept);

@@ -81,7 +81,9 @@ fn winding_agrees(mesh: &Mesh) -> bool {
     agree as f64 >= CONSISTENT_WINDING_SHARE * mesh.indices.len() as f64
 }
 
-static NEXT_MESH_ID: AtomicU64 = AtomicU64::new(1);
+/// Ids of uploads (meshes and detail textures), unique in the process; 0
+/// is none.
+static NEXT_UPLOAD_ID: AtomicU64 = AtomicU64::new(1);
 
 /// At most this many vertices are kept to test whether a light reaches the mesh.
 const LIGHT_TEST_SAMPLES: usize = 4096;
@@ -143,7 +145,7 @@ pub(crate) fn upload_vertices(
         index_buf,
         index_count,
         caster,
-        id: NEXT_MESH_ID.fetch_add(1, Ordering::Relaxed),
+        id: NEXT_UPLOAD_ID.fetch_add(1, Ordering::Relaxed),
         samples,
         bounds,
         triangle_count: indices.len(),
@@ -302,7 +304,7 @@ pub(crate) fn upload_detail(
         format,
         scale,
         occlusion: occlusion_view.is_some(),
-        id: NEXT_MESH_ID.fetch_add(1, Ordering::Relaxed),
+        id: NEXT_UPLOAD_ID.fetch_add(1, Ordering::Relaxed),
     })
 }
 
