@@ -106,6 +106,36 @@ def test_the_detail_leaves_the_specular_untinted(scene, model, detail_format, pa
     assert tinted_err.max() > 10 * np.percentile(err, 99)
 
 
+def test_a_knee_below_the_floor_of_one_over_d_is_drawn_as_it_is(scene):
+    """A knee under 1/64 (the least detail 1 / d divides by) still weights
+    the texels below it w + (1 - w) d, as acquisition solves for."""
+    mesh, cam, lights, detail = scene
+    dark = detail * np.float32(0.01)  # 0.0012 .. 0.05; 0.0045 .. 0.04 in view
+    knee = 0.01
+    r = fr.Renderer(size=cam.size, target="rgba16f")
+    m = dataclasses.replace(MATERIALS["ggx"], untinted_specular=True, untinted_knee=knee)
+    kw = dict(shadows=False, reuse_lights=False, lighting="pixel", shading="forward")
+    got = r.render(mesh, cam, lights, m, ambient=SKY, detail=dark, **kw)
+    diffuse = r.render(
+        mesh,
+        cam,
+        lights,
+        dataclasses.replace(m, specular=(0.0, 0.0, 0.0)),
+        ambient=SKY,
+        detail=dark,
+        **kw,
+    )
+    spec_only = dataclasses.replace(m, ambient=(0.0, 0.0, 0.0), diffuse=(0.0, 0.0, 0.0))
+    specular = r.render(mesh, cam, lights, spec_only, ambient=SKY, detail=None, **kw)
+    flat = fr.Material(ambient=(1, 1, 1), diffuse=(0, 0, 0), specular=(0, 0, 0))
+    d = r.render(mesh, cam, [], flat, ambient=(1.0, 1.0, 1.0), detail=dark, **kw)[..., :3]
+    lit = got[..., 3] > 0.5
+    below = lit[..., None] & (d < knee)
+    assert below.sum() > 100
+    want = diffuse[..., :3] + specular[..., :3] * highlight_weight(d, knee)
+    np.testing.assert_allclose(got[..., :3][below], want[below], rtol=1e-2, atol=2e-4)
+
+
 def test_the_static_shade_keeps_the_specular_untinted(scene):
     """One light moved, the other kept in the static shade (which is tinted
     only when added to the frame): the frame drawn whole to within rounding."""

@@ -355,7 +355,8 @@ fn untint(stored: vec3<f32>) -> vec3<f32> {
     if (UNTINTED_SPECULAR) {
         let d = stored * frame.untint.x;
         let c = frame.untint.y;
-        let below = (1.0 + c - d) / max(c, MIN_DETAIL);
+        // Chosen only where d < c, so c > 0 there.
+        let below = (1.0 + c - d) / max(c, MIN_COSINE);
         return select(1.0 / max(d, vec3<f32>(MIN_DETAIL)), below, d < vec3<f32>(c));
     }
     return vec3<f32>(1.0);
