@@ -4,6 +4,7 @@ downloads, and that it serves nothing from the disk."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import http.client
 import json
 from collections.abc import Iterator
@@ -237,3 +238,347 @@ def test_a_failing_frame_is_said_and_a_page_that_leaves_costs_nothing(
     asyncio.run(leave_mid_frame())
     meta, jpeg = asyncio.run(_exchange(server.url, [{**msg, "seq": 3}], 2))
     assert meta["type"] == "frame" and meta["seq"] == 3 and len(jpeg) > 1000
+
+
+# -- who may talk to the server ----------------------------------------------
+
+
+def _port(server: ViewerThread) -> int:
+    port = urlsplit(server.url).port
+    assert port is not None
+    return port
+
+
+async def _handshake(url: str, headers: dict[str, str]) -> int:
+    """The status of the socket's handshake with `headers` (101 when let in,
+    after one frame drawn through it)."""
+    async with aiohttp.ClientSession() as session:
+        try:
+            async with session.ws_connect(url + "ws", headers=headers) as ws:
+                msg = {"type": "state", "seq": 1, "state": _state()}
+                await ws.send_str(json.dumps(msg))
+                reply = await asyncio.wait_for(ws.receive(), 30)
+                assert json.loads(reply.data)["type"] == "frame"
+                return 101
+        except aiohttp.WSServerHandshakeError as e:
+            return e.status
+
+
+@pytest.mark.parametrize(
+    "origin",
+    [
+        "http://evil.example",
+        "null",
+        "http://evil.example:{port}",
+        "http://127.0.0.1:{port}.evil.example",
+        "http://127.0.0.1.evil.example:{port}",
+        "http://127.0.0.1:{other}",
+        "https://127.0.0.1:{port}",
+        "http://127.0.0.1:{port}/",
+        "http://user@127.0.0.1:{port}",
+        "file://",
+        "",
+    ],
+)
+def test_the_socket_refuses_other_origins(server: ViewerThread, origin: str) -> None:
+    port = _port(server)
+    text = origin.format(port=port, other=port + 1 if port < 65535 else port - 1)
+    assert asyncio.run(_handshake(server.url, {"Origin": text})) == 403
+
+
+def test_the_socket_takes_the_pages_own_origin_or_none(server: ViewerThread) -> None:
+    port = _port(server)
+    for origin in (f"http://127.0.0.1:{port}", f"http://localhost:{port}"):
+        assert asyncio.run(_handshake(server.url, {"Origin": origin})) == 101
+    # No Origin: not a browser's page (a browser always sends one).
+    assert asyncio.run(_handshake(server.url, {})) == 101
+
+
+def _get(url: str, target: str, host: str | None) -> tuple[int, bytes]:
+    """GET `target` with the Host header `host` (none if None), sent as is."""
+    u = urlsplit(url)
+    c = http.client.HTTPConnection(u.hostname, u.port, timeout=10)
+    try:
+        c.putrequest("GET", target, skip_host=True, skip_accept_encoding=True)
+        if host is not None:
+            c.putheader("Host", host)
+        c.endheaders()
+        r = c.getresponse()
+        return r.status, r.read()
+    finally:
+        c.close()
+
+
+ROUTES = ["/", "/viewer.js", "/config.json", "/download/frame.png", "/download/lights.json",
+          "/ws", "/etc/passwd"]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "host",
+    [
+        "evil.example:{port}",
+        "evil.example",
+        "127.0.0.1",
+        "127.0.0.1:{other}",
+        "localhost.evil.example:{port}",
+        "127.0.0.1.nip.io:{port}",
+        "[::1]:{port}",  # a loopback address, but not the one bound
+        "0.0.0.0:{port}",
+        "127.0.0.1:{port}@evil.example",
+        "",
+        None,
+    ],
+)
+def test_requests_for_other_hosts_are_refused(server: ViewerThread, host: str | None) -> None:
+    # The downloads have a frame to give (a refusal is not their 404).
+    asyncio.run(_exchange(server.url, [{"type": "state", "seq": 1, "state": _state()}], 2))
+    port = _port(server)
+    text = None if host is None else host.format(port=port, other=port + 1)
+    for target in ROUTES:
+        status, body = _get(server.url, target, text)
+        if host is None and status == 400:
+            continue  # aiohttp's own refusal of HTTP/1.1 without Host
+        assert status == 421, target
+        assert body == b"refused: the Host header does not name this server\n"
+
+
+def test_requests_for_its_own_names_are_served(server: ViewerThread) -> None:
+    asyncio.run(_exchange(server.url, [{"type": "state", "seq": 1, "state": _state()}], 2))
+    port = _port(server)
+    for host in (f"127.0.0.1:{port}", f"localhost:{port}", f"LocalHost:{port}"):
+        for target in ROUTES[:5]:
+            assert _get(server.url, target, host)[0] == 200, (host, target)
+        assert _get(server.url, "/etc/passwd", host)[0] == 404
+
+
+def test_host_names_of_each_kind_of_address() -> None:
+    import socket
+
+    from facerelight.viewer.server import host_names
+
+    assert host_names("127.0.0.1") == {"127.0.0.1", "localhost"}
+    assert host_names("::1") == {"::1", "localhost"}
+    assert host_names("192.0.2.7") == {"192.0.2.7"}
+    assert host_names("Example.org") == {"example.org"}
+    everywhere = host_names("0.0.0.0")
+    assert {"localhost", "127.0.0.1", "::1", socket.gethostname().lower()} <= everywhere
+    assert "evil.example" not in everywhere and "0.0.0.0" not in everywhere
+
+
+def test_a_server_on_every_interface_answers_for_the_machines_names(
+    sample_face: fr.RelightableFace,
+) -> None:
+    import socket
+
+    with ViewerThread(Viewer(sample_face, size=(64, 64)), host="0.0.0.0") as s:
+        port = _port(s)
+        assert s.url == f"http://127.0.0.1:{port}/"
+        for host in (socket.gethostname(), "localhost", "127.0.0.1"):
+            assert _get(s.url, "/", f"{host}:{port}")[0] == 200, host
+        assert _get(s.url, "/", f"evil.example:{port}")[0] == 421
+        origin = f"http://{socket.gethostname()}:{port}"
+        assert asyncio.run(_handshake(s.url, {"Origin": origin})) == 101
+        assert asyncio.run(_handshake(s.url, {"Origin": "http://evil.example"})) == 403
+
+
+def _ipv6() -> bool:
+    import socket
+
+    try:
+        with socket.socket(socket.AF_INET6) as s:
+            s.bind(("::1", 0))
+        return True
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not _ipv6(), reason="no IPv6 loopback here")
+def test_an_ipv6_server_has_its_address_in_brackets(sample_face: fr.RelightableFace) -> None:
+    with ViewerThread(Viewer(sample_face, size=(64, 64)), host="::1") as s:
+        port = _port(s)
+        assert s.url == f"http://[::1]:{port}/"
+        assert _get(s.url, "/", f"[::1]:{port}")[0] == 200
+        assert _get(s.url, "/", f"[0:0:0:0:0:0:0:1]:{port}")[0] == 200
+        assert _get(s.url, "/", f"localhost:{port}")[0] == 200
+        assert _get(s.url, "/", f"::1:{port}")[0] == 421
+        assert _get(s.url, "/", f"127.0.0.1:{port}")[0] == 421
+        assert asyncio.run(_handshake(s.url, {"Origin": f"http://[::1]:{port}"})) == 101
+
+
+def test_an_error_reply_does_not_list_the_users_files(server: ViewerThread) -> None:
+    msg = {"type": "state", "seq": 1, "state": _state(env="other.exr")}
+    (error,) = asyncio.run(_exchange(server.url, [msg], 1))
+    assert error["type"] == "error" and "env" in error["message"]
+    assert "room.exr" not in error["message"]
+
+
+def _strict(text: str) -> Any:
+    def refuse(constant: str) -> Any:
+        raise ValueError(f"{constant} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_json_nested_30000_deep_is_refused_and_the_socket_goes_on(
+    server: ViewerThread, caplog: pytest.LogCaptureFixture
+) -> None:
+    deep = [
+        "[" * 30000 + "]" * 30000,
+        '{"type": "state", "seq": 1, "state": ' + '{"a":' * 10000 + "1" + "}" * 10001,
+        "[" * 30000,  # never closed
+        '["\\"]", ' * 10 + "[" * 30000 + "]" * 30000 + "]",  # brackets in strings, then deep
+    ]
+    assert all(len(m) < 64 << 10 for m in deep)
+    good = {"type": "state", "seq": 2, "t": 1.0, "state": _state()}
+    replies = asyncio.run(_exchange(server.url, [*deep, good], len(deep) + 2))
+    for reply in replies[: len(deep)]:
+        assert reply["type"] == "error" and "nested deeper than 32 levels" in reply["message"]
+    meta, jpeg = replies[len(deep) :]
+    assert meta["type"] == "frame" and meta["seq"] == 2 and len(jpeg) > 1000
+    assert not [r for r in caplog.records if r.exc_info], caplog.text
+
+
+def test_a_message_nested_as_deep_as_allowed_is_still_read(server: ViewerThread) -> None:
+    def nested(levels: int) -> Any:
+        value: Any = ']]}}\\"[['  # brackets, quotes and escapes in strings are not nesting
+        for _ in range(levels):
+            value = ['[{"', value]
+        return value
+
+    # The message itself and 31 lists in it: 32 levels, the most taken.
+    msg = {"type": "state", "seq": 1, "state": _state(), "x": nested(31)}
+    meta, _ = asyncio.run(_exchange(server.url, [msg], 2))
+    assert meta["type"] == "frame"
+    (error,) = asyncio.run(_exchange(server.url, [{**msg, "x": nested(32)}], 1))
+    assert "nested deeper than 32 levels" in error["message"]
+
+
+@pytest.mark.parametrize("constant", ["NaN", "Infinity", "-Infinity", "1e400"])
+def test_a_non_finite_seq_is_not_echoed(server: ViewerThread, constant: str) -> None:
+    state = json.dumps(_state())
+    raw = f'{{"type": "state", "seq": {constant}, "t": {constant}, "state": {state}}}'
+
+    async def run() -> str:
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(server.url + "ws") as ws:
+                await ws.send_str(raw)
+                msg = await asyncio.wait_for(ws.receive(), 30)
+                assert msg.type == aiohttp.WSMsgType.TEXT
+                return str(msg.data)
+
+    meta = _strict(asyncio.run(run()))  # valid JSON
+    assert meta["type"] == "frame" and meta["seq"] is None and meta["t"] is None
+
+
+BAD_REQUESTS = [
+    b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nBad Header\r\n\r\n",
+    b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nX: \x01\r\n\r\n",
+    b"GET / HTTP/1.1\r\nX: " + b"a" * 10000 + b"\r\n\r\n",
+]
+
+
+def _raw(url: str, data: bytes) -> bytes:
+    import socket
+
+    u = urlsplit(url)
+    with socket.create_connection((u.hostname, u.port), timeout=10) as s:
+        s.sendall(data)
+        out = b""  # until the server closes the connection, after its reply
+        while chunk := s.recv(65536):
+            out += chunk
+    return out
+
+
+@pytest.mark.parametrize("data", BAD_REQUESTS)
+def test_a_malformed_request_is_one_line_in_the_log(
+    server: ViewerThread, caplog: pytest.LogCaptureFixture, data: bytes
+) -> None:
+    caplog.set_level("DEBUG")
+    assert _raw(server.url, data).startswith(b"HTTP/1.0 400 ")
+    records = [r for r in caplog.records if r.name.startswith("aiohttp")]
+    assert not [r for r in records if r.exc_info], caplog.text  # no traceback
+    said = [r.getMessage() for r in records if "malformed" in r.getMessage()]
+    assert len(said) == 1 and "\n" not in said[0], caplog.text
+    assert said[0].startswith("facerelight view: refused a malformed request from 127.0.0.1 (400: ")
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "::1"])
+def test_the_view_command_says_its_url_and_warns_off_loopback(
+    sample_asset: Path, host: str
+) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    if host == "::1" and not _ipv6():
+        pytest.skip("no IPv6 loopback here")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "facerelight", "view", str(sample_asset), "--port", "0",
+         "--no-browser", "--size", "64x64", "--host", host],
+        stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    try:
+        assert proc.stderr is not None
+        said = [proc.stderr.readline()]  # the warning, if any, then the address
+        if "warning" in said[0]:
+            said.append(proc.stderr.readline())
+        url = said[-1].split()[2]
+        port = urlsplit(url).port
+        assert url == (
+            f"http://127.0.0.1:{port}/" if host == "0.0.0.0" else f"http://[::1]:{port}/"
+        )
+        assert _get(url, "/", urlsplit(url).netloc)[0] == 200
+        assert _raw(url, BAD_REQUESTS[0]).startswith(b"HTTP/1.0 400 ")
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 143
+        warning = f"facerelight view: warning: --host '{host}' is not a loopback address"
+        assert [line.startswith(warning) for line in said] == (
+            [True, False] if host == "0.0.0.0" else [False]
+        ), said
+        rest = proc.stderr.read()
+        assert "Traceback" not in rest and "warning" not in rest
+        assert rest.count("refused a malformed request") == 1, rest
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if proc.stderr is not None:
+            proc.stderr.close()
+
+
+def test_a_downloaded_frame_is_relight_of_its_inputs_and_never_a_draft(
+    server: ViewerThread, sample_face: fr.RelightableFace, tmp_path: Path
+) -> None:
+    """A drag's draft (fast preset, work reused between frames) is what the
+    page shows while a light moves; the download of the same state is the
+    full frame, bit for bit the frame relight() draws of the same inputs."""
+    lights = [{"azimuth": -40.0, "elevation": 15.0, "color": [1, 0.9, 0.8], "power": 1.5,
+               "shadow": True}]  # fmt: skip
+    state = _state(lights=lights, exposure=0.0)
+    drafts = [{"type": "state", "seq": i, "state": {**state, "draft": True}} for i in range(1, 4)]
+    asyncio.run(_exchange(server.url, drafts[:1], 2))
+    asyncio.run(_exchange(server.url, drafts[1:2], 2))
+    asyncio.run(_exchange(server.url, drafts[2:], 2))
+    viewer = server.viewer
+    assert viewer.last is not None and viewer.last.state.draft
+
+    async def get(path: str) -> bytes:
+        async with aiohttp.ClientSession() as session:
+            async with session.get(server.url + path) as r:
+                assert r.status == 200
+                return await r.read()
+
+    (tmp_path / "frame.exr").write_bytes(asyncio.run(get("download/frame.exr")))
+    got = fr.read_linear(tmp_path / "frame.exr")
+    parsed = parse_state(state)
+    face = dataclasses.replace(sample_face, material=parsed.material(sample_face.material))
+    want = fr.relight(
+        face,
+        [c.light() for c in parsed.lights],
+        size=(256, 256),
+        shadows=parsed.shadows,
+        eyes=parsed.eyes,
+        lighting=parsed.lighting,
+    )
+    assert np.array_equal(got, want[..., :3])

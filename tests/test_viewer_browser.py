@@ -143,3 +143,57 @@ def test_no_console_errors(page: Any) -> None:
     severe = [e for e in page.get_log("browser") if e["level"] == "SEVERE"]
     assert severe == []
     assert _stats(page)["frames"] > 3
+
+
+# A page of another origin (another port of this machine) that tries the
+# view's socket: what any web page open in the browser could do.
+OTHER_PAGE = """<!doctype html><title>another site</title><script>
+window.result = "pending";
+const ws = new WebSocket("ws://127.0.0.1:%d/ws");
+ws.onopen = () => { window.result = "open"; };
+ws.onerror = () => { if (window.result === "pending") window.result = "refused"; };
+</script>"""
+
+
+def test_a_page_of_another_origin_cannot_open_the_socket(sample_face: fr.RelightableFace) -> None:
+    import threading
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+    from urllib.parse import urlsplit
+
+    with ViewerThread(Viewer(sample_face, size=(64, 64))) as server:
+        body = (OTHER_PAGE % urlsplit(server.url).port).encode()
+
+        class Other(BaseHTTPRequestHandler):
+            def do_GET(self) -> None:
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, *args: Any) -> None:
+                pass
+
+        other = ThreadingHTTPServer(("127.0.0.1", 0), Other)
+        threading.Thread(target=other.serve_forever, daemon=True).start()
+        driver = chromium()
+        try:
+            driver.get(f"http://127.0.0.1:{other.server_address[1]}/")
+            result = wait_for(
+                lambda: (
+                    driver.execute_script("return window.result") != "pending"
+                    and driver.execute_script("return window.result")
+                ),
+                10,
+                "the socket's answer",
+            )
+            assert result == "refused"
+            # The view's own page, in the same browser, still has its socket.
+            driver.get(server.url)
+            wait_for(
+                lambda: driver.execute_script("return window.viewer.stats.frames"), 30, "a frame"
+            )
+        finally:
+            driver.quit()
+            other.shutdown()
+            other.server_close()

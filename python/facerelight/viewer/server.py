@@ -7,6 +7,17 @@ style (read from the package once, at start); ``/ws`` the websocket;
 Nothing else is served: no path maps onto the disk, so any other request is
 a 404.
 
+Only this server's own names are answered (against DNS rebinding): every
+request's ``Host`` must name the address the server is bound to and the
+port the request came in on (see :func:`host_names`); any other is a 421.
+The socket also takes only the page's own origin: an ``Origin`` header
+(which a browser always sends on a websocket handshake) must be
+``http://`` and such a host, or the handshake is a 403 — so no other web
+page open in the browser can drive the view or read its frames. A client
+that sends no ``Origin`` is not a browser page, and could send any origin
+it liked: it is let in (the tests and ``benches/viewer.py`` are such
+clients).
+
 Over the websocket the page sends its state (see
 :mod:`facerelight.viewer.state`) as ``{"type": "state", "seq": n, "t": ms,
 "state": {...}}``; the server answers each frame with a text message
@@ -21,7 +32,12 @@ never builds a queue.
 from __future__ import annotations
 
 import asyncio
+import ipaddress
 import json
+import logging
+import math
+import re
+import socket
 import tempfile
 import threading
 import time
@@ -36,12 +52,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import FaceRelightError, InputError
+from ..io._schemas import MAX_DEPTH
 from ..io.asset import RelightableFace
 from ..lights import MAX_LIGHTS
 from ..live import FaceFrames, bgr8
 from .state import ViewState, parse_state
 
-__all__ = ["Viewer", "ViewerThread", "serve", "JPEG_QUALITY"]
+__all__ = ["Viewer", "ViewerThread", "serve", "host_names", "JPEG_QUALITY"]
 
 JPEG_QUALITY = 85
 # The preset whose renderer draws the frames of a drag (state.draft).
@@ -63,6 +80,18 @@ _HEADERS = {
     "X-Content-Type-Options": "nosniff",
     "Cache-Control": "no-store",
 }
+
+
+# The addresses that listen on every interface.
+_WILDCARDS = ("0.0.0.0", "::", "")
+# A Host header (or an origin's host and port): a name or an IPv4 address,
+# or an IPv6 address in brackets; then the port, if not 80.
+_AUTHORITY = re.compile(r"(?:\[([0-9A-Fa-f:.]+)\]|([^\[\]:/@\s]+))(?::([0-9]{1,5}))?")
+# JSON text as tokens that cover it end to end: a string (to its closing
+# quote, or to the end of the text if it has none), a bracket, a run of
+# anything else. Every match succeeds where it starts, so the scan is
+# linear: no backtracking, whatever the text.
+_JSON_TOKEN = re.compile(r'"(?:[^"\\]+|\\.)*"?|[\[\]{}]|[^"\[\]{}]+', re.S)
 
 
 def _static_files() -> dict[str, tuple[bytes, str]]:
@@ -135,8 +164,14 @@ class Viewer:
                 self.envs[state.env], state.env_rotation, min(room, 4)
             )
             lights = lights + env_lights
+        # A draft reuses the last frames' work (it is seen, never kept); a
+        # full frame depends only on its inputs, as relight()'s does.
         options = replace(
-            ff.options, shadows=state.shadows, eyes=state.eyes, lighting=state.lighting
+            ff.options,
+            shadows=state.shadows,
+            eyes=state.eyes,
+            lighting=state.lighting,
+            reuse_lights=state.draft,
         )
         t = time.perf_counter()
         image = ff.render(lights, ambient, options, state.material(self.face.material))
@@ -244,17 +279,173 @@ def _internal(e: BaseException) -> str:
 
 
 def _number_or_none(v: Any) -> Any:
-    return v if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+    """`v` if a finite number (echoed in the reply, which must stay valid
+    JSON: no NaN or infinity), else None."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    return v if isinstance(v, int) or math.isfinite(v) else None
 
 
-def make_app(viewer: Viewer) -> Any:
-    """The aiohttp application of `viewer`."""
+def _too_deep(text: str, limit: int = MAX_DEPTH) -> bool:
+    """Whether the JSON `text` nests lists and objects deeper than `limit`,
+    counted before it is parsed (json recurses once a level: a message
+    nested 30,000 deep would reach Python's recursion limit). Strings are
+    skipped; the count is exact for valid JSON and, for invalid JSON, for
+    the part before the mistake (all that json would read). One pass, in
+    time linear in the text's length."""
+    depth = 0
+    for m in _JSON_TOKEN.finditer(text):
+        c = text[m.start()]
+        if c == "[" or c == "{":
+            depth += 1
+            if depth > limit:
+                return True
+        elif c == "]" or c == "}":
+            depth -= 1
+    return False
+
+
+def _canonical(host: str) -> str:
+    """`host` as compared: an address in its usual form (``::1``, never
+    ``0:0:0:0:0:0:0:1``; no ``%zone``), a name in lower case."""
+    try:
+        return str(ipaddress.ip_address(host.split("%")[0]))
+    except ValueError:
+        return host.lower()
+
+
+def _is_loopback(host: str) -> bool:
+    """Whether `host` (an address or a name) reaches this machine only."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.split("%")[0]).is_loopback
+    except ValueError:
+        pass
+    try:
+        infos = socket.getaddrinfo(host, None)
+    except (OSError, UnicodeError):
+        return False
+    return bool(infos) and all(_is_loopback(str(info[4][0])) for info in infos)
+
+
+def _own_addresses() -> set[str]:
+    """This machine's names and addresses, as far as they can be listed
+    portably: its host name and what it resolves to, the address each
+    family's default route leaves from (a datagram socket connected, which
+    sends nothing), and the loopback ones."""
+    names = {"localhost", "127.0.0.1", "::1"}
+    name = socket.gethostname()
+    if name:
+        names.add(name.lower())
+        try:
+            names |= {str(info[4][0]) for info in socket.getaddrinfo(name, None)}
+        except (OSError, UnicodeError):
+            pass
+    for family, target in ((socket.AF_INET, "192.0.2.1"), (socket.AF_INET6, "2001:db8::1")):
+        try:
+            with socket.socket(family, socket.SOCK_DGRAM) as s:
+                s.connect((target, 9))
+                names.add(str(s.getsockname()[0]))
+        except OSError:
+            pass  # no route of that family
+    return {_canonical(n) for n in names if n}
+
+
+def host_names(host: str) -> frozenset[str]:
+    """The host names a request to a server bound to `host` may give in its
+    ``Host`` header (compared in :func:`_canonical` form): for a loopback
+    address, it and ``localhost``; for ``0.0.0.0`` or ``::``, this
+    machine's names and addresses (:func:`_own_addresses`); for any other
+    host, that host. Besides these, the address a connection came in on is
+    always taken (the server is listening there)."""
+    if host in _WILDCARDS:
+        return frozenset(_own_addresses())
+    names = {_canonical(host)}
+    if _is_loopback(host):
+        names.add("localhost")
+    return frozenset(names)
+
+
+def _split_authority(text: str) -> tuple[str, int] | None:
+    """The host (canonical) and port of a Host header or of an origin's
+    ``host[:port]``; None when it is not one."""
+    m = _AUTHORITY.fullmatch(text)
+    if m is None:
+        return None
+    if m.group(1) is not None:
+        try:
+            host = str(ipaddress.IPv6Address(m.group(1)))
+        except ValueError:
+            return None
+    else:
+        host = _canonical(m.group(2))
+    return host, int(m.group(3)) if m.group(3) else 80
+
+
+def _page_url(host: str, port: int) -> str:
+    """The page's address for a server bound to `host`: a wildcard is
+    reached through the loopback address of its family; an IPv6 address is
+    written in brackets."""
+    if host in _WILDCARDS:
+        host = "::1" if host == "::" else "127.0.0.1"
+    if ":" in host:
+        host = f"[{host}]"
+    return f"http://{host}:{port}/"
+
+
+class _ServerLog(logging.LoggerAdapter):
+    """aiohttp's server log, where a request that it could not parse (a bad
+    header, a line too long) is one line: a client's mistake, not a fault
+    of the server, whose traceback would say nothing. Anything else is
+    logged as aiohttp logs it."""
+
+    def exception(self, msg: object, *args: object, exc_info: Any = True, **kwargs: Any) -> None:
+        from aiohttp.http_exceptions import HttpProcessingError
+
+        if isinstance(exc_info, HttpProcessingError):
+            reason = (str(exc_info.message).strip().splitlines() or ["bad request"])[0]
+            self.logger.warning(
+                "facerelight view: refused a malformed request from %s (%s: %s)",
+                args[0] if args else "a client",
+                exc_info.code,
+                reason.rstrip(":")[:200],
+            )
+            return
+        self.logger.exception(msg, *args, exc_info=exc_info, **kwargs)
+
+
+def make_app(viewer: Viewer, host: str = "127.0.0.1") -> Any:
+    """The aiohttp application of `viewer`, served on `host` (whose names
+    alone it answers for: see the module)."""
     try:
         from aiohttp import WSMsgType, web
     except ImportError as e:
         raise InputError("the live view needs aiohttp: pip install 'facerelight[view]'") from e
 
     static = _static_files()
+    names = host_names(host)
+
+    def answers_for(authority: str, request: web.Request) -> bool:
+        """Whether `authority` (``host[:port]``) is this server as `request`
+        reached it: one of its names, and the port the request came in on."""
+        parsed = _split_authority(authority)
+        where = request.transport.get_extra_info("sockname") if request.transport else None
+        if parsed is None or not where:
+            return False
+        name, port = parsed
+        return port == where[1] and (name in names or name == _canonical(str(where[0])))
+
+    @web.middleware
+    async def own_host_only(request: web.Request, handler: Any) -> Any:
+        hosts = request.headers.getall("Host", [])
+        if len(hosts) != 1 or not answers_for(hosts[0], request):
+            return web.Response(
+                status=421,
+                text="refused: the Host header does not name this server\n",
+                headers=_HEADERS,
+            )
+        return await handler(request)
 
     async def page(request: web.Request) -> web.Response:
         body, kind = static[request.path]
@@ -275,13 +466,30 @@ def make_app(viewer: Viewer) -> Any:
             frame = viewer.last
             if frame is None:
                 raise web.HTTPNotFound(text="no frame drawn yet")
-            body = await asyncio.get_running_loop().run_in_executor(None, make, frame)
+            loop = asyncio.get_running_loop()
+            if frame.state.draft:
+                # A draft never reaches a download: its state drawn in full.
+                frame = await loop.run_in_executor(
+                    None, viewer.draw, replace(frame.state, draft=False)
+                )
+            body = await loop.run_in_executor(None, make, frame)
             headers = {**_HEADERS, "Content-Disposition": f'attachment; filename="{name}"'}
             return web.Response(body=body, content_type=kind, headers=headers)
 
         return handler
 
-    async def socket(request: web.Request) -> web.WebSocketResponse:
+    async def socket(request: web.Request) -> web.StreamResponse:
+        origins = request.headers.getall("Origin", [])
+        if origins and (
+            len(origins) != 1
+            or not origins[0].startswith("http://")
+            or not answers_for(origins[0][len("http://") :], request)
+        ):
+            return web.Response(
+                status=403,
+                text="refused: the socket is only for this server's own page\n",
+                headers=_HEADERS,
+            )
         ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE_BYTES, heartbeat=30.0)
         await ws.prepare(request)
         conn = _Connection(viewer, ws)
@@ -289,6 +497,10 @@ def make_app(viewer: Viewer) -> Any:
         try:
             async for msg in ws:
                 if msg.type != WSMsgType.TEXT:
+                    continue
+                if _too_deep(msg.data):  # before json recurses into it
+                    text = f"not a message of the page: nested deeper than {MAX_DEPTH} levels"
+                    await ws.send_json({"type": "error", "seq": None, "message": text})
                     continue
                 try:
                     message = json.loads(msg.data)
@@ -315,7 +527,7 @@ def make_app(viewer: Viewer) -> Any:
                 pass
         return ws
 
-    app = web.Application(client_max_size=MAX_MESSAGE_BYTES)
+    app = web.Application(client_max_size=MAX_MESSAGE_BYTES, middlewares=[own_host_only])
     for route in _STATIC:
         app.router.add_get(route, page)
     app.router.add_get("/config.json", config)
@@ -330,13 +542,15 @@ def make_app(viewer: Viewer) -> Any:
 
 class ViewerThread:
     """The server of `viewer` on its own thread and event loop (for tests,
-    benchmarks and the notebook): :attr:`url` once started, :meth:`stop`."""
+    benchmarks and the notebook): :attr:`url` and :attr:`bound_port` once
+    started, :meth:`stop`."""
 
     def __init__(self, viewer: Viewer, host: str = "127.0.0.1", port: int = 0) -> None:
         self.viewer = viewer
         self.host = host
         self.port = port
         self.url = ""
+        self.bound_port = port
         self._loop: asyncio.AbstractEventLoop | None = None
         self._runner: Any = None
         self._ready = threading.Event()
@@ -365,17 +579,18 @@ class ViewerThread:
         loop.close()
 
     async def _start(self) -> None:
-        app = make_app(self.viewer)  # first: says so when aiohttp is missing
+        app = make_app(self.viewer, self.host)  # first: says so when aiohttp is missing
         from aiohttp import web
+        from aiohttp.log import server_logger
 
-        self._runner = web.AppRunner(app, access_log=None)
+        self._runner = web.AppRunner(app, access_log=None, logger=_ServerLog(server_logger))
         await self._runner.setup()
         site = web.TCPSite(self._runner, self.host, self.port)
         await site.start()
         server: Any = site._server
         sockets = server.sockets if server is not None else []
-        port = sockets[0].getsockname()[1] if sockets else self.port
-        self.url = f"http://{self.host}:{port}/"
+        self.bound_port = sockets[0].getsockname()[1] if sockets else self.port
+        self.url = _page_url(self.host, self.bound_port)
 
     def stop(self) -> None:
         if self._loop is not None and self._loop.is_running():
@@ -406,6 +621,13 @@ def serve(
         server.start()
     except OSError as e:
         raise InputError(f"--port: cannot listen on {host}:{port} ({e.strerror or e})") from e
+    if not _is_loopback(host):  # said first: the address is the last line
+        name = socket.gethostname() if host in _WILDCARDS else host
+        where = _page_url(name, server.bound_port)
+        say(
+            f"facerelight view: warning: --host {host!r} is not a loopback address: the page, "
+            f"and the face in it, is served to the network ({where} from other machines)"
+        )
     say(f"facerelight view: {server.url} (Ctrl-C stops it)")
     if open_browser:
         webbrowser.open(server.url)

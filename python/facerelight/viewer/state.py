@@ -168,6 +168,14 @@ def _choice(value: Any, what: str, choices: tuple[str, ...]) -> Any:
     raise InputError(f"{what}: expected one of {list(choices)} or null, got {value!r}")
 
 
+def _env(value: Any, envs: tuple[str, ...]) -> str | None:
+    """The map chosen; the error does not list the maps offered (the names
+    of the user's files are the page's to show, not a reply's)."""
+    if value is None or value in envs:
+        return value
+    raise InputError(f"env: expected the name of a map offered, or null; got {value!r}")
+
+
 def parse_state(d: Any, envs: tuple[str, ...] = ()) -> ViewState:
     """The page's JSON state, checked (see the module); `envs` are the
     names of the environment maps the page may choose."""
@@ -187,7 +195,7 @@ def parse_state(d: Any, envs: tuple[str, ...] = ()) -> ViewState:
         raise InputError(f"lighting: expected one of {list(LIGHTING)}, got {lighting!r}")
     return ViewState(
         lights=tuple(_light(x, i) for i, x in enumerate(lights)),
-        env=_choice(full["env"], "env", envs),
+        env=_env(full["env"], envs),
         env_rotation=_number(full, "env_rotation", "env_rotation", -360.0, 360.0),
         exposure=_number(full, "exposure", "exposure", -MAX_EXPOSURE, MAX_EXPOSURE),
         preset=_choice(full["preset"], "preset", PRESET_NAMES),
