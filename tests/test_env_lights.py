@@ -295,7 +295,7 @@ def test_radiance_hdr_maps_are_read_and_checked(tmp_path):
     with pytest.raises(fr.InputError, match="huge.hdr.*larger than"):
         read_env(huge)
     (tmp_path / "env.png").write_bytes(b"x")
-    with pytest.raises(fr.InputError, match="env.png.*.exr or .hdr"):
+    with pytest.raises(fr.InputError, match="env.png is not an OpenEXR, Radiance HDR, PNG or JPEG"):
         read_env(tmp_path / "env.png")
 
 

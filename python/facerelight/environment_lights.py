@@ -2,7 +2,9 @@
 spherical-harmonic ambient.
 
 An environment is an equirectangular (latitude-longitude) map, twice as wide
-as high, linear RGB, read from ``.exr`` (half or float) or Radiance ``.hdr``.
+as high, linear RGB, read from OpenEXR (half or float) or Radiance HDR, or an
+8-bit (or 16-bit) PNG or JPEG panorama, sRGB-encoded; by the file's content,
+whatever its name.
 
 **Convention** (the world frame of the captures' ``camera.json``): +y up;
 the column u (0 ... W-1) is the azimuth phi = 2 pi (u + 0.5) / W - pi,
@@ -15,7 +17,10 @@ row straight up. Maps made for another convention are turned with
 
 **Units: flash units.** A uniform radiance of 1/pi gives every surface the
 irradiance of the acquisition flash (1). Maps from elsewhere come in
-arbitrary units: ``exposure_ev`` scales them by 2^EV.
+arbitrary units: ``exposure_ev`` scales them by 2^EV. A PNG or JPEG map is
+decoded from sRGB to linear radiance in the same units (a code of 255 is a
+radiance of 1) and scaled the same way; it cannot hold more than 1, so a sun
+or a lamp in it is clipped (see docs/environments.md).
 
 The extraction (in the Rust core, ``facerelight-core/src/env.rs``): median
 cut (Debevec 2005) on a solid-angle-weighted summed-area table of the
@@ -32,13 +37,14 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._checks import check_number
+from ._checks import check_number, check_radiance
 from ._paths import require_file
 from .errors import InputError
 from .lights import MAX_LIGHTS, Light
@@ -179,12 +185,61 @@ class EnvLighting:
         return EnvLighting(lights, list(self.solid_angles), self.ambient.rotated(rotate_deg))
 
 
+# What an environment map's file may be.
+_ENV_FORMATS = "an OpenEXR, Radiance HDR, PNG or JPEG map"
+
+
 def read_env(path: str | os.PathLike[str]) -> NDArray[np.float32]:
-    """Reads an environment map (``.exr`` or Radiance ``.hdr``) as (H, W, 3)
-    linear float32, refusing maps that are not 2:1, larger than 8192 x 4096,
-    empty, or hold NaN, infinite or negative values (errors name the file)."""
+    """Reads an environment map as (H, W, 3) linear float32, by the file's
+    content whatever its name: OpenEXR (half or float; its first part with
+    R, G and B channels) or Radiance HDR, linear; PNG or JPEG (8 or 16 bits),
+    sRGB-encoded and decoded to linear (a code of 255 is a radiance of 1).
+
+    The size is checked from the header before any pixel is decoded: every
+    part of an EXR file against the pixel budget of every image read
+    (:func:`facerelight.io.images.set_max_pixels`, ``FACERELIGHT_MAX_PIXELS``
+    or 64 megapixels), the part decoded also against 8192 x 4096 and 2:1.
+    Maps that are empty, truncated or corrupt, or hold NaN, infinite or
+    negative values are refused too: an :class:`InputError` that names the
+    file."""
+    # Here, not at the top: the image readers import OpenCV.
+    from .io._imagecheck import _other_format, _sniff, inspect_image, max_pixels
+    from .io.images import _read_inspected
+
     p = require_file(path, "env")
-    return np.asarray(_core.read_env(str(p)))
+    budget = max_pixels()
+    try:
+        with open(p, "rb") as f:
+            head = f.read(16)
+    except OSError as e:
+        raise InputError(f"env: could not read {p} ({e.strerror or e})") from e
+    if not head:
+        raise InputError(f"env: {p} is an empty file; expected {_ENV_FORMATS}")
+    if head.startswith(b"#?"):  # Radiance HDR's program type line
+        return _read_env_core(p, budget)
+    if _sniff(head) is None:
+        raise InputError(f"env: {p} is not {_ENV_FORMATS}{_other_format(head)}")
+    # Every part of an EXR file, a PNG's chunks or a JPEG's segments, walked
+    # before any pixel is decoded.
+    info = inspect_image(p, "env", budget)
+    if info.format == "EXR":
+        return _read_env_core(p, budget)
+    try:
+        _core.check_env_size(str(p), info.width, info.height, budget)
+    except InputError as e:
+        raise InputError(f"env: {e}") from None
+    return _read_inspected(p, info, "env")
+
+
+def _read_env_core(p: Path, budget: int) -> NDArray[np.float32]:
+    """An OpenEXR or Radiance HDR map, read by the core."""
+    from .io._imagecheck import MAX_PIXELS_ENV
+
+    try:
+        return np.asarray(_core.read_env(str(p), budget))
+    except InputError as e:
+        hint = f" (raise it with {MAX_PIXELS_ENV} or --max-pixels)"
+        raise InputError(f"env: {e}{hint if 'over the limit of' in str(e) else ''}") from None
 
 
 def _env_array(env: Any) -> NDArray[np.float32]:
@@ -229,6 +284,10 @@ def extract_env(
     if not abs(ev) <= 64:
         raise InputError(f"exposure_ev: expected a finite exposure within +-64, got {ev}")
     a = _env_array(env)
+    # Every command's environment comes through here: no product of the
+    # extraction may overflow float32 (see check_radiance).
+    named = f"env: {env}" if isinstance(env, (str, os.PathLike)) else "env"
+    check_radiance(a, float(2.0**ev), named, f" times 2^{ev:g} of the exposure" if ev else "")
     raw, sh = _core.env_lights(a, int(max_lights), float(rot), float(2.0**ev), bool(dense))
     lights = []
     solid = []

@@ -132,10 +132,16 @@ def read_linear(
     """
     path = check_path(path, "path")
     p, info = _checked(path, what, max_pixels)
+    return _read_inspected(p, info, what)
+
+
+def _read_inspected(p: Path, info: ImageInfo, what: str) -> NDArray[np.float32]:
+    """The pixels of ``p`` as :func:`read_linear` gives them, once
+    :func:`inspect_image` has given ``info``."""
     if info.format == "EXR":
         out = _read_exr_core(p, what)
         if not np.all(np.isfinite(out)):
-            raise InputError(f"{what}: {path} holds NaN or infinite values")
+            raise InputError(f"{what}: {p} holds NaN or infinite values")
         return out
     img = _decode(p, info, what)
     if img.dtype not in (np.uint8, np.uint16) or (img.ndim == 3 and img.shape[2] not in (3, 4)):

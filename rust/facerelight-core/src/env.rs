@@ -1,5 +1,5 @@
 //! HDR environment maps and their lights: an equirectangular map read from
-//! `.exr` or Radiance `.hdr`, split by median cut (Debevec 2005) on a
+//! OpenEXR or Radiance HDR (by content), split by median cut (Debevec 2005) on a
 //! summed-area table into a few directional lights, and what the lights do
 //! not carry projected onto a 9-coefficient spherical-harmonic irradiance
 //! (Ramamoorthi & Hanrahan 2001).
@@ -30,6 +30,7 @@
 //! cluster exactly). The harmonics hold the whole map minus the lights
 //! (as deltas): lights and harmonics carry the map's total power.
 
+use std::io::Read;
 use std::path::Path;
 
 use crate::error::{Error, InputError, IoError};
@@ -173,14 +174,20 @@ pub fn check_env(what: &str, width: u32, height: u32, data: &[f32]) -> Result<()
 }
 
 fn check_size(what: &str, width: u32, height: u32) -> Result<(), InputError> {
+    check_env_size(what, width, height, u64::MAX)
+}
+
+/// Checks the size a map's file declares, before any pixel is read: not
+/// empty, within [`MAX_ENV_WIDTH`] × [`MAX_ENV_HEIGHT`], at most `max_pixels`
+/// pixels (the caller's budget for any image), twice as wide as high.
+pub fn check_env_size(
+    what: &str,
+    width: u32,
+    height: u32,
+    max_pixels: u64,
+) -> Result<(), InputError> {
     if width == 0 || height == 0 {
         return Err(InputError::new(what, "the environment map is empty"));
-    }
-    if width != 2 * height {
-        return Err(InputError::new(
-            what,
-            format!("an equirectangular map is twice as wide as high, got {width}x{height}"),
-        ));
     }
     if width > MAX_ENV_WIDTH || height > MAX_ENV_HEIGHT {
         return Err(InputError::new(
@@ -188,21 +195,51 @@ fn check_size(what: &str, width: u32, height: u32) -> Result<(), InputError> {
             format!("{width}x{height} is larger than the {MAX_ENV_WIDTH}x{MAX_ENV_HEIGHT} read"),
         ));
     }
+    let pixels = u64::from(width) * u64::from(height);
+    if pixels > max_pixels {
+        return Err(InputError::new(
+            what,
+            format!(
+                "declares {width}x{height} = {} pixels, over the limit of {}",
+                grouped(pixels),
+                grouped(max_pixels)
+            ),
+        ));
+    }
+    if width != 2 * height {
+        return Err(InputError::new(
+            what,
+            format!("an equirectangular map is twice as wide as high, got {width}x{height}"),
+        ));
+    }
     Ok(())
 }
 
-/// Reads an equirectangular environment from `.exr` (half or float, the
-/// first RGB(A) layer) or Radiance `.hdr` (by its extension), checked as
-/// [`EnvMap::new`] does; errors name the path.
-pub fn read_env(path: &Path) -> Result<EnvMap, Error> {
-    let shown = path.display().to_string();
-    if !path.is_file() {
-        return Err(IoError::NotFound { path: shown }.into());
+/// `n` with its digits in groups of three, as the image readers write it.
+fn grouped(n: u64) -> String {
+    let digits = n.to_string();
+    let mut out = String::with_capacity(digits.len() + digits.len() / 3);
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i).is_multiple_of(3) {
+            out.push(',');
+        }
+        out.push(c);
     }
-    let ext = path
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase())
-        .unwrap_or_default();
+    out
+}
+
+/// The first bytes of an OpenEXR file.
+const EXR_MAGIC: [u8; 4] = [0x76, 0x2f, 0x31, 0x01];
+
+/// Reads an equirectangular environment, by the file's content whatever its
+/// name: OpenEXR (half or float; the part [`crate::image_io::read_exr`]
+/// decodes, the first with R, G and B channels) or Radiance HDR. The size of
+/// what will be decoded is checked by [`check_env_size`] against
+/// `max_pixels` before any memory is taken for its pixels, the pixels as
+/// [`EnvMap::new`] checks them; errors name the path.
+pub fn read_env(path: &Path, max_pixels: u64) -> Result<EnvMap, Error> {
+    let shown = path.display().to_string();
+    crate::image_io::require_file(path)?;
     let format_err = |message: String| -> Error {
         IoError::Format {
             path: shown.clone(),
@@ -210,48 +247,54 @@ pub fn read_env(path: &Path) -> Result<EnvMap, Error> {
         }
         .into()
     };
-    let (width, height, rgb) = match ext.as_str() {
-        "exr" => {
-            let meta = exr::meta::MetaData::read_from_file(path, false)
-                .map_err(|e| format_err(format!("not a readable EXR file: {e}")))?;
-            let header = meta
-                .headers
-                .first()
-                .ok_or_else(|| format_err("an EXR file without layers".into()))?;
-            let (w, h) = (header.layer_size.0 as u32, header.layer_size.1 as u32);
-            check_size(&shown, w, h)?;
-            let (w, h, rgba) = crate::image_io::read_exr(path)?;
-            let rgb: Vec<f32> = rgba
-                .chunks_exact(4)
-                .flat_map(|p| [p[0], p[1], p[2]])
-                .collect();
-            (w, h, rgb)
-        }
-        "hdr" => {
-            let open = || {
-                image::ImageReader::open(path)
-                    .map_err(|e| format_err(format!("could not open: {e}")))
-                    .map(|r| {
-                        let mut r = r;
-                        r.set_format(image::ImageFormat::Hdr);
-                        r
-                    })
-            };
-            let (w, h) = open()?
-                .into_dimensions()
-                .map_err(|e| format_err(format!("not a readable Radiance HDR file: {e}")))?;
-            check_size(&shown, w, h)?;
-            let img = open()?
-                .decode()
-                .map_err(|e| format_err(format!("not a readable Radiance HDR file: {e}")))?
-                .into_rgb32f();
-            (img.width(), img.height(), img.into_raw())
-        }
-        _ => {
-            return Err(format_err(format!(
-                "expected an .exr or .hdr environment, got the extension {ext:?}"
-            )))
-        }
+    let mut head = Vec::with_capacity(EXR_MAGIC.len());
+    std::fs::File::open(path)
+        .and_then(|f| f.take(EXR_MAGIC.len() as u64).read_to_end(&mut head))
+        .map_err(|source| {
+            Error::from(IoError::Io {
+                path: shown.clone(),
+                source,
+            })
+        })?;
+    let (width, height, rgb) = if head == EXR_MAGIC {
+        let (w, h, rgba) = crate::image_io::read_exr_checked(path, |w, h| {
+            Ok(check_env_size(&shown, w, h, max_pixels)?)
+        })?;
+        let rgb: Vec<f32> = rgba
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect();
+        (w, h, rgb)
+    } else if head.starts_with(b"#?") {
+        let open = || {
+            image::ImageReader::open(path)
+                .map_err(|e| format_err(format!("could not open: {e}")))
+                .map(|r| {
+                    let mut r = r;
+                    r.set_format(image::ImageFormat::Hdr);
+                    r
+                })
+        };
+        let (w, h) = open()?
+            .into_dimensions()
+            .map_err(|e| format_err(format!("not a readable Radiance HDR file: {e}")))?;
+        check_env_size(&shown, w, h, max_pixels)?;
+        let img = open()?
+            .decode()
+            .map_err(|e| format_err(format!("not a readable Radiance HDR file: {e}")))?
+            .into_rgb32f();
+        (img.width(), img.height(), img.into_raw())
+    } else {
+        let found = if head.starts_with(b"\x89PNG") {
+            " (it is a PNG file)"
+        } else if head.starts_with(&[0xff, 0xd8]) {
+            " (it is a JPEG file)"
+        } else {
+            ""
+        };
+        return Err(format_err(format!(
+            "not an OpenEXR or Radiance HDR file{found}"
+        )));
     };
     Ok(EnvMap::new(&shown, width, height, rgb)?)
 }
@@ -877,5 +920,18 @@ mod tests {
         assert!(EnvMap::new("env", 4, 2, vec![-1.0; 24]).is_err());
         assert!(EnvMap::new("env", 0, 0, vec![]).is_err());
         assert!(EnvMap::new("env", 16384, 8192, vec![]).is_err());
+    }
+
+    #[test]
+    fn sizes_are_checked_against_the_budget() {
+        assert!(check_env_size("env", 64, 32, 2048).is_ok());
+        let e = check_env_size("env", 2048, 1024, 1_000_000).unwrap_err();
+        assert_eq!(
+            e.message,
+            "declares 2048x1024 = 2,097,152 pixels, over the limit of 1,000,000"
+        );
+        assert_eq!(grouped(0), "0");
+        assert_eq!(grouped(999), "999");
+        assert_eq!(grouped(1000), "1,000");
     }
 }

@@ -152,62 +152,124 @@ pub const MAX_EXR_SIDE: u64 = 1 << 14;
 /// means a corrupt header.
 const MAX_EXR_PIXELS_PER_BYTE: u64 = 4096;
 
-/// Reads the first RGBA layer of an EXR file as linear f32 RGBA
-/// (alpha = 1 where the file has none).
-pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<f32>), Error> {
+/// `path` names a regular file (symbolic links followed). A missing path is
+/// [`IoError::NotFound`]; one that cannot be followed (a loop of symbolic
+/// links, a folder that cannot be entered) says why, as the system does.
+pub(crate) fn require_file(path: &Path) -> Result<(), Error> {
     let shown = path.display().to_string();
-    if !path.is_file() {
-        return Err(IoError::NotFound { path: shown }.into());
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => Ok(()),
+        Ok(_) => Err(IoError::Format {
+            path: shown,
+            message: "not a regular file".into(),
+        }
+        .into()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            Err(IoError::NotFound { path: shown }.into())
+        }
+        Err(source) => Err(IoError::Io {
+            path: shown,
+            source,
+        }
+        .into()),
     }
+}
+
+/// The part of a file that [`read_exr`] decodes: the first that holds flat
+/// (not deep) samples and channels named `R`, `G` and `B`, as the exr
+/// crate's first valid RGBA layer is chosen. The other parts are never
+/// decoded.
+pub fn decoded_part(headers: &[exr::meta::header::Header]) -> Option<usize> {
+    headers.iter().position(|header| {
+        !header.deep
+            && ["R", "G", "B"]
+                .iter()
+                .all(|name| header.channels.list.iter().any(|c| c.name.eq(name)))
+    })
+}
+
+/// Reads the first RGB(A) part of an EXR file ([`decoded_part`]) as linear
+/// f32 RGBA (alpha = 1 where the file has none).
+pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<f32>), Error> {
+    read_exr_checked(path, |_, _| Ok(()))
+}
+
+/// [`read_exr`], with `check` given the width and height of the part that
+/// will be decoded before any memory is taken for its pixels: a file whose
+/// first part is small can hold a huge one after it.
+pub fn read_exr_checked(
+    path: &Path,
+    check: impl FnOnce(u32, u32) -> Result<(), Error>,
+) -> Result<(u32, u32, Vec<f32>), Error> {
+    let shown = path.display().to_string();
+    require_file(path)?;
+    let format_err = |message: String| -> Error {
+        IoError::Format {
+            path: shown.clone(),
+            message,
+        }
+        .into()
+    };
     // The header is read and its size checked first: the pixel buffer is
     // allocated from it, and a corrupt header can claim billions of pixels.
-    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| IoError::Format {
-        path: shown.clone(),
-        message: format!("not a readable EXR file: {e}"),
-    })?;
+    let meta = exr::meta::MetaData::read_from_file(path, false)
+        .map_err(|e| format_err(format!("not a readable EXR file: {e}")))?;
     let file_len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
     for header in meta.headers.iter() {
         let (w, h) = (header.layer_size.0 as u64, header.layer_size.1 as u64);
         if w == 0 || h == 0 || w > MAX_EXR_SIDE || h > MAX_EXR_SIDE {
-            return Err(IoError::Format {
-                path: shown,
-                message: format!(
-                    "EXR layer of {w}x{h} pixels: each side must be within 1..={MAX_EXR_SIDE}"
-                ),
-            }
-            .into());
+            return Err(format_err(format!(
+                "EXR layer of {w}x{h} pixels: each side must be within 1..={MAX_EXR_SIDE}"
+            )));
         }
         // No compression packs a float pixel into less than this many bytes.
         if w * h > file_len.saturating_mul(MAX_EXR_PIXELS_PER_BYTE) {
-            return Err(IoError::Format {
-                path: shown,
-                message: format!(
-                    "EXR header claims {w}x{h} pixels, too many for a {file_len}-byte file"
-                ),
-            }
-            .into());
+            return Err(format_err(format!(
+                "EXR header claims {w}x{h} pixels, too many for a {file_len}-byte file"
+            )));
         }
     }
+    let part = decoded_part(&meta.headers).ok_or_else(|| {
+        format_err("not a readable EXR file: no part has channels named R, G and B".into())
+    })?;
+    // Within MAX_EXR_SIDE, checked above.
+    let size = meta.headers[part].layer_size;
+    check(size.0 as u32, size.1 as u32)?;
     struct Pixels {
         width: usize,
         data: Vec<f32>,
     }
+    let checked = (size.0, size.1);
     let image = exr::prelude::read_first_rgba_layer_from_file(
         path,
-        |size, _| Pixels {
-            width: size.0,
-            data: vec![0.0; size.0 * size.1 * 4],
+        // Only the part checked gets memory: were the reader to choose
+        // another, its pixels would be dropped and the read refused below.
+        move |size, _| {
+            let data = if (size.0, size.1) == checked {
+                vec![0.0; size.0 * size.1 * 4]
+            } else {
+                Vec::new()
+            };
+            Pixels {
+                width: size.0,
+                data,
+            }
         },
         |px: &mut Pixels, pos, (r, g, b, a): (f32, f32, f32, f32)| {
             let i = (pos.1 * px.width + pos.0) * 4;
-            px.data[i..i + 4].copy_from_slice(&[r, g, b, a]);
+            if let Some(out) = px.data.get_mut(i..i + 4) {
+                out.copy_from_slice(&[r, g, b, a]);
+            }
         },
     )
-    .map_err(|e| IoError::Format {
-        path: shown,
-        message: format!("not a readable EXR file: {e}"),
-    })?;
+    .map_err(|e| format_err(format!("not a readable EXR file: {e}")))?;
     let size = image.layer_data.size;
+    if (size.0, size.1) != checked {
+        return Err(format_err(format!(
+            "the part decoded ({}x{}) is not the part checked ({}x{})",
+            size.0, size.1, checked.0, checked.1
+        )));
+    }
     let pixels = image.layer_data.channel_data.pixels;
     Ok((size.0 as u32, size.1 as u32, pixels.data))
 }

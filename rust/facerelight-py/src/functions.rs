@@ -132,17 +132,39 @@ pub fn read_exr<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAr
     )
 }
 
-/// Reads an equirectangular environment (`.exr` or Radiance `.hdr`) as
-/// (H, W, 3) linear float32, checked (2:1, finite, >= 0, within 8192 × 4096).
+/// Reads an equirectangular environment (OpenEXR or Radiance HDR, by its
+/// content) as (H, W, 3) linear float32, checked (2:1, finite, >= 0, within
+/// 8192 × 4096 and `max_pixels`, the size before any pixel is decoded).
 #[pyfunction]
-pub fn read_env<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyArray3<f32>>> {
-    let env = py.detach(|| core::env::read_env(&path)).map_err(to_py)?;
+#[pyo3(signature = (path, max_pixels = None))]
+pub fn read_env<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    max_pixels: Option<u64>,
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let budget = max_pixels.unwrap_or(u64::MAX);
+    let env = py
+        .detach(|| core::env::read_env(&path, budget))
+        .map_err(to_py)?;
     array3(
         py,
         "env",
         (env.height as usize, env.width as usize, 3),
         env.data,
     )
+}
+
+/// Checks the size a map's file declares (`what` names it): not empty,
+/// within 8192 × 4096 and `max_pixels`, twice as wide as high.
+#[pyfunction]
+#[pyo3(signature = (what, width, height, max_pixels = None))]
+pub fn check_env_size(
+    what: &str,
+    width: u32,
+    height: u32,
+    max_pixels: Option<u64>,
+) -> PyResult<()> {
+    core::env::check_env_size(what, width, height, max_pixels.unwrap_or(u64::MAX)).map_err(core_err)
 }
 
 /// An environment (H, W, 3) float32 as at most `max_lights` directional

@@ -41,6 +41,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(functions::read_exr, m)?)?;
     m.add_function(wrap_pyfunction!(functions::reflectance_map, m)?)?;
     m.add_function(wrap_pyfunction!(functions::read_env, m)?)?;
+    m.add_function(wrap_pyfunction!(functions::check_env_size, m)?)?;
     m.add_function(wrap_pyfunction!(functions::env_lights, m)?)?;
     m.add_function(wrap_pyfunction!(functions::bake_occlusion, m)?)?;
     m.add_function(wrap_pyfunction!(functions::sample_reflectance_map, m)?)?;
