@@ -22,10 +22,27 @@ from typing import Any
 
 from ..errors import InputError
 
-__all__ = ["LocalEngine", "RayEngine", "make_engine", "MAX_ATTEMPTS", "worker_env"]
+__all__ = [
+    "LocalEngine",
+    "RayEngine",
+    "check_engine",
+    "join_ray",
+    "make_engine",
+    "MAX_ATTEMPTS",
+    "LOCAL_WORKERS_PER_CORE",
+    "RAY_CONNECT_TIMEOUT_S",
+    "worker_env",
+]
 
 # Tries per item when its worker dies under it.
 MAX_ATTEMPTS = 3
+# The most local workers a core: each is a process with its own renderer (a
+# GPU device, its buffers, the assets it loaded); past a few a core they
+# only wait for one while holding that memory.
+LOCAL_WORKERS_PER_CORE = 4
+# How long joining a Ray cluster at --address may take, its first answer
+# (a TCP connection) and Ray's own connection to it each.
+RAY_CONNECT_TIMEOUT_S = 10
 # Items queued per worker: one drawing, one waiting, so no worker idles
 # while the driver writes.
 _PER_WORKER = 2
@@ -138,14 +155,9 @@ class RayEngine:
                 "--engine ray: Ray is not installed (pip install 'facerelight[ray]')"
             ) from e
         self._ray = ray
-        self._started = False
-        if not ray.is_initialized():
-            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-            if address is None:
-                # A cluster of this machine alone, started for the batch.
-                kwargs["object_store_memory"] = 256 << 20
-            ray.init(address=address, **kwargs)
-            self._started = True
+        # Whether this engine is the one that connected (and so disconnects).
+        self._started = join_ray(address)
+
         res = ray.cluster_resources()
         cpus, gpus = float(res.get("CPU", 1.0)), float(res.get("GPU", 0.0))
         n = workers or int(gpus or cpus) or 1
@@ -232,15 +244,145 @@ class RayEngine:
             ray.shutdown()
 
 
-def make_engine(
+def join_ray(address: str | None) -> bool:
+    """Connects this process to the Ray cluster at `address` (None: starts a
+    cluster of this machine alone), unless it is connected already; True
+    when this call connected. A cluster that cannot be joined is an
+    InputError naming ``--address``; Ray's own lines ("Connecting to
+    existing Ray cluster ...", its retries) are not said, only its errors."""
+    import logging
+
+    import ray
+
+    if ray.is_initialized():
+        return False
+    kwargs: dict[str, Any] = {
+        "include_dashboard": False,
+        "log_to_driver": False,
+        "logging_level": logging.ERROR,
+    }
+    if address is None:
+        # A cluster of this machine alone, started for the batch.
+        kwargs["object_store_memory"] = 256 << 20
+    else:
+        # Ray tries once a second, 20 times unless told.
+        os.environ.setdefault("RAY_gcs_server_port_wait_time_s", str(RAY_CONNECT_TIMEOUT_S))
+    try:
+        ray.init(address=address, **kwargs)
+    except Exception as e:
+        if address is None:
+            raise
+        text = " ".join((str(e) or type(e).__name__).split())[:300]
+        raise InputError(f"--address {address}: could not join the Ray cluster ({text})") from e
+    return True
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+# What an HTTP/2 client sends first: the preface, then its (empty) SETTINGS
+# frame. A Ray cluster's GCS, a gRPC server, answers with a SETTINGS frame
+# (frame type 4, the fourth byte of its 9-byte header).
+_H2_HELLO = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+_H2_SETTINGS = 4
+
+
+def _probe(address: str) -> None:
+    """Refuses an address HOST:PORT (or ray://HOST:PORT) where no gRPC server
+    (a Ray cluster's GCS, or its client server) answers within
+    RAY_CONNECT_TIMEOUT_S: Ray itself would keep trying, and saying so."""
+    import socket
+
+    hostport = address[len("ray://") :] if address.startswith("ray://") else address
+    host, sep, port_text = hostport.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    if not sep or not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        raise InputError(f"--address: expected auto or HOST:PORT, got {address!r}")
+    tls = os.environ.get("RAY_USE_TLS", "0").lower() not in ("", "0", "false")
+    head = b""
+    try:
+        with socket.create_connection((host, int(port_text)), timeout=RAY_CONNECT_TIMEOUT_S) as s:
+            if tls:  # a TLS handshake first: the connection is all that is checked
+                return
+            s.sendall(_H2_HELLO)
+            while len(head) < 9:
+                block = s.recv(9 - len(head))
+                if not block:
+                    break
+                head += block
+    except OSError as e:
+        if isinstance(e, TimeoutError):
+            why = f"no answer within {RAY_CONNECT_TIMEOUT_S} s"
+        else:
+            why = e.strerror or str(e) or type(e).__name__
+        raise InputError(
+            f"--address {address}: no Ray cluster answers there ({why}); start one "
+            "(ray start --head) and give its address, or leave --address out to start one here"
+        ) from None
+    if len(head) < 9 or head[3] != _H2_SETTINGS:
+        raise InputError(
+            f"--address {address}: no Ray cluster answers there (a server answers, but not "
+            "as a Ray cluster's head: give its GCS port, 6379 unless told); or leave "
+            "--address out to start one here"
+        )
+
+
+def check_engine(
     engine: str, workers: int | None, address: str | None, threads_per_worker: int | None
-) -> Any:
-    """The engine named `engine` (``local`` or ``ray``)."""
-    env = worker_env(threads_per_worker)
+) -> None:
+    """Refuses, before the batch writes anything, what :func:`make_engine`
+    would: an unknown engine, ``address`` without Ray, more local workers
+    than LOCAL_WORKERS_PER_CORE a core, Ray not installed, an address no
+    server answers."""
+    from .manifest import MAX_WORKERS
+
+    if engine not in ("local", "ray"):
+        raise InputError(f"engine: expected 'local' or 'ray', got {engine!r}")
+    for name, value in (("workers", workers), ("threads_per_worker", threads_per_worker)):
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, int) or value < 1
+        ):
+            raise InputError(f"{name}: expected an integer >= 1, got {value!r}")
+    if workers is not None and workers > MAX_WORKERS:
+        raise InputError(f"workers: expected at most {MAX_WORKERS}, got {workers}")
     if engine == "local":
         if address is not None:
             raise InputError("--address: goes with --engine ray")
+        most = LOCAL_WORKERS_PER_CORE * _cores()
+        if workers is not None and workers > most:
+            raise InputError(
+                f"workers: {workers} local workers on {_cores()} core(s); at most {most} "
+                f"({LOCAL_WORKERS_PER_CORE} a core: each holds its own renderer)"
+            )
+        return
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None:
+        raise InputError("--engine ray: Ray is not installed (pip install 'facerelight[ray]')")
+    if address is not None and address != "auto":
+        _probe(address)
+
+
+def make_engine(
+    engine: str,
+    workers: int | None,
+    address: str | None,
+    threads_per_worker: int | None,
+    joined: bool = False,
+) -> Any:
+    """The engine named `engine` (``local`` or ``ray``), its arguments checked
+    (:func:`check_engine`, again). `joined`: this batch connected to the Ray
+    cluster already (:func:`join_ray`), and the engine disconnects at its end."""
+    env = worker_env(threads_per_worker)
+    if engine == "local":
+        check_engine(engine, workers, address, threads_per_worker)
         return LocalEngine(workers or os.cpu_count() or 1, env)
     if engine == "ray":
-        return RayEngine(workers, address, env)
+        eng = RayEngine(workers, address, env)
+        eng._started = eng._started or joined
+        return eng
     raise InputError(f"engine: expected 'local' or 'ray', got {engine!r}")

@@ -28,7 +28,17 @@ import numpy as np
 from .manifest import AssetEntry, Manifest
 from .olat import fibonacci_directions, olat_condition, olat_lights
 
-__all__ = ["AssetSource", "Condition", "Item", "resolve_conditions", "asset_sources", "items_of"]
+__all__ = [
+    "AssetSource",
+    "Condition",
+    "Item",
+    "asset_sources",
+    "condition_names",
+    "item_file",
+    "items_of",
+    "resolve",
+    "resolve_conditions",
+]
 
 # Part of every item's fingerprint: a change to how items are drawn redoes them.
 PLAN_VERSION = 1
@@ -43,14 +53,32 @@ def safe_name(text: str) -> str:
     return name[:100]
 
 
-def _unique(names: list[str]) -> list[str]:
-    seen: dict[str, int] = {}
-    out = []
-    for n in names:
-        k = seen.get(n, 0) + 1
-        seen[n] = k
-        out.append(n if k == 1 else f"{n}-{k}")
-    return out
+def _unique(names: list[str], taken: set[str] | frozenset[str] = frozenset()) -> list[str]:
+    """`names` made unique, against each other and every name in `taken`: each
+    keeps its own name where it is free (the first of a name given twice),
+    and the others take the first free ``NAME-2``, ``NAME-3``, ... So a
+    second ``side30`` beside a real ``side30-2`` becomes ``side30-3``."""
+    used = set(taken)
+    out: list[str | None] = [None] * len(names)
+    for i, n in enumerate(names):
+        if n not in used:
+            used.add(n)
+            out[i] = n
+    for i, n in enumerate(names):
+        if out[i] is None:
+            k = 2
+            while f"{n}-{k}" in used:
+                k += 1
+            out[i] = f"{n}-{k}"
+            used.add(f"{n}-{k}")
+    return [str(n) for n in out]
+
+
+def prefixed(prefix: str, e: BaseException) -> str:
+    """The one-line message of `e` after ``PREFIX:``, said once: messages that
+    already start with it (``env: no such file: ...``) are kept as they are."""
+    text = _one_line(e)
+    return text if text.startswith(f"{prefix}:") else f"{prefix}: {text}"
 
 
 @dataclass
@@ -82,10 +110,13 @@ def _default_name(e: AssetEntry) -> str:
 
 
 def asset_sources(m: Manifest) -> list[AssetSource]:
-    """The manifest's assets, named (uniquely) and told apart: a folder with
+    """The manifest's assets, named (uniquely, and never as one of the batch's
+    own files, ``index.jsonl`` ...) and told apart: a folder with
     ``params.json`` is an asset, one with a flash photo and a probe a capture."""
+    from .folder import OWN_FILES
+
     entries = list(m.assets)
-    names = _unique([_default_name(e) for e in entries])
+    names = _unique([_default_name(e) for e in entries], frozenset(OWN_FILES))
     out = []
     for e, name in zip(entries, names):
         if e.capture is not None:
@@ -159,49 +190,73 @@ def _one_line(e: BaseException) -> str:
     return " ".join((str(e) or type(e).__name__).split())
 
 
+def condition_names(m: Manifest) -> list[Condition]:
+    """The manifest's conditions, named but not yet read: each lights file,
+    each environment at each rotation, each OLAT direction. One name each,
+    unique over all of them: the OLAT basis keeps ``olat-NNN`` (its readers
+    look for those), and a lights file or a map that would take a name
+    already taken gets ``-2``, ``-3``, ..."""
+    olat = [olat_condition(i) for i in range(m.olat)]
+    taken = set(olat)
+    light_names = _unique([safe_name(Path(p).stem) for p in m.lights], taken)
+    taken.update(light_names)
+    env_stems = _unique([safe_name(Path(p).stem) for p in m.envs])
+    env_names = iter(
+        _unique([f"{s}-rot{rot:g}" for s in env_stems for rot in m.env_rotations], taken)
+    )
+    conds = [Condition(n, "lights", p) for p, n in zip(m.lights, light_names)]
+    for path in m.envs:
+        for rot in m.env_rotations:
+            conds.append(Condition(next(env_names), "env", path, rotate_deg=rot))
+    conds += [Condition(n, "olat", None, ambient=None, ext=".exr") for n in olat]
+    return conds
+
+
 def resolve_conditions(m: Manifest) -> tuple[list[Condition], Any]:
-    """The manifest's conditions, each resolved (or carrying its error), and
-    the OLAT directions (None without ``olat``)."""
+    """The manifest's conditions (:func:`condition_names`), each resolved or
+    carrying its error, and the OLAT directions (None without ``olat``)."""
+    conds = condition_names(m)
+    return conds, resolve(conds, m)
+
+
+def resolve(conds: list[Condition], m: Manifest) -> Any:
+    """Reads what each of `conds` (of :func:`condition_names`) draws: its
+    lights and ambient, or its error. Returns the OLAT directions (None
+    without ``olat``)."""
     from ..environment_lights import extract_env, read_env
     from ..lights import load_lights
 
-    conds: list[Condition] = []
-    stems = _unique([safe_name(Path(p).stem) for p in m.lights])
-    for path, stem in zip(m.lights, stems):
-        try:
-            lights, ambient = load_lights(path)
-            conds.append(Condition(stem, "lights", path, lights, ambient))
-        except Exception as e:
-            conds.append(Condition(stem, "lights", path, error=f"lights: {_one_line(e)}"))
-    env_stems = _unique([safe_name(Path(p).stem) for p in m.envs])
-    taken = {c.name for c in conds}
-    for path, stem in zip(m.envs, env_stems):
-        try:
-            env: Any = read_env(path)
-            error = None
-        except Exception as e:
-            env, error = None, f"env: {_one_line(e)}"
-        for rot in m.env_rotations:
-            name = f"{stem}-rot{rot:g}"
-            while name in taken:
-                name += "_"
-            taken.add(name)
+    # One map held at a time: a map's conditions follow one another.
+    env_path: str | None = None
+    env: Any = None
+    error: str | None = None
+    directions = fibonacci_directions(m.olat) if m.olat else None
+    lights_of_olat = iter(olat_lights(directions)) if directions is not None else iter(())
+    for c in conds:
+        if c.kind == "lights":
+            try:
+                c.lights, c.ambient = load_lights(str(c.source))
+            except Exception as e:
+                c.error = prefixed("lights", e)
+        elif c.kind == "env":
+            if c.source != env_path:
+                env_path, env, error = c.source, None, None
+                try:
+                    env = read_env(str(c.source))
+                except Exception as e:
+                    error = prefixed("env", e)
             if error is not None:
-                conds.append(Condition(name, "env", path, rotate_deg=rot, error=error))
+                c.error = error
                 continue
             try:
+                rot = c.rotate_deg if c.rotate_deg is not None else 0.0
                 lit = extract_env(env, m.env_lights, rot, m.exposure_ev)
-                conds.append(Condition(name, "env", path, lit.lights, lit.ambient, rotate_deg=rot))
+                c.lights, c.ambient = lit.lights, lit.ambient
             except Exception as ex:
-                conds.append(
-                    Condition(name, "env", path, rotate_deg=rot, error=f"env: {_one_line(ex)}")
-                )
-    directions = None
-    if m.olat:
-        directions = fibonacci_directions(m.olat)
-        for i, light in enumerate(olat_lights(directions)):
-            conds.append(Condition(olat_condition(i), "olat", None, [light], None, ext=".exr"))
-    return conds, directions
+                c.error = prefixed("env", ex)
+        else:
+            c.lights = [next(lights_of_olat)]
+    return directions
 
 
 @dataclass
@@ -229,13 +284,23 @@ def fingerprint(asset: AssetSource, cond: Condition, settings: dict[str, Any]) -
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
+def _ext(cond: Condition, m: Manifest) -> str:
+    return cond.ext or (".exr" if m.exr else ".png")
+
+
+def item_file(asset: AssetSource, cond: Condition, m: Manifest) -> str:
+    """Where the image of `asset` under `cond` goes, relative to the output folder."""
+    return f"{asset.name}/{cond.name}{_ext(cond, m)}"
+
+
 def items_of(assets: list[AssetSource], conds: list[Condition], m: Manifest) -> list[Item]:
     """Every asset under every condition, in that order."""
     settings = {"size": m.size, "preset": m.preset}
     out = []
     for a in assets:
         for c in conds:
-            ext = c.ext or (".exr" if m.exr else ".png")
-            f = f"{a.name}/{c.name}{ext}"
-            out.append(Item(a, c, f, fingerprint(a, c, {**settings, "ext": ext})))
+            ext = _ext(c, m)
+            out.append(Item(a, c, item_file(a, c, m), fingerprint(a, c, {**settings, "ext": ext})))
+    if len({i.key for i in out}) != len(out):  # the names above are unique
+        raise RuntimeError("batch: two items of one name")
     return out

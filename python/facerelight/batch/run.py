@@ -14,6 +14,9 @@ however often a worker retried it:
 - ``errors.jsonl`` holds the items that failed in this run (one JSON line
   each: asset, condition, error); a rerun tries them again.
 - a lock on ``OUT/.batch.lock`` keeps two runs from writing one folder.
+- the folder, and the files a run writes, are checked before anything is
+  written (:mod:`facerelight.batch.folder`): nothing of the user's is
+  replaced, and nothing is written through a symbolic link.
 """
 
 from __future__ import annotations
@@ -22,26 +25,37 @@ import fcntl
 import hashlib
 import json
 import os
+import signal
+import stat
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
-from ..io.outputs import OutputError, finite_json, write_bytes
+from ..io.outputs import OutputError, finite_json, make_folder, write_bytes
+from . import folder as _folder
+from .folder import ACQUIRED, ERRORS, INDEX, LOCK, OWN_FILES, SUMMARY, Folder, read_indexed
 from .manifest import Manifest
 from .olat import DIRECTIONS_FILE, directions_json
-from .plan import AssetSource, Item, asset_identity, asset_sources, items_of, resolve_conditions
+from .plan import (
+    AssetSource,
+    Condition,
+    Item,
+    asset_identity,
+    asset_sources,
+    condition_names,
+    item_file,
+    items_of,
+    prefixed,
+    resolve,
+)
 
 __all__ = ["BatchSummary", "run_batch", "read_index", "INDEX", "ERRORS", "SUMMARY"]
 
-INDEX = "index.jsonl"
-ERRORS = "errors.jsonl"
-SUMMARY = "summary.json"
-LOCK = ".batch.lock"
-ACQUIRED = ".acquired"
 _REQUIRED = ("asset", "condition", "file", "sha256", "ms", "fingerprint")
 
 
@@ -106,15 +120,36 @@ def sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def _file_sha(p: Path) -> str | None:
-    h = hashlib.sha256()
+@contextmanager
+def _whole() -> Iterator[None]:
+    """Ctrl-C and SIGTERM held off while a record is written and counted: an
+    index line appended is counted in the summary, one not appended is not.
+    Their handlers are swapped for one that notes the signal, which is then
+    handed to the handler it was meant for as soon as the record is whole.
+    (Blocking the signals would not do: one sent to the process reaches
+    whichever of its threads does not block it, the pool's among them.)"""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signals are the main thread's to handle, not this one's
+        return
+    caught: list[tuple[int, Any]] = []
+    before: dict[int, Any] = {}
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(signum)
+        if handler is not None:  # None: a handler not set from Python, left alone
+            before[signum] = signal.signal(signum, lambda n, f: caught.append((n, f)))
     try:
-        with open(p, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-    except OSError:
-        return None
-    return h.hexdigest()
+        yield
+    finally:
+        for held, handler in before.items():
+            signal.signal(held, handler)
+        for n, frame in caught:
+            handler = before[n]
+            if callable(handler):
+                handler(n, frame)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(n)
 
 
 def read_index(out: Path) -> tuple[list[dict[str, Any]], int]:
@@ -123,9 +158,15 @@ def read_index(out: Path) -> tuple[list[dict[str, Any]], int]:
     and how many lines were dropped."""
     p = out / INDEX
     try:
-        raw = p.read_bytes()
+        fd = os.open(p, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
     except FileNotFoundError:
         return [], 0
+    except OSError as err:
+        raise OutputError(f"output: could not read {p} ({err.strerror or err})") from err
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OutputError(f"output: {p} is not a regular file")
+        raw = f.read()
     lines = raw.split(b"\n")
     dropped = 0
     if lines and lines[-1] != b"":
@@ -134,7 +175,7 @@ def read_index(out: Path) -> tuple[list[dict[str, Any]], int]:
     for line in lines[:-1]:
         try:
             e = json.loads(line)
-        except ValueError:
+        except (ValueError, RecursionError):
             dropped += 1
             continue
         if not isinstance(e, dict) or any(k not in e for k in _REQUIRED):
@@ -159,7 +200,7 @@ class _Journal:
         fd = self._fds.get(name)
         if fd is None:
             fd = self._fds[name] = os.open(
-                self.out / name, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666
+                self.out / name, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o666
             )
         line = json.dumps(finite_json(entry), allow_nan=False, separators=(",", ":")) + "\n"
         data = line.encode()
@@ -175,7 +216,10 @@ class _Journal:
 
 
 def _lock(out: Path) -> int:
-    fd = os.open(out / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fd = os.open(out / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)
+    except OSError as e:
+        raise OutputError(f"output: cannot open {out / LOCK} ({e.strerror or e})") from e
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
@@ -253,6 +297,7 @@ def run_batch(
     workers: int | None = None,
     address: str | None = None,
     threads_per_worker: int | None = None,
+    overwrite: bool = False,
     progress: bool = True,
     say: Callable[[str], None] = _say,
     on_result: Callable[[dict[str, Any]], None] | None = None,
@@ -262,32 +307,62 @@ def run_batch(
     `engine`, `workers`, `address` default to the manifest's.
     `threads_per_worker` sets lavapipe's threads per worker
     (``LP_NUM_THREADS``; None leaves it as the environment has it).
+    `out` is a new or empty folder, or one an earlier batch wrote; a folder
+    holding other files only with `overwrite`, which writes the batch beside
+    them (a file the batch did not write is never replaced, whatever
+    `overwrite` says; an asset folder is never written into).
+    Every argument and the folder are checked before anything is written.
     `on_result` is called with each index entry (or error entry, which has
     ``error``) once it is recorded. A Ctrl-C stops the workers, leaves
     everything recorded so far complete and raises KeyboardInterrupt; the
     summary is written to ``out/summary.json`` either way."""
-    from .engines import make_engine
+    from .engines import check_engine, join_ray, make_engine
 
     root = Path(out)
-    if root.exists() and not root.is_dir():
-        raise OutputError(f"output: {root} is not a folder")
+    engine = engine or manifest.engine
+    workers = workers or manifest.workers
+    address = address if address is not None else manifest.address
+    check_engine(engine, workers, address, threads_per_worker)
+    if not (manifest.lights or (manifest.envs and manifest.env_rotations) or manifest.olat):
+        raise InputError("batch: no conditions: give --lights, --envs or --olat")
+    if manifest.size is not None:
+        check_size(manifest)
+    assets = asset_sources(manifest)
+    conds = condition_names(manifest)
+    place = _check_folder(root, manifest, assets, conds, overwrite)
+    # A cluster named by its address is joined before anything is written:
+    # one that cannot be is said as a bad --address, the folder untouched.
+    joined = engine == "ray" and address is not None and join_ray(address)
     try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise OutputError(f"output: cannot make the folder {root} ({e.strerror or e})") from e
-    lock = _lock(root)
+        # Said once, and refused directly under the root, as every output's
+        # folders are (io.outputs.make_folder).
+        make_folder(root, "output")
+        lock = _lock(root)
+    except BaseException as e:
+        if joined:
+            _leave_ray()
+        if isinstance(e, OSError):
+            raise OutputError(f"output: cannot make the folder {root} ({e.strerror or e})") from e
+        raise
     journal = _Journal(root)
-    summary = BatchSummary(engine=engine or manifest.engine)
+    summary = BatchSummary(engine=engine)
     t_start = time.perf_counter()
     eng: Any = None
     planned = False
     try:
-        items, directions = _plan(manifest, root, summary, say)
+        _folder.take(place)
+        items, directions = _plan(manifest, assets, conds, root, summary, say)
         planned = True
+        # The asset folders are the batch's own layout, made quietly here so
+        # that no image's write says it made one.
+        for name in sorted({i.asset.name for i in items if i.asset.error is None}):
+            (root / name).mkdir(exist_ok=True)
         todo = _resume(root, items, summary, say)
         write_bytes(root / ERRORS, b"", "errors")
         if directions is not None:
-            for a in {i.asset.name for i in items}:
+            names = sorted({i.asset.name for i in items})
+            _folder.claim(place, [f"{a}/{DIRECTIONS_FILE}" for a in names])
+            for a in names:
                 write_bytes(root / a / DIRECTIONS_FILE, directions_json(directions), "directions")
         ready: list[Item] = []
         for it in todo:
@@ -297,12 +372,8 @@ def run_batch(
             else:
                 ready.append(it)
         if ready:
-            eng = make_engine(
-                engine or manifest.engine,
-                workers or manifest.workers,
-                address if address is not None else manifest.address,
-                threads_per_worker,
-            )
+            _folder.claim(place, [i.file for i in ready])
+            eng = make_engine(engine, workers, address, threads_per_worker, joined)
             summary.workers = eng.workers
             say(f"{len(ready)} items to draw on {eng.name} ({eng.workers} workers)")
             _draw(
@@ -326,6 +397,8 @@ def run_batch(
                 eng.close()
             except Exception:
                 pass
+        elif joined:
+            _leave_ray()
         journal.close()
         summary.seconds = time.perf_counter() - t_start - summary.times["acquire"]
         if planned:  # not for a batch refused before it began
@@ -340,10 +413,50 @@ def run_batch(
     return summary
 
 
+def _leave_ray() -> None:
+    import ray
+
+    try:
+        ray.shutdown()
+    except Exception:
+        pass
+
+
+def check_size(m: Manifest, arg: str = "size") -> None:
+    """Refuses, naming `arg`, a manifest's size over the limits of this
+    machine's GPU, as ``render --size`` is (a readback buffer, a texture side)."""
+    from ..rendering.presets import preset as get_preset
+    from ..rendering.renderer import DEFAULT_TARGET, check_frame_size
+
+    target = get_preset(m.preset).renderer_settings()["target"] if m.preset else DEFAULT_TARGET
+    assert m.size is not None
+    check_frame_size(tuple(m.size), arg, target)
+
+
+def _check_folder(
+    root: Path, m: Manifest, assets: list[AssetSource], conds: list[Condition], overwrite: bool
+) -> Folder:
+    """The output folder checked (:func:`facerelight.batch.folder.check_output`)
+    against every file the batch may write there, before any is written."""
+    files = list(OWN_FILES)
+    for a in assets:
+        files += [item_file(a, c, m) for c in conds]
+        if m.olat:
+            files.append(f"{a.name}/{DIRECTIONS_FILE}")
+    inputs = [*(x for a in assets for x in (a.path, a.capture, a.mesh)), *m.lights, *m.envs]
+    return _folder.check_output(
+        root, overwrite=overwrite, asset_dirs=[a.name for a in assets], files=files, inputs=inputs
+    )
+
+
 def _plan(
-    m: Manifest, root: Path, summary: BatchSummary, say: Callable[[str], None]
+    m: Manifest,
+    assets: list[AssetSource],
+    conds: list[Condition],
+    root: Path,
+    summary: BatchSummary,
+    say: Callable[[str], None],
 ) -> tuple[list[Item], Any]:
-    assets = asset_sources(m)
     for a in assets:
         if a.capture is not None:
             try:
@@ -351,15 +464,13 @@ def _plan(
             except KeyboardInterrupt:
                 raise
             except Exception as e:
-                a.error = f"capture: {' '.join(str(e).split())}"
+                a.error = prefixed("capture", e)
         if a.path is not None and a.error is None:
             p = Path(a.path)
             if not p.is_dir():
                 a.error = f"asset: {p} is not a folder (expected a facerelight asset)"
             a.identity = asset_identity(p)
-    conds, directions = resolve_conditions(m)
-    if not conds:
-        raise InputError("batch: no conditions: give --lights, --envs or --olat")
+    directions = resolve(conds, m)
     for c in conds:
         if c.error:
             say(f"warning: {c.name}: {c.error}")
@@ -374,22 +485,21 @@ def _plan(
 def _resume(
     root: Path, items: list[Item], summary: BatchSummary, say: Callable[[str], None]
 ) -> list[Item]:
-    """The items still to draw; the index rewritten with only its sound entries."""
+    """The items still to draw; the index rewritten with only its sound
+    entries. A line's file is read only where it is a regular file inside
+    `root` (:func:`facerelight.batch.folder.read_indexed`); a line of an item
+    drawn here names that item's own file, or it is dropped unread."""
     entries, dropped = read_index(root)
     wanted = {(i.asset.name, i.condition.name): i for i in items}
     keep: list[dict[str, Any]] = []
     done: set[tuple[str, str]] = set()
     for e in entries:
         k = (str(e["asset"]), str(e["condition"]))
-        f = root / str(e["file"])
-        sound = _file_sha(f) == e["sha256"]
         it = wanted.get(k)
-        if it is not None and (
-            not sound or e["fingerprint"] != it.fingerprint or e["file"] != it.file
-        ):
+        if it is not None and (e["fingerprint"] != it.fingerprint or e["file"] != it.file):
             dropped += 1
             continue
-        if not sound:
+        if read_indexed(root, e["file"]) != e["sha256"]:
             dropped += 1
             continue
         keep.append(e)
@@ -424,8 +534,9 @@ def _record_error(
     }
     if worker is not None:
         entry["worker"] = worker
-    journal.append(ERRORS, entry)
-    summary.failed += 1
+    with _whole():
+        journal.append(ERRORS, entry)
+        summary.failed += 1
     if on_result is not None:
         on_result(entry)
 
@@ -483,8 +594,9 @@ def _draw(
                 _record_error(journal, summary, it, error, on_result, r.get("worker"))
             else:
                 entry = _write(root, it, r, summary)
-                journal.append(INDEX, entry)
-                summary.done += 1
+                with _whole():
+                    journal.append(INDEX, entry)
+                    summary.done += 1
                 if on_result is not None:
                     on_result(entry)
             bar.set_postfix(failed=summary.failed, refresh=False)

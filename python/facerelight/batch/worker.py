@@ -87,7 +87,10 @@ class Worker:
                 face = RelightableFace.load(path)
                 cached = (face, _params(face), None)
             except Exception as e:  # kept: every item of a bad asset fails alike
-                cached = (None, None, f"asset: {ref['name']}: {_one_line(e)}")
+                text = _one_line(e)  # "asset: PATH: ..." names it once
+                if not text.startswith("asset:"):
+                    text = f"asset: {ref['name']}: {text}"
+                cached = (None, None, text)
             self._assets[key] = cached
         return cached
 
