@@ -64,7 +64,7 @@ def test_gif_and_frames_folder(sample_face: fr.RelightableFace, tmp_path: Path) 
     assert len(frames) == 6 and frames[0].shape == (128, 128, 3)
     assert duration == pytest.approx(0.6, abs=0.05)
     assert _halves(frames[0])[0] > _halves(frames[0])[1]
-    folder = animate(sample_face, tmp_path / "frames", orbit_light=True, frames=5,
+    folder = animate(sample_face, f"{tmp_path / 'frames'}/", orbit_light=True, frames=5,
                      size=(96, 64), frame_format="exr", progress=False)  # fmt: skip
     names = sorted(p.name for p in folder.iterdir())
     assert names == [f"frame_{i:05d}.exr" for i in range(5)]
@@ -120,7 +120,7 @@ def test_orbit_lights_sweep_from_minus_x_to_plus_x() -> None:
     assert lights[2][0].direction == pytest.approx((0.0, 0.0, 1.0))
 
 
-@pytest.mark.parametrize("name", ["cut.mp4", "cut.gif", "cut"])
+@pytest.mark.parametrize("name", ["cut.mp4", "cut.gif", "cut/"])
 def test_an_interrupted_animation_leaves_nothing(
     sample_face: fr.RelightableFace, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str
 ) -> None:
@@ -136,6 +136,103 @@ def test_an_interrupted_animation_leaves_nothing(
 
     monkeypatch.setattr(animate_module, "_frames", two_then_interrupt)
     with pytest.raises(KeyboardInterrupt):
-        animate(sample_face, tmp_path / name, orbit_light=True, frames=10, size=(64, 64),
+        animate(sample_face, f"{tmp_path}/{name}", orbit_light=True, frames=10, size=(64, 64),
                 progress=False)  # fmt: skip
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("size", [(1, 1), (2, 2), (1, 7), (5, 1)])
+def test_a_gif_of_tiny_frames(sample_face: fr.RelightableFace, tmp_path: Path, size) -> None:
+    # Was: exit 1, "ValueError: all the input array dimensions ..." fitting the
+    # palette (k-means on one pixel).
+    out = animate(sample_face, tmp_path / "tiny.gif", orbit_light=True, frames=3, size=size,
+                  progress=False)  # fmt: skip
+    frames, _, _ = _decode(out)
+    assert len(frames) == 3 and frames[0].shape == (size[1], size[0], 3)
+
+
+def test_a_gif_of_few_colours_keeps_each_colour() -> None:
+    from facerelight.animate import _Palette
+
+    rgb = np.zeros((4, 6, 3), np.uint8)
+    rgb[:, 3:] = (200, 40, 10)
+    rgb[0, 0] = (7, 130, 250)
+    palette = _Palette(rgb)
+    colours = {tuple(c) for c in palette.argb[:, 1:].tolist()}
+    assert {(0, 0, 0), (200, 40, 10), (7, 130, 250)} <= colours
+    # Each pixel within the 5-bit lookup's step of its colour.
+    got = palette.argb[palette.indices(rgb)][:, :, 1:]
+    assert np.abs(got.astype(int) - rgb).max() <= 8
+
+
+def test_the_output_kind_is_what_was_asked(sample_asset: Path, tmp_path: Path) -> None:
+    # Was: PNG frames written, exit 0, into the folder x.mp4 and into a new
+    # folder for a name with no extension.
+    def run(out: str, *extra: str) -> int:
+        return main(["animate", str(sample_asset), "--orbit-light", "--frames", "2",
+                     "--size", "32x32", "-o", out, "--quiet", *extra])  # fmt: skip
+
+    video_folder = tmp_path / "x.mp4"
+    video_folder.mkdir()
+    assert run(str(video_folder)) == 2
+    assert run(str(video_folder), "--overwrite") == 2
+    assert list(video_folder.iterdir()) == []
+    assert run(str(tmp_path / "name")) == 2
+    assert run(str(tmp_path / "name.avi")) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.mp4"]
+    # Frames only where a folder is named as such: a final slash, or an
+    # existing folder with no extension.
+    assert run(f"{tmp_path / 'frames'}/") == 0
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert run(str(empty)) == 0
+    names = ["frame_00000.png", "frame_00001.png"]
+    for folder in (tmp_path / "frames", empty):
+        assert sorted(p.name for p in folder.iterdir()) == names
+
+
+def test_the_output_kind_is_said_when_refused(sample_asset: Path, tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    (tmp_path / "x.mp4").mkdir()
+    for out, expected in (
+        ("x.mp4", "output: x.mp4 is a folder"),
+        ("name", "output: name has no extension; the formats written are .mp4, .gif and numbered"),
+    ):
+        res = subprocess.run(
+            [sys.executable, "-m", "facerelight", "animate", str(sample_asset), "--orbit-light",
+             "--frames", "2", "--size", "32x32", "-o", out, "--quiet"],
+            cwd=tmp_path, capture_output=True, text=True,
+        )  # fmt: skip
+        assert res.returncode == 2, res.stderr
+        (line,) = res.stderr.splitlines()
+        assert line.startswith(f"facerelight animate: error: {expected}"), line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.mp4"]
+
+
+def test_each_frame_is_relight_of_its_inputs(
+    sample_face: fr.RelightableFace, tmp_path: Path
+) -> None:
+    """An orbit's EXR frames and a turning room's: each is, bit for bit, the
+    frame relight() draws of the same light, or of the map turned as far
+    (the frames go through one renderer's stream; each depends only on its
+    inputs)."""
+    size = (96, 64)
+    folder = animate(sample_face, f"{tmp_path / 'orbit'}/", orbit_light=True, frames=4,
+                     size=size, frame_format="exr", progress=False)  # fmt: skip
+    for i, lights in enumerate(orbit_lights(4)):
+        got = fr.read_linear(folder / f"frame_{i:05d}.exr")
+        want = fr.relight(sample_face, lights, size=size)
+        assert np.array_equal(got, want[..., :3]), i
+    env = np.full((64, 128, 3), 0.002, np.float32)
+    env[24:36, 26:38] = 60.0
+    folder = animate(sample_face, f"{tmp_path / 'turn'}/", env=env, frames=4, size=size,
+                     frame_format="exr", progress=False)  # fmt: skip
+    frames = [fr.read_linear(folder / f"frame_{i:05d}.exr") for i in range(4)]
+    for i, got in enumerate(frames):
+        want = fr.relight(sample_face, env=env, env_rotate_deg=90.0 * i, size=size)
+        assert np.array_equal(got, want[..., :3]), i
+    # The turn is in the image: a quarter turn moves the light, a whole one brings it back.
+    assert not np.array_equal(frames[0], frames[1])
+    assert np.abs(frames[0] - frames[2]).max() > 0.05

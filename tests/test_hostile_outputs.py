@@ -338,6 +338,67 @@ def test_calibrate_into_a_missing_folder_makes_it(tmp_path):
     assert res.rc == 0, res.stderr
     fr.Camera.load(out)
     assert leftovers(tmp_path) == []
+    # Was: made without a word.
+    made = f"facerelight calibrate: made folders {tmp_path / 'new'}, {tmp_path / 'new' / 'sub'}"
+    assert res.lines[0] == made, res.stderr
+
+
+def test_render_says_the_folder_it_made(asset, tmp_path):
+    out = tmp_path / "renders" / "r.png"
+    res = cli("render", asset, "--lights", LIGHTS, "-o", out, "--size", "64x64")
+    assert res.rc == 0, res.stderr
+    assert res.lines.count(f"facerelight render: made folder {tmp_path / 'renders'}") == 1
+    assert out.is_file()
+
+
+@pytest.mark.parametrize("command", ["calibrate", "render"])
+def test_no_folder_is_made_under_the_root(asset, tmp_path, command):
+    # Was: /NAME/dir made at the root without a word, the file written there.
+    top = Path("/") / f"facerelight-hostile-{os.getpid()}-{command}"
+    assert not top.exists()
+    if command == "calibrate":
+        args = ["calibrate", "--pairs", pairs_file(tmp_path), "--size", "512x512", "-o"]
+    else:
+        args = ["render", asset, "--lights", LIGHTS, "--size", "64x64", "-o"]
+    try:
+        out = top / "dir" / "a.png"
+        res = cli(*args, out)
+        assert_clean_error(res, str(out), f"the folder {top} does not exist", "root")
+        assert not top.exists()
+        # A relative name from the root folder is the same path.
+        out = Path(top.name) / "dir" / "a.png"
+        res = cli(*args, out, cwd="/")
+        assert_clean_error(res, str(out), f"the folder {top.name} does not exist", "root")
+        assert not top.exists()
+    finally:
+        shutil.rmtree(top, ignore_errors=True)
+
+
+def test_the_writers_say_the_folders_they_make(tmp_path):
+    from facerelight.io.images import write_png
+    from facerelight.io.outputs import make_folder, notices, write_bytes
+
+    said: list[str] = []
+    with notices(said.append):
+        write_bytes(tmp_path / "a" / "b" / "x.json", b"{}")
+        write_bytes(tmp_path / "a" / "b" / "y.json", b"{}")  # nothing more made
+        write_png(tmp_path / "c" / "x.png", np.zeros((2, 2, 3), np.float32))
+        assert make_folder(tmp_path / "a") == []
+    assert said == [
+        f"made folders {tmp_path / 'a'}, {tmp_path / 'a' / 'b'}",
+        f"made folder {tmp_path / 'c'}",
+    ]
+    write_bytes(tmp_path / "d" / "x.json", b"{}")  # outside notices: silent, still made
+    assert said[2:] == [] and (tmp_path / "d" / "x.json").is_file()
+    top = Path("/") / f"facerelight-hostile-{os.getpid()}-api"
+    try:
+        with pytest.raises(OutputError, match="root"):
+            write_bytes(top / "x.json", b"{}")
+        with pytest.raises(OutputError, match="root"):
+            make_folder(top / "sub")
+        assert not top.exists()
+    finally:
+        shutil.rmtree(top, ignore_errors=True)
 
 
 def test_calibrate_onto_an_existing_file_needs_overwrite(tmp_path):

@@ -367,12 +367,25 @@ def test_sigterm_during_save_leaves_the_old_asset_and_no_debris(asset: Path) -> 
 # -- numbers past float32 -------------------------------------------------------------------------
 
 
+LIGHT_BOUND = "is over the bound of 1e+09 on powers, colours and ambients"
+PLACE_BOUND = "is over the bound of 1e+15 on positions, directions and camera entries"
+
+
 @pytest.mark.parametrize(
     ("key", "value", "expected"),
     [
-        ("power", 1e308, "light.color x power: 1e+308"),
-        ("position", [1e300, 0, 0], "light.position: 1e+300"),
-        ("color", [1e30, 1, 1], "light.color x power: 1e+40"),  # with power 1e10
+        ("power", 1e308, f"lights[0].power: 1e+308 {LIGHT_BOUND}"),
+        ("position", [1e300, 0, 0], f"lights[0].position[0]: 1e+300 {PLACE_BOUND}"),
+        ("color", [1e30, 1, 1], f"lights[0].color[0]: 1e+30 {LIGHT_BOUND}"),  # power 1e10
+        # Near float32's limit (3.4e38): each fits, but a product overflows.
+        # Was: exit 0 and an EXR of inf and NaN (or, beside an --env, the
+        # core's "direction must be finite and non-zero", naming no file).
+        ("power", 3e38, f"lights[0].power: 3e+38 {LIGHT_BOUND}"),
+        ("color", [1, 3e38, 1], f"lights[0].color[1]: 3e+38 {LIGHT_BOUND}"),
+        ("ambient", [0, 0, 3e38], f"lights[0].ambient[2]: 3e+38 {LIGHT_BOUND}"),
+        ("file ambient", [3e38, 0, 0], f"ambient[0]: 3e+38 {LIGHT_BOUND}"),
+        ("position", [0, 3e38, 0], f"lights[0].position[1]: 3e+38 {PLACE_BOUND}"),
+        ("direction", [3e38, 0, 1], f"lights[0].direction[0]: 3e+38 {PLACE_BOUND}"),
     ],
 )
 def test_a_light_past_float32_is_refused_naming_the_file(
@@ -381,35 +394,93 @@ def test_a_light_past_float32_is_refused_naming_the_file(
     # Was: numpy's "RuntimeWarning: overflow encountered in cast" and then
     # "lights[0]: expected finite values >= 0, found inf", no file named.
     doc = json.loads(LIGHTS.read_text())
-    doc["lights"][0][key] = value
-    if key == "color":
+    if key == "file ambient":
+        doc["ambient"] = value
+    else:
+        doc["lights"][0][key] = value
+        if key == "direction":
+            del doc["lights"][0]["position"]
+    if key == "color" and value == [1e30, 1, 1]:
         doc["lights"][0]["power"] = 1e10
     lights = tmp_path / "bright.json"
     lights.write_text(json.dumps(doc))
-    out = tmp_path / "out.png"
-    res = cli("render", asset, "--lights", lights, "-o", out)
-    assert_clean_error(res, f"lights: {lights}: lights[0]", expected, "float32")
+    out = tmp_path / "out.exr"
+    res = cli("render", asset, "--lights", lights, "-o", out, "--size", "64x64")
+    assert_clean_error(res, f"lights: {lights}: {expected}", "float32")
     assert not out.exists()
 
 
 @pytest.mark.parametrize(
-    ("key", "expected"), [("K", "camera.K: 1e+300"), ("t", "camera.t: 1e+300")]
+    ("key", "value", "expected"),
+    [
+        ("K", 1e300, "K[0][0]: 1e+300"),
+        ("t", 1e300, "t[2]: 1e+300"),
+        # Was: exit 0 and an image of nothing.
+        ("K", 3e38, "K[0][0]: 3e+38"),
+        ("t", 3e38, "t[2]: 3e+38"),
+    ],
 )
 def test_a_camera_past_float32_is_refused_naming_the_file(
-    asset: Path, tmp_path: Path, key: str, expected: str
+    asset: Path, tmp_path: Path, key: str, value: float, expected: str
 ) -> None:
     # Was: exit 0 and an image of nothing (inf in the renderer's float32).
     doc = json.loads((CAP / "camera.json").read_text())
     if key == "K":
-        doc["K"][0][0] = 1e300
+        doc["K"][0][0] = value
     else:
-        doc["t"][2] = 1e300
+        doc["t"][2] = value
     camera = tmp_path / "far camera.json"
     camera.write_text(json.dumps(doc))
     out = tmp_path / "out.png"
     res = cli("render", asset, "--lights", LIGHTS, "--camera", camera, "-o", out)
-    assert_clean_error(res, f"camera: {camera}", expected, "float32")
+    assert_clean_error(res, f"camera: {camera}: {expected} {PLACE_BOUND}", "float32")
     assert not out.exists()
+
+
+def test_a_light_near_float32_is_refused_in_python() -> None:
+    import facerelight as fr
+
+    # Was: accepted, and drawn as inf (3e38 fits a float32; 3e38 x 0.8 + the
+    # ambient does not).
+    with pytest.raises(fr.InputError, match=r"light.color x power: 3e\+38 is over the bound"):
+        fr.Light(direction=(0, 0, 1), power=3e38)
+    with pytest.raises(fr.InputError, match=r"light.position: 3e\+38 is over the bound of 1e"):
+        fr.Light(position=(3e38, 0, 0))
+    fr.Light(direction=(0, 0, 1), power=1e9, color=(1e9, 1, 1))  # the bound itself
+
+
+@pytest.mark.parametrize(("peak", "exposure"), [(3e38, None), (1.0, "64")])
+def test_an_env_past_the_radiance_bound_is_refused_naming_it(
+    asset: Path, tmp_path: Path, peak: float, exposure: str | None
+) -> None:
+    # Was: "ambient: expected 9x3 finite SH coefficients, got shape (9, 3)",
+    # naming neither the map nor --exposure; or, times 2^64, exit 0.
+    import facerelight as fr
+
+    env = np.full((16, 32, 3), 0.01, np.float32)
+    env[4:8, 4:8] = peak
+    path = tmp_path / "sun.exr"
+    fr.write_exr(path, env)
+    out = tmp_path / "out.png"
+    args = ["render", asset, "--env", path, "-o", out, "--size", "64x64"]
+    res = cli(*args, *(["--exposure", exposure] if exposure else []))
+    by = " times 2^64 of --exposure" if exposure else ""
+    assert_clean_error(
+        res, f"--env: {path}: its brightest value, {peak:g}{by}, is over the bound of 1e+15"
+    )
+    assert not out.exists()
+    if exposure is None:
+        with pytest.raises(fr.InputError, match=f"env: {path}: its brightest value"):
+            from facerelight.animate import animate
+
+            animate(fr.RelightableFace.load(asset), tmp_path / "turn.gif", env=path, frames=2,
+                    size=(32, 32), progress=False)  # fmt: skip
+        assert not (tmp_path / "turn.gif").exists()
+        # The one place every command's environment goes through (view, batch, bench).
+        with pytest.raises(fr.InputError, match=f"env: {path}: its brightest value"):
+            fr.lights_from_env(path)
+        with pytest.raises(fr.InputError, match="env: its brightest value"):
+            fr.lights_from_env(env)
 
 
 @pytest.mark.parametrize(
@@ -706,3 +777,35 @@ def test_demo_overwrite_names_the_users_file_it_keeps(asset: Path, tmp_path: Pat
     res = cli("demo", "--out", out, "--overwrite")
     assert_clean_error(res, str(out), "also holds asset/mine.txt")
     assert snapshot(out) == before
+
+
+def test_a_light_whose_direction_disagrees_with_its_position_is_refused(
+    asset: Path, tmp_path: Path
+) -> None:
+    # Was: drawn as a point light at the position, the direction ignored silently.
+    doc = json.loads(LIGHTS.read_text())
+    position = np.asarray(doc["lights"][0]["position"], np.float64)
+    doc["lights"][0]["direction"] = [-position[0], position[1], position[2]]
+    lights = tmp_path / "crossed.json"
+    lights.write_text(json.dumps(doc))
+    out = tmp_path / "out.png"
+    res = cli("render", asset, "--lights", lights, "-o", out, "--size", "64x64")
+    assert_clean_error(res, f"lights: {lights}: lights[0]: its direction is", "degrees")
+    assert not out.exists()
+
+
+def test_every_lights_file_of_the_captures_agrees_with_itself(shared_asset: Path) -> None:
+    """The captures' lights give both a position and the direction towards it
+    from the face: each pair agrees (measured: within 0.71 degrees)."""
+    import facerelight as fr
+    from facerelight.rendering.relight import check_directions
+
+    shared = Path(__file__).resolve().parents[2] / "shared" / "data"
+    files = sorted(shared.glob("*/lights/*.json")) + sorted(shared.glob("*/sweep/lights/*.json"))
+    files += sorted((CAP / "lights").glob("*.json"))
+    assert len(files) > 10
+    face = fr.RelightableFace.load(shared_asset)
+    for f in files:
+        lights, _ = fr.load_lights(f)
+        assert any(x.position is not None and x.direction is not None for x in lights), f
+        check_directions(face, lights)

@@ -32,9 +32,36 @@ __all__ = [
     "check_int",
     "check_number",
     "check_vector",
+    "check_radiance",
+    "MAX_LIGHT_VALUE",
+    "MAX_INTENSITY",
+    "MAX_COORDINATE",
+    "MAX_RADIANCE",
 ]
 
 T = TypeVar("T")
+
+# Bounds on the numbers of the inputs. The renderer computes in float32
+# (largest 3.4e38): a value that fits there can still overflow once
+# multiplied (a light's colour x power, then the material, the detail
+# texture, the fall-off, eight lights and the ambient summed; squared
+# distances; K (R X + t); the harmonics of a map and its exposure). Each
+# bound leaves a factor of 1e10 or more for those products, and is far past
+# any real input (the flash is 1; a room measured in micrometres is 1e7 across).
+MAX_LIGHT_VALUE = 1e9
+"""The largest power, colour channel or ambient channel a lights file (or an
+asset's colours) may hold, in flash units: their products stay under
+:data:`MAX_INTENSITY`."""
+MAX_INTENSITY = MAX_LIGHT_VALUE * MAX_LIGHT_VALUE
+"""The largest intensity (colour x power) or ambient of a :class:`Light`."""
+MAX_COORDINATE = 1e15
+"""The largest magnitude of a position, a direction or a camera's K and t:
+a squared distance (3e30) and K (R X + t) stay inside float32."""
+MAX_RADIANCE = 1e15
+"""The largest radiance of an environment map (times its exposure), in
+flash units: the irradiance of a whole sphere of it (4 pi times) stays under
+:data:`MAX_INTENSITY`, and its harmonics inside float32."""
+BOUND_REASON = "larger values overflow the renderer's float32 arithmetic"
 
 _REPR_CHARS = 40
 
@@ -179,3 +206,19 @@ def check_vector(value: Any, arg: str) -> Any:
     except (TypeError, ValueError):
         raise type_error(arg, "numbers (a list, a tuple or an array)", value) from None
     return a
+
+
+def check_radiance(radiance: Any, scale: float, what: str, scaled_by: str = "") -> None:
+    """Refuse an environment map whose brightest value, times ``scale`` (its
+    exposure), is over :data:`MAX_RADIANCE`; ``what`` names the map (its
+    flag and file), ``scaled_by`` what gave the scale (" times 2^EV of
+    --exposure")."""
+    a = np.asarray(radiance)
+    peak = float(a.max()) if a.size else 0.0
+    # NaN and infinity are the map reader's to refuse, with their own words.
+    if np.isfinite(peak) and peak * scale > MAX_RADIANCE:
+        fix = "lower the exposure or scale the map down" if scaled_by else "scale the map down"
+        raise InputError(
+            f"{what}: its brightest value, {peak:g}{scaled_by}, is over the bound of "
+            f"{MAX_RADIANCE:g} on radiances ({BOUND_REASON}); {fix}"
+        )

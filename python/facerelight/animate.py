@@ -76,11 +76,17 @@ FRAMES = FolderKind(
 
 
 def is_folder_output(path: str | os.PathLike[str]) -> bool:
-    """Whether an output path names a folder of frames (it ends with a
-    slash, is an existing folder, or has no extension) rather than a video."""
+    """Whether an output path names a folder of frames rather than a video:
+    it ends with a slash (``frames/``, made when missing), or it is an
+    existing folder whose name has no extension. Any other path is a video
+    named by its extension: ``.mp4`` or ``.gif``; :func:`check_output`
+    refuses the rest (a name with no extension that is no folder, a folder
+    named ``x.mp4``), so frames are never written where a file was meant."""
     text = os.fspath(path)
+    if text.endswith(("/", os.sep)):
+        return True
     p = Path(text)
-    return text.endswith(("/", os.sep)) or p.is_dir() or p.suffix == ""
+    return p.suffix == "" and p.is_dir()
 
 
 @dataclass(frozen=True)
@@ -153,9 +159,17 @@ class _Palette:
         pixels = rgb.reshape(-1, 3).astype(np.float32)
         rng = np.random.default_rng(0)
         take = pixels[rng.choice(len(pixels), min(len(pixels), _GIF_SAMPLES), replace=False)]
-        k = min(_GIF_FITTED, len(np.unique(take, axis=0)))
-        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 10, 1.0)
-        _, _, centres = cv2.kmeans(take, k, None, criteria, 1, cv2.KMEANS_PP_CENTERS)
+        distinct = np.unique(take, axis=0)
+        centres: NDArray[Any]
+        if len(distinct) <= _GIF_FITTED:
+            # Few colours (a tiny or a flat frame): each one exactly. k-means
+            # has nothing to fit there, and OpenCV reads a single sample row
+            # as three samples of one channel.
+            centres = distinct
+        else:
+            criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 10, 1.0)
+            _, _, centres = cv2.kmeans(take, _GIF_FITTED, None, criteria, 1, cv2.KMEANS_PP_CENTERS)
+        k = len(centres)
         greys = np.repeat(np.linspace(0, 255, 256 - k)[:, None], 3, axis=1)
         colours = np.clip(np.round(np.vstack([centres, greys])), 0, 255)
         self.argb = np.zeros((256, 4), np.uint8)
@@ -280,15 +294,31 @@ def check_output(
     inputs: tuple[Any, ...] = (),
     hint: str | None = None,
 ) -> Path:
-    """Refuses, before any work, an output ``animate`` cannot write: a video
-    of another extension, an MP4 of odd width or height (H.264 in 4:2:0
-    needs even sides), an existing file or frames folder without
-    `overwrite`, a folder of something else."""
+    """Refuses, before any work, an output ``animate`` cannot write (see
+    :func:`is_folder_output` for how the kind is told): a name with no
+    extension that is no folder, or another extension than ``.mp4``/``.gif``
+    (the message lists what is written); a folder where a video is named; an
+    MP4 of odd width or height (H.264 in 4:2:0 needs even sides); an
+    existing file or frames folder without `overwrite`; a folder of
+    something else."""
     from .io.outputs import PYTHON_HINT
 
     kw: dict[str, Any] = {"overwrite": overwrite, "inputs": inputs, "hint": hint or PYTHON_HINT}
     if is_folder_output(output):
         return check_folder(Path(os.fspath(output).rstrip("/") or "/"), FRAMES, "output", **kw)
+    p = Path(output)
+    if p.suffix.lower() not in VIDEO_SUFFIXES:
+        found = f"the extension {p.suffix!r}" if p.suffix else "no extension"
+        raise OutputError(
+            f"output: {p} has {found}; the formats written are {', '.join(VIDEO_SUFFIXES)} "
+            "and numbered frames into a folder (give it with a final slash, "
+            f"{p if not p.suffix else 'frames'}/, or make the folder first)"
+        )
+    if p.is_dir() and not p.is_symlink():
+        raise OutputError(
+            f"output: {p} is a folder; give the name of a {p.suffix.lower()} file to write "
+            f"(or {p}/, with the slash, to write frames into the folder)"
+        )
     p = check_file(output, "output", suffixes=VIDEO_SUFFIXES, **kw)
     if p.suffix.lower() == ".mp4" and (size[0] % 2 or size[1] % 2):
         raise InputError(
@@ -320,8 +350,9 @@ def animate(
     its -x side to its +x side, both ends drawn); with `env` (a path or an
     (H, W, 3) array), the environment turning a whole turn about +y (its
     lights and spherical-harmonic ambient). `output` is ``.mp4`` (H.264),
-    ``.gif``, or a folder (a trailing slash, or no extension) of
-    ``frame_NNNNN.png`` or ``.exr`` (`frame_format`; EXR frames are linear).
+    ``.gif``, or a folder of ``frame_NNNNN.png`` or ``.exr`` (`frame_format`;
+    EXR frames are linear): a path ending with a slash, or an existing folder
+    whose name has no extension (see :func:`is_folder_output`).
     A progress bar with the time left is shown on stderr when `progress`.
     Returns the path written."""
     from ._checks import check_flag
@@ -341,14 +372,17 @@ def animate(
     if power < 0:
         raise InputError(f"power: expected a value >= 0, got {power}")
     ff = FaceFrames(face, size, preset)
+    as_frames = is_folder_output(output)
     out = check_output(
         output, ff.size, overwrite, (env,) if isinstance(env, (str, os.PathLike)) else ()
     )
     radiance = None
     if env is not None:
-        radiance = (
-            read_env(env) if isinstance(env, (str, os.PathLike)) else np.asarray(env, np.float32)
-        )
+        from ._checks import check_radiance
+
+        given = isinstance(env, (str, os.PathLike))
+        radiance = read_env(env) if given else np.asarray(env, np.float32)
+        check_radiance(radiance, 1.0, f"env: {env}" if given else "env")
     motion = Motion(
         "orbit" if orbit_light else "env",
         int(frames),
@@ -368,7 +402,7 @@ def animate(
     ) as bar:
         stream = _frames(ff, motion)
         try:
-            if is_folder_output(output):
+            if as_frames:
                 _write_frames(out, stream, frame_format, exposure_ev, bar.update, overwrite)
             else:
                 _write_video(out, stream, int(fps), ff.size, exposure_ev, bar.update, overwrite)

@@ -10,10 +10,13 @@ A ``LIGHTS.json`` file (the format of ``data/james_flash/lights/*.json``)::
 A light with a ``position`` is a point light there (its ``direction``, towards
 the light, is then only informative); one with only a ``direction`` is
 directional. Intensities are ``color * power`` in flash units: the flash of
-the acquisition has intensity 1. ``ambient``, when present, replaces the
-room's ambient light measured at acquisition; ``"ambient": null`` or ``[0,0,0]``
-removes it. The file is checked strictly: unknown keys, strings or booleans
-for numbers and NaN are refused, naming the file and the bad value's JSON path.
+the acquisition has intensity 1. A file's powers, colour and ambient channels
+are at most 1e9, its positions and directions at most 1e15 in magnitude
+(larger values would overflow the renderer's float32 products). ``ambient``,
+when present, replaces the room's ambient light measured at acquisition;
+``"ambient": null`` or ``[0,0,0]`` removes it. The file is checked strictly:
+unknown keys, strings or booleans for numbers and NaN are refused, naming the
+file and the bad value's JSON path.
 """
 
 from __future__ import annotations
@@ -26,7 +29,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
-from ._checks import check_choice, check_flag, check_number, check_path
+from ._checks import (
+    BOUND_REASON,
+    MAX_COORDINATE,
+    MAX_INTENSITY,
+    check_choice,
+    check_flag,
+    check_number,
+    check_path,
+)
 from .errors import InputError
 
 __all__ = ["Light", "Material", "load_lights", "MAX_LIGHTS"]
@@ -35,7 +46,6 @@ __all__ = ["Light", "Material", "load_lights", "MAX_LIGHTS"]
 MAX_LIGHTS = int(_core.MAX_LIGHTS)
 SPECULAR_MODELS = ("phong", "ggx")
 DIFFUSE_MODELS = ("lambert", "burley")
-_FLOAT32_MAX = float(np.finfo(np.float32).max)
 # A source's angular radius is below this (a hemisphere is 90 degrees).
 MAX_SIZE_DEG = 90.0
 
@@ -102,19 +112,19 @@ class Light:
                 f"light.size_deg: expected an angle in [0, {MAX_SIZE_DEG:g}) degrees, "
                 f"got {self.size_deg}"
             )
-        # The core takes float32: a value past its range would be inf there.
-        for name, values in (
-            ("light.position", self.position or ()),
-            ("light.direction", self.direction or ()),
-            ("light.ambient", self.ambient),
-            ("light.color x power", tuple(self.intensity)),
-            ("light.attenuation_distance", (self.attenuation_distance,)),
+        # The core takes float32: a value past these bounds would overflow
+        # there once multiplied (see facerelight._checks).
+        for name, values, bound in (
+            ("light.position", self.position or (), MAX_COORDINATE),
+            ("light.direction", self.direction or (), MAX_COORDINATE),
+            ("light.ambient", self.ambient, MAX_INTENSITY),
+            ("light.color x power", tuple(self.intensity), MAX_INTENSITY),
+            ("light.attenuation_distance", (self.attenuation_distance,), MAX_COORDINATE),
         ):
-            big = [v for v in values if abs(v) > _FLOAT32_MAX]
+            big = [v for v in values if abs(v) > bound]
             if big:
                 raise InputError(
-                    f"{name}: {big[0]:g} is past the renderer's float32 range "
-                    f"(at most {_FLOAT32_MAX:.4g})"
+                    f"{name}: {big[0]:g} is over the bound of {bound:g}: {BOUND_REASON}"
                 )
 
     @property

@@ -132,7 +132,7 @@ class FaceFrames:
         preset: str | None = None,
     ) -> None:
         from .rendering.presets import preset as get_preset
-        from .rendering.relight import _eyes
+        from .rendering.relight import _eyes, face_detail
 
         check_instance(face, "face", RelightableFace)
         self.face = face
@@ -142,7 +142,7 @@ class FaceFrames:
         self.options = FrameOptions() if self.preset is None else self.preset.options
         self.camera = face.camera.resized(*self.size)
         self.renderer = Renderer(size=self.size, **settings)
-        self.detail = self.renderer.upload_detail(face.detail)
+        self.detail = face_detail(face, self.renderer, False)
         self.eyes = _eyes(face, self.renderer)
         self._env_cache: dict[tuple[int, float, int], tuple[list[Light], Any]] = {}
 
@@ -174,7 +174,8 @@ class FaceFrames:
         units; at most :data:`~facerelight.MAX_LIGHTS`). `ambient`: the
         room's measured ambient when ``...``, none when None, else RGB or an
         :class:`~facerelight.SHAmbient`; `material`: the face's when None."""
-        from .rendering.relight import in_face_units
+        from .environment_lights import SHAmbient
+        from .rendering.relight import face_detail, in_face_units
 
         lights = check_lights(lights)
         if len(lights) > MAX_LIGHTS:
@@ -185,13 +186,17 @@ class FaceFrames:
         opts = self.options if options is None else options
         if self.eyes is None:
             opts = replace(opts, eyes=False)
+        # An environment's harmonics are weighted by the face's ambient
+        # occlusion, as relight() weights them: the detail with it.
+        occluded = isinstance(amb, SHAmbient)
+        detail = face_detail(self.face, self.renderer, True) if occluded else self.detail
         return {
             "mesh": self.face.mesh,
             "camera": self.camera,
             "lights": in_face_units(self.face, lights),
             "material": self.face.material if material is None else material,
             "ambient": amb,
-            "detail": self.detail,
+            "detail": detail,
             "eyes": self.eyes,
             "options": opts,
         }

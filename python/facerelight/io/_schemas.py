@@ -15,7 +15,11 @@ What is refused, each with the file and the JSON path of the bad value:
 * unknown keys, with the nearest valid name (``did you mean 'ambient'?``);
 * a value of the wrong type: no strings for numbers, no booleans for numbers
   or integers, no floats for integers, no numbers for booleans;
-* lists of the wrong length, values out of range.
+* lists of the wrong length, values out of range;
+* numbers that fit a float32 but would overflow the renderer's products:
+  a light's power, colour and ambient (and an asset's colours) over
+  :data:`~facerelight._checks.MAX_LIGHT_VALUE`, positions, directions and a
+  camera's K and t over :data:`~facerelight._checks.MAX_COORDINATE`.
 
 This module has no ``from __future__ import annotations``: pydantic reads the
 annotations at run time, and ``X | None`` is not valid there on Python 3.9.
@@ -29,6 +33,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, TypeVar
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
@@ -39,6 +44,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
+from .._checks import BOUND_REASON, MAX_COORDINATE, MAX_LIGHT_VALUE
 from .._paths import require_file
 from ..errors import InputError
 
@@ -367,13 +373,36 @@ def _length(n: int) -> Any:
 # error, not a million (gigabytes of them).
 _FAST = Field(fail_fast=True)
 
+
+def _at_most(limit: float, of: str) -> Any:
+    """A number's magnitude at most ``limit`` (``of``: what is bounded, for
+    the message, which says the bound and why)."""
+
+    def check(v: float) -> float:
+        if abs(v) > limit:
+            raise PydanticCustomError(
+                "bound",
+                "{v} is over the bound of {limit} on {of}: {why}",
+                {"v": f"{v:g}", "limit": f"{limit:g}", "of": of, "why": BOUND_REASON},
+            )
+        return v
+
+    return AfterValidator(check)
+
+
 Number = float  # strict: int or float, never a string or a boolean; finite
 NonNegative = Annotated[float, Field(ge=0)]
 Positive = Annotated[float, Field(gt=0)]
 PositiveInt = Annotated[int, Field(gt=0)]
+# A coordinate (a position, a direction, a camera's K and t), and a light's
+# power or colour channel: bounded so that no product of them overflows.
+Coordinate = Annotated[float, _at_most(MAX_COORDINATE, "positions, directions and camera entries")]
+LightValue = Annotated[
+    float, Field(ge=0), _at_most(MAX_LIGHT_VALUE, "powers, colours and ambients")
+]
 Vec2 = Annotated[list[Number], _FAST, _length(2)]
-Vec3 = Annotated[list[Number], _FAST, _length(3)]
-Colour = Annotated[list[NonNegative], _FAST, _length(3)]
+Vec3 = Annotated[list[Coordinate], _FAST, _length(3)]
+Colour = Annotated[list[LightValue], _FAST, _length(3)]
 Mat3 = Annotated[list[Vec3], _FAST, _length(3)]
 
 
@@ -384,7 +413,7 @@ class LightSchema(_Schema):
     position: Optional[Vec3] = None
     direction: Optional[Vec3] = None
     color: Colour = [1.0, 1.0, 1.0]
-    power: NonNegative = 1.0
+    power: LightValue = 1.0
     ambient: Colour = [0.0, 0.0, 0.0]
     casts_shadow: bool = True
     # The source's angular radius seen from the face (facerelight.Light).

@@ -16,6 +16,12 @@ goes through this module and follows the same rules:
 * **Checked before the work.** :func:`check_file` and :func:`check_folder`
   run before an acquisition or a render: a target that would be refused, or a
   folder that cannot be written, is reported before minutes of work are spent.
+* **Missing folders are made, and said.** The folders above a target that do
+  not exist are made when it is written, and each one made is said through
+  the callback of :func:`notices` (the command line prints
+  ``facerelight CMD: made folder PATH``). A folder that would be made
+  directly under the file system's root is refused, before the work: a
+  mistyped path must not scatter folders there.
 * **Atomic.** Everything is written under a temporary name beside the target
   and renamed in one step. A folder replaced is swapped with the new one in
   one step (``renameat2(RENAME_EXCHANGE)`` on Linux), so the old one stays
@@ -43,7 +49,8 @@ import re
 import shutil
 import stat
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -61,6 +68,8 @@ __all__ = [
     "check_folder",
     "clean_debris",
     "finite_json",
+    "make_folder",
+    "notices",
     "prepare_file",
     "write_bytes",
     "write_folder",
@@ -376,15 +385,44 @@ def _lstat(p: Path, what: str) -> os.stat_result | None:
         raise OutputError(f"{what}: cannot write {p} ({e.strerror or e})") from e
 
 
+def _missing(folder: Path) -> tuple[Path, list[Path]]:
+    """The nearest existing entry at or above ``folder``, and the folders from
+    it down to ``folder`` that do not exist, outermost first: what writing
+    into ``folder`` makes."""
+    missing = []
+    while not os.path.lexists(folder) and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    return folder, missing[::-1]
+
+
+def _is_root(folder: Path) -> bool:
+    try:
+        return os.path.samestat(os.stat(folder), os.stat(folder.absolute().anchor))
+    except OSError:
+        return False
+
+
+def _check_not_under_root(p: Path, existing: Path, missing: list[Path], what: str) -> None:
+    """Refuse a path whose first missing folder would be made directly under
+    the file system's root (``-o /nonexistent/dir/a.png``, a mistyped path)."""
+    if missing and _is_root(existing):
+        raise OutputError(
+            f"{what}: cannot write {p}: the folder {missing[0]} does not exist and would "
+            f"be made directly under the root folder {existing.absolute().anchor}; make it "
+            "first if it is meant"
+        )
+
+
 def _check_writable(p: Path, what: str) -> None:
     """The nearest existing folder above ``p`` accepts a new entry of ``p``'s name
     (a test file is made and removed: permission bits say nothing for root or on
-    a read-only file system)."""
-    folder = p.parent
-    while not os.path.lexists(folder) and folder != folder.parent:
-        folder = folder.parent
+    a read-only file system), and the folders missing above ``p`` would not be
+    made directly under the root."""
+    folder, missing = _missing(p.parent)
     if not folder.is_dir():
         raise OutputError(f"{what}: cannot write {p}: {folder} is a file, not a folder")
+    _check_not_under_root(p, folder, missing, what)
     try:
         probe = _new_temp(folder / p.name, folder=False)
         probe.unlink()
@@ -515,13 +553,58 @@ def check_folder(
 # -- writing -----------------------------------------------------------------
 
 
-def _mkdir_parent(p: Path, what: str) -> None:
+# Who is told of the folders made for outputs (see notices); none by default.
+_SAY_MADE: list[Callable[[str], None]] = []
+
+
+@contextmanager
+def notices(say: Callable[[str], None]) -> Iterator[None]:
+    """Within the block, each folder made for an output is said through
+    ``say``, one line a write: ``made folder PATH`` (``made folders A, B``
+    for several). The command line runs every command inside one."""
+    _SAY_MADE.append(say)
     try:
-        p.parent.mkdir(parents=True, exist_ok=True)
+        yield
+    finally:
+        _SAY_MADE.remove(say)
+
+
+def make_folder(
+    path: str | os.PathLike[str], what: str = "output", *, target: Path | None = None
+) -> list[Path]:
+    """Make the folder ``path`` and the missing folders above it; each folder
+    made is said (see :func:`notices`). One that would be made directly under
+    the root is refused (OutputError; ``target``, the output the folder is
+    made for, is named in the messages). Returns the folders made, outermost
+    first."""
+    p = Path(path)
+    t = p if target is None else target
+    existing, missing = _missing(p)
+    _check_not_under_root(t, existing, missing, what)
+    for_t = "" if target is None else f" for {t}"
+    if not missing and not existing.is_dir():
+        raise OutputError(f"{what}: cannot make the folder {p}{for_t} (a file is in its place)")
+    made: list[Path] = []
+    try:
+        for folder in missing:
+            try:
+                os.mkdir(folder, 0o777)
+            except FileExistsError:
+                if not folder.is_dir():
+                    raise
+                continue  # made meanwhile by another writer: not ours to say
+            made.append(folder)
     except OSError as e:
-        raise OutputError(
-            f"{what}: cannot make the folder {p.parent} for {p} ({e.strerror or e})"
-        ) from e
+        raise OutputError(f"{what}: cannot make the folder {p}{for_t} ({e.strerror or e})") from e
+    finally:
+        if made and _SAY_MADE:
+            names = ", ".join(str(f) for f in made)
+            _SAY_MADE[-1](f"made folder{'s' if len(made) > 1 else ''} {names}")
+    return made
+
+
+def _mkdir_parent(p: Path, what: str) -> None:
+    make_folder(p.parent, what, target=p)
 
 
 def _write_failed(p: Path, what: str, e: OSError) -> OutputError:

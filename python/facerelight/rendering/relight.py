@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import weakref
 from dataclasses import replace
 from typing import Any
@@ -32,9 +33,43 @@ def flash_light(face: RelightableFace) -> Light:
     )
 
 
+# A light given both a position and a direction is a point light at the
+# position; its direction, towards the light, must then say the same, seen
+# from the face, to within this angle (the face's bounding-box centre stands
+# for the point the direction was measured from: a few centimetres off on a
+# head, a few degrees for a light half a metre away).
+DIRECTION_AGREEMENT_DEG = 10.0
+
+
+def check_directions(face: RelightableFace, lights: list[Light]) -> None:
+    """Refuses a light whose ``direction`` disagrees with its ``position``
+    as seen from `face` (by more than :data:`DIRECTION_AGREEMENT_DEG`)."""
+    lo, hi = face.mesh.bounds
+    centre = (np.asarray(lo, np.float64) + np.asarray(hi, np.float64)) / 2.0
+    for i, light in enumerate(lights):
+        if light.position is None or light.direction is None:
+            continue
+        towards = np.asarray(light.position, np.float64) - centre
+        length = float(np.linalg.norm(towards))
+        if length == 0.0:
+            continue
+        d = np.asarray(light.direction, np.float64)
+        cos = float(towards @ d) / (length * float(np.linalg.norm(d)))
+        angle = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+        if angle > DIRECTION_AGREEMENT_DEG:
+            raise InputError(
+                f"lights[{i}]: its direction is {angle:.0f} degrees from the way to its "
+                f"position seen from the face (at most {DIRECTION_AGREEMENT_DEG:.0f}): a light "
+                "with a position is a point light there; drop the direction, or make it "
+                "point from the face towards the position"
+            )
+
+
 def in_face_units(face: RelightableFace, lights: list[Light]) -> list[Light]:
     """Point lights without a fall-off distance of their own get the face's:
-    their power is then the intensity at the flash's distance."""
+    their power is then the intensity at the flash's distance. A light's
+    direction must agree with its position (:func:`check_directions`)."""
+    check_directions(face, lights)
     return [
         replace(light, attenuation_distance=face.attenuation_distance)
         if light.is_point and light.attenuation_distance == 0.0
@@ -77,7 +112,7 @@ def _eyes(face: RelightableFace, r: Renderer) -> Eyes | None:
     return cache[r]
 
 
-def _detail(face: RelightableFace, r: Renderer, occluded: bool) -> Any:
+def face_detail(face: RelightableFace, r: Renderer, occluded: bool) -> Any:
     """The face's detail texture on renderer `r` (with its occlusion texture
     when `occluded`), uploaded once per (renderer, face, occluded)."""
     cache: weakref.WeakKeyDictionary[Renderer, dict[bool, Any]] = face.__dict__.setdefault(
@@ -195,7 +230,7 @@ def relight(
             'that needs a float target (rgba16f) and readback="float32"'
         )
     with r._lock:
-        detail = _detail(face, r, occluded)
+        detail = face_detail(face, r, occluded)
         eyes = _eyes(face, r)
         out = None
         for i, pass_lights in enumerate(passes):
