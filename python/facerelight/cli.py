@@ -113,8 +113,8 @@ def _bounds(text: str) -> tuple[float, float]:
         lo, hi = (float(v) for v in parts)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
-        raise argparse.ArgumentTypeError(f"expected 0 <= LO < HI, finite, got {text!r}")
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
+        raise argparse.ArgumentTypeError(f"expected 0 <= LO <= HI, finite, got {text!r}")
     return lo, hi
 
 
@@ -154,9 +154,11 @@ def _add_max_pixels(parser: argparse.ArgumentParser) -> None:
 
 
 def cmd_acquire(args: argparse.Namespace) -> int:
+    import warnings
     from dataclasses import replace
 
     from .acquisition.pipeline import AcquireOptions, acquire
+    from .acquisition.registration import RegistrationWarning
     from .io.outputs import ASSET, CLI_HINT, check_folder
     from .rendering.presets import preset
 
@@ -174,17 +176,22 @@ def cmd_acquire(args: argparse.Namespace) -> int:
     if args.ambient_bounds is not None:
         options = replace(options, ambient_bounds=args.ambient_bounds)
     _say("acquiring" + (f" (preset {args.preset})" if args.preset else ""))
-    a = acquire(
-        args.mesh,
-        args.photo,
-        args.camera,
-        args.probe,
-        mask=args.mask,
-        landmarks=args.landmarks,
-        options=options,
-        progress=_stage,
-        fallback_flash_rgb=args.flash_rgb,
-    )
+    with warnings.catch_warnings():
+        # Said below on one line, as the asset's report keeps it.
+        warnings.simplefilter("ignore", RegistrationWarning)
+        a = acquire(
+            args.mesh,
+            args.photo,
+            args.camera,
+            args.probe,
+            mask=args.mask,
+            landmarks=args.landmarks,
+            options=options,
+            progress=_stage,
+            fallback_flash_rgb=args.flash_rgb,
+        )
+    if "warning" in a.report.get("registration", {}):
+        _say(f"facerelight acquire: warning: {a.report['registration']['warning']}")
     out = a.face.save(args.output, a.figures, overwrite=args.overwrite)
     _say(f"  total            {a.timings['total']:6.2f} s")
     _say(f"wrote {out}")
@@ -311,7 +318,9 @@ def cmd_render(args: argparse.Namespace) -> int:
     from .rendering.renderer import check_frame_size
 
     if args.lights is None and args.env is None:
-        raise InputError("render: give --lights LIGHTS.json, --env MAP (.exr/.hdr) or both")
+        raise InputError(
+            "render: give --lights LIGHTS.json, --env MAP (.exr/.hdr/.png/.jpg) or both"
+        )
     if args.env is None:
         for flag, value in (
             ("--env-lights", args.env_lights),
@@ -341,12 +350,21 @@ def cmd_render(args: argparse.Namespace) -> int:
     user_camera = Camera.load(args.camera) if args.camera else None
     env = None
     if args.env is not None:
+        from ._checks import check_radiance
         from .environment_lights import read_env
 
         env = read_env(args.env)
+        ev = args.exposure or 0.0
+        by = f" times 2^{ev:g} of --exposure" if ev else ""
+        check_radiance(env, 2.0**ev, f"--env: {args.env}", by)
     face = RelightableFace.load(args.asset)
+    from .rendering.relight import check_directions
     from .rendering.renderer import Renderer
 
+    try:
+        check_directions(face, lights)
+    except InputError as e:
+        raise InputError(f"lights: {args.lights}: {e}") from None
     cam = user_camera if user_camera is not None else face.camera
     if args.size:
         cam = cam.resized(*args.size)
@@ -619,6 +637,10 @@ def cmd_batch(args: argparse.Namespace) -> int:
         if not args.assets:
             raise InputError("--assets: give the assets to draw (or a MANIFEST file)")
         m = with_paths_from(validate(Manifest, given, "batch"), Path.cwd(), "batch")
+    if m.size is not None:  # within the GPU's limits, named as given, before any work
+        from .batch.run import check_size
+
+        check_size(m, "--size" if args.manifest is None else f"manifest: {args.manifest}: size")
     summary = run_batch(
         m,
         args.output,
@@ -626,6 +648,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
         workers=args.workers,
         address=args.address,
         threads_per_worker=args.threads_per_worker,
+        overwrite=args.overwrite,
         progress=not args.no_progress,
         say=_say,
     )
@@ -817,7 +840,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--ambient-bounds",
         type=_bounds,
         metavar="LO,HI",
-        help="the ambient is the probe's times k, k fitted in [LO, HI] (default 0.8,1.25)",
+        help="the ambient is the probe's times k, k fitted in [LO, HI] (default 0.8,1.25; "
+        "LO = HI holds k there)",
     )
     a.add_argument(
         "--flash-rgb",
@@ -850,7 +874,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--lights", help="LIGHTS.json (with --env: lights drawn besides the map's)")
     r.add_argument(
         "--env",
-        help="HDR environment map (.exr or .hdr, equirectangular; see docs/environments.md)",
+        help="environment map, equirectangular: .exr or .hdr, or an 8-bit .png/.jpg panorama "
+        "(sRGB; see docs/environments.md)",
     )
     r.add_argument(
         "--env-lights",
@@ -976,7 +1001,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--env",
         metavar="FILE",
-        help="lights from an HDR environment map (.exr, .hdr) instead of --lights",
+        help="lights from an environment map (.exr, .hdr, .png, .jpg) instead of --lights",
     )
     b.add_argument(
         "--env-lights",
@@ -1056,7 +1081,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--assets", nargs="+", metavar="A", help="asset folders, or capture folders to acquire"
     )
     bt.add_argument("--lights", nargs="+", metavar="L.json", help="LIGHTS.json files")
-    bt.add_argument("--envs", nargs="+", metavar="E.exr", help="environment maps (.exr, .hdr)")
+    bt.add_argument(
+        "--envs", nargs="+", metavar="E.exr", help="environment maps (.exr, .hdr, .png, .jpg)"
+    )
     bt.add_argument(
         "--env-rotations",
         type=_rotations,
@@ -1084,12 +1111,18 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("--preset", choices=("fast", "balanced", "accurate"), help="rendering knobs")
     bt.add_argument("-o", "--output", required=True, help="output folder (a rerun resumes it)")
     bt.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into a folder that holds other files (none of them is replaced)",
+    )
+    bt.add_argument(
         "--engine", choices=("local", "ray"), help="local processes (default) or a Ray cluster"
     )
     bt.add_argument(
         "--workers",
-        type=_int_in(1, 1024),
-        help="workers (default: the cores here; the GPUs, else CPUs, of a Ray cluster)",
+        type=_int_in(1, 256),  # facerelight.batch.manifest.MAX_WORKERS
+        help="workers, at most 256, locally 4 a core (default: the cores here; the GPUs, "
+        "else CPUs, of a Ray cluster)",
     )
     bt.add_argument(
         "--address", help="the Ray cluster: auto or HOST:PORT (default: start one here)"
@@ -1125,7 +1158,7 @@ def _add_animate_parser(sub: Any) -> None:
     motion = n.add_mutually_exclusive_group(required=True)
     motion.add_argument("--orbit-light", action="store_true", help="a light orbits the face")
     motion.add_argument(
-        "--rotate-env", metavar="FILE", help="an environment map (.exr, .hdr) turns"
+        "--rotate-env", metavar="FILE", help="an environment map (.exr, .hdr, .png, .jpg) turns"
     )
     n.add_argument("--frames", type=_int_in(1, 100000), default=120, help="frames (default 120)")
     n.add_argument("--fps", type=_int_in(1, 240), default=30, help="frames a second (default 30)")
@@ -1163,7 +1196,8 @@ def _add_animate_parser(sub: Any) -> None:
         "-o",
         "--output",
         required=True,
-        help="OUT.mp4, OUT.gif, or OUT/ (a folder of frame_NNNNN.png|exr)",
+        help="OUT.mp4, OUT.gif, or OUT/ (a folder of frame_NNNNN.png|exr: a name ending "
+        "with /, or an existing folder with no extension)",
     )
     n.add_argument("--overwrite", action="store_true", help="replace an existing output at -o")
     n.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -1184,7 +1218,9 @@ def _add_view_parser(sub: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     v.add_argument("asset")
-    v.add_argument("--env", metavar="FILE", help="an environment map (.exr, .hdr) to offer")
+    v.add_argument(
+        "--env", metavar="FILE", help="an environment map (.exr, .hdr, .png, .jpg) to offer"
+    )
     v.add_argument("--port", type=_int_in(0, 65535), default=8080, help="port (default 8080)")
     v.add_argument(
         "--host",
@@ -1295,7 +1331,11 @@ def _run(argv: list[str] | None, debug: bool) -> int:
             # A bad FACERELIGHT_MAX_PIXELS is said as such before any work,
             # not inside the refusal of the first image read.
             max_pixels()
-        status = int(args.func(args))
+        from .io.outputs import notices
+
+        # Each folder made for an output is said: "facerelight render: made folder out".
+        with notices(lambda line: _say(f"{prog}: {line}")):
+            status = int(args.func(args))
         sys.stdout.flush()
         return status
     except _Terminated:

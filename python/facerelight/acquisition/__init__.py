@@ -5,6 +5,8 @@ stages in this order:
 
 - `facerelight.acquisition.probe`: the mirror ball; the flash's direction
   and colour, the room's ambient light (section 4.1 of the paper).
+- `facerelight.acquisition.registration`: whether the photo lines up with
+  the mesh the camera projects (refused when it clearly does not).
 - `facerelight.acquisition.skin`: the skin mask, painted or segmented from
   the photo.
 - `facerelight.acquisition.eyes`: where the eyes are, for the eye

@@ -5,6 +5,8 @@ Stages, each timed and reported through ``progress``:
 
 1. probe: flash direction and hue, ambient light (4.1);
 2. gbuffer: the scan rasterized in the photo's pose;
+   registration: the scan's outline against the photo's edges (a camera
+   or photo of another capture is refused, a rough fit warned of);
 3. skin: the user's mask, or an automatic one;
 4. reflectance map: skin pixels clustered on the Gaussian sphere, robust
    means, dense fill (3, in Rust);
@@ -43,6 +45,14 @@ from .eyes import detect_eyes
 from .fit import FitBounds, FitResult, FitSamples, fit_skin
 from .model_choice import AMBIENT_BOUNDS, RoughnessFit, choose_model, fit_roughness
 from .probe import ProbeWarning, analyse_probe, probe_figure
+from .registration import (
+    REFUSE,
+    WARN,
+    Registration,
+    RegistrationWarning,
+    measure_registration,
+    occluding_outline,
+)
 from .shading import DIFFUSE_MODELS, SPECULAR_MODELS, ShadingModel, shade
 from .shininess import estimate_shininess
 from .skin import auto_skin_mask
@@ -100,7 +110,7 @@ class AcquireOptions:
     specular_model: str = "auto"
     diffuse_model: str = "burley"
     # The ambient is the probe's times k, k fitted within these bounds
-    # (model_choice.AMBIENT_BOUNDS: the probe's own uncertainty).
+    # (model_choice.AMBIENT_BOUNDS, which says why); low == high holds k there.
     ambient_bounds: tuple[float, float] = AMBIENT_BOUNDS
     # The detail texture tints the diffuse terms only: it is the photo less
     # the model's specular, over the model's diffuse, and the renderer adds
@@ -127,11 +137,19 @@ class AcquireOptions:
                 f"detail_reference: expected one of {DETAIL_REFERENCES}, "
                 f"got {self.detail_reference!r}"
             )
-        lo, hi = self.ambient_bounds
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
+        bounds = self.ambient_bounds
+        pair = isinstance(bounds, (tuple, list)) and len(bounds) == 2
+        if not pair or not all(
+            isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+            for v in bounds
+        ):
+            raise InputError(f"ambient_bounds: expected (low, high), two numbers, got {bounds!r}")
+        lo, hi = float(bounds[0]), float(bounds[1])
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
             raise InputError(
-                f"ambient_bounds: expected 0 <= low < high, finite, got {self.ambient_bounds}"
+                f"ambient_bounds: expected 0 <= low <= high, finite, got {self.ambient_bounds}"
             )
+        object.__setattr__(self, "ambient_bounds", (lo, hi))
         if not (0.1 <= self.map_res_deg <= 10):
             raise InputError(f"map_res_deg: expected a value in [0.1, 10], got {self.map_res_deg}")
 
@@ -211,6 +229,43 @@ def _fill_holes(image: NDArray[np.float32], holes: NDArray[np.bool_]) -> NDArray
         hole = labels[box] == k
         out[box] = np.where(hole[..., None], _grow(out[box], ~hole, max(bw, bh)), out[box])
     return out
+
+
+def _registration_message(reg: Registration, photo: Any, camera: Any) -> str:
+    """The refusal (under REFUSE) or the warning (under WARN) of a photo that
+    does not line up with the mesh, naming the photo and the camera."""
+    assert reg.score is not None
+    shown = f" {photo}" if isinstance(photo, (str, os.PathLike)) else ""
+    of = f" {camera}" if isinstance(camera, (str, os.PathLike)) else ""
+    if reg.score < REFUSE:
+        return (
+            f"photo:{shown} does not line up with the mesh seen by the camera{of}: "
+            f"registration score {reg.score:.2f}, under {REFUSE} (1: the mesh's outline lies on "
+            "the photo's edges, 0: no closer to them than chance); check that the camera is "
+            "this photo's, not another capture's or pose's, that the photo is not cropped, "
+            "rotated or mirrored, and that the mesh is this face's scan"
+        )
+    return (
+        f"photo:{shown} lines up only roughly with the mesh seen by the camera{of}: "
+        f"registration score {reg.score:.2f}, under {WARN}; the detail texture may be smeared "
+        "(check the camera's pose and that the photo is the one it was calibrated on)"
+    )
+
+
+def ambient_on_bound(k: float, bounds: tuple[float, float], fitted: bool = True) -> str | None:
+    """``"upper"`` or ``"lower"`` where the fitted ambient scale k ended on that
+    bound of its range (the bound, not the photo, set it), else None; None too
+    where k was not fitted (``fitted`` False: no ambient on the probe, or a
+    range of one value)."""
+    lo, hi = bounds
+    if not fitted or hi <= lo:
+        return None
+    tol = 1e-9 * (hi - lo)
+    if k >= hi - tol:
+        return "upper"
+    if k <= lo + tol:
+        return "lower"
+    return None
 
 
 def _highlight_lat_lon(
@@ -319,6 +374,20 @@ def acquire(
             f"{cam.width}x{cam.height} image (check the camera{of} and the mesh's units)"
         )
     done("gbuffer", f"{int(coverage.sum())} face pixels")
+
+    reg = measure_registration(
+        img, coverage, occluding_outline(coverage, g.normal, g.position, cam.centre)
+    )
+    registration = reg.to_dict()
+    if reg.verdict == "wrong":
+        raise InputError(_registration_message(reg, photo, camera))
+    if reg.verdict == "rough":
+        registration["warning"] = _registration_message(reg, photo, camera)
+        warnings.warn(registration["warning"], RegistrationWarning, stacklevel=2)
+    done(
+        "registration",
+        reg.note if reg.score is None else f"score {reg.score:.2f} ({reg.verdict})",
+    )
 
     if mask is None:
         try:
@@ -437,13 +506,17 @@ def acquire(
             pixels=rough.pixels,
         )
     ambient = fit.ambient_scale * ambient_probe
+    on_bound = ambient_on_bound(
+        fit.ambient_scale, opts.ambient_bounds, fitted=bool(np.any(ambient_probe > 0.0))
+    )
     untinted = opts.untinted_specular and opts.detail_reference != "map"
     rgb = (float(fit.skin_rgb[0]), float(fit.skin_rgb[1]), float(fit.skin_rgb[2]))
     lobe = "" if model.specular == "phong" else f", ggx alpha {model.roughness:.3f}"
+    bound_note = f" (on its {on_bound} bound)" if on_bound else ""
     done(
         "fit",
         f"skin {np.round(fit.skin_rgb, 3).tolist()}, i_s {fit.specular_intensity:.3f}, "
-        f"ambient x{fit.ambient_scale:.2f}, loss {fit.loss:.2f}{lobe}",
+        f"ambient x{fit.ambient_scale:.2f}{bound_note}, loss {fit.loss:.2f}{lobe}",
     )
 
     # The photo over what the detail tints (less, untinted, the model's
@@ -529,6 +602,7 @@ def acquire(
                     "specular_intensity": fit.specular_intensity,
                     "ambient_scale": fit.ambient_scale,
                     "ambient_bounds": list(opts.ambient_bounds),
+                    "ambient_scale_on_bound": on_bound,
                     "loss_luv": fit.loss,
                     "iterations": fit.iterations,
                     "converged": fit.converged,
@@ -541,6 +615,7 @@ def acquire(
                     "requested": opts.specular_model,
                     "choice": choice,
                 },
+                "registration": registration,
                 "skin_mask": mask_source,
                 "eyes": eye_source,
                 "detail_reference": opts.detail_reference,
