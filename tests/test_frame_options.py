@@ -28,7 +28,7 @@ def test_one_table_of_defaults() -> None:
         "eyes": True,
         "force_all_passes": False,
         "cull_back_faces": False,
-        "reuse_lights": True,
+        "reuse_lights": False,
         "readback": "float32",
     }
 

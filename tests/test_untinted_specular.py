@@ -145,7 +145,7 @@ def test_the_static_shade_keeps_the_specular_untinted(scene):
     whole = fr.Renderer(size=cam.size, target="rgba16f")
     # One upload: a detail given as an array is a new texture each frame,
     # which the static shade of an untinted specular does not outlive.
-    kw = dict(shadows=False, ambient=SKY, detail=cached.upload_detail(detail))
+    kw = dict(shadows=False, ambient=SKY, detail=cached.upload_detail(detail), reuse_lights=True)
     moved = [lights[0], dataclasses.replace(lights[1], direction=(-0.8, 0.5, 0.6))]
     for ls in (lights, lights, lights, moved, moved):
         got = cached.render(mesh, cam, ls, m, **kw)
@@ -167,17 +167,19 @@ def test_another_detail_is_not_read_from_the_static_shade(scene):
     first = r.upload_detail(detail)
     other_array = np.ascontiguousarray(detail[:, ::-1])
     other = r.upload_detail(other_array)
-    kw = dict(shadows=False, ambient=SKY)
+    kw = dict(shadows=False, ambient=SKY, reuse_lights=True)
     for _ in range(3):
         r.render(mesh, cam, lights, m, detail=first, **kw)
     assert r.plan(mesh, lights, m, camera=cam, detail=first, **kw)["kept_lights"]
     assert not r.plan(mesh, lights, m, camera=cam, detail=other, **kw)["kept_lights"]
     got = r.render(mesh, cam, lights, m, detail=other, **kw)
-    want = whole.render(mesh, cam, lights, m, detail=other_array, reuse_lights=False, **kw)
+    want = whole.render(mesh, cam, lights, m, detail=other_array, **{**kw, "reuse_lights": False})
     np.testing.assert_allclose(got, want, rtol=2e-3, atol=2e-3)
 
 
 def test_the_acquired_detail_is_the_photo_less_the_specular_over_the_diffuse(tmp_path):
+    # The flash re-render below is circular by construction (each detail is made
+    # from that photo); what it tests is that both details differ and both give it back.
     acquired = fr.acquire_sample()
     face = acquired.face
     assert face.material.untinted_specular and face.shading.untinted_specular

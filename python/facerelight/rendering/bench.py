@@ -207,9 +207,11 @@ def _median_hz(times: list[float]) -> dict[str, float]:
     }
 
 
-# The benchmark's frame: the paper's engine as it was timed (no shadow maps);
-# --shadows, --pcf and the other flags of ``facerelight bench`` go over it.
-BENCH_OPTIONS = FrameOptions(shadows=False, pcf_radius=0)
+# The benchmark's frame: the paper's engine as it was timed (no shadow maps),
+# reusing work between frames as a live view does (--no-reuse: every frame
+# drawn whole, as saved frames are); --shadows, --pcf and the other flags of
+# ``facerelight bench`` go over it.
+BENCH_OPTIONS = FrameOptions(shadows=False, pcf_radius=0, reuse_lights=True)
 # Its shadow maps when --shadows asks for them: the core's own default, the
 # size every frame-rate table of docs/performance.md was measured at (the
 # library's default for a frame is shadow_map_size_for(size)).

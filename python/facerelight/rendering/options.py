@@ -84,10 +84,17 @@ class FrameOptions:
     - ``cull_back_faces``: cull back faces of meshes whose winding agrees
       with their normals (a few per cent faster; folds of a scan can lose
       silhouette pixels).
-    - ``reuse_lights``: keep the summed light of the lights that did not
-      change between frames in a float texture (16 bytes a pixel) and draw
-      only the lights that changed; the planner draws the whole frame where
-      nothing stays (see ``docs/performance.md``).
+    - ``reuse_lights``: reuse work between frames, for frames that are
+      seen rather than kept (a live view while a light is dragged, a
+      benchmark): keep the summed light of the lights that did not change
+      between frames in a float texture (16 bytes a pixel) and draw only the
+      lights that changed (the planner draws the whole frame where nothing
+      stays), and redraw shadow maps without clearing them (see
+      ``docs/performance.md``). Such a frame matches the frame drawn whole
+      to within float rounding, not bit for bit: it depends on the frames
+      drawn before it. Off (the default), a frame depends only on its
+      inputs: the same inputs give the same bytes through any renderer,
+      whatever it drew before.
     - ``readback``: ``"float32"``, ``"native"``, ``"queue"`` or ``"none"``
       (:data:`READBACK`).
     """
@@ -102,7 +109,7 @@ class FrameOptions:
     eyes: bool = True
     force_all_passes: bool = False
     cull_back_faces: bool = False
-    reuse_lights: bool = True
+    reuse_lights: bool = False
     readback: str = "float32"
 
     def __post_init__(self) -> None:

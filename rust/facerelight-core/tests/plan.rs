@@ -163,7 +163,11 @@ fn forced_shadow_maps_are_drawn_but_not_read() {
 #[test]
 fn a_valid_cached_map_is_not_drawn_again() {
     let s = scene(vec![frontal(0.5)]);
-    let options = with_shadows();
+    // Reusing work between frames: redraws go into depth slices.
+    let options = FrameOptions {
+        reuse_lights: true,
+        ..with_shadows()
+    };
     let inputs = inputs(&s, &options);
     let mut cache = ShadowCache::new();
     let first = plan_frame(&inputs, &cache).expect("plan");
@@ -223,6 +227,50 @@ fn a_valid_cached_map_is_not_drawn_again() {
         assert_eq!(p.shadows[0].slice, k % SHADOW_DEPTH_SLICES);
         cache.record(inputs.mesh.id, &s, &p);
     }
+}
+
+#[test]
+fn without_reuse_every_map_is_drawn_into_a_cleared_layer() {
+    let s = scene(vec![frontal(0.5)]);
+    let reusing = FrameOptions {
+        reuse_lights: true,
+        ..with_shadows()
+    };
+    let whole = with_shadows();
+    assert!(
+        !whole.reuse_lights,
+        "frames depend only on their inputs by default"
+    );
+    let fresh = inputs(&s, &whole);
+    let mut cache = ShadowCache::new();
+    // Frames that reuse work redraw another mesh's map into slice 1...
+    let p = plan_frame(&inputs(&s, &reusing), &cache).expect("plan");
+    cache.record(fresh.mesh.id, &s, &p);
+    let other = PlanInputs {
+        mesh: mesh(2),
+        ..inputs(&s, &reusing)
+    };
+    let p = plan_frame(&other, &cache).expect("plan");
+    assert_eq!(p.shadows[0].slice, 1);
+    cache.record(2, &s, &p);
+    // ...and a frame that does not draws it again, cleared, as a fresh renderer would.
+    let back = PlanInputs {
+        mesh: mesh(2),
+        ..fresh
+    };
+    let p = plan_frame(&back, &cache).expect("plan");
+    assert!(p.shadows[0].redraw && p.shadows[0].slice == 0);
+    assert!(
+        pass(&p, "shadow 0").1.contains("cleared"),
+        "{}",
+        p.explain()
+    );
+    cache.record(2, &s, &p);
+    // A map drawn cleared stays valid for it; a redraw clears again.
+    let p = plan_frame(&back, &cache).expect("plan");
+    assert!(!p.shadows[0].redraw && p.shadows[0].slice == 0);
+    let p = plan_frame(&fresh, &cache).expect("plan");
+    assert!(p.shadows[0].redraw && p.shadows[0].slice == 0);
 }
 
 #[test]
@@ -531,7 +579,10 @@ fn microfacet_doubling_counts_the_peak_the_frame_sees() {
 /// Plans a frame of `scene` seen by `cam` reusing `shade`, then records it
 /// as the renderer does once the frame is drawn.
 fn drawn_frame(shade: &mut ShadeCache, scene: &Scene, cam: &Camera) -> FramePlan {
-    let options = FrameOptions::default();
+    let options = FrameOptions {
+        reuse_lights: true,
+        ..Default::default()
+    };
     let inputs = PlanInputs {
         camera: Some(cam),
         ..inputs(scene, &options)

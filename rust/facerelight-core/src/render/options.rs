@@ -134,8 +134,10 @@ pub enum Shading {
     Deferred,
 }
 
-/// Per-frame settings that are not the scene.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Per-frame settings that are not the scene. The default is every option
+/// off: no doubling passes, no shadows, PCF 0, no eyes, no reuse between
+/// frames, the lighting and shading the planner picks.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FrameOptions {
     /// n: the lighting pass is scaled by 2^-n and followed by n doubling
     /// passes. `None`: none, unless [`FrameOptions::paper_doubling`] (the
@@ -176,30 +178,19 @@ pub struct FrameOptions {
     /// (measured 3-7 % faster on the sample face; silhouettes of scans with
     /// folds can lose a few pixels, so it is off by default).
     pub cull_back_faces: bool,
-    /// Keep the sum of the lights that did not change between frames in a
-    /// float texture and draw only the lights that changed (see
-    /// [`super::plan::ShadeCache`]); the planner falls back to the whole
-    /// frame where nothing stays.
+    /// Reuse work between frames, for frames that are seen rather than kept
+    /// (a live view, a benchmark): keep the sum of the lights that did not
+    /// change between frames in a float texture and draw only the lights
+    /// that changed (see [`super::plan::ShadeCache`]; the planner falls back
+    /// to the whole frame where nothing stays), and redraw shadow maps into
+    /// depth slices instead of clearing them (see
+    /// [`super::plan::SHADOW_DEPTH_SLICES`]). Such a frame matches the frame
+    /// drawn whole to within float rounding, not bit for bit: it depends on
+    /// the frames before it. Off (the default), every frame is a function
+    /// of its inputs alone: drawn whole, each shadow map redrawn into a
+    /// cleared layer, so the same inputs give the same bytes whatever the
+    /// renderer drew before.
     pub reuse_lights: bool,
-}
-
-impl Default for FrameOptions {
-    fn default() -> Self {
-        Self {
-            doubling_passes: None,
-            paper_doubling: false,
-            lighting: Lighting::default(),
-            shading: Shading::default(),
-            shadows: false,
-            pcf_radius: 0,
-            soft_shadows: false,
-            eyes: false,
-            force_all_passes: false,
-            read_back: false,
-            cull_back_faces: false,
-            reuse_lights: true,
-        }
-    }
 }
 
 impl FrameOptions {

@@ -364,12 +364,16 @@ fn plan_shadows(inputs: &PlanInputs<'_>, cache: &ShadowCache, plan: &mut FramePl
             layer += 1;
             continue;
         }
-        let redraw = force || !cache.holds(layer, mesh.id, light);
+        // Without reuse a frame depends on its inputs alone: its maps are
+        // drawn into a cleared layer (slice 0), the map a fresh renderer
+        // draws, and a kept map counts only if it was drawn so.
+        let reuse = inputs.options.reuse_lights;
         let drawn = cache.slices[layer as usize];
-        let slice = if redraw {
-            (drawn + 1) % SHADOW_DEPTH_SLICES
-        } else {
-            drawn
+        let redraw = force || !cache.holds(layer, mesh.id, light) || (!reuse && drawn != 0);
+        let slice = match (redraw, reuse) {
+            (false, _) => drawn,
+            (true, true) => (drawn + 1) % SHADOW_DEPTH_SLICES,
+            (true, false) => 0,
         };
         let pcf_radius = inputs.options.pcf_radius;
         let spread = if inputs.options.soft_shadows {
