@@ -31,7 +31,9 @@ earlier run's curve beside this one in the figure (the committed
 ``light_sweep_paper_model.json`` is the paper's model as the library had it
 before: Phong, the ambient fitted in [0, 4], 1024² shadow maps;
 ``light_sweep_tinted.json`` the library's defaults while the detail still
-tinted the highlights).
+tinted the highlights; ``light_sweep_clipped_k.json`` while the fit still
+stepped a k on its bound and clipped it, which moved the other parameters
+too).
 
 Writes ``light_sweep.json`` and ``light_sweep.md`` under ``--out`` and the
 figure ``--figure`` (skin PSNR and CIEDE2000 against the angle).

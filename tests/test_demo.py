@@ -28,9 +28,9 @@ LIGHTS = ("side30", "below20", "two_lights")
 README_PSNR = {
     "flash": 53.8,
     "flash_unclipped": 69.0,
-    "side30": 33.4,
-    "below20": 36.7,
-    "two_lights": 33.5,
+    "side30": 33.6,
+    "below20": 37.1,
+    "two_lights": 34.0,
 }
 FIGURES = ("detail_texture", "probe_classification", "reflectance_map", "shaded_face")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -116,6 +117,19 @@ def render_probe(
     return (acc / supersample**2).astype(np.float32)
 
 
+# The sample's mirror ball: rough aluminium, whose normal-incidence reflectance from its
+# optical constants is 0.91 to 0.93 across the visible (Rakic 1995).
+BALL_REFLECTANCE = 0.92
+BALL_REFLECTANCE_SPREAD = 0.015
+
+
+def render_ambient(truth: dict[str, object]) -> NDArray[np.float64]:
+    """The room's radiance in the photographs' units: the render's ambient constant."""
+    found = re.search(r"ambient constant \[([^\]]+)\]", str(truth["renderer"]))
+    assert found, truth["renderer"]
+    return np.array([float(v) for v in found.group(1).split(",")])
+
+
 def rg(c: object) -> NDArray[np.float64]:
     """rg chromaticity r/(r+g+b), g/(r+g+b)."""
     a = np.asarray(c, dtype=np.float64)
@@ -155,10 +169,15 @@ def test_sample_direction_hue_and_ambient(sample: tuple) -> None:
     assert a.circle.cx == pytest.approx(191.5, abs=0.5)
     assert a.circle.cy == pytest.approx(191.5, abs=0.5)
     assert a.circle.radius == pytest.approx(radius, abs=1.0)
-    # The ambient light is dim, bluish (the render's ambient constant is bluish) and well
-    # below the flash.
-    r, g, b = a.ambient_rgb
-    assert 0.0 < r < g < b < 0.05
+    # The ambient: the room's radiance as the ball reflects it, in the photograph's units
+    # (the render's ambient constant), within the uncertainty the analysis states and the
+    # ball's reflectance, which it cannot resolve.
+    u = np.asarray(a.ambient_uncertainty)
+    assert np.all(u > 0.0) and np.all(u < 0.06), u  # 8-bit rounding at this level
+    assert a.ambient_uncertainty_terms["quantisation"][1] > 0.0
+    room = render_ambient(truth)
+    err = np.asarray(a.ambient_rgb) / (BALL_REFLECTANCE * room) - 1.0
+    assert np.all(np.abs(err) <= u + BALL_REFLECTANCE_SPREAD / BALL_REFLECTANCE), (err, u)
     assert a.ambient_pixels > 1000 and a.halo_pixels > 100 and a.saturated_pixels > 100
 
 
@@ -237,6 +256,66 @@ def test_off_centre_light(angle: float, azimuth: float) -> None:
     assert np.abs(rg(a.flash_rgb) - rg(FLASH)).max() < 0.003
     assert np.allclose(a.ambient_rgb, np.multiply(REFLECTANCE, AMBIENT), rtol=0.02)
     assert a.hue_source == "halo" and not a.highlight_touches_rim and a.warnings == ()
+
+
+@pytest.mark.parametrize(
+    "ambient",
+    [(0.004, 0.005, 0.0065), (0.01, 0.012, 0.014), (0.02, 0.025, 0.03), (0.07, 0.06, 0.05)],
+)
+@pytest.mark.parametrize("noise_codes", [None, 0.0, 2.0])
+def test_the_stated_ambient_uncertainty_bounds_the_error(
+    ambient: tuple[float, float, float], noise_codes: float | None
+) -> None:
+    """Rendered balls in uniform rooms, as float (None), through an 8-bit file
+    without noise (every ring pixel rounds the same way: up to half a code
+    step off) and with 2 codes of noise (which dithers the rounding): the
+    ambient is within the uncertainty the analysis states, per channel, and
+    that uncertainty is what the photograph can resolve, not a blanket one."""
+    img = render_probe(ambient=ambient)
+    a = analyse_probe(img if noise_codes is None else quantise(img, noise_codes=noise_codes))
+    truth = REFLECTANCE * np.asarray(ambient)
+    err = np.abs(np.asarray(a.ambient_rgb) / truth - 1.0)
+    u = np.asarray(a.ambient_uncertainty)
+    assert np.all(err <= u), (err, u, a.ambient_uncertainty_terms)
+    terms = {k: np.asarray(v) for k, v in a.ambient_uncertainty_terms.items()}
+    assert np.allclose(terms["noise"] + terms["quantisation"] + terms["room"], u)
+    # One 8-bit code step at each channel's level, in linear values.
+    enc = linear_to_srgb(truth)
+    step = srgb_to_linear(enc + 0.5 / 255) - srgb_to_linear(enc - 0.5 / 255)
+    if noise_codes is None:
+        assert np.all(terms["quantisation"] == 0.0) and np.all(u < 0.01), u
+    elif noise_codes == 0.0:  # half a code step, not dithered
+        assert np.all(terms["quantisation"] > 0.4 * step / truth), (terms, step / truth)
+        assert np.all(u < 0.06), u
+    else:  # dithered: far below half a step
+        assert np.all(terms["quantisation"] < 0.01 * step / truth), terms
+        assert np.all(u < 0.02), u
+    # JSON-ready in the report.
+    d = a.to_dict()
+    assert d["ambient_uncertainty"] == list(a.ambient_uncertainty)
+    assert set(d["ambient_uncertainty_terms"]) == {"noise", "quantisation", "room"}
+
+
+def test_a_room_brighter_away_from_the_camera_widens_the_uncertainty() -> None:
+    """The ring reads the directions near the flash's (here by the camera); a
+    room twice as bright beyond 60 degrees from the camera gives a surface
+    facing the camera a quarter more light (a cosine-weighted quarter of its
+    hemisphere lies there) than the ring reads. The rest of the ball shows it:
+    the room term covers the error."""
+    a1 = np.array((0.02, 0.025, 0.03))
+    lights = ((light_at(4.0, 30.0), FLASH),)
+    near = render_probe(ambient=tuple(a1), lights=lights)
+    far = render_probe(ambient=tuple(2.0 * a1), lights=lights)
+    h, w = near.shape[:2]
+    yy, xx = np.mgrid[0:h, 0:w]
+    # An orthographic ball's pixel at rho (ball radii) reflects 2 asin(rho) from the camera.
+    inner = np.hypot(xx - CENTRE[0], yy - CENTRE[1]) < 0.5 * RADIUS
+    a = analyse_probe(quantise(np.where(inner[..., None], near, far)))
+    truth = REFLECTANCE * (0.75 * a1 + 0.25 * 2.0 * a1)
+    err = np.abs(np.asarray(a.ambient_rgb) / truth - 1.0)
+    assert np.all(err > 0.15)  # the ring reads the inner room
+    assert np.all(err <= np.asarray(a.ambient_uncertainty)), (err, a.ambient_uncertainty)
+    assert np.all(np.asarray(a.ambient_uncertainty_terms["room"]) > err)
 
 
 def test_world_direction_uses_rotation_transpose() -> None:

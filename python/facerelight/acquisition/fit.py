@@ -94,7 +94,8 @@ class FitBounds:
     specular peak of twice the flash would saturate any well-exposed photo);
     k in [0, 4] (the probe measures the ambient colour and intensity; Sec. 4.1
     only adjusts its intensity relative to the flash, a small change in
-    practice, so a factor 4 either side of the probe is generous).
+    practice, so a factor 4 either side of the probe is generous). A range of
+    one value (lower == upper) holds that parameter there.
     """
 
     skin: tuple[float, float] = (0.0, 2.0)
@@ -104,9 +105,9 @@ class FitBounds:
     def __post_init__(self) -> None:
         for name in ("skin", "specular", "ambient_scale"):
             lo, hi = getattr(self, name)
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
                 raise InputError(
-                    f"bounds.{name}: expected finite bounds 0 <= lower < upper, found ({lo}, {hi})"
+                    f"bounds.{name}: expected finite bounds 0 <= lower <= upper, found ({lo}, {hi})"
                 )
 
     @property

@@ -70,11 +70,17 @@ MIN_Z = 3.0
 # The roughness alpha is searched in this range (log scale); an optimum at
 # either end means the photo does not constrain the lobe.
 ROUGHNESS_RANGE = (0.02, 0.9)
-# The ambient is the probe's measurement (section 4.1), kept within this
-# factor of it whatever the model: the probe's own uncertainty (the mirror
-# ball's reflectance, the ring it is read from, the exposure) is of this
-# order, and a larger factor would let the ambient absorb what the model
-# gets wrong under the flash, lifting every shadow of every relit image.
+# The ambient is the probe's measurement (section 4.1) times k, kept within
+# this factor of it whatever the model. k stands for what the probe cannot
+# resolve (the ball's reflectance, the probe photograph's exposure against
+# the flash's light; what it can resolve is ProbeAnalysis.ambient_uncertainty,
+# a few per cent), and the flash photo does not pin it down: the Luv loss is
+# nearly flat in k, and the skin's texture, which follows the face's relief,
+# and the light the model lacks (bounced between the cheeks, the nose and
+# the eyes) tilt it towards ever more ambient, so the fit ends on the upper
+# bound (reported as acquisition.fit.ambient_scale_on_bound; docs/method.md).
+# A larger factor would let the ambient absorb them, lifting every shadow of
+# every relit image.
 AMBIENT_BOUNDS = (0.8, 1.25)
 # Pixels per half for the rule and for the roughness search.
 _RULE_PIXELS = 6144
@@ -116,8 +122,11 @@ def _gauss_newton(
     clip_level: float | None = None,
     start: NDArray[np.float64] | None = None,
 ) -> _Fitted:
-    """Skin RGB, i_s and k minimising the Luv loss, by damped Gauss-Newton with
-    the box held by clipping (skin, i_s in [0, 2] as FitBounds, k in k_bounds).
+    """Skin RGB, i_s and k minimising the Luv loss, by damped Gauss-Newton in
+    the box (skin, i_s in [0, 2] as FitBounds, k in k_bounds): a parameter on a
+    bound that the loss's gradient pushes outwards is held there and the step
+    solved for the others (a projected step would spoil theirs: each was
+    solved as if it moved too), and the step is clipped to the box.
 
     With ``clip_level``, a photo channel at or above it is censored: it says
     only that the true value is at least the clipped one, so a render above
@@ -180,6 +189,9 @@ def _gauss_newton(
         jac = np.einsum("nab,nbp->nap", jl, jr).reshape(-1, 5)
         if not free_k:
             jac[:, 4] = 0.0
+        grad = jac.T @ resid.reshape(-1)
+        held = ((theta <= lower) & (grad > 0.0)) | ((theta >= upper) & (grad < 0.0))
+        jac[:, held] = 0.0
         jtj = jac.T @ jac
         jtr = jac.T @ resid.reshape(-1)
         improved = False

@@ -9,7 +9,8 @@ photograph. Three things are read from it:
   clipped, so it carries no colour); the flash intensity is 1 by definition, so the hue
   is scaled to a largest channel of 1;
 * the ambient light, colour and intensity, as a robust mean over a ring around the halo,
-  kept away from the ball's rim where grazing reflections and the probe's support are.
+  kept away from the ball's rim where grazing reflections and the probe's support are,
+  with the relative uncertainty of that mean (:func:`ambient_uncertainty`).
 
 The probe camera's intrinsics are usually unknown (the probe is zoomed in), so the ball is
 seen orthographically along the optical axis, view direction ``(0, 0, 1)`` in the camera
@@ -56,6 +57,7 @@ __all__ = [
     "find_ball",
     "classify_probe",
     "analyse_probe",
+    "ambient_uncertainty",
     "probe_figure",
 ]
 
@@ -119,6 +121,10 @@ AMBIENT_RING_GAP = 1.25  # the ring starts this many halo radii from the highlig
 AMBIENT_RING_WIDTH = 0.2  # ...and is this wide, relative to the ball radius
 MIN_AMBIENT_PIXELS = 30
 ROBUST_MEAN_SIGMAS = 3.0
+AMBIENT_NOISE_ERRORS = 2.0  # the ambient's noise term: this many standard errors of its mean
+# A ring whose sRGB-encoded values lie this close (in codes) to whole 8-bit codes came
+# from an 8-bit file.
+ON_CODE_TOLERANCE = 0.02
 MAD_TO_SIGMA = 1.4826  # median absolute deviation to standard deviation, Gaussian noise
 
 # Figure colours (linear RGB) and opacity.
@@ -154,7 +160,11 @@ class ProbeAnalysis:
     ``direction_cam`` points from the ball towards the flash in the camera frame;
     ``direction_world`` is the same direction in world (``R^T d``), or None when no camera
     rotation was given. ``flash_rgb`` is the flash hue with a largest channel of 1;
-    ``ambient_rgb`` is the ambient light in the units of the photograph (linear RGB).
+    ``ambient_rgb`` is the ambient light in the units of the photograph (linear RGB): the
+    room's radiance as the ball reflects it, so times the ball's reflectance, at the probe
+    photograph's exposure. ``ambient_uncertainty`` is its relative uncertainty per channel
+    (a bound: see :func:`ambient_uncertainty`), ``ambient_uncertainty_terms`` the terms
+    that make it up.
     """
 
     circle: Circle
@@ -174,10 +184,12 @@ class ProbeAnalysis:
     highlight_touches_rim: bool
     projection: str  # "orthographic" or "perspective" (probe K given)
     warnings: tuple[str, ...] = ()
+    ambient_uncertainty: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ambient_uncertainty_terms: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 
     @property
     def ambient_intensity(self) -> float:
-        """Largest channel of ``ambient_rgb``, in the units where the flash is 1."""
+        """Largest channel of ``ambient_rgb``, in the photograph's units."""
         return float(max(self.ambient_rgb))
 
     @property
@@ -207,6 +219,10 @@ class ProbeAnalysis:
             "highlight_pixels": self.highlight_pixels,
             "halo_pixels": self.halo_pixels,
             "ambient_pixels": self.ambient_pixels,
+            "ambient_uncertainty": list(self.ambient_uncertainty),
+            "ambient_uncertainty_terms": {
+                name: list(values) for name, values in self.ambient_uncertainty_terms.items()
+            },
             "highlight_touches_rim": self.highlight_touches_rim,
             "projection": self.projection,
             "warnings": list(self.warnings),
@@ -553,6 +569,7 @@ class _Classes:
     highlight: NDArray[np.bool_]
     halo: NDArray[np.bool_]
     ambient: NDArray[np.bool_]
+    usable: NDArray[np.bool_]  # the ball the ambient may be read on (the ring is part of it)
     ambient_level: float
     ambient_noise: float
     highlight_px: tuple[float, float]
@@ -658,6 +675,7 @@ def _classify(img: NDArray[np.float32], circle: Circle) -> _Classes:
         highlight=highlight,
         halo=halo,
         ambient=ambient,
+        usable=usable,
         ambient_level=amb_level,
         ambient_noise=amb_noise,
         highlight_px=highlight_px,
@@ -681,13 +699,71 @@ def classify_probe(img: ArrayLike, circle: Circle | None = None) -> NDArray[np.u
     return _labels(_classify(a, find_ball(a) if circle is None else circle))
 
 
-def _robust_mean(rgb: NDArray[np.float32]) -> NDArray[np.float64]:
-    """Mean colour of the pixels whose luminance is within a few sigmas of the median."""
+def _robust_keep(rgb: NDArray[np.floating]) -> NDArray[np.bool_]:
+    """The pixels whose luminance is within a few sigmas of the median."""
     lum = _luminance(rgb)
     med, sigma = _robust_spread(lum)
     sigma = max(sigma, _code_step(med))
-    keep = np.abs(lum - med) <= ROBUST_MEAN_SIGMAS * sigma
-    return np.asarray(rgb[keep], dtype=np.float64).mean(axis=0)
+    return np.asarray(np.abs(lum - med) <= ROBUST_MEAN_SIGMAS * sigma)
+
+
+def _robust_mean(rgb: NDArray[np.floating]) -> NDArray[np.float64]:
+    """Mean colour of the pixels whose luminance is within a few sigmas of the median."""
+    return np.asarray(rgb[_robust_keep(rgb)], dtype=np.float64).mean(axis=0)
+
+
+def _on_8bit_codes(rgb: NDArray[np.floating]) -> bool:
+    """Whether linear values are those of an 8-bit sRGB file (whole codes once encoded)."""
+    codes = linear_to_srgb(np.clip(np.asarray(rgb, dtype=np.float64), 0.0, 1.0)) * 255.0
+    return bool(np.all(np.abs(codes - np.round(codes)) <= ON_CODE_TOLERANCE))
+
+
+def ambient_uncertainty(
+    ring: NDArray[np.floating], rest: NDArray[np.floating]
+) -> dict[str, NDArray[np.float64]]:
+    """The relative uncertainty of the ambient read on the probe, per channel, and its terms.
+
+    ``ring`` holds the (N, 3) linear pixels the ambient is the robust mean of, ``rest`` the
+    other pixels of the ball it could have been read on (the usable ball outside the ring).
+    What the probe photograph can resolve bounds the error of that mean, relative to it:
+
+    * ``noise``: ``AMBIENT_NOISE_ERRORS`` standard errors of the mean (the spread sigma of
+      the pixels the robust mean keeps, over sqrt(N));
+    * ``quantisation``: in an 8-bit photograph (the ring's values on whole sRGB codes) every
+      pixel is rounded to a code; without noise they all round the same way and the mean
+      can be off by half a code step D, and noise of sigma dithers the rounding, the mean's
+      error falling as exp(-2 pi^2 sigma^2 / D^2) (the quantiser's first Fourier term,
+      Widrow's quantisation theorem): ``0.5 D exp(-2 pi^2 (sigma / D)^2)``. 0 for a float
+      (EXR) probe;
+    * ``room``: the ring reflects one band of directions around the flash's, a surface open
+      to the room gathers light from all of them; how far the rest of the ball reads from
+      the ring bounds how far the band is from the room as a whole (0 for a uniform room).
+      Without enough rest pixels the ring's own spread stands in.
+
+    Sigma for the dithering is the pixels' MAD sigma: where most of the ring shares one
+    code it is 0, and the probe cannot show that noise dithers the rounding.
+
+    The bound is their sum. What the probe cannot resolve is not in it: the ball's
+    reflectance and the probe photograph's exposure relative to the flash (the ambient is
+    in the photograph's units; acquisition's ambient scale k is what relates it to the
+    flash's). Returns ``{"total", "noise", "quantisation", "room"}``, each three values.
+    """
+    ring = np.asarray(ring, dtype=np.float64)
+    rest = np.asarray(rest, dtype=np.float64)
+    kept = ring[_robust_keep(ring)]
+    mean = kept.mean(axis=0)
+    level = np.maximum(mean, 1e-12)
+    noise = AMBIENT_NOISE_ERRORS * kept.std(axis=0) / math.sqrt(len(kept)) / level
+    sigma = MAD_TO_SIGMA * np.median(np.abs(kept - np.median(kept, axis=0)), axis=0)
+    quant = np.zeros(3)
+    if _on_8bit_codes(ring):
+        step = np.array([_code_step(float(v)) for v in mean])
+        quant = 0.5 * step * np.exp(-2.0 * math.pi**2 * (sigma / step) ** 2) / level
+    if len(rest) >= MIN_AMBIENT_PIXELS:
+        room = np.abs(_robust_mean(rest) - mean) / level
+    else:
+        room = sigma / level
+    return {"total": noise + quant + room, "noise": noise, "quantisation": quant, "room": room}
 
 
 # The highlight-edge fallback needs at least this many pixels above the
@@ -798,6 +874,7 @@ def analyse_probe(
     direction_world = None if rot is None else _unit(rot.T @ np.asarray(direction_cam))
 
     ambient_rgb = _robust_mean(a[cls.ambient])
+    spread = ambient_uncertainty(a[cls.ambient], a[cls.usable & ~cls.ambient])
     flash, source, hue_pixels, hue_notes = _flash_hue(a, cls, ambient_rgb, fallback_flash_rgb)
     halo = cls.halo | hue_pixels
     cls = replace(cls, halo=halo)
@@ -822,7 +899,15 @@ def analyse_probe(
         highlight_touches_rim=cls.touches_rim,
         projection="orthographic" if k is None else "perspective",
         warnings=tuple(notes),
+        ambient_uncertainty=_triple(spread["total"]),
+        ambient_uncertainty_terms={
+            name: _triple(spread[name]) for name in ("noise", "quantisation", "room")
+        },
     )
+
+
+def _triple(v: NDArray[np.float64]) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def probe_figure(img: ArrayLike, analysis: ProbeAnalysis) -> NDArray[np.float32]:
