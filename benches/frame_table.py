@@ -62,7 +62,16 @@ from facerelight.rendering.renderer import Renderer
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from peer_gl import PeerRenderer  # noqa: E402
 
-__all__ = ["MeshCase", "SceneCase", "MESHES", "SCENES", "measure_row", "markdown", "main"]
+__all__ = [
+    "MeshCase",
+    "SceneCase",
+    "MESHES",
+    "SCENES",
+    "engine_renderer",
+    "measure_row",
+    "markdown",
+    "main",
+]
 
 SIZE = (512, 512)
 SHADOW_MAP_SIZE = 1024  # both renderers: peer_gl.SHADOW_MAP_SIZE is 1024 too
@@ -70,6 +79,9 @@ DEFAULT_FRAMES = 60
 DEFAULT_BLOCK = 10
 DEFAULT_WARMUP = 5
 SIMPLE_TRIANGLES = 1150  # the paper's "simple" model has 1,143 (section 6)
+# The engine's shadow casters: the mesh simplified within this many
+# shadow-map texels (the Renderer's default).
+DEFAULT_CASTER_ERROR = 1.0
 # The 106k-triangle template head of the project's shared data, beside the
 # checkout (or where FACERELIGHT_TEMPLATE points).
 TEMPLATE = Path(
@@ -181,6 +193,18 @@ def load_mesh_case(name: str) -> MeshCase:
             note="no eyes (the template has no landmarks): the eyes rows draw none",
         )
     raise ValueError(f"mesh: expected one of {MESHES}, got {name!r}")
+
+
+def engine_renderer(caster_error: float = DEFAULT_CASTER_ERROR) -> Renderer:
+    """The engine as the table draws it: SIZE, RGBA8, 1024² shadow maps and
+    the detail texture in 8 bits (as the peer stores it)."""
+    return Renderer(
+        size=SIZE,
+        target="rgba8",
+        shadow_map_size=SHADOW_MAP_SIZE,
+        shadow_caster_error=caster_error,
+        detail_format="rgba8",
+    )
 
 
 def scene_lights(case: MeshCase, scene: SceneCase) -> list[Light]:
@@ -526,7 +550,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--caster-error",
         type=float,
-        default=1.0,
+        default=DEFAULT_CASTER_ERROR,
         help="engine's shadow casters: the mesh simplified within this many shadow-map "
         "texels (default 1, the engine's default; 0: the full mesh, as the peer draws)",
     )
@@ -550,13 +574,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     start = time.perf_counter()
     started = time.strftime("%Y-%m-%d %H:%M:%S")
     peer = PeerRenderer(SIZE)
-    engine = Renderer(
-        size=SIZE,
-        target="rgba8",
-        shadow_map_size=SHADOW_MAP_SIZE,
-        shadow_caster_error=args.caster_error,
-        detail_format="rgba8",
-    )
+    engine = engine_renderer(args.caster_error)
     # The extension this process loaded, taken now: a rebuild during the run
     # replaces the file but not the loaded library.
     build = _engine_build()

@@ -214,6 +214,71 @@ def segments_blocked(
     return blocked
 
 
+def cone_directions(towards: NDArray[np.float64], size_deg: float, count: int) -> NDArray:
+    """`count` unit directions (count, 3) spread evenly over the solid angle
+    of the cone of half-angle `size_deg` about `towards`: the disc of a
+    distant source of that angular radius, sampled on a sunflower spiral
+    (equal solid angle per sample, so each carries the same share of a
+    uniformly bright disc's light)."""
+    axis = np.asarray(towards, dtype=np.float64)
+    axis = axis / np.linalg.norm(axis)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    k = np.arange(count, dtype=np.float64) + 0.5
+    cos_t = 1.0 - k / count * (1.0 - np.cos(np.radians(size_deg)))
+    sin_t = np.sqrt(np.clip(1.0 - cos_t**2, 0.0, None))
+    phi = k * np.pi * (3.0 - np.sqrt(5.0))
+    return (
+        cos_t[:, None] * axis
+        + (sin_t * np.cos(phi))[:, None] * e1
+        + (sin_t * np.sin(phi))[:, None] * e2
+    )
+
+
+def area_light_visibility(
+    mesh: Mesh,
+    points: NDArray[np.float64],
+    towards: NDArray[np.float64],
+    size_deg: float,
+    samples: int = 256,
+) -> NDArray[np.float64]:
+    """For each receiver point (N, 3), the share of a distant disc source's
+    light that reaches it: the fraction of `samples` shadow rays towards
+    points of the disc (:func:`cone_directions` about `towards`, angular
+    radius `size_deg`) that no triangle of `mesh` blocks. The rays run past
+    the mesh's bounding box; :func:`segments_blocked` ignores hits within
+    1e-4 of their length of either end."""
+    axis = np.asarray(towards, dtype=np.float64) / np.linalg.norm(towards)
+    dirs = cone_directions(axis, size_deg, samples)
+    positions = mesh.positions.astype(np.float64)
+    reach = 4.0 * float(np.linalg.norm(np.ptp(positions, axis=0)))
+    tri = positions[mesh.indices.astype(np.int64)]
+    centroid = tri.mean(axis=1)
+    bound = np.linalg.norm(tri - centroid[:, None], axis=2).max(axis=1)
+    visible = np.ones(len(points))
+    for i, p in enumerate(np.asarray(points, dtype=np.float64)):
+        # Only triangles whose bounding sphere meets the cone can block its rays.
+        to_c = centroid - p
+        dist = np.linalg.norm(to_c, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            off_axis = np.arccos(np.clip(to_c @ axis / dist, -1.0, 1.0))
+            spread = np.arcsin(np.clip(bound / dist, 0.0, 1.0))
+        near = (dist <= bound) | (off_axis <= np.radians(size_deg) + spread)
+        if not near.any():
+            continue
+        corners = tri[near].reshape(-1, 3)
+        part = Mesh(
+            corners.astype(np.float32),
+            np.arange(len(corners), dtype=np.uint32).reshape(-1, 3),
+            np.zeros_like(corners, dtype=np.float32),
+        )
+        blocked = segments_blocked(part, np.repeat(p[None], samples, axis=0), p + reach * dirs)
+        visible[i] = 1.0 - blocked.mean()
+    return visible
+
+
 def surface_distance(
     points: NDArray[np.float64], positions: NDArray, indices: NDArray, candidates: int = 64
 ) -> NDArray[np.float64]:

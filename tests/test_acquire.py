@@ -69,16 +69,17 @@ def test_parameters_are_sane(acquisition):
     assert len(acquisition.face.eyes) == 2
 
 
-def test_asset_round_trip_and_flash_rerender(acquisition, tmp_path):
+def test_asset_round_trip_and_its_flash_rerender_by_construction(acquisition, tmp_path):
     path = acquisition.face.save(tmp_path / "asset", acquisition.figures)
     face = RelightableFace.load(path)
     assert face.material == acquisition.face.material
     img = relight(face, [flash_light(face)])
     skin = read_mask(CAP / "skin_mask.png")
     s = evaluate_images(img[..., :3], acquisition.photo, skin, img[..., 3] > 0.5)
-    # The detail texture is the photo over phong_flash, so this checks the
-    # GPU's Phong (fall-off, flash position and colour, ambient) and the
-    # detail's uv lookup against that numpy model; measured 53.56 dB.
+    # Circular by construction: the detail texture is the photo over
+    # phong_flash, so this predicts nothing; it checks that the GPU's model
+    # (fall-off, flash position and colour, ambient) and the detail's uv
+    # lookup agree with that numpy model. Measured 53.8 dB.
     assert s["skin"]["psnr"] >= 53.0
 
 
@@ -113,7 +114,7 @@ def _baseline_psnr(acquisition, gbuffer, name: str) -> float:
 def test_relit_against_validation_photos(acquisition, true_gbuffer, name):
     """3 dB above the flash photo times the Lambert shading ratio under the
     true lights and normals (measured: baselines 29.58 / 26.21 / 25.49 dB,
-    relit 33.93 / 30.71 / 30.27 dB for below20 / side30 / two_lights)."""
+    relit 37.06 / 33.58 / 34.02 dB for below20 / side30 / two_lights)."""
     lights, ambient = load_lights(CAP / "lights" / f"{name}.json")
     img = relight(acquisition.face, lights, ambient=ambient)
     ref = read_linear(CAP / f"{name}.png")
@@ -156,9 +157,11 @@ def test_lambertian_baseline_is_exact_on_a_lambertian_sphere():
         lambertian_baseline(photo, ref["normal"][:10], ref["position"], ref["hit"], flash, new)
 
 
-def test_flash_rerender_on_unclipped_skin(acquisition):
+def test_flash_rerender_gives_unclipped_skin_back_by_construction(acquisition):
     """Under its own flash the asset gives the photo back wherever the photo
-    was not clipped (clipped pixels hold no detail to give back)."""
+    was not clipped (clipped pixels hold no detail to give back). Circular by
+    construction (the detail is the photo over the model): it checks the
+    detail's storage and lookup, not a prediction."""
     face = acquisition.face
     img = relight(face, [flash_light(face)])
     skin = read_mask(CAP / "skin_mask.png") & (acquisition.photo.max(axis=2) < SATURATION_LEVEL)
@@ -168,25 +171,35 @@ def test_flash_rerender_on_unclipped_skin(acquisition):
     assert s["skin"]["psnr"] >= 67.5
 
 
-def test_flash_rerender_predicts_held_back_pixels(acquisition):
-    """What the flash re-render does not get by construction: every other
-    pixel of the photo (a one-pixel checkerboard) is held back, marked as
-    clipped, so the fit never sees it and its detail is filled from its
-    neighbours; re-rendered under the flash, the asset predicts those pixels
-    from the ones it kept. Measured 36.0 dB on the held-back skin (69.7 dB on
-    the kept half, which the detail texture holds by construction)."""
+def test_flash_rerender_predicts_held_back_blocks_better_than_the_photo_alone(acquisition):
+    """What the flash re-render does not get by construction: square blocks of
+    32 pixels (a fifth of the photo, on a staggered grid) are held back, marked
+    as clipped, so the fit never sees them and their detail is filled from the
+    neighbouring texels. Re-rendered under the flash, the asset predicts those
+    pixels from the detail around them times the shading its model and the
+    scan's geometry give; the baseline fills the same blocks of the photo
+    itself with the same membrane fill, so all the asset can add is the
+    shading's variation across a block. Measured 22.82 dB against the
+    baseline's 21.69 (blocks of 24 px: 26.03 / 25.07; 48 px: 21.34 / 19.85)."""
+    from facerelight.acquisition.pipeline import _fill_holes
+
     photo = acquisition.photo
     yy, xx = np.mgrid[0 : photo.shape[0], 0 : photo.shape[1]]
-    held = (yy + xx) % 2 == 1
+    block = 32
+    held = ((yy // block) + 2 * (xx // block)) % 5 == 0
     a = _acquire(photo=np.where(held[..., None], np.float32(1.0), photo))
     img = relight(a.face, [flash_light(a.face)])
     clean = read_mask(CAP / "skin_mask.png") & (photo.max(axis=2) < SATURATION_LEVEL)
     face = img[..., 3] > 0.5
     predicted = evaluate_images(img[..., :3], photo, clean & held, face)["skin"]
+    filled = _fill_holes(photo.astype(np.float32), held)
+    baseline = evaluate_images(filled, photo, clean & held, face)["skin"]
     kept = evaluate_images(img[..., :3], photo, clean & ~held, face)["skin"]
-    assert predicted["pixels"] > 20000
-    assert predicted["psnr"] >= 35.5
-    assert kept["psnr"] >= 69.0
+    assert predicted["pixels"] > 8000
+    assert predicted["psnr"] >= baseline["psnr"] + 0.6
+    # The kept pixels are given back by construction (the detail holds them):
+    # measured 69.0 dB.
+    assert kept["psnr"] >= 67.5
 
 
 def test_hole_fill_stays_within_its_surroundings():

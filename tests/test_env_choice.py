@@ -4,15 +4,24 @@ fewest lights the frame needs) and the render command's environment flags."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 import facerelight as fr
-from facerelight.environment_lights import DENSE_LIGHTS, extract_env, yaw_matrix
-from facerelight.rendering.env_choice import AUTO_ENV_PSNR_DB, choose_env_lights
+from facerelight.colour import linear_to_srgb
+from facerelight.environment_lights import DENSE_LIGHTS, extract_env, read_env, yaw_matrix
+from facerelight.rendering.env_choice import (
+    AUTO_ENV_PSNR_DB,
+    AUTO_ENV_SLACK_DB,
+    PREDICTION_PIXELS,
+    choose_env_lights,
+)
 from reference import grey_face, uv_sphere
 from test_env_lights import _directions, _disc, _power, _synthetic
 
@@ -205,3 +214,95 @@ def test_render_the_sample_under_a_studio_map(tmp_path):
     assert lum[:, :w][face[:, :w]].mean() > 1.1 * lum[:, w:][face[:, w:]].mean()
     png = fr.read_linear(out)[..., :3]
     assert np.abs(png[face] - np.clip(img[..., :3][face], 0, 1)).max() < 0.02
+
+
+# The project's maps (beside the checkout, or where FACERELIGHT_SHARED_DATA
+# points), as benches/env_lights.py reads them.
+SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+SHARED_ENVS = Path(os.environ.get("FACERELIGHT_SHARED_DATA", SHARED_DATA)) / "envs"
+# A frame above the prediction's size: every count is measured there.
+LARGER_FRAME = 256
+# Predictions that `explain` prints apart (to a tenth of a dB).
+PRINTED_APART_DB = 0.1
+
+
+def _face_psnr_db(image: np.ndarray, reference: np.ndarray, mask: np.ndarray) -> float:
+    """PSNR on the face's pixels, sRGB values of the clipped linear light, peak 1."""
+    a = linear_to_srgb(np.clip(image[..., :3][mask], 0.0, 1.0)).astype(np.float64)
+    b = linear_to_srgb(np.clip(reference[..., :3][mask], 0.0, 1.0)).astype(np.float64)
+    return float(10.0 * np.log10(1.0 / np.mean((a - b) ** 2)))
+
+
+@pytest.fixture(scope="module")
+def larger_frames(sample_face) -> Any:
+    """Per map: auto's choice for a LARGER_FRAME² frame of the sample (its
+    prediction at PREDICTION_PIXELS) and, measured at LARGER_FRAME² with
+    the rule's own options (eye highlights off) on one renderer, each
+    count's PSNR against the dense frame of that size."""
+    done: dict[str, tuple[Any, dict[int, float]]] = {}
+
+    def measure(name: str) -> tuple[Any, dict[int, float]]:
+        if name not in done:
+            path = SHARED_ENVS / f"{name}.exr"
+            if not path.is_file():
+                pytest.skip(f"no {path}: the project's shared data is not beside the checkout")
+            env = read_env(path)
+            cam = sample_face.camera.resized(LARGER_FRAME, LARGER_FRAME)
+            choice = choose_env_lights(sample_face, env, camera=cam)
+            r = fr.Renderer(size=cam.size, target="rgba16f")
+            opts = fr.FrameOptions(eyes=False)
+            dense = fr.relight(sample_face, env=env, env_lights=DENSE_LIGHTS, camera=cam,
+                               renderer=r, options=opts)  # fmt: skip
+            mask = dense[..., 3] > 0.5
+            measured = {
+                n: _face_psnr_db(
+                    fr.relight(
+                        sample_face, env=env, env_lights=n, camera=cam, renderer=r, options=opts
+                    ),
+                    dense,
+                    mask,
+                )
+                for n in choice.predicted_db
+            }
+            done[name] = (choice, measured)
+        return done[name]
+
+    return measure
+
+
+@pytest.mark.parametrize("name", ["studio", "sunset_sky", "overcast"])
+def test_auto_ranks_the_counts_of_a_larger_frame_as_it_predicts(larger_frames, name):
+    """The prediction, made at PREDICTION_PIXELS on the longer side, ranks
+    the counts of a frame twice that size: any two counts whose predictions
+    `explain` prints apart are in the same order measured at LARGER_FRAME²
+    against the dense frame of that size (overcast's flat curve has near
+    ties, 0.01 dB apart, that swap)."""
+    choice, measured = larger_frames(name)
+    assert max(choice.size) == PREDICTION_PIXELS < LARGER_FRAME
+    assert list(measured) == list(range(len(measured))) and len(measured) >= 2
+    predicted = choice.predicted_db
+    for a in measured:
+        for b in measured:
+            if predicted[a] - predicted[b] >= PRINTED_APART_DB:
+                assert measured[a] > measured[b], (a, b, predicted, measured)
+
+
+@pytest.mark.parametrize("name", ["studio", "sunset_sky"])
+def test_auto_meets_its_bound_on_a_larger_frame(larger_frames, name):
+    """The count auto picks for a LARGER_FRAME² frame, from its prediction
+    at PREDICTION_PIXELS, is measured at LARGER_FRAME² within the rule's
+    bound of the dense frame, or (no count reaching it, as on these maps)
+    within the slack of the best count measured there; and it is the count
+    the rule would pick from those measurements (fewer lights fall short).
+
+    Not on overcast: there auto draws no light, predicted 0.42 dB below the
+    best count, and measured at LARGER_FRAME² 0.58 dB below it (the
+    prediction understates the small gains of a flat curve): just outside
+    the slack. See docs/environments.md."""
+    choice, measured = larger_frames(name)
+    best = max(measured.values())
+    needed = min(AUTO_ENV_PSNR_DB, best - AUTO_ENV_SLACK_DB)
+    assert measured[choice.count] >= needed, (choice.count, choice.predicted_db, measured)
+    # Not the trivial pick: fewer lights than auto's fall outside the slack.
+    for n in range(choice.count):
+        assert measured[n] < needed, (n, measured)

@@ -9,7 +9,8 @@ against the exact camera (``benches/results/imperfect_camera.json``); the
 bounds below are set near its seed-0 row. Seed 0 is among the mildest of the
 ten: their median loss on side30 is 5.05 dB, the largest 11.88 dB, the focal
 length and the camera's distance being nearly interchangeable through this
-long lens (about 8 degrees across).
+long lens (about 8 degrees across). The exact camera's figures are measured in
+the same test (the same renderer, the same code), not copied from a file.
 """
 
 from __future__ import annotations
@@ -19,9 +20,11 @@ import math
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+import facerelight.io.asset as fr_asset
 from facerelight.acquisition.pipeline import acquire
 from facerelight.camera import Camera
 from facerelight.data import sample_capture_dir, sample_face_dir
@@ -33,10 +36,21 @@ from facerelight.rendering.relight import relight
 from facerelight.rendering.renderer import Renderer
 
 CAP, FACE = sample_capture_dir(), sample_face_dir()
-# With the exact camera (benches/results/imperfect_camera.json, "exact_camera";
-# the same as benches/acquisition.py): side30 skin PSNR and flash direction error.
-EXACT_SIDE30_DB = 32.04
-EXACT_FLASH_ERROR_DEG = 0.045
+
+
+def _flash_error_deg(face: fr_asset.RelightableFace, truth: dict) -> float:
+    want = np.array(truth["flash"]["position"]) - np.array(truth["face_centre"])
+    want /= np.linalg.norm(want)
+    cos = float(np.clip(face.flash_direction @ want, -1.0, 1.0))
+    return math.degrees(math.acos(cos))
+
+
+def _side30_skin_psnr(face: fr_asset.RelightableFace, renderer: Renderer) -> float:
+    lights, ambient = load_lights(CAP / "lights" / "side30.json")
+    img = relight(face, lights, ambient=ambient, renderer=renderer)
+    skin = read_mask(CAP / "skin_mask.png")
+    score = evaluate_images(img[..., :3], read_linear(CAP / "side30.png"), skin, img[..., 3] > 0.5)
+    return float(score["skin"]["psnr"])
 
 
 def test_calibrated_camera_costs_what_the_study_measured(tmp_path: Path) -> None:
@@ -70,25 +84,30 @@ def test_calibrated_camera_costs_what_the_study_measured(tmp_path: Path) -> None
     assert 0.2 < turned < 0.4
 
     renderer = Renderer(size=cam.size, target="rgba16f")  # relight()'s default target
-    a = acquire(
-        FACE / "james.obj",
-        CAP / "flash.png",
-        cam_path,
-        CAP / "probe.png",
-        mask=CAP / "skin_mask.png",
-        landmarks=FACE / "james.ljson",
-        renderer=renderer,
-    )
-    # truth.json only scores the estimate here; the pipeline never reads it.
+
+    def acquire_with(camera: Path) -> Any:
+        return acquire(
+            FACE / "james.obj",
+            CAP / "flash.png",
+            camera,
+            CAP / "probe.png",
+            mask=CAP / "skin_mask.png",
+            landmarks=FACE / "james.ljson",
+            renderer=renderer,
+        )
+
+    a = acquire_with(cam_path)
+    exact_face = acquire_with(CAP / "camera.json").face
+    # truth.json only scores the estimates here; the pipeline never reads it.
     truth = json.loads((CAP / "truth.json").read_text())
     flash = np.array(truth["flash"]["position"])
-    want = flash - np.array(truth["face_centre"])
-    want /= np.linalg.norm(want)
-    angle = math.degrees(math.acos(float(np.clip(a.face.flash_direction @ want, -1.0, 1.0))))
+    angle = _flash_error_deg(a.face, truth)
+    exact_angle = _flash_error_deg(exact_face, truth)
     # Flash direction: 0.227 degrees off (0.045 with the exact camera); the flash is
     # placed at the camera's distance, so its position is off by the depth error.
+    assert exact_angle < 0.1
     assert 0.15 < angle < 0.30
-    assert angle > 3.0 * EXACT_FLASH_ERROR_DEG
+    assert angle > 3.0 * exact_angle
     assert 55.0 < float(np.linalg.norm(a.face.flash_position - flash)) < 85.0
     # Shininess 28.5 (10.4 with the exact camera): the highlight's width on the
     # reflectance map moves with the pose. The microfacet model is kept, as with
@@ -97,11 +116,11 @@ def test_calibrated_camera_costs_what_the_study_measured(tmp_path: Path) -> None
     assert a.report["shading"]["specular_model"] == "ggx"
     assert 1.0 < a.report["fit"]["specular_intensity"] < 1.25
 
-    lights, ambient = load_lights(CAP / "lights" / "side30.json")
-    img = relight(a.face, lights, ambient=ambient, renderer=renderer)
-    skin = read_mask(CAP / "skin_mask.png")
-    score = evaluate_images(img[..., :3], read_linear(CAP / "side30.png"), skin, img[..., 3] > 0.5)
-    psnr = score["skin"]["psnr"]
-    # Relit under side30: 31.15 dB, 0.89 dB below the exact camera's 32.04.
-    assert 30.9 < psnr < 31.4
-    assert 0.6 < EXACT_SIDE30_DB - psnr < 1.2
+    psnr = _side30_skin_psnr(a.face, renderer)
+    exact_psnr = _side30_skin_psnr(exact_face, renderer)
+    # Relit under side30, both frames drawn here by the same renderer: the exact
+    # camera 33.59 dB, the calibrated one 31.43, a loss of 2.15 dB (the study's
+    # seed-0 row: 1.86 dB, measured before the untinted highlights).
+    assert exact_psnr > 32.5
+    assert 30.9 < psnr < 31.8
+    assert 1.5 < exact_psnr - psnr < 2.6

@@ -9,8 +9,19 @@ import numpy as np
 import pytest
 
 from facerelight.acquisition.fit import FitSamples, _flash_terms, fit_skin, phong_flash
-from facerelight.acquisition.model_choice import choose_model, fit_roughness, microfacet_terms
-from facerelight.acquisition.shading import SKIN_F0, ShadingModel, light_factors, shade
+from facerelight.acquisition.model_choice import (
+    ROUGHNESS_RANGE,
+    choose_model,
+    fit_roughness,
+    microfacet_terms,
+)
+from facerelight.acquisition.shading import (
+    SKIN_F0,
+    ShadingModel,
+    ggx_distribution,
+    light_factors,
+    shade,
+)
 from facerelight.errors import AssetError, InputError
 from facerelight.io.asset import RelightableFace
 
@@ -69,15 +80,80 @@ def test_ggx_burley_factors_match_the_written_out_equations() -> None:
         assert fs[0] == pytest.approx(spec, rel=1e-9)
 
 
-def test_ggx_distribution_is_normalised() -> None:
-    """The projected area of the microfacets is the macro surface's:
-    integral of D(h) (n.h) over the hemisphere = 1."""
-    model = ShadingModel("ggx", "lambert", roughness=0.3)
-    theta = np.linspace(0.0, math.pi / 2, 20001)
-    a2 = model.roughness**2
+def _half_angles(alpha: float, samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """Polar angles of half vectors over [0, pi/2) and each one's width in
+    angle: midpoints in u with tan(theta) = alpha tan(u), a change of
+    variable that spreads the samples over the lobe whatever its width."""
+    u = (np.arange(samples) + 0.5) / samples * (math.pi / 2)
+    t = np.tan(u)
+    theta = np.arctan(alpha * t)
+    width = alpha / (np.cos(u) ** 2 * (1.0 + (alpha * t) ** 2)) * (math.pi / 2 / samples)
+    return theta, width
+
+
+def lobe_albedo(model: ShadingModel, n_dot_v: float, samples: int = 256) -> float:
+    """The directional albedo of the library's specular term at n.v: the
+    integral of Fs / pi over the light directions, Fs = pi D V F n.l of
+    :func:`light_factors` (what a uniform sky of irradiance 1 in flash
+    units, radiance 1 / pi, gives the specular term), by quadrature over half
+    vectors h (l = 2 (v.h) h - v, d omega_l = 4 (v.h) d omega_h).
+
+    light_factors takes one light a call, so the points take the turns:
+    point j is the surface (normal n, eye along v) reflected by the mirror
+    that takes l_j to the one light; a mirror keeps every dot product, all
+    the terms depend on."""
+    theta, width = _half_angles(model.roughness, samples)
+    phi = (np.arange(2 * samples) + 0.5) / (2 * samples) * (2 * math.pi)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    h = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1).reshape(-1, 3)
+    d_omega_h = (np.sin(t) * width[:, None] * (math.pi / samples)).ravel()
+    n = np.array([0.0, 0.0, 1.0])
+    v = np.array([math.sqrt(1.0 - n_dot_v * n_dot_v), 0.0, n_dot_v])
+    vh = h @ v
+    to_light = 2.0 * vh[:, None] * h - v
+    up = (vh > 0.0) & (to_light[:, 2] > 0.0)
+    to_light, vh, d_omega_h = to_light[up], vh[up], d_omega_h[up]
+    light = np.array([0.0, 0.0, 1.0])
+    axis = to_light - light
+    length = np.linalg.norm(axis, axis=1, keepdims=True)
+    axis = np.where(length > 1e-12, axis / np.maximum(length, 1e-300), 0.0)
+
+    def mirrored(x: np.ndarray) -> np.ndarray:
+        return x - 2.0 * (axis @ x)[:, None] * axis
+
+    # The eye at the origin, each point one unit from it along -v_j.
+    _, fs = light_factors(model, mirrored(n), -mirrored(v), np.zeros(3), light_direction=light)
+    return float((fs / math.pi * 4.0 * vh * d_omega_h).sum())
+
+
+@pytest.mark.parametrize("alpha", [0.002, 0.02, 0.1, 0.3, 0.6, 1.0])
+def test_ggx_distribution_is_normalised(alpha: float) -> None:
+    """The projected area of the microfacets is the macro surface's: the
+    library's D (the one light_factors evaluates) gives
+    integral of D(h) (n.h) over the hemisphere = 1 at every width."""
+    theta, width = _half_angles(alpha, 2000)
     c = np.cos(theta)
-    d = a2 / (math.pi * (c * c * (a2 - 1) + 1) ** 2)
-    assert np.trapezoid(d * c * np.sin(theta) * 2 * math.pi, theta) == pytest.approx(1.0, 1e-4)
+    area = 2.0 * math.pi * float((ggx_distribution(c, alpha) * c * np.sin(theta) * width).sum())
+    assert area == pytest.approx(1.0, abs=1e-6)
+
+
+def test_ggx_lobe_reflects_at_most_the_light_it_receives() -> None:
+    """The full lobe (D, the Smith visibility, Fresnel) of light_factors with
+    F0 = 1: its directional albedo is at most 1 at every roughness and n.v
+    (no energy made), nearly 1 for a near mirror seen from the front, and
+    falls with roughness (the single-scattering lobe loses what the
+    microfacets mask); Schlick's Fresnel from skin's F0 only takes away."""
+    for alpha in (0.02, 0.1, 0.3, 0.6, 1.0):
+        white = ShadingModel("ggx", "lambert", roughness=alpha, f0=1.0)
+        skin = ShadingModel("ggx", "lambert", roughness=alpha)
+        for n_dot_v in (1.0, 0.8, 0.5, 0.2, 0.05):
+            e = lobe_albedo(white, n_dot_v)
+            assert 0.0 < e <= 1.0 + 1e-6, (alpha, n_dot_v, e)
+            assert lobe_albedo(skin, n_dot_v) < e
+    for n_dot_v in (1.0, 0.8, 0.5):
+        assert lobe_albedo(ShadingModel("ggx", roughness=0.02, f0=1.0), n_dot_v) > 0.995
+    frontal = [lobe_albedo(ShadingModel("ggx", roughness=a, f0=1.0), 1.0) for a in (0.1, 0.3, 1.0)]
+    assert frontal[0] > frontal[1] > frontal[2] > 0.2
 
 
 def test_phong_factors_are_the_fit_s() -> None:
@@ -191,6 +267,21 @@ def test_the_rule_keeps_ggx_on_a_ggx_photo_and_phong_on_a_phong_photo() -> None:
     assert choice.evidence["z"] < -3.0
 
 
+@pytest.mark.parametrize("alpha", [0.015, 0.99])
+def test_a_roughness_at_an_end_of_its_range_falls_back_to_phong(alpha: float) -> None:
+    """A lobe sharper or broader than ROUGHNESS_RANGE holds: the fit ends at
+    the range's edge, where the photo no longer constrains it, and the rule
+    keeps Phong although GGX fits the held-out blocks far better (z > 1)."""
+    truth = ShadingModel("ggx", "burley", roughness=alpha)
+    samples, index, side = synthetic(truth, i_s=1.2)
+    choice = choose_model(samples, index, side, shininess=10.0)
+    lo, hi = ROUGHNESS_RANGE
+    assert not choice.evidence["roughness_inside"]
+    assert min(choice.evidence["roughness"] / lo, hi / choice.evidence["roughness"]) < 1.05
+    assert choice.evidence["z"] > 1.0
+    assert choice.name == "phong" and choice.model.specular == "phong", choice.evidence
+
+
 def _face(shading: ShadingModel) -> RelightableFace:
     from facerelight.camera import Camera
     from facerelight.lights import Material
@@ -255,7 +346,10 @@ def test_acquisition_with_the_rule_records_the_choice_and_a_consistent_detail(tm
     choice = a.report["shading"]["choice"]
     assert choice["chosen"] == "ggx" and choice["roughness_inside"]
     assert set(choice["heldout_mse_luv"]) == {"phong", "ggx"}
-    assert 0.8 <= a.report["fit"]["ambient_scale"] <= 1.25
+    # The asset's ambient is k times the probe's (k against the room and its
+    # bounds: test_ambient.py).
+    k, probe = a.report["fit"]["ambient_scale"], a.report["probe"]["ambient_rgb"]
+    assert np.array_equal(face.ambient_rgb, k * np.asarray(probe))
     # Detail x diffuse(flash) + specular(flash), the latter weighted below the
     # knee, = photo on the skin the photo did not clip.
     from facerelight.rendering.renderer import Renderer

@@ -10,7 +10,7 @@ import pytest
 import facerelight as fr
 from facerelight.environment_lights import SHAmbient
 from facerelight.io.asset import RelightableFace
-from reference import grey_face
+from reference import grey_face, pixel_rays
 
 Y00 = 0.282094792
 
@@ -76,45 +76,51 @@ def test_a_wall_darkens_the_floor_beside_it_and_only_with_occlusion():
     assert o[3] == pytest.approx(0.5, abs=0.08) and o[0] > 0.2
 
 
-def _directional_albedo(alpha: float, f0: float, n_dot_v: float, samples: int = 400) -> float:
-    """The integral over the hemisphere of the engine's GGX term,
-    D V F (n.l) (the specular light term over pi, see phong.wgsl), by
-    quadrature in (theta, phi)."""
-    v = np.array([np.sqrt(1 - n_dot_v**2), 0.0, n_dot_v])
-    th = (np.arange(samples) + 0.5) / samples * np.pi / 2
-    ph = (np.arange(2 * samples) + 0.5) / (2 * samples) * 2 * np.pi
-    t, p = np.meshgrid(th, ph, indexing="ij")
-    lv = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1)
-    nl = lv[..., 2]
-    h = lv + v
-    h /= np.linalg.norm(h, axis=-1, keepdims=True)
-    nh, vh = h[..., 2], (h * v).sum(-1)
-    a2 = alpha * alpha
-    d = a2 / (np.pi * (nh * nh * (a2 - 1) + 1) ** 2)
-    smith = nl * np.sqrt(n_dot_v**2 * (1 - a2) + a2) + n_dot_v * np.sqrt(nl**2 * (1 - a2) + a2)
-    vis = 0.5 / smith
-    f = f0 + (1 - f0) * (1 - vh) ** 5
-    d_omega = np.sin(t) * (np.pi / 2 / samples) * (2 * np.pi / (2 * samples))
-    return float((d * vis * f * nl * d_omega).sum())
+def _centre_n_dot_v(camera: fr.Camera) -> float:
+    """n.v at the floor point (z = 0, normal +z) the centre pixel sees."""
+    eye, rays = pixel_rays(camera)
+    ray = rays[camera.height // 2, camera.width // 2]
+    point = eye - ray * (eye[2] / ray[2])
+    return float((eye - point)[2] / np.linalg.norm(eye - point))
+
+
+# n.v of the views below: table entries (the split sum tabulates n.v = i / 15)
+# and points half-way between two (0.3, 0.5), where it interpolates.
+VIEWS = (0.2, 0.3, 0.5, 0.8, 1.0)
 
 
 @pytest.mark.parametrize("alpha", [0.1, 0.2, 0.4])
 def test_the_lobe_reflects_a_uniform_sky_as_its_directional_albedo(alpha):
     """Under a uniform sky (irradiance 1 everywhere) a GGX surface with no
-    diffuse and no ambient reflects S_m times the lobe's directional albedo:
-    the table of the split sum against quadrature of the engine's own lobe."""
+    diffuse and no ambient reflects S_m times the lobe's directional albedo
+    f0 A + B at its n.v: the split sum's table against numeric integration
+    of the library's own lobe (facerelight.acquisition.shading), seen from
+    straight above down to n.v = 0.2, with skin's f0 and with f0 = 1 (A and
+    B apart). Within 2 %: the table's 512 importance samples a row and its
+    linear interpolation between rows (worst measured 1.8 %, alpha = 0.2
+    and f0 = 1 at n.v = 0.2; at most 1.1 % elsewhere)."""
+    from facerelight.acquisition.shading import ShadingModel
+    from test_microfacet import lobe_albedo
+
     face = _floor_and_wall(wall=False, size=32)
-    face.material = fr.Material(
-        ambient=(0, 0, 0),
-        diffuse=(0, 0, 0),
-        specular=(1, 1, 1),
-        specular_model="ggx",
-        roughness=alpha,
-        f0=0.04,
-    )
-    img = fr.relight(face, [], ambient=_uniform_sh(1.0), eyes=False)
-    got = float(img[16, 16, 0])
-    assert got == pytest.approx(_directional_albedo(alpha, 0.04, 1.0), rel=0.01)
+    sky = _uniform_sh(1.0)
+    for f0 in (0.04, 1.0):
+        face.material = fr.Material(
+            ambient=(0, 0, 0),
+            diffuse=(0, 0, 0),
+            specular=(1, 1, 1),
+            specular_model="ggx",
+            roughness=alpha,
+            f0=f0,
+        )
+        model = ShadingModel("ggx", "lambert", roughness=alpha, f0=f0)
+        for view in VIEWS:
+            # Turned about x from straight above; the centre pixel sees the origin.
+            eye = (0.0, -40.0 * np.sqrt(1.0 - view * view), 40.0 * view)
+            cam = fr.Camera.look_at(eye, (0, 0, 0), fov_y_deg=3.2, size=(32, 32))
+            img = fr.relight(face, [], ambient=sky, camera=cam, eyes=False)
+            want = lobe_albedo(model, _centre_n_dot_v(cam))
+            assert float(img[16, 16, 0]) == pytest.approx(want, rel=0.02), (f0, view)
     # The Phong model reflects no ambient (the paper's).
     face.material = fr.Material(ambient=(0, 0, 0), diffuse=(0, 0, 0), specular=(1, 1, 1))
-    assert float(fr.relight(face, [], ambient=_uniform_sh(1.0))[16, 16, 0]) == 0.0
+    assert float(fr.relight(face, [], ambient=sky)[16, 16, 0]) == 0.0

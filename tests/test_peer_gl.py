@@ -1,5 +1,7 @@
 """The peer renderer of the frame-rate table (benches/peer_gl.py) draws the
-Phong equation of section 4 and the doubling passes of section 5 correctly.
+Phong equation of section 4 and the doubling passes of section 5 correctly,
+and the table's frames of the acquired sample face (benches/frame_table.py)
+are the engine's to a stated PSNR on the skin.
 
 moderngl is a test extra and scripts/setup.sh installs Mesa's EGL and
 OpenGL, so a missing module or EGL context fails these tests: they never skip.
@@ -29,14 +31,18 @@ TOLERANCE = 2.0 / 255.0
 CENTRE = SIZE // 2
 
 
-def _load_peer() -> ModuleType:
-    path = Path(__file__).resolve().parents[1] / "benches" / "peer_gl.py"
-    spec = importlib.util.spec_from_file_location("peer_gl", path)
+def _load_bench(name: str) -> ModuleType:
+    path = Path(__file__).resolve().parents[1] / "benches" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
-    sys.modules["peer_gl"] = module
+    sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
+
+
+def _load_peer() -> ModuleType:
+    return _load_bench("peer_gl")
 
 
 peer = _load_peer()
@@ -357,3 +363,90 @@ def test_no_lights_draws_the_ambient_term(renderer: Any) -> None:
     img = renderer.render(K, R, T, [], MATERIAL, AMBIENT, shadows=True, readback=True)
     ambient_only = np.asarray(AMBIENT) * np.asarray(MATERIAL["ambient"])
     np.testing.assert_allclose(img[CENTRE, CENTRE, :3], ambient_only, atol=TOLERANCE)
+
+
+# The frame-rate table's rows of the sample scan, and the skin PSNR
+# (facerelight.evaluate.compare, on sRGB values) the peer's frame keeps to
+# the engine's in each; measured 153, 51.9 and 47.8 dB. Why the frames
+# differ at all:
+# - 1L: no doubling pass, no shadow: the same equation in float32 on both,
+#   rounded once to 8 bits, so only roundings differ;
+# - 8L + over-exposure: the peer draws the paper's two doubling passes, its
+#   lighting pass storing a quarter of each value in 8 bits, so its values
+#   are multiples of 4 levels, up to 2 levels from the engine's (which
+#   clamps once, at the write);
+# - + shadows + eyes: the shadow maps. About half the skin pixels more than
+#   2 levels apart lie within 3 pixels of a shadow's edge; nearly all the
+#   others are lit skin that the peer darkens, mostly where its light strikes
+#   obliquely (its polygon offset and hardware 2x2 PCF against the engine's
+#   normal offset and one filtered tap). The engine's simplified shadow
+#   casters count for almost none of it: with the full mesh (caster error 0)
+#   the PSNR is 47.9 dB.
+FACE_ROWS = [("1L", 60.0), ("8L + over-exposure", 48.0), ("8L + OE + shadows + eyes, static", 44.0)]
+
+
+@pytest.fixture(scope="module")
+def face_table(renderer: Any) -> Any:
+    """benches/frame_table.py with its engine and a peer drawing the sample
+    scan (the bundled capture acquired, saved and loaded as the table does);
+    `renderer` first: it fails the module where EGL is missing."""
+    table = _load_bench("frame_table")
+    case = table.load_mesh_case("scanner")
+    theirs = peer.PeerRenderer(table.SIZE)
+    yield table, table.Pair(case, theirs, table.engine_renderer())
+    theirs.release()
+
+
+def _row_frames(table: Any, pair: Any, scene: Any) -> tuple[np.ndarray, np.ndarray]:
+    lights = table.scene_lights(pair.case, scene)
+    ours = np.asarray(pair.engine_frame(scene, lights, readback=True))
+    theirs = np.asarray(pair.peer_frame(scene, table.peer_lights(lights), readback=True))
+    return ours, theirs
+
+
+@pytest.mark.parametrize(("scene_name", "bound_db"), FACE_ROWS, ids=["1L", "8L+OE", "shadows"])
+def test_the_peer_draws_the_benchmark_face_as_the_engine(
+    face_table: Any, scene_name: str, bound_db: float
+) -> None:
+    """The table's frame of the scan on both renderers: the same pixels
+    covered, and the skin (the capture's mask: the asset's camera is the
+    photo's) within `bound_db` of PSNR, so the frame rates compared are
+    those of one picture."""
+    from facerelight.data import sample_capture_dir
+    from facerelight.evaluate import compare
+    from facerelight.io.images import read_mask
+
+    table, pair = face_table
+    scene = next(s for s in table.SCENES if s.name == scene_name)
+    ours, theirs = _row_frames(table, pair, scene)
+    skin = read_mask(sample_capture_dir() / "skin_mask.png")
+    assert pair.case.camera.size == table.SIZE == skin.shape[::-1]
+    covered = ours[..., 3] > 0.5
+    assert np.mean(covered != (theirs[..., 3] > 0.5)) < 1e-3
+    assert skin.mean() > 0.15 and np.all(covered[skin])
+    psnr = compare(ours[..., :3], theirs[..., :3], skin)["psnr"]
+    assert psnr > bound_db, (scene_name, psnr)
+    if scene.doubling_passes:
+        # The peer's lighting pass ran at 2^-n: its 8-bit values are multiples
+        # of 2^n levels below white (the passes the table says it draws).
+        levels = np.round(theirs[..., :3][covered] * 255.0).astype(int)
+        step = 1 << scene.doubling_passes
+        off_grid = int(np.sum((levels % step != 0) & (levels != 255)))
+        assert off_grid == 0, f"{off_grid} values not multiples of {step} levels"
+
+
+def test_the_peer_draws_the_engines_eye_highlights_on_the_face(face_table: Any) -> None:
+    """What the eyes add to the shadowed row's frame (off the skin, a few
+    pixels each) is the engine's on the same pixels, to the 8-bit steps of
+    the peer's two doubling passes."""
+    from dataclasses import replace
+
+    table, pair = face_table
+    scene = next(s for s in table.SCENES if s.eyes)
+    with_eyes = _row_frames(table, pair, scene)
+    without = _row_frames(table, pair, replace(scene, eyes=False))
+    ours, theirs = ((a - b)[..., :3] for a, b in zip(with_eyes, without, strict=True))
+    assert ours.min() >= 0.0 and theirs.min() >= -TOLERANCE
+    assert ours.sum() > 100.0 / 255.0
+    assert theirs.sum() == pytest.approx(ours.sum(), rel=0.1)
+    np.testing.assert_allclose(theirs, ours, atol=4.0 / 255.0)

@@ -392,3 +392,84 @@ def test_eye_highlights_stay_phong_under_a_ggx_face():
         terms.append(with_eyes - r.render(card, cam, lights, m, **NO_SHADOWS))
     assert terms[0].max() > 0.5
     np.testing.assert_allclose(terms[1], terms[0], atol=2e-3)
+
+
+# A uniform sky as lights: a Fibonacci sphere of directions, each light the
+# irradiance 4 / count (a radiance of 1 / pi, irradiance 1 on every surface,
+# in flash units). Drawn 8 lights a frame and summed on the float target.
+SKY_LIGHTS = 512
+
+
+def _sky(count: int = SKY_LIGHTS) -> list[fr.Light]:
+    i = np.arange(count) + 0.5
+    y = 1.0 - 2.0 * i / count
+    r = np.sqrt(1.0 - y * y)
+    phi = math.pi * (3.0 - math.sqrt(5.0)) * i
+    dirs = np.stack([r * np.sin(phi), y, r * np.cos(phi)], axis=1)
+    return [fr.Light(direction=tuple(d), power=4.0 / count, casts_shadow=False) for d in dirs]
+
+
+def _under_the_sky(material: fr.Material) -> np.ndarray:
+    r = fr.Renderer(size=SPHERE_CAMERA.size, target="rgba16f")
+    sky = _sky()
+    total = np.zeros(SPHERE_CAMERA.size[::-1], np.float64)
+    for k in range(0, len(sky), fr.MAX_LIGHTS):
+        frame = r.render(SPHERE, SPHERE_CAMERA, sky[k : k + fr.MAX_LIGHTS], material, **NO_SHADOWS)
+        total += frame[..., 0]
+    return total
+
+
+def _n_dot_v(rc) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = rc["normal"] / np.linalg.norm(rc["normal"], axis=-1, keepdims=True)
+        v = SPHERE_CAMERA.centre - rc["position"]
+        v /= np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.nan_to_num((n * v).sum(-1))
+
+
+def _seen(rc) -> tuple[np.ndarray, np.ndarray]:
+    """The sphere's pixels away from its outline and from grazing views, and
+    every pixel's n.v."""
+    n_dot_v = _n_dot_v(rc)
+    return binary_erosion(rc["hit"], iterations=2) & (n_dot_v > 0.3), n_dot_v
+
+
+def test_the_lights_of_the_sky_give_every_normal_irradiance_one(sphere_rays):
+    """The furnace's sky below: a white Lambert sphere under it reflects 1
+    at every pixel (to 0.17 % here), so its lights sum to a uniform sky."""
+    seen, _ = _seen(sphere_rays)
+    lambert = fr.Material(ambient=(0, 0, 0), diffuse=(1, 1, 1), specular=(0, 0, 0))
+    np.testing.assert_allclose(_under_the_sky(lambert)[seen], 1.0, atol=3e-3)
+
+
+@pytest.mark.parametrize("roughness", [0.3, 0.6, 1.0])
+def test_ggx_lobe_passes_the_white_furnace(sphere_rays, roughness):
+    """A sphere of GGX with F0 = 1 and no diffuse term under a uniform sky of
+    irradiance 1 reflects, at each pixel, the lobe's directional albedo at
+    its n.v: the library's lobe (facerelight.acquisition.shading) integrated
+    numerically, at most 1. The shader's lobe is pi D V F n.l with the pi of
+    D cancelled by hand (phong.wgsl's reflectance()), so a normalisation
+    lost there (a pi kept, alpha for alpha^2 in D, V without its 1/2) moves
+    every pixel by a factor of 1.5 or more at one of these roughnesses at
+    least (alpha for alpha^2 only below 1), far outside the 1 % allowed. The 512
+    lights sample the sky: the same sum of the library's own terms is within
+    0.6 % of the integral for the sharpest lobe here, 0.3 % for the others."""
+    from facerelight.acquisition.shading import ShadingModel
+    from test_microfacet import lobe_albedo
+
+    seen, n_dot_v = _seen(sphere_rays)
+    white = fr.Material(
+        ambient=(0, 0, 0),
+        diffuse=(0, 0, 0),
+        specular=(1, 1, 1),
+        specular_model="ggx",
+        roughness=roughness,
+        f0=1.0,
+    )
+    img = _under_the_sky(white)
+    model = ShadingModel("ggx", "lambert", roughness=roughness, f0=1.0)
+    grid = np.linspace(0.3, 1.0, 36)
+    albedo = np.interp(n_dot_v[seen], grid, [lobe_albedo(model, float(c)) for c in grid])
+    assert albedo.max() <= 1.0
+    np.testing.assert_allclose(img[seen], albedo, rtol=0.01)
+    assert img[seen].max() <= 1.0 + 2e-3

@@ -654,8 +654,11 @@ def test_probe_highlight_at_the_rim(azimuth: float) -> None:
         answered += 1
         if angle >= 150.0:
             assert a.highlight_touches_rim, angle
-        # The hidden part biases the angle towards the centre, never past the light...
+        # The hidden part biases the angle towards the centre, never past the light,
+        # and no nearer the centre than the rim's visible band: measured 149.2 to
+        # 151.6 degrees for every light from 150 to 170 (140.6 to 141.1 at 140).
         assert a.light_angle_deg <= angle + 1.5, (angle, a.light_angle_deg)
+        assert a.light_angle_deg >= min(angle, 150.0) - 2.0, (angle, a.light_angle_deg)
         # ...and the estimate stays on the light's side of the ball.
         delta = (_azimuth_deg(a.direction_cam) - _azimuth_deg(light) + 180.0) % 360.0 - 180.0
         assert abs(delta) < 15.0, (angle, delta)
@@ -931,5 +934,19 @@ def test_phong_flash_is_finite(
     )
     assert out.shape == (n, 3)
     assert np.all(np.isfinite(out)) and out.min() >= 0.0
-    # Never below the ambient term.
-    assert np.all(out >= np.asarray(skin_rgb) * np.asarray(ambient_rgb) - 1e-12)
+    # Never below the ambient term...
+    skin, ambient, colour_in = (
+        np.asarray(x, dtype=np.float64) for x in (skin_rgb, ambient_rgb, light_rgb)
+    )
+    floor = skin * ambient
+    assert np.all(out >= floor - 1e-12)
+    # ...and never above it plus the light at full strength (n.l = 1, r.v = 1)
+    # in both terms, with its fall-off (d0 / d)^2 at each point (d at least
+    # the model's 1e-12 guard against a point at the light).
+    if attenuation > 0.0:
+        d = np.linalg.norm(np.asarray(light) - np.array(positions, dtype=np.float64), axis=1)
+        falloff = (attenuation / np.maximum(d, 1e-12)) ** 2
+    else:
+        falloff = np.ones(n)
+    ceiling = floor + colour_in * (skin + specular) * falloff[:, None]
+    assert np.all(out <= ceiling * (1.0 + 1e-9) + 1e-12)

@@ -48,6 +48,7 @@ __all__ = [
     "SKIN_F0",
     "GRAZING_COSINE",
     "ShadingModel",
+    "ggx_distribution",
     "light_factors",
     "shade",
 ]
@@ -133,6 +134,17 @@ def _unit(a: NDArray[np.float64]) -> NDArray[np.float64]:
     return a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), _MIN_LENGTH)
 
 
+def ggx_distribution(n_dot_h: NDArray[np.float64], alpha: float) -> NDArray[np.float64]:
+    """The GGX (Trowbridge-Reitz) distribution of microfacet normals of width
+    ``alpha`` at the cosines ``n_dot_h`` (in [0, 1]):
+    D = alpha^2 / (pi ((n.h)^2 (alpha^2 - 1) + 1)^2), per steradian of half
+    vectors, normalised so that the microfacets' projected area is the
+    surface's: the integral of D (n.h) over the hemisphere is 1."""
+    a2 = alpha * alpha
+    denom = n_dot_h * n_dot_h * (a2 - 1.0) + 1.0
+    return a2 / (math.pi * denom * denom)
+
+
 def light_factors(
     model: ShadingModel,
     normals: NDArray[np.floating],
@@ -176,8 +188,7 @@ def light_factors(
         nh = np.clip(np.einsum("ij,ij->i", n, h), 0.0, 1.0)
         vh = np.clip(np.einsum("ij,ij->i", v, h), 0.0, 1.0)
         a2 = model.roughness * model.roughness
-        denom = nh * nh * (a2 - 1.0) + 1.0
-        d = a2 / (math.pi * denom * denom)
+        d = ggx_distribution(nh, model.roughness)
         vis = 0.5 / (
             nlc * np.sqrt(nv * nv * (1.0 - a2) + a2) + nv * np.sqrt(nlc * nlc * (1.0 - a2) + a2)
         )
