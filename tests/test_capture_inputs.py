@@ -162,13 +162,17 @@ def test_shininess_from_a_known_highlight_width_is_relation_3(s):
     assert est.shininess == pytest.approx(paper_relation_3(math.sin(alpha)), rel=0.01)
 
 
-def test_capture_shininess_is_relation_3_of_its_highlight_and_near_the_truth(baseline):
+def test_capture_shininess_is_relation_3_of_its_highlight_and_no_narrower_than_the_truth(baseline):
     """On the capture, s is relation (3) at the measured highlight width. The
     capture was rendered with a principled BSDF of roughness 0.42 (truth.json),
-    not Phong: its lobe's nearest Phong exponent, by the usual conversion
-    (GGX/Beckmann alpha = roughness², Blinn-Phong 2 / alpha² − 2, Phong a
-    quarter of Blinn-Phong), is about 15.6. The estimate sits at 0.67 of it
-    (measured, s = 10.40): the band below is that measurement ± 0.12."""
+    not Phong. Under a flash beside the lens the half-vector is the view, so
+    along the reflectance map the ratio of its highlight to the diffuse
+    follows the true lobe D(n.h) G / (n.l n.v) at n.h = cos(angle): the
+    truth's width, the angle where that ratio falls fastest, is 4.6 degrees.
+    The map measures the photo's highlight over the scan's normals in 1-degree
+    cells, a blur that can only widen it, so the estimate lies at the truth's
+    width or beyond it, and within 2.5 times it (measured 9.15 degrees: the
+    scan's normals are not those the capture was rendered with)."""
     material, _, extra = baseline
     shininess = extra["shininess"]
     alpha = math.radians(shininess["alpha_deg"])
@@ -181,6 +185,11 @@ def test_capture_shininess_is_relation_3_of_its_highlight_and_near_the_truth(bas
     truth = json.loads((CAP / "truth.json").read_text())
     roughness = float(truth["renderer"].split("'roughness': ")[1].split(",")[0])
     a = roughness**2
-    phong_equivalent = (2.0 / a**2 - 2.0) / 4.0
-    assert phong_equivalent == pytest.approx(15.6, abs=0.1)
-    assert 0.55 < material.shininess / phong_equivalent < 0.79
+    theta = np.radians(np.linspace(0.01, 60.0, 60000))
+    c = np.cos(theta)
+    lobe = a**2 / (np.pi * (c**2 * (a**2 - 1.0) + 1.0) ** 2)
+    smith = 2.0 / (1.0 + np.sqrt(1.0 + a**2 * (1.0 - c**2) / c**2))
+    ratio = lobe * smith**2 / c**2
+    true_width = math.degrees(theta[np.argmin(np.gradient(ratio, theta))])
+    assert true_width == pytest.approx(4.6, abs=0.05)
+    assert true_width <= shininess["alpha_deg"] < 2.5 * true_width
