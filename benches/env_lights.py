@@ -25,7 +25,9 @@ lights; extraction of the map and of a 2048 x 1024 copy.
 Nothing here is tuned to these maps.
 
 Writes ``env_lights.json`` and ``env_lights.md`` under ``--out`` and the
-figure ``docs/env_tradeoff.png``.
+figures ``docs/env_tradeoff.png`` and ``docs/env_faces.png``
+(``benches/figures.py`` draws the first again from the stored JSON and
+renders the second anew through :func:`face_images`).
 
     nice -n 10 python benches/env_lights.py
 """
@@ -36,6 +38,7 @@ import argparse
 import os
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -53,6 +56,7 @@ from facerelight.rendering.relight import relight
 from facerelight.rendering.renderer import Renderer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _figure import render_source, save_plot, write_with_source  # noqa: E402
 from _results import RESULTS, machine, write  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,6 +84,33 @@ def _ms(f: Any, runs: int = TIMED_FRAMES) -> float:
 def _score(img: Any, ref: Any, skin: Any) -> dict[str, float]:
     s = evaluate_images(img[..., :3], ref, skin, img[..., 3] > 0.5)["skin"]
     return {"psnr": float(s["psnr"]), "delta_e": float(s["delta_e"])}
+
+
+def auto_frame(face: Any, chosen: Any, renderer: Renderer) -> Any:
+    """The frame of `face` under the lighting ``choose_env_lights`` chose."""
+    return relight(face, chosen.lights, ambient=chosen.ambient, renderer=renderer)
+
+
+def dense_frame(face: Any, env: Any, renderer: Renderer) -> Any:
+    """The frame of `face` under `env` as 64 shadowed lights (the reference
+    ``auto`` predicts against)."""
+    return relight(face, env=env, env_lights=DENSE_LIGHTS, renderer=renderer)
+
+
+def face_images(face: Any, renderer: Renderer) -> dict[str, dict[str, Any]]:
+    """Per map, the photograph and the auto and dense frames of `face`:
+    what ``docs/env_faces.png`` shows, rendered as :func:`run` renders them."""
+    images = {}
+    for name in ENVS:
+        env = read_env(SHARED / "envs" / f"{name}.exr")
+        ref = read_linear(SHARED / "james_flash" / "env" / f"{name}.png", "reference")
+        chosen = choose_env_lights(face, env).lighting
+        images[name] = {
+            "reference": ref,
+            "auto": auto_frame(face, chosen, renderer),
+            "dense": dense_frame(face, env, renderer),
+        }
+    return images
 
 
 def run() -> dict[str, Any]:
@@ -190,20 +221,19 @@ def run() -> dict[str, Any]:
                     on, lit.lights, ambient=lit.ambient, renderer=renderer, **extra
                 ),
             )
-        images[name]["auto"] = relight(
-            face, chosen.lights, ambient=chosen.ambient, renderer=renderer
-        )
+        images[name]["auto"] = auto_frame(face, chosen, renderer)
         add(
             "dense",
             DENSE_LIGHTS,
             DENSE_LIGHTS,
             True,
             True,
-            lambda env=env: relight(face, env=env, env_lights=DENSE_LIGHTS, renderer=renderer),
+            lambda env=env: dense_frame(face, env, renderer),
         )
-        images[name]["dense"] = relight(face, env=env, env_lights=DENSE_LIGHTS, renderer=renderer)
+        images[name]["dense"] = dense_frame(face, env, renderer)
     costs = _costs(face, read_env(SHARED / "envs" / "overcast.exr"))
-    _figures(rows, images)
+    tradeoff_figure(rows, ROOT / "docs" / "env_tradeoff.png")
+    faces_figure(images, ROOT / "docs" / "env_faces.png", renderer.adapter)
     return {"machine": measured_on, "rows": rows, "extraction": extraction, "costs": costs}
 
 
@@ -264,7 +294,8 @@ def _costs(face: Any, env: Any) -> dict[str, float]:
     return out
 
 
-def _figures(rows: list[dict[str, Any]], images: dict[str, dict[str, Any]]) -> None:
+def tradeoff_figure(rows: list[dict[str, Any]], path: Path) -> None:
+    """Skin PSNR against ms per frame, per map, from a run's rows."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -311,17 +342,23 @@ def _figures(rows: list[dict[str, Any]], images: dict[str, dict[str, Any]]) -> N
     axes[0].legend(fontsize=7, loc="lower right")
     fig.suptitle("Environment lighting: lights x SH ambient x shadows (numbers: lights drawn)")
     fig.tight_layout()
-    fig.savefig(ROOT / "docs" / "env_tradeoff.png", dpi=110)
+    save_plot(fig, path)
     plt.close(fig)
 
-    # The faces: reference, auto, dense per map.
+
+def faces_figure(images: dict[str, dict[str, Any]], path: Path, adapter: dict[str, Any]) -> None:
+    """The faces, a row per map: reference, auto, dense (`adapter`: the
+    renderer's, named in the PNG's ``Source``)."""
     tiles = []
     for name in ENVS:
         row = [images[name][k][..., :3] for k in ("reference", "auto", "dense")]
         tiles.append(np.concatenate(row, axis=1))
     sheet = np.concatenate(tiles, axis=0).astype(np.float32)
     alpha = np.ones(sheet.shape[:2] + (1,), np.float32)
-    write_png(ROOT / "docs" / "env_faces.png", np.concatenate([sheet, alpha], axis=2))
+    with tempfile.TemporaryDirectory() as tmp:
+        png = Path(tmp) / "faces.png"
+        write_png(png, np.concatenate([sheet, alpha], axis=2))
+        write_with_source(path, png.read_bytes(), render_source(adapter))
 
 
 def markdown(data: dict[str, Any]) -> str:

@@ -36,7 +36,8 @@ stepped a k on its bound and clipped it, which moved the other parameters
 too).
 
 Writes ``light_sweep.json`` and ``light_sweep.md`` under ``--out`` and the
-figure ``--figure`` (skin PSNR and CIEDE2000 against the angle).
+figure ``--figure`` (skin PSNR and CIEDE2000 against the angle;
+``benches/figures.py`` draws it again from the stored JSON).
 
     nice -n 10 python benches/light_sweep.py --out benches/results
 """
@@ -48,6 +49,7 @@ import json
 import math
 import os
 import statistics
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -69,6 +71,9 @@ from facerelight.io.images import read_linear, read_mask
 from facerelight.lights import Light, load_lights
 from facerelight.rendering.relight import flash_light, relight
 from facerelight.rendering.renderer import Renderer
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _figure import save_plot  # noqa: E402
 
 CAP = sample_capture_dir()
 ROOT = Path(__file__).resolve().parents[1]
@@ -385,8 +390,7 @@ def figure(result: dict[str, Any], path: Path, before: dict[str, Any] | None = N
     bottom.set_xlabel("angle between the light and the flash at the face (degrees)")
     bottom.grid(alpha=0.3)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    save_plot(fig, path)
     plt.close(fig)
 
 

@@ -32,7 +32,9 @@ against mean skin PSNR over the acquisition points) three presets are
 picked, ``fast``, ``balanced`` and ``accurate``, then measured as whole
 configurations.
 
-Writes ``tradeoff.csv``, ``tradeoff.md`` and ``pareto.png`` under ``--out``.
+Writes ``tradeoff.csv`` and ``tradeoff.md`` under ``--out`` and the figure
+``--figure`` (``docs/pareto.png``; ``benches/figures.py`` draws it again from
+the stored ``tradeoff.csv``).
 
     python benches/tradeoff.py --frames 40 --out benches/results
 """
@@ -66,6 +68,9 @@ from facerelight.io.asset import RelightableFace
 from facerelight.io.images import read_linear, read_mask
 from facerelight.lights import Light, load_lights
 from facerelight.rendering.relight import eye_centres, in_face_units, relight
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _figure import save_plot  # noqa: E402
 
 CAP = sample_capture_dir()
 FACE = sample_face_dir()
@@ -636,6 +641,31 @@ def _xy(rows: Sequence[dict[str, Any]], cost: str) -> tuple[list[float], list[fl
     return [r[cost] for r in rows], [r["psnr_mean"] for r in rows]
 
 
+def _cell(text: str) -> Any:
+    """A cell of ``tradeoff.csv`` as the run had it: empty is None, then
+    bool, int, float, else the text."""
+    if text == "":
+        return None
+    if text in ("True", "False"):
+        return text == "True"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def read_table(path: Path) -> list[dict[str, Any]]:
+    """The rows a run stored in ``tradeoff.csv`` (what :func:`plot` draws)."""
+    with path.open(newline="") as f:
+        rows = [{k: _cell(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    for r in rows:
+        # A row off both fronts holds no mark, not None.
+        r["front"] = r["front"] or ""
+    return rows
+
+
 def plot(path: Path, rows: list[dict[str, Any]]) -> None:
     import matplotlib
 
@@ -700,7 +730,7 @@ def plot(path: Path, rows: list[dict[str, Any]]) -> None:
         ax.grid(alpha=0.3)
         ax.legend(loc="center right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_plot(fig, path)
     plt.close(fig)
 
 
@@ -820,8 +850,8 @@ def run(args: argparse.Namespace) -> None:
         w.writeheader()
         w.writerows(table)
     write_markdown(args.out / "tradeoff.md", table, presets, meta)
-    plot(args.out / "pareto.png", table)
-    say(f"wrote {args.out / 'tradeoff.csv'}, tradeoff.md, pareto.png")
+    plot(args.figure, table)
+    say(f"wrote {args.out / 'tradeoff.csv'}, tradeoff.md and {args.figure}")
     print(json.dumps(presets, indent=1))
     print(f"run time {time.perf_counter() - t_start:.0f} s")
 
@@ -829,6 +859,12 @@ def run(args: argparse.Namespace) -> None:
 def main(argv: Sequence[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     p.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
+    p.add_argument(
+        "--figure",
+        type=Path,
+        default=Path(__file__).resolve().parents[1] / "docs" / "pareto.png",
+        help="the Pareto fronts' figure (default docs/pareto.png)",
+    )
     p.add_argument("--frames", type=int, default=40, help="frames per timing (default 40)")
     p.add_argument("--blocks", type=int, default=8, help="interleaved blocks (default 8)")
     p.add_argument("--acq-runs", type=int, default=5, help="acquisition rounds (default 5)")

@@ -20,7 +20,9 @@ time from the control change to that frame drawn:
 
 ``animate``: ``facerelight.animate.animate`` of the orbit (120 frames,
 512x512, MP4) in this process, ``--runs`` times; the median and each run.
-The screenshot of the page (``docs/viewer.png``) is taken after the drag.
+The screenshot of the page (``docs/viewer.png``) is taken after the drag,
+the page set back as it opens (:func:`take_screenshot`);
+``benches/figures.py`` takes it on a page just opened (:func:`screenshot`).
 
 Writes ``viewer.json`` and ``viewer.md`` under ``--out``.
 
@@ -48,12 +50,46 @@ from facerelight.viewer.server import Viewer, ViewerThread
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent / "tests"))
+from _figure import write_with_source  # noqa: E402
 from _results import adapter_name, machine, write  # noqa: E402
 
 from browser import chromium, wait_for  # noqa: E402
 
 SIZE = 512
 STEP_MS = 16
+# The browser window of the measured page and of its screenshot.
+WINDOW = (1000, 1060)
+
+
+def take_screenshot(driver: Any, path: Path) -> None:
+    """The page as it opens, the first light a little to the left, saved
+    at `path` (its ``Source`` naming the browser)."""
+    from selenium.webdriver.common.by import By
+
+    if not driver.execute_script("return $('draft').checked"):
+        driver.find_element(By.ID, "draft").click()
+    driver.execute_script("window.scrollTo(0, 0); viewer.setDirection(0, -40, 20)")
+    sent = driver.execute_script("return viewer.seq")
+    wait_for(lambda: driver.execute_script("return viewer.shown") >= sent, 10, "frame")
+    browser = f"Chromium {driver.capabilities.get('browserVersion', '?')}"
+    write_with_source(path, driver.get_screenshot_as_png(), browser)
+
+
+def screenshot(face: Any, path: Path) -> None:
+    """:func:`take_screenshot` of `face`'s live view on a page just opened."""
+    with ViewerThread(Viewer(face, size=(SIZE, SIZE))) as server:
+        driver = chromium(size=WINDOW)
+        try:
+            driver.get(server.url)
+            wait_for(lambda: driver.execute_script("return viewer.stats.frames"), 60, "a frame")
+            # The light elsewhere first, as the bench's drags leave it: the
+            # frame shown then redraws its shadow map, as the bench's does.
+            driver.execute_script("viewer.setDirection(0, 0, 15)")
+            sent = driver.execute_script("return viewer.seq")
+            wait_for(lambda: driver.execute_script("return viewer.shown") >= sent, 10, "frame")
+            take_screenshot(driver, path)
+        finally:
+            driver.quit()
 
 
 def _drag(driver: Any, seconds: float) -> tuple[float, float]:
@@ -114,7 +150,7 @@ def measure_view(
     face = acquire_sample().face
     viewer = Viewer(face, size=(SIZE, SIZE))
     with ViewerThread(viewer) as server:
-        driver = chromium(size=(1000, 1060))
+        driver = chromium(size=WINDOW)
         try:
             driver.get(server.url)
             wait_for(lambda: driver.execute_script("return viewer.stats.frames"), 60, "a frame")
@@ -138,13 +174,7 @@ def measure_view(
                     drags["draft" if draft else "full"].append(_drag_stats(driver, drag_s))
             severe = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
             if screenshot is not None:
-                # The page as it opens, the first light a little to the left.
-                driver.find_element(By.ID, "draft").click()
-                driver.execute_script("window.scrollTo(0, 0); viewer.setDirection(0, -40, 20)")
-                sent = driver.execute_script("return viewer.seq")
-                wait_for(lambda: driver.execute_script("return viewer.shown") >= sent, 10, "frame")
-                screenshot.parent.mkdir(parents=True, exist_ok=True)
-                driver.save_screenshot(str(screenshot))
+                take_screenshot(driver, screenshot)
         finally:
             driver.quit()
     out: dict[str, Any] = {"rounds": rounds, "drag_asked_s": drag_s}

@@ -110,3 +110,24 @@ def test_figures_are_the_stages_at_their_sizes_and_not_blank(demo):
     # The detail texture differs from 1 (neutral) on the face.
     detail = _png(demo / "asset" / "figures" / "detail_texture.png").astype(np.float64)
     assert detail[inside].std() > 2 * detail[~inside].std()
+
+
+def test_the_side_by_side_is_the_readmes_picture(demo):
+    # docs/side_by_side.png is made by benches/figures.py through the demo's
+    # own functions; the main job's frames depend only on their inputs, so
+    # on the adapter the docs' picture names it is the same pixels. Another
+    # adapter rounds and rasterises edges otherwise: at most 1 % of pixels
+    # more than 8 levels apart.
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
+    from _figure import SOURCE, png_text, render_source
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "side_by_side.png"
+    made, shown = _png(demo / "side_by_side.png"), _png(docs)
+    assert made.shape == shown.shape
+    diff = np.abs(made.astype(np.int16) - shown.astype(np.int16)).max(axis=2)
+    if png_text(docs).get(SOURCE) == render_source(fr.Renderer(size=(8, 8)).adapter):
+        assert int((diff > 0).sum()) == 0, "run python benches/figures.py --only side_by_side"
+    else:
+        assert float((diff > 8).mean()) <= 0.01

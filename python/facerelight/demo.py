@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .acquisition.pipeline import acquire_sample
+from .acquisition.pipeline import Acquisition, acquire_sample
 from .colour import SATURATION_LEVEL, linear_to_srgb
 from .data import sample_capture_dir
 from .evaluate import evaluate_images
@@ -27,7 +27,7 @@ from .lights import load_lights
 from .rendering.relight import flash_light, relight
 from .rendering.renderer import Renderer
 
-__all__ = ["run_demo", "VALIDATION_LIGHTS"]
+__all__ = ["run_demo", "VALIDATION_LIGHTS", "validation_frames", "side_by_side", "encode_png"]
 
 VALIDATION_LIGHTS = ("side30", "below20", "two_lights")
 
@@ -38,6 +38,51 @@ def _tile(img: NDArray[np.floating], label: str, encode: bool = True) -> NDArray
     out = np.ascontiguousarray((srgb * 255).round().astype(np.uint8))
     cv2.putText(out, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
     return out
+
+
+def validation_frames(
+    a: Acquisition, renderer: Renderer | None = None
+) -> dict[str, tuple[NDArray[np.float32], NDArray[np.float32]]]:
+    """Per validation light, the sample's relit frame and the reference
+    photograph (``renderer``: a float one at the camera's size when None)."""
+    cap = sample_capture_dir()
+    r = renderer or Renderer(size=a.face.camera.size, target="rgba16f")
+    frames = {}
+    for name in VALIDATION_LIGHTS:
+        lights, ambient = load_lights(cap / "lights" / f"{name}.json")
+        img = relight(a.face, lights, ambient=ambient, renderer=r)
+        frames[name] = (img, read_linear(cap / f"{name}.png", "reference"))
+    return frames
+
+
+def side_by_side(
+    a: Acquisition, frames: dict[str, tuple[NDArray[np.float32], NDArray[np.float32]]]
+) -> NDArray[np.uint8]:
+    """The side-by-side picture, 8-bit sRGB: a row per frame of
+    :func:`validation_frames`, its tiles the flash photo, the shaded face,
+    the detail texture, the relit face and the reference photograph."""
+    rows = [
+        np.concatenate(
+            [
+                _tile(a.photo, "photo"),
+                _tile(a.shaded, "shaded face"),
+                _tile(np.clip(a.face.detail / 2, 0, 1), "detail / 2", encode=False),
+                _tile(img, f"relit {name}"),
+                _tile(ref, "reference"),
+            ],
+            axis=1,
+        )
+        for name, (img, ref) in frames.items()
+    ]
+    return np.concatenate(rows, axis=0)
+
+
+def encode_png(sheet: NDArray[np.uint8], path: Path) -> bytes:
+    """An RGB picture as PNG bytes (``path``: where it goes, for the error)."""
+    ok, png = cv2.imencode(".png", cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise OutputError(f"out: OpenCV could not encode {path}")
+    return bytes(png.tobytes())
 
 
 def run_demo(
@@ -71,41 +116,22 @@ def run_demo(
         f"  {'flash':<12} skin PSNR {scores['lights']['flash_unclipped']['skin']['psnr']:5.2f} dB "
         f"on unclipped skin ({int((skin & ~unclipped).sum())} clipped pixels left out)"
     )
-    rows = []
-    relit: dict[str, NDArray[np.float32]] = {}
-    for name in VALIDATION_LIGHTS:
-        lights, ambient = load_lights(cap / "lights" / f"{name}.json")
-        img = relight(a.face, lights, ambient=ambient, renderer=r)
-        relit[name] = img
-        ref = read_linear(cap / f"{name}.png", "reference")
+    frames = validation_frames(a, r)
+    relit = {name: img for name, (img, _) in frames.items()}
+    for name, (img, ref) in frames.items():
         s = evaluate_images(img[..., :3], ref, skin, img[..., 3] > 0.5)
         scores["lights"][name] = s
         say(
             f"  {name:<12} skin PSNR {s['skin']['psnr']:5.2f} dB  SSIM {s['skin']['ssim']:.3f}  "
             f"dE2000 {s['skin']['delta_e']:.2f}"
         )
-        rows.append(
-            np.concatenate(
-                [
-                    _tile(a.photo, "photo"),
-                    _tile(a.shaded, "shaded face"),
-                    _tile(np.clip(a.face.detail / 2, 0, 1), "detail / 2", encode=False),
-                    _tile(img, f"relit {name}"),
-                    _tile(ref, "reference"),
-                ],
-                axis=1,
-            )
-        )
-    sheet = np.concatenate(rows, axis=0)
+    sheet = side_by_side(a, frames)
 
     def fill(tmp: Path) -> None:
         a.face.save(tmp / "asset", a.figures)
         for name, img in relit.items():
             write_png(tmp / f"relit_{name}.png", img)
-        ok, png = cv2.imencode(".png", cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
-        if not ok:
-            raise OutputError(f"out: OpenCV could not encode {out / 'side_by_side.png'}")
-        (tmp / "side_by_side.png").write_bytes(png.tobytes())
+        (tmp / "side_by_side.png").write_bytes(encode_png(sheet, out / "side_by_side.png"))
         # JSON has no NaN or infinity: such a score is written as null.
         (tmp / "scores.json").write_text(
             json.dumps(finite_json(scores), indent=1, default=float, allow_nan=False)
