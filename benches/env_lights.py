@@ -253,13 +253,15 @@ def _costs(face: Any, env: Any) -> dict[str, float]:
     """The 8-light environment frame against 8 shadowed point lights, both
     still and both turning, interleaved so that load drifts hit both; one
     renderer each, so that a still frame keeps its shadow maps. The still
-    frames are drawn whole (the cost of the frame) and, as the library
-    draws them by default, with their lights kept from the frame before
-    (plan::reuse), where what is left is the ambient's own cost."""
+    frames are drawn whole (the cost of the frame, and the library's default)
+    and, as a live view draws them (reuse_lights), with their lights kept
+    from the frame before (plan::reuse), where what is left is the
+    ambient's own cost."""
     lit = extract_env(env, 8)
     still_points = _point_lights(face, 0.0)
     r = {k: Renderer(size=face.camera.size, target="rgba16f") for k in range(7)}
     whole = {"reuse_lights": False}
+    kept = {"reuse_lights": True}
     frames = {
         "env_still": lambda k: relight(
             face, lit.lights, ambient=lit.ambient, renderer=r[0], **whole
@@ -268,8 +270,12 @@ def _costs(face: Any, env: Any) -> dict[str, float]:
         "env_still_soft": lambda k: relight(
             face, lit.lights, ambient=lit.ambient, renderer=r[6], soft_shadows=True, **whole
         ),
-        "env_still_kept": lambda k: relight(face, lit.lights, ambient=lit.ambient, renderer=r[4]),
-        "points_still_kept": lambda k: relight(face, still_points, ambient=None, renderer=r[5]),
+        "env_still_kept": lambda k: relight(
+            face, lit.lights, ambient=lit.ambient, renderer=r[4], **kept
+        ),
+        "points_still_kept": lambda k: relight(
+            face, still_points, ambient=None, renderer=r[5], **kept
+        ),
         # The turntable: one extraction turned a step a frame (shadow maps redrawn).
         "env_turning": lambda k: (
             lambda t: relight(face, t.lights, ambient=t.ambient, renderer=r[2])

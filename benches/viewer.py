@@ -209,6 +209,8 @@ async def _socket_drag(url: str, seconds: float, draft: bool) -> dict[str, Any]:
         async with session.ws_connect(url + "ws") as ws:
             t0 = time.perf_counter()
 
+            sent = {"last": -1}
+
             async def sender() -> None:
                 i = 0
                 while time.perf_counter() - t0 < seconds:
@@ -217,22 +219,36 @@ async def _socket_drag(url: str, seconds: float, draft: bool) -> dict[str, Any]:
                     await ws.send_str(
                         json.dumps({"type": "state", "seq": i, "t": now, "state": state})
                     )
+                    sent["last"] = i
                     i += 1
                     await asyncio.sleep(STEP_MS / 1000)
 
             task = asyncio.create_task(sender())
             meta: dict[str, Any] = {}
-            while not task.done() or meta.get("seq") is None:
-                msg = await asyncio.wait_for(ws.receive(), 30)
+            # Until the frame of the last state sent has come (newest wins: the
+            # server draws it, skipping the states it had no time for).
+            answered = -1
+            receiving: Any = None
+            while not (task.done() and answered == sent["last"]):
+                if receiving is None:
+                    receiving = asyncio.ensure_future(ws.receive())
+                waits = {receiving} if task.done() else {receiving, task}
+                done, _ = await asyncio.wait(waits, timeout=30, return_when="FIRST_COMPLETED")
+                if not done:
+                    raise TimeoutError("no frame from the server for 30 s")
+                if receiving not in done:
+                    continue
+                msg, receiving = receiving.result(), None
                 if msg.type == aiohttp.WSMsgType.TEXT:
                     meta = json.loads(msg.data)
                 elif msg.type == aiohttp.WSMsgType.BINARY:
+                    answered = int(meta["seq"])
                     now = (time.perf_counter() - t0) * 1000.0
                     if now <= seconds * 1000.0:
                         latencies.append(now - meta["t"])
                         render_ms.append(meta["ms"])
-                if task.done():
-                    break
+                else:
+                    raise RuntimeError(f"the socket closed: {msg.type}")
             await task
     return {
         "fps": len(latencies) / seconds,
