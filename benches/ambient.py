@@ -48,6 +48,7 @@ from typing import Any
 import cv2
 import numpy as np
 from _results import machine
+from light_sweep import SWEEP_LIGHTS, VALIDATION_LIGHTS
 from numpy.typing import NDArray
 from scipy import ndimage
 
@@ -73,19 +74,8 @@ ROOM_RADIANCE = {
     "james_turned": (0.00295, 0.00318, 0.00409),
     "james_shiny": (0.00227, 0.00250, 0.00295),
 }
-SWEEP = (
-    "left70",
-    "left35_low",
-    "right35",
-    "right75_low",
-    "top50",
-    "below30",
-    "upper_left",
-    "upper_right",
-    "back_rim",
-    "four_lights",
-)
-VALIDATION = ("side30", "below20", "two_lights")
+# The lights light_sweep.py scores, the same on every capture.
+SWEEP, VALIDATION = SWEEP_LIGHTS, VALIDATION_LIGHTS
 FREE_BOUNDS = (0.0, 100.0)
 AO_BANDS = ((0.0, 0.8), (0.8, 0.9), (0.9, 0.95), (0.95, 1.01))
 

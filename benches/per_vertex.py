@@ -139,7 +139,7 @@ def planner_figure(r: Renderer, mesh: Mesh, camera: Camera) -> int:
         mesh,
         [Light(position=tuple(camera.centre))],
         None,
-        FrameOptions(shadows=False, shading="auto"),
+        FrameOptions(shadows=False, shading="auto", lighting="pixel"),
         camera=camera,
     )
     for name, _, why in plan["passes"]:

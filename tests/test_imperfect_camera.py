@@ -7,7 +7,7 @@ user would; the capture is acquired with that camera and relit under the
 over ten seeds, with the focal length calibrated and known, every stage
 against the exact camera (``benches/results/imperfect_camera.json``); the
 bounds below are set near its seed-0 row. Seed 0 is among the mildest of the
-ten: their median loss on side30 is 5.05 dB, the largest 11.88 dB, the focal
+ten: their median loss on side30 is 5.45 dB, the largest 12.47 dB, the focal
 length and the camera's distance being nearly interchangeable through this
 long lens (about 8 degrees across). The exact camera's figures are measured in
 the same test (the same renderer, the same code), not copied from a file.
@@ -120,7 +120,7 @@ def test_calibrated_camera_costs_what_the_study_measured(tmp_path: Path) -> None
     exact_psnr = _side30_skin_psnr(exact_face, renderer)
     # Relit under side30, both frames drawn here by the same renderer: the exact
     # camera 33.59 dB, the calibrated one 31.43, a loss of 2.15 dB (the study's
-    # seed-0 row: 1.86 dB, measured before the untinted highlights).
+    # seed-0 row: 2.15 dB too).
     assert exact_psnr > 32.5
     assert 30.9 < psnr < 31.8
     assert 1.5 < exact_psnr - psnr < 2.6
