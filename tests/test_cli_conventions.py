@@ -119,3 +119,33 @@ def test_the_examples_in_docs_cli_md_parse() -> None:
     assert {shlex.split(e)[1] for e in examples} >= set(_commands())
     for example in examples:
         _parses(example)
+
+
+def test_bare_facerelight_shows_the_help(capsys) -> None:
+    # Was: "facerelight: error: the following arguments are required: command", exit 2.
+    assert main([]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: facerelight")
+    for command in ("acquire", "render", "batch", "animate", "view"):
+        assert command in out
+    assert "``" not in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "said"),
+    [
+        (["render", "a.face", "--lihgts", "l.json", "-o", "x.png"], "facerelight render: error: "
+         "unrecognized arguments: --lihgts l.json; did you mean --lights?"),
+        (["bench", "--lightz"], "facerelight bench: error: unrecognized arguments: "
+         "--lightz; did you mean --lights?"),
+        (["render", "a.face", "--qqqq", "-o", "x.png"], "facerelight render: error: "
+         "unrecognized arguments: --qqqq (see facerelight render --help)"),
+    ],
+)  # fmt: skip
+def test_a_mistyped_flag_is_refused_by_its_command_with_the_nearest_flag(
+    argv: list[str], said: str, capsys
+) -> None:
+    # Was: "facerelight: error: unrecognized arguments: --lihgts", no command, no suggestion.
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(said), err

@@ -223,8 +223,9 @@ def test_acquire_flag_refused_before_any_work(
 
 
 def test_unknown_flag_and_missing_command_are_one_line() -> None:
-    assert_clean_error(cli("bench", "--lightz", "2"), "unrecognized arguments: --lightz")
-    assert_clean_error(cli(), "facerelight: error:", "command")
+    assert_clean_error(cli("bench", "--lightz", "2"), "facerelight bench: error:", "--lightz")
+    # A flag without a command (bare `facerelight` shows the help instead).
+    assert_clean_error(cli("--bogus"), "facerelight: error:", "command")
 
 
 # --- Meshes -----------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""The ``facerelight`` command line: acquire, render, evaluate, demo."""
+"""The facerelight command line: build relightable faces from a flash capture and relight them."""
 
 from __future__ import annotations
 
@@ -787,9 +787,32 @@ class _Parser(argparse.ArgumentParser):
         kwargs.setdefault("epilog", EXIT_STATUS)
         kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
         super().__init__(*args, **kwargs)
+        # The top level's commands by name (set by build_parser).
+        self.commands: dict[str, _Parser] = {}
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_args(self, args: Any = None, namespace: Any = None) -> argparse.Namespace:  # type: ignore[override]
+        # Extra arguments are refused by the command they were given to,
+        # with the flag of that command they come nearest ("did you mean").
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            command = self.commands.get(getattr(parsed, "command", None) or "", self)
+            command.error(f"unrecognized arguments: {' '.join(extras)}{command.nearest(extras)}")
+        return parsed
+
+    def nearest(self, extras: list[str]) -> str:
+        """ "; did you mean --x?" for the first unknown flag near one of ours."""
+        import difflib
+
+        flags = [f for f in self._option_string_actions if f.startswith("--")]
+        for e in extras:
+            if e.startswith("--"):
+                close = difflib.get_close_matches(e.split("=", 1)[0], flags, n=1, cutoff=0.6)
+                if close:
+                    return f"; did you mean {close[0]}?"
+        return ""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -798,6 +821,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="facerelight", description=__doc__, epilog=_epilog("facerelight"))
     p.add_argument("--version", action="version", version=f"facerelight {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
+    p.commands = sub.choices
 
     a = sub.add_parser(
         "acquire",
@@ -1319,6 +1343,11 @@ def _run(argv: list[str] | None, debug: bool) -> int:
     try:
         # stdout is flushed here so that a closed pipe is found while the
         # error can still be handled, not by the interpreter at exit.
+        given = sys.argv[1:] if argv is None else argv
+        if not given:  # bare `facerelight`: what it can do, not an error
+            build_parser().print_help()
+            sys.stdout.flush()
+            return 0
         try:
             args = build_parser().parse_args(argv)
         except SystemExit as e:  # --help, or a refused argument (already said)
