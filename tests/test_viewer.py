@@ -4,9 +4,14 @@ downloads, and that it serves nothing from the disk."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import http.client
 import json
+import os
+import signal
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -141,27 +146,33 @@ def test_newest_state_wins(server: ViewerThread) -> None:
     assert len(seqs) < 40  # stale states were dropped, not queued
 
 
+def _download(url: str, name: str) -> bytes:
+    """GET url/download/NAME, which must answer 200."""
+
+    async def get() -> bytes:
+        async with aiohttp.ClientSession() as session:
+            async with session.get(f"{url}download/{name}") as r:
+                assert r.status == 200
+                return await r.read()
+
+    return asyncio.run(get())
+
+
 def test_downloads_are_the_current_frame(server: ViewerThread, tmp_path: Path) -> None:
     lights = [{"azimuth": 70.0, "elevation": 5.0, "color": [1, 0.5, 0.25], "power": 2.0,
                "shadow": False}]  # fmt: skip
     asyncio.run(_exchange(server.url, [{"type": "state", "seq": 1, "state": _state(
         lights=lights, env="room.exr", env_rotation=30)}], 2))  # fmt: skip
 
-    async def get(path: str) -> bytes:
-        async with aiohttp.ClientSession() as session:
-            async with session.get(server.url + path) as r:
-                assert r.status == 200
-                return await r.read()
-
-    (tmp_path / "lights.json").write_bytes(asyncio.run(get("download/lights.json")))
+    (tmp_path / "lights.json").write_bytes(_download(server.url, "lights.json"))
     loaded, ambient = fr.load_lights(tmp_path / "lights.json")
     assert ambient is ...
     assert loaded[0].direction == pytest.approx(fr.live.light_direction(70.0, 5.0))
     assert loaded[0].power == 2.0 and loaded[0].casts_shadow is False
     assert len(loaded) > 1  # the environment's lights after the page's
-    png = cv2.imdecode(np.frombuffer(asyncio.run(get("download/frame.png")), np.uint8), 1)
+    png = cv2.imdecode(np.frombuffer(_download(server.url, "frame.png"), np.uint8), 1)
     assert png.shape == (256, 256, 3)
-    (tmp_path / "frame.exr").write_bytes(asyncio.run(get("download/frame.exr")))
+    (tmp_path / "frame.exr").write_bytes(_download(server.url, "frame.exr"))
     exr = fr.read_linear(tmp_path / "frame.exr")
     assert exr.shape[:2] == (256, 256) and exr[96:160, 96:160].mean() > 0.01
 
@@ -181,20 +192,30 @@ def test_state_checks_name_the_bad_value() -> None:
     assert s.preset == "fast" and s.lighting == "vertex"
 
 
-def test_the_view_command_serves_on_localhost_and_stops_on_sigterm(sample_asset: Path) -> None:
-    import os
-    import re
-    import signal
-    import subprocess
-    import sys
-    import urllib.request
-
+@contextlib.contextmanager
+def _view_command(*args: str) -> Iterator[subprocess.Popen[str]]:
+    """`facerelight view ARGS --port 0 --no-browser` with its stderr read by
+    the test; killed at the end if still running."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "facerelight", "view", str(sample_asset), "--port", "0",
-         "--no-browser", "--size", "128x128"],
+        [sys.executable, "-m", "facerelight", "view", *args, "--port", "0", "--no-browser"],
         stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )  # fmt: skip
     try:
+        assert proc.stderr is not None
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if proc.stderr is not None:
+            proc.stderr.close()
+
+
+def test_the_view_command_serves_on_localhost_and_stops_on_sigterm(sample_asset: Path) -> None:
+    import re
+    import urllib.request
+
+    with _view_command(str(sample_asset), "--size", "128x128") as proc:
         assert proc.stderr is not None
         line = proc.stderr.readline()
         m = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
@@ -204,12 +225,6 @@ def test_the_view_command_serves_on_localhost_and_stops_on_sigterm(sample_asset:
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(30) == 143
         assert "terminated" in proc.stderr.read()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        if proc.stderr is not None:
-            proc.stderr.close()
 
 
 def test_a_failing_frame_is_said_and_a_page_that_leaves_costs_nothing(
@@ -506,19 +521,9 @@ def test_a_malformed_request_is_one_line_in_the_log(
 def test_the_view_command_says_its_url_and_warns_off_loopback(
     sample_asset: Path, host: str
 ) -> None:
-    import os
-    import signal
-    import subprocess
-    import sys
-
     if host == "::1" and not _ipv6():
         pytest.skip("no IPv6 loopback here")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "facerelight", "view", str(sample_asset), "--port", "0",
-         "--no-browser", "--size", "64x64", "--host", host],
-        stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )  # fmt: skip
-    try:
+    with _view_command(str(sample_asset), "--size", "64x64", "--host", host) as proc:
         assert proc.stderr is not None
         said = [proc.stderr.readline()]  # the warning, if any, then the address
         if "warning" in said[0]:
@@ -539,12 +544,6 @@ def test_the_view_command_says_its_url_and_warns_off_loopback(
         rest = proc.stderr.read()
         assert "Traceback" not in rest and "warning" not in rest
         assert rest.count("refused a malformed request") == 1, rest
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        if proc.stderr is not None:
-            proc.stderr.close()
 
 
 def test_a_downloaded_frame_is_relight_of_its_inputs_and_never_a_draft(
@@ -563,13 +562,7 @@ def test_a_downloaded_frame_is_relight_of_its_inputs_and_never_a_draft(
     viewer = server.viewer
     assert viewer.last is not None and viewer.last.state.draft
 
-    async def get(path: str) -> bytes:
-        async with aiohttp.ClientSession() as session:
-            async with session.get(server.url + path) as r:
-                assert r.status == 200
-                return await r.read()
-
-    (tmp_path / "frame.exr").write_bytes(asyncio.run(get("download/frame.exr")))
+    (tmp_path / "frame.exr").write_bytes(_download(server.url, "frame.exr"))
     got = fr.read_linear(tmp_path / "frame.exr")
     parsed = parse_state(state)
     face = dataclasses.replace(sample_face, material=parsed.material(sample_face.material))

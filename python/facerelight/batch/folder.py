@@ -24,7 +24,6 @@ and the claims once the run holds the folder's lock.
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import json
 import os
@@ -33,7 +32,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..io.outputs import WRITTEN_BY, OutputError, is_asset, write_bytes
+from ..io.outputs import WRITTEN_BY, OutputError, is_asset, lstat_entry, write_bytes
 
 __all__ = [
     "ACQUIRED",
@@ -84,14 +83,7 @@ class Folder:
 
 
 def _lstat(p: Path) -> os.stat_result | None:
-    try:
-        return os.lstat(p)
-    except (FileNotFoundError, NotADirectoryError):
-        return None
-    except OSError as e:
-        if e.errno == errno.ENAMETOOLONG:
-            raise OutputError(f"output: cannot write {p}: the name is too long") from e
-        raise OutputError(f"output: cannot read {p} ({e.strerror or e})") from e
+    return lstat_entry(p, "output", "read")
 
 
 def _is_marker(p: Path) -> bool:

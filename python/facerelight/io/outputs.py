@@ -373,8 +373,9 @@ def _check_name(p: Path, what: str) -> None:
         raise OutputError(f"{what}: {p} names no file or folder to write; give a new name")
 
 
-def _lstat(p: Path, what: str) -> os.stat_result | None:
-    """``lstat(p)``; None when nothing is there (or a parent is a file)."""
+def lstat_entry(p: Path, what: str, doing: str = "write") -> os.stat_result | None:
+    """``lstat(p)``; None when nothing is there (or a parent is a file). Any
+    other failure is an OutputError: ``WHAT: cannot DOING P (why)``."""
     try:
         return os.lstat(p)
     except (FileNotFoundError, NotADirectoryError):
@@ -382,7 +383,7 @@ def _lstat(p: Path, what: str) -> os.stat_result | None:
     except OSError as e:
         if e.errno == errno.ENAMETOOLONG:
             raise OutputError(f"{what}: cannot write {p}: the name is too long") from e
-        raise OutputError(f"{what}: cannot write {p} ({e.strerror or e})") from e
+        raise OutputError(f"{what}: cannot {doing} {p} ({e.strerror or e})") from e
 
 
 def _missing(folder: Path) -> tuple[Path, list[Path]]:
@@ -475,7 +476,7 @@ def check_file(
     an input folder, and its folder can be written. Returns ``path`` as a Path."""
     p = Path(path)
     _check_name(p, what)
-    st = _lstat(p, what)
+    st = lstat_entry(p, what)
     if st is not None and stat.S_ISLNK(st.st_mode):
         raise OutputError(
             f"{what}: {p} is a symbolic link; give the path it points to, or a new name"
@@ -512,7 +513,7 @@ def check_folder(
     Returns ``path`` as a Path."""
     p = Path(path)
     _check_name(p, what)
-    st = _lstat(p, what)
+    st = lstat_entry(p, what)
     if st is not None and stat.S_ISLNK(st.st_mode):
         raise OutputError(
             f"{what}: {p} is a symbolic link; give the folder it points to, or a new name"
@@ -617,7 +618,7 @@ def prepare_file(path: str | os.PathLike[str], what: str = "output") -> Path:
     make the parent folders and clean the debris of earlier writes."""
     p = Path(path)
     _check_name(p, what)
-    st = _lstat(p, what)
+    st = lstat_entry(p, what)
     if st is not None and not stat.S_ISREG(st.st_mode) and not stat.S_ISLNK(st.st_mode):
         kind = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file"
         raise OutputError(f"{what}: {p} is {kind}; facerelight never replaces it")

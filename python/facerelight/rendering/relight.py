@@ -44,11 +44,14 @@ DIRECTION_AGREEMENT_DEG = 10.0
 def check_directions(face: RelightableFace, lights: list[Light]) -> None:
     """Refuses a light whose ``direction`` disagrees with its ``position``
     as seen from `face` (by more than :data:`DIRECTION_AGREEMENT_DEG`)."""
+    both = [
+        (i, x) for i, x in enumerate(lights) if x.position is not None and x.direction is not None
+    ]
+    if not both:  # directional or position-only lights: no pass over the mesh
+        return
     lo, hi = face.mesh.bounds
     centre = (np.asarray(lo, np.float64) + np.asarray(hi, np.float64)) / 2.0
-    for i, light in enumerate(lights):
-        if light.position is None or light.direction is None:
-            continue
+    for i, light in both:
         towards = np.asarray(light.position, np.float64) - centre
         length = float(np.linalg.norm(towards))
         if length == 0.0:
